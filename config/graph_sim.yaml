@@ -1,0 +1,6 @@
+# The simulation graph on its own: what `make demo` starts until the declutter run exists.
+nodes:
+  - name: sim_bridge
+    executable: sim_bridge
+    params: [sim.yaml]
+    required: true

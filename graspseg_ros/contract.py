@@ -1,0 +1,98 @@
+"""The topic, frame and unit contract of the graspseg_ros graph, in one place.
+
+Every node takes these names as defaults (a real robot remaps them); docs/topics.md is the human-readable copy and
+test/test_contract.py checks that the two agree and that the sim bridge publishes what is written here.
+
+Types are ROS interface names (``pkg/msg/Type``) as strings so this module stays ROS-free.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum
+
+
+class Direction(str, Enum):
+    """Who produces an endpoint, seen from the sim bridge / camera driver side of the graph."""
+
+    PUBLISH = "publish"
+    SUBSCRIBE = "subscribe"
+    SERVICE = "service"
+    ACTION = "action"
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One named topic, service or action of the graph."""
+
+    name: str
+    type: str
+    direction: Direction
+    owner: str  # node that publishes / serves it (for subscriptions: the node that listens)
+    description: str
+    evaluation_only: bool = False  # ground truth: never used by the perception or planning nodes
+
+
+# Frames.
+WORLD_FRAME = "world"
+CAMERA_OPTICAL_FRAME = "camera_color_optical_frame"  # REP-103 optical axes: x right, y down, z forward
+DEPTH_OPTICAL_FRAME = CAMERA_OPTICAL_FRAME  # depth is published aligned to colour: same frame, same intrinsics
+TCP_FRAME = "graspseg_tcp"  # grasp frame: +z approach, +y jaw-closing axis, origin between the finger pads
+
+# Encodings.
+COLOR_ENCODING = "rgb8"
+DEPTH_ENCODING = "32FC1"  # metres, NaN where invalid (16UC1 millimetres, 0 = invalid, is accepted by every consumer)
+DEPTH_ENCODINGS_ACCEPTED = ("32FC1", "16UC1", "mono16")
+INSTANCE_ENCODING = "mono16"  # 0 = not an object, 1..K instances
+
+# Topics, services and actions of the sim bridge (the camera + robot side of the graph).
+COLOR_IMAGE = "/camera/color/image_raw"
+DEPTH_IMAGE = "/camera/depth/image_raw"
+COLOR_INFO = "/camera/color/camera_info"
+DEPTH_INFO = "/camera/depth/camera_info"
+CAMERA_POSE = "/camera/pose"
+JOINT_STATES = "/joint_states"
+CLOCK = "/clock"
+GT_INSTANCES = "/sim/ground_truth/instances"
+GT_OBJECTS = "/sim/ground_truth/objects"
+ARM_TRAJECTORY = "/arm/joint_trajectory"
+GRIPPER_COMMAND = "/gripper/command"
+GRIPPER_STATE = "/gripper/state"
+RESET_SCENE = "/sim/reset_scene"
+CAPTURE = "/sim/capture"
+
+SIM_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(COLOR_IMAGE, "sensor_msgs/msg/Image", Direction.PUBLISH, "sim_bridge",
+             "colour image, rgb8, stamp shared by every image of one capture"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.PUBLISH, "sim_bridge",
+             "depth aligned to colour, 32FC1 metres, NaN where invalid"),
+    Endpoint(COLOR_INFO, "sensor_msgs/msg/CameraInfo", Direction.PUBLISH, "sim_bridge",
+             "intrinsics of the colour image (plumb_bob, zero distortion)"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.PUBLISH, "sim_bridge",
+             "intrinsics of the aligned depth image: identical to the colour ones"),
+    Endpoint(CAMERA_POSE, "geometry_msgs/msg/PoseStamped", Direction.PUBLISH, "sim_bridge",
+             "pose of camera_color_optical_frame in world at the capture stamp"),
+    Endpoint(JOINT_STATES, "sensor_msgs/msg/JointState", Direction.PUBLISH, "sim_bridge",
+             "arm and finger joints, rad / m"),
+    Endpoint(CLOCK, "rosgraph_msgs/msg/Clock", Direction.PUBLISH, "sim_bridge", "simulation time"),
+    Endpoint(GT_INSTANCES, "sensor_msgs/msg/Image", Direction.PUBLISH, "sim_bridge",
+             "ground-truth instance labels aligned with depth, mono16, 0 = not an object", True),
+    Endpoint(GT_OBJECTS, "graspseg_interfaces/msg/SimObjectArray", Direction.PUBLISH, "sim_bridge",
+             "ground-truth object ids, labels and poses in world", True),
+    Endpoint(GRIPPER_STATE, "graspseg_interfaces/msg/GripperState", Direction.PUBLISH, "sim_bridge",
+             "measured opening (m), contact flag"),
+    Endpoint(ARM_TRAJECTORY, "trajectory_msgs/msg/JointTrajectory", Direction.SUBSCRIBE, "sim_bridge",
+             "arm (and optionally finger) trajectory, followed in sim time with position control"),
+    Endpoint(GRIPPER_COMMAND, "graspseg_interfaces/msg/GripperCommand", Direction.SUBSCRIBE, "sim_bridge",
+             "target opening (m) and force limit (N)"),
+    Endpoint(RESET_SCENE, "graspseg_interfaces/srv/ResetScene", Direction.SERVICE, "sim_bridge",
+             "rebuild the scene: type, object count, seed, object source, split"),
+    Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.SERVICE, "sim_bridge",
+             "render and publish one capture now"),
+)
+
+ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS
+
+
+def endpoints_of(owner: str, direction: Direction | None = None) -> tuple[Endpoint, ...]:
+    """Endpoints of one node, optionally of one direction."""
+    return tuple(e for e in ALL_ENDPOINTS if e.owner == owner and (direction is None or e.direction == direction))

@@ -1,0 +1,54 @@
+"""Where graspseg_ros finds its installed data (config files), without importing ROS.
+
+The lookup order is the same for every tool (launcher, nodes, scripts), see `config_dir()`.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+PACKAGE_NAME = "graspseg_ros"
+CONFIG_DIR_ENV = "GRASPSEG_CONFIG_DIR"
+
+
+def _share_config(prefix: str | os.PathLike[str]) -> Path:
+    """`<prefix>/share/graspseg_ros/config` (where pip's data_files and colcon put config/)."""
+    return Path(prefix) / "share" / PACKAGE_NAME / "config"
+
+
+def source_config_dir() -> Path:
+    """The repository's `config/` next to the package source (a source checkout)."""
+    return Path(__file__).resolve().parents[1] / "config"
+
+
+def config_dir_candidates() -> list[Path]:
+    """Every directory `config_dir()` considers, in order (the env override first, when set)."""
+    candidates: list[Path] = []
+    override = os.environ.get(CONFIG_DIR_ENV, "").strip()
+    if override:
+        candidates.append(Path(override).expanduser())
+    candidates.append(_share_config(sys.prefix))
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix.strip():
+            candidates.append(_share_config(prefix.strip()))
+    candidates.append(source_config_dir())
+    return candidates
+
+
+def config_dir() -> Path:
+    """Directory holding graspseg_ros's YAML/XML configuration files.
+
+    Order: env `GRASPSEG_CONFIG_DIR` if set (returned even if it does not exist, so a
+    typo fails loudly where the file is opened); else `<sys.prefix>/share/graspseg_ros/config`
+    if it exists (pip install); else the first existing `<prefix>/share/graspseg_ros/config`
+    of the prefixes in AMENT_PREFIX_PATH (colcon install); else the source tree's
+    `config/` (returned even if missing).
+    """
+    override = os.environ.get(CONFIG_DIR_ENV, "").strip()
+    if override:
+        return Path(override).expanduser()
+    for candidate in config_dir_candidates()[:-1]:
+        if candidate.is_dir():
+            return candidate
+    return source_config_dir()

@@ -1,0 +1,140 @@
+"""Client side of the sim bridge: collect one complete capture (all images of one stamp), reset, trigger.
+
+Used by the snapshot demo, the benchmarks and the topic-level tests; a perception node does not need it.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import Trigger
+
+from graspseg_interfaces.msg import SimObjectArray
+from graspseg_interfaces.srv import ResetScene
+from graspseg_nodes.conversions import depth_image_metres, image_array, intrinsics_from_camera_info, time_seconds
+from graspseg_ros import contract
+from graspseg_ros.camera_model import CameraIntrinsics
+
+_TOPICS: dict[str, tuple[str, type]] = {
+    "color": (contract.COLOR_IMAGE, Image),
+    "depth": (contract.DEPTH_IMAGE, Image),
+    "color_info": (contract.COLOR_INFO, CameraInfo),
+    "depth_info": (contract.DEPTH_INFO, CameraInfo),
+    "pose": (contract.CAMERA_POSE, PoseStamped),
+    "instances": (contract.GT_INSTANCES, Image),
+    "objects": (contract.GT_OBJECTS, SimObjectArray),
+}
+
+
+@dataclass
+class CaptureMessages:
+    """Every message of one capture, keyed as in ``_TOPICS``; all share ``stamp`` (s)."""
+
+    stamp: float
+    messages: dict[str, Any]
+
+    @property
+    def rgb(self) -> np.ndarray:
+        return np.array(image_array(self.messages["color"]))
+
+    @property
+    def depth(self) -> np.ndarray:
+        return np.array(depth_image_metres(self.messages["depth"]))
+
+    @property
+    def instances(self) -> np.ndarray:
+        return np.array(image_array(self.messages["instances"]))
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return intrinsics_from_camera_info(self.messages["depth_info"])
+
+
+def spin_until(node: Node, done: Callable[[], bool], timeout: float, executor: Any = None) -> bool:
+    """Spin ``node`` until ``done()`` or ``timeout`` seconds of wall time; True when done."""
+    import rclpy
+
+    deadline = time.monotonic() + timeout
+    while not done():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return False
+        if executor is None:
+            rclpy.spin_once(node, timeout_sec=min(0.05, remaining))
+        else:
+            executor.spin_once(timeout_sec=min(0.05, remaining))
+    return True
+
+
+class SimClient:
+    """Subscribes to every capture topic of the sim bridge and calls its services."""
+
+    def __init__(self, node: Node, executor: Any = None, keep: int = 8) -> None:
+        self.node = node
+        self.executor = executor  # spin through this executor when the node lives in a non-default context
+        self._keep = keep
+        self._by_stamp: dict[float, dict[str, Any]] = {}
+        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        for key, (topic, msg_type) in _TOPICS.items():
+            node.create_subscription(msg_type, topic, self._callback(key), qos)
+        self.reset_client = node.create_client(ResetScene, contract.RESET_SCENE)
+        self.capture_client = node.create_client(Trigger, contract.CAPTURE)
+
+    def _callback(self, key: str) -> Callable[[Any], None]:
+        def store(msg: Any) -> None:
+            stamp = round(time_seconds(msg.header.stamp), 9)
+            self._by_stamp.setdefault(stamp, {})[key] = msg
+            for old in sorted(self._by_stamp)[:-self._keep]:
+                del self._by_stamp[old]
+        return store
+
+    def complete(self, after: float = -1.0) -> CaptureMessages | None:
+        """The newest capture with every topic present and a stamp later than ``after``, if any."""
+        for stamp in sorted(self._by_stamp, reverse=True):
+            msgs = self._by_stamp[stamp]
+            if stamp > after and len(msgs) == len(_TOPICS):
+                return CaptureMessages(stamp, dict(msgs))
+        return None
+
+    def wait_for_capture(self, timeout: float = 20.0, after: float = -1.0) -> CaptureMessages:
+        result: list[CaptureMessages] = []
+
+        def done() -> bool:
+            cap = self.complete(after)
+            if cap is not None:
+                result.append(cap)
+            return bool(result)
+
+        if not spin_until(self.node, done, timeout, self.executor):
+            raise TimeoutError(f"no complete capture within {timeout:.0f} s (have stamps {sorted(self._by_stamp)})")
+        return result[0]
+
+    def call(self, client: Any, request: Any, timeout: float) -> Any:
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f"service {client.srv_name} not available within {timeout:.0f} s")
+        future = client.call_async(request)
+        if not spin_until(self.node, future.done, timeout, self.executor):
+            raise TimeoutError(f"service {client.srv_name} did not answer within {timeout:.0f} s")
+        return future.result()
+
+    def reset(self, timeout: float = 120.0, **fields: Any) -> ResetScene.Response:
+        """Call /sim/reset_scene with the given request fields (scene_type, num_objects, seed, ...)."""
+        request = ResetScene.Request()
+        request.seed = -1
+        for key, value in fields.items():
+            setattr(request, key, value)
+        return self.call(self.reset_client, request, timeout)
+
+    def capture(self, timeout: float = 30.0) -> CaptureMessages:
+        """Trigger a capture and wait for all of its messages."""
+        response = self.call(self.capture_client, Trigger.Request(), timeout)
+        if not response.success:
+            raise RuntimeError(f"capture failed: {response.message}")
+        stamp = float(response.message.rsplit(" ", 1)[-1])
+        return self.wait_for_capture(timeout, after=stamp - 1e-6)

@@ -1,0 +1,127 @@
+"""Conversions between ROS messages and the numpy / dataclass types of the graspseg_ros library.
+
+Shared by every node. Image payloads are filled from ``bytes`` (assigning an ndarray or list costs tens of
+milliseconds per frame, see shared/notes/ros2-from-wheels.md) and read zero-copy with ``np.frombuffer``.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Pose, PoseStamped
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Header
+
+from graspseg_ros.camera_model import CameraIntrinsics, depth_to_metres
+
+_ENCODING_DTYPES: dict[str, tuple[np.dtype, int]] = {
+    "rgb8": (np.dtype(np.uint8), 3),
+    "bgr8": (np.dtype(np.uint8), 3),
+    "mono8": (np.dtype(np.uint8), 1),
+    "mono16": (np.dtype(np.uint16), 1),
+    "16UC1": (np.dtype(np.uint16), 1),
+    "32FC1": (np.dtype(np.float32), 1),
+}
+
+
+class ImageConversionError(ValueError):
+    """An image message that cannot be turned into an array (bad encoding, size or step)."""
+
+
+def time_msg(seconds: float) -> Time:
+    """A builtin_interfaces/Time from seconds (non-negative)."""
+    if not math.isfinite(seconds) or seconds < 0.0:
+        raise ValueError(f"stamp must be finite and >= 0 s, got {seconds}")
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def time_seconds(stamp: Time) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def header(frame_id: str, seconds: float) -> Header:
+    return Header(stamp=time_msg(seconds), frame_id=frame_id)
+
+
+def image_msg(array: np.ndarray, encoding: str, hdr: Header) -> Image:
+    """Wrap a C-contiguous (H, W) or (H, W, C) array as a sensor_msgs/Image of ``encoding``."""
+    if encoding not in _ENCODING_DTYPES:
+        raise ImageConversionError(f"unsupported encoding {encoding!r}")
+    dtype, channels = _ENCODING_DTYPES[encoding]
+    arr = np.ascontiguousarray(array, dtype=dtype)
+    if arr.ndim not in (2, 3) or (arr.ndim == 3 and arr.shape[2] != channels) or (arr.ndim == 2 and channels != 1):
+        raise ImageConversionError(f"array of shape {array.shape} does not fit encoding {encoding}")
+    msg = Image()
+    msg.header = hdr
+    msg.height, msg.width = int(arr.shape[0]), int(arr.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = int(arr.shape[1] * channels * dtype.itemsize)
+    msg.data = arr.tobytes()
+    return msg
+
+
+def image_array(msg: Image) -> np.ndarray:
+    """The pixels of an image message as an array view (H, W) or (H, W, C); raises ImageConversionError."""
+    if msg.encoding not in _ENCODING_DTYPES:
+        raise ImageConversionError(f"unsupported encoding {msg.encoding!r} (supported: {sorted(_ENCODING_DTYPES)})")
+    dtype, channels = _ENCODING_DTYPES[msg.encoding]
+    if msg.height == 0 or msg.width == 0:
+        raise ImageConversionError("empty image (height or width is 0)")
+    row = msg.width * channels * dtype.itemsize
+    if msg.step < row:
+        raise ImageConversionError(f"step {msg.step} is smaller than a row of {row} bytes")
+    if len(msg.data) < msg.step * msg.height:
+        raise ImageConversionError(f"data has {len(msg.data)} bytes, expected {msg.step * msg.height}")
+    if msg.is_bigendian and dtype.itemsize > 1:
+        dtype = dtype.newbyteorder(">")
+    buf = np.frombuffer(msg.data, dtype=np.uint8, count=msg.step * msg.height).reshape(msg.height, msg.step)
+    arr = buf[:, :row].view(dtype)
+    return arr.reshape(msg.height, msg.width, channels) if channels > 1 else arr.reshape(msg.height, msg.width)
+
+
+def depth_image_metres(msg: Image) -> np.ndarray:
+    """A depth image (32FC1 metres or 16UC1/mono16 millimetres) as float32 metres, NaN where invalid."""
+    return depth_to_metres(image_array(msg), msg.encoding)
+
+
+def camera_info_msg(intr: CameraIntrinsics, hdr: Header) -> CameraInfo:
+    """CameraInfo for an undistorted pinhole camera (plumb_bob with zero coefficients)."""
+    msg = CameraInfo()
+    msg.header = hdr
+    msg.width, msg.height = intr.width, intr.height
+    msg.distortion_model = "plumb_bob"
+    msg.d = [0.0] * 5
+    msg.k = [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    msg.p = [intr.fx, 0.0, intr.cx, 0.0, 0.0, intr.fy, intr.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+    return msg
+
+
+def intrinsics_from_camera_info(msg: CameraInfo) -> CameraIntrinsics:
+    """Pinhole intrinsics from CameraInfo.k; raises ValueError when the message carries none."""
+    k = list(msg.k)
+    if msg.width == 0 or msg.height == 0 or k[0] <= 0.0 or k[4] <= 0.0:
+        raise ValueError(f"camera_info has no valid intrinsics (size {msg.width}x{msg.height}, fx={k[0]}, fy={k[4]})")
+    return CameraIntrinsics(width=int(msg.width), height=int(msg.height), fx=float(k[0]), fy=float(k[4]),
+                            cx=float(k[2]), cy=float(k[5]))
+
+
+def pose_msg(position: Sequence[float], quaternion_xyzw: Sequence[float]) -> Pose:
+    msg = Pose()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in position)
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = (float(v) for v in quaternion_xyzw)
+    return msg
+
+
+def pose_stamped_msg(position: Sequence[float], quaternion_xyzw: Sequence[float], hdr: Header) -> PoseStamped:
+    return PoseStamped(header=hdr, pose=pose_msg(position, quaternion_xyzw))
+
+
+def pose_arrays(msg: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """Position and xyzw quaternion of a Pose as float arrays."""
+    return (np.array([msg.position.x, msg.position.y, msg.position.z]),
+            np.array([msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]))

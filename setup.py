@@ -1,0 +1,41 @@
+"""Build script of the graspseg_ros ament_python package.
+
+`colcon build` runs this with the [develop]/[install] options of setup.cfg, so every node executable lands in
+`install/graspseg_ros/lib/graspseg_ros/` where `ros2 run graspseg_ros <node>` looks. `pip install .` (what the
+Makefile does) puts the same console scripts in the venv's `bin/` and the config files under `<venv>/share/graspseg_ros`.
+"""
+from glob import glob
+
+from setuptools import setup
+
+PACKAGE = "graspseg_ros"
+
+# ROS node executables (`ros2 run graspseg_ros <name>`). Each is started by the launcher from config/graph_*.yaml.
+NODE_ENTRY_POINTS = [
+    "sim_bridge = sim_bridge.node:main",
+]
+
+# Tools that are not ROS nodes.
+TOOL_ENTRY_POINTS = [
+    "graspseg-launch = graspseg_ros.launcher:main",
+    "graspseg-demo = graspseg_nodes.snapshot_demo:main",
+    "graspseg-bench-sim = sim_bridge.bench:main",
+]
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    description="Unseen-object segmentation and grasping as a ROS 2 node graph with a pybullet sim bridge",
+    license="BSD-3-Clause",
+    python_requires=">=3.11",
+    packages=["graspseg_ros", "graspseg_nodes", "sim_bridge"],
+    package_dir={"graspseg_nodes": "nodes"},
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    entry_points={"console_scripts": NODE_ENTRY_POINTS + TOOL_ENTRY_POINTS},
+)

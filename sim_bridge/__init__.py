@@ -1,0 +1,1 @@
+"""PyBullet simulation bridge for graspseg_ros: robots, trajectories, scenes and cameras."""

@@ -1,0 +1,322 @@
+"""Object sets for the simulated scenes: pybullet_data's random_urdfs, procedural primitives, or a directory of URDFs.
+
+Every object has a stable key (``random_urdfs/042``, ``primitives/0137``, ``dir/<path relative to objects_dir>``) and a
+train / val / test split derived from a SHA-256 of that key, so splits agree across machines and Python versions.
+
+Sizes: pybullet_data's ``random_urdfs`` are blobs of about 10-19 cm along their longest axis (median bounding box
+about 10 x 11 x 10 cm; measured on pybullet 3.2.7), too big for an 8 cm parallel gripper and for packing 100 of them
+on a table. They are therefore loaded with ``globalScaling = random_urdf_scale`` (default 0.6, giving about 6-11 cm,
+median narrow side about 5 cm). Primitives are generated at graspable sizes directly; ``dir`` objects are used as is.
+"""
+from __future__ import annotations
+
+import colorsys
+import hashlib
+import os
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import pybullet as p
+import pybullet_data
+
+SOURCES = ("random_urdfs", "primitives", "mixed", "dir")
+SPLITS = ("train", "val", "test")
+SPLIT_CHOICES = SPLITS + ("all",)
+PRIMITIVE_SHAPES = ("box", "cylinder", "sphere", "capsule")
+NUM_RANDOM_URDFS = 1000
+
+# Contact parameters given to every spawned object. Bullet multiplies the lateral friction of the two bodies (the
+# table keeps pybullet's default 1.0); the rolling / spinning friction (m) make spheres and cylinders come to rest.
+LATERAL_FRICTION = 0.9
+ROLLING_FRICTION = 0.002
+SPINNING_FRICTION = 0.002
+
+# Primitive size ranges (full sizes in metres). Every primitive has a side in the 1.5-7 cm graspable range.
+_NARROW_RANGE = (0.02, 0.065)
+_WIDE_RANGE = (0.02, 0.14)
+_CYL_RADIUS = (0.01, 0.035)
+_CYL_LENGTH = (0.03, 0.14)
+_CAPSULE_RADIUS = (0.01, 0.03)
+_SPHERE_RADIUS = (0.0125, 0.035)
+_DENSITY = (300.0, 1200.0)  # kg/m^3
+_MASS_RANGE = (0.03, 0.5)  # kg
+# Shape frequencies (cumulative thresholds on a uniform number) for box, cylinder, sphere, capsule.
+_SHAPE_CUMULATIVE = (0.4, 0.7, 0.85, 1.0)
+
+
+@dataclass(frozen=True)
+class PrimitiveParams:
+    """A procedural object.
+
+    shape: 'box' | 'cylinder' | 'sphere' | 'capsule'.
+    dims (m): box -> half extents (x, y, z); cylinder / capsule -> (radius, length) along the body z axis, where a
+    capsule's length is the cylindrical part only (total length = length + 2 radius); sphere -> (radius,).
+    mass (kg), rgba (0..1).
+    """
+
+    shape: str
+    dims: tuple[float, ...]
+    mass: float
+    rgba: tuple[float, float, float, float]
+
+    def __post_init__(self) -> None:
+        expected = {"box": 3, "cylinder": 2, "capsule": 2, "sphere": 1}
+        if self.shape not in expected:
+            raise ValueError(f"primitive shape {self.shape!r} is not one of {PRIMITIVE_SHAPES}")
+        if len(self.dims) != expected[self.shape] or min(self.dims) <= 0:
+            raise ValueError(f"{self.shape} needs {expected[self.shape]} positive dims, got {self.dims}")
+        if self.mass <= 0:
+            raise ValueError(f"primitive mass must be > 0 kg, got {self.mass}")
+
+    def full_size(self) -> tuple[float, float, float]:
+        """Bounding-box size (x, y, z) in the body frame, metres."""
+        if self.shape == "box":
+            return tuple(2.0 * d for d in self.dims)  # type: ignore[return-value]
+        if self.shape == "sphere":
+            return (2.0 * self.dims[0],) * 3  # type: ignore[return-value]
+        radius, length = self.dims
+        z = length + 2.0 * radius if self.shape == "capsule" else length
+        return (2.0 * radius, 2.0 * radius, z)
+
+    def volume(self) -> float:
+        """Volume in m^3."""
+        if self.shape == "box":
+            return 8.0 * self.dims[0] * self.dims[1] * self.dims[2]
+        if self.shape == "sphere":
+            return 4.0 / 3.0 * np.pi * self.dims[0] ** 3
+        radius, length = self.dims
+        cyl = np.pi * radius ** 2 * length
+        return cyl + (4.0 / 3.0 * np.pi * radius ** 3 if self.shape == "capsule" else 0.0)
+
+
+def _unit_floats(key: str, n: int) -> list[float]:
+    """n numbers in [0, 1) derived from SHA-256 of ``key`` (stable everywhere)."""
+    out: list[float] = []
+    counter = 0
+    while len(out) < n:
+        digest = hashlib.sha256(f"{key}#{counter}".encode("utf-8")).digest()
+        out.extend(v / 2.0 ** 64 for v in struct.unpack(">4Q", digest))
+        counter += 1
+    return out[:n]
+
+
+def _lerp(t: float, bounds: tuple[float, float]) -> float:
+    return bounds[0] + t * (bounds[1] - bounds[0])
+
+
+def primitive_params(index: int) -> PrimitiveParams:
+    """The primitive with this index: shape, size, mass and colour depend on the index alone (via SHA-256).
+
+    Every primitive has a side between 2 and 7 cm (graspable by an 8 cm parallel gripper), a longest side <= 15 cm and
+    a mass of 0.03-0.5 kg (density 300-1200 kg/m^3, clipped).
+    """
+    if int(index) != index or index < 0:
+        raise ValueError(f"primitive index must be a non-negative integer, got {index}")
+    t = _unit_floats(f"primitive/{int(index)}", 11)
+    shape = PRIMITIVE_SHAPES[next(i for i, c in enumerate(_SHAPE_CUMULATIVE) if t[0] < c)]
+    if shape == "box":
+        sizes = [_lerp(t[1], _NARROW_RANGE), _lerp(t[2], _WIDE_RANGE), _lerp(t[3], _WIDE_RANGE)]
+        order = np.argsort(t[4:7])  # which body axis gets which size
+        dims = tuple(round(sizes[int(i)] / 2.0, 5) for i in order)
+    elif shape == "cylinder":
+        dims = (round(_lerp(t[1], _CYL_RADIUS), 5), round(_lerp(t[2], _CYL_LENGTH), 5))
+    elif shape == "capsule":
+        radius = _lerp(t[1], _CAPSULE_RADIUS)
+        length = _lerp(t[2], (0.02, 0.15 - 2.0 * radius))
+        dims = (round(radius, 5), round(length, 5))
+    else:
+        dims = (round(_lerp(t[1], _SPHERE_RADIUS), 5),)
+    r, g, b = colorsys.hsv_to_rgb(t[7], _lerp(t[8], (0.45, 1.0)), _lerp(t[9], (0.35, 1.0)))
+    probe = PrimitiveParams(shape, dims, 1.0, (r, g, b, 1.0))
+    density = _lerp(t[10], _DENSITY)
+    mass = float(np.clip(probe.volume() * density, *_MASS_RANGE))
+    return PrimitiveParams(shape, dims, round(mass, 5), (round(r, 4), round(g, 4), round(b, 4), 1.0))
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """One catalogue entry: what to spawn and where it came from.
+
+    key: stable id; source: 'random_urdfs' | 'primitives' | 'dir'; split: 'train' | 'val' | 'test';
+    urdf_path: the URDF file (None for primitives); primitive: the shape (None for URDFs);
+    scale: uniform scale applied when spawning (URDF globalScaling, or multiplied into the primitive dims).
+    """
+
+    key: str
+    source: str
+    split: str
+    urdf_path: Path | None
+    primitive: PrimitiveParams | None
+    scale: float
+
+    @property
+    def name(self) -> str:
+        """Short human-readable name: the key without its source prefix."""
+        return self.key.split("/", 1)[1] if "/" in self.key else self.key
+
+
+def split_of(key: str, fractions: Sequence[float] = (0.7, 0.15, 0.15)) -> str:
+    """'train' | 'val' | 'test' for a key, from the first 8 bytes of its SHA-256 (stable; never Python's hash())."""
+    fr = [float(f) for f in fractions]
+    if len(fr) != 3 or min(fr) < 0 or abs(sum(fr) - 1.0) > 1e-6:
+        raise ValueError(f"split fractions must be 3 non-negative numbers summing to 1, got {tuple(fractions)}")
+    x = int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "big") / 2.0 ** 64
+    if x < fr[0]:
+        return "train"
+    return "val" if x < fr[0] + fr[1] else "test"
+
+
+def _random_urdf_specs(scale: float) -> list[ObjectSpec]:
+    root = Path(pybullet_data.getDataPath()) / "random_urdfs"
+    if not root.is_dir():
+        raise FileNotFoundError(f"pybullet_data has no random_urdfs directory at {root}")
+    specs = []
+    for i in range(NUM_RANDOM_URDFS):
+        key = f"random_urdfs/{i:03d}"
+        specs.append(ObjectSpec(key, "random_urdfs", split_of(key), root / f"{i:03d}" / f"{i:03d}.urdf", None, scale))
+    return specs
+
+
+def _primitive_specs(count: int) -> list[ObjectSpec]:
+    if count < 0:
+        raise ValueError(f"num_primitives must be >= 0, got {count}")
+    specs = []
+    for i in range(count):
+        key = f"primitives/{i:04d}"
+        specs.append(ObjectSpec(key, "primitives", split_of(key), None, primitive_params(i), 1.0))
+    return specs
+
+
+def _dir_specs(objects_dir: str | Path | None) -> list[ObjectSpec]:
+    if objects_dir is None or str(objects_dir) == "":
+        raise ValueError("object source 'dir' needs objects_dir")
+    root = Path(objects_dir).expanduser()
+    if not root.is_dir():
+        raise ValueError(f"objects_dir {str(root)!r} is not a directory")
+    paths = sorted(root.rglob("*.urdf"), key=lambda q: q.relative_to(root).as_posix())
+    if not paths:
+        raise ValueError(f"no *.urdf files found below {str(root)!r}")
+    specs = []
+    for path in paths:
+        key = f"dir/{path.relative_to(root).as_posix()}"
+        specs.append(ObjectSpec(key, "dir", split_of(key), path.resolve(), None, 1.0))
+    return specs
+
+
+@dataclass(frozen=True)
+class ObjectCatalog:
+    """An ordered, immutable set of object specs (sorted by key source-wise, so sampling is reproducible)."""
+
+    specs: tuple[ObjectSpec, ...]
+
+    @classmethod
+    def from_source(cls, source: str, split: str = "train", objects_dir: str | Path | None = None,
+                    random_urdf_scale: float = 0.6, num_primitives: int = 1000) -> "ObjectCatalog":
+        """Build the catalogue of one source ('random_urdfs' | 'primitives' | 'mixed' | 'dir') and split.
+
+        ``split`` is 'train' | 'val' | 'test' | 'all'. 'dir' takes every ``*.urdf`` below ``objects_dir``
+        (recursively). Raises ValueError for unknown names, a missing / empty directory, or an empty split.
+        """
+        if source not in SOURCES:
+            raise ValueError(f"object source {source!r} is not one of {SOURCES}")
+        if split not in SPLIT_CHOICES:
+            raise ValueError(f"split {split!r} is not one of {SPLIT_CHOICES}")
+        if not (np.isfinite(random_urdf_scale) and random_urdf_scale > 0):
+            raise ValueError(f"random_urdf_scale must be > 0, got {random_urdf_scale}")
+        specs: list[ObjectSpec] = []
+        if source in ("random_urdfs", "mixed"):
+            specs += _random_urdf_specs(float(random_urdf_scale))
+        if source in ("primitives", "mixed"):
+            specs += _primitive_specs(int(num_primitives))
+        if source == "dir":
+            specs += _dir_specs(objects_dir)
+        if split != "all":
+            specs = [s for s in specs if s.split == split]
+        if not specs:
+            raise ValueError(f"object source {source!r} has no objects in split {split!r}"
+                             + (" (use split 'all' for small directories)" if source == "dir" else ""))
+        return cls(tuple(specs))
+
+    def __len__(self) -> int:
+        return len(self.specs)
+
+    def sample(self, rng: np.random.Generator, n: int) -> list[ObjectSpec]:
+        """n specs drawn without replacement when n <= len(self); otherwise every spec once plus random repeats."""
+        if int(n) != n or n < 0:
+            raise ValueError(f"number of objects to sample must be a non-negative integer, got {n}")
+        n = int(n)
+        if not self.specs:
+            raise ValueError("cannot sample from an empty object catalogue")
+        count = len(self.specs)
+        if n <= count:
+            idx = rng.choice(count, size=n, replace=False)
+        else:
+            idx = np.concatenate([rng.permutation(count), rng.integers(0, count, size=n - count)])
+        return [self.specs[int(i)] for i in idx]
+
+
+def _primitive_shapes(client: int, prim: PrimitiveParams, scale: float) -> tuple[int, int]:
+    """(collision shape id, visual shape id) of a primitive, dims multiplied by ``scale``."""
+    dims = [d * scale for d in prim.dims]
+    if prim.shape == "box":
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=dims, physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=dims, rgbaColor=prim.rgba, physicsClientId=client)
+    elif prim.shape == "sphere":
+        col = p.createCollisionShape(p.GEOM_SPHERE, radius=dims[0], physicsClientId=client)
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=dims[0], rgbaColor=prim.rgba, physicsClientId=client)
+    else:
+        geom = p.GEOM_CYLINDER if prim.shape == "cylinder" else p.GEOM_CAPSULE
+        col = p.createCollisionShape(geom, radius=dims[0], height=dims[1], physicsClientId=client)
+        vis = p.createVisualShape(geom, radius=dims[0], length=dims[1], rgbaColor=prim.rgba, physicsClientId=client)
+    if col < 0 or vis < 0:
+        raise RuntimeError(f"pybullet could not create the shapes of {prim}")
+    return col, vis
+
+
+def set_object_friction(client: int, body_id: int) -> None:
+    """Give every link of a body the standard object friction (lateral, rolling, spinning)."""
+    for link in range(-1, p.getNumJoints(body_id, physicsClientId=client)):
+        p.changeDynamics(body_id, link, lateralFriction=LATERAL_FRICTION, rollingFriction=ROLLING_FRICTION,
+                         spinningFriction=SPINNING_FRICTION, physicsClientId=client)
+
+
+def spawn_object(client: int, spec: ObjectSpec, position: Sequence[float],
+                 orientation_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> int:
+    """Create the object's body at a world pose (base frame position m, quaternion xyzw); returns the body id.
+
+    URDFs are loaded with ``globalScaling = spec.scale`` (inertia computed by pybullet from the collision shapes);
+    primitives are built from collision + visual shapes with their mass and colour. Friction: see module constants.
+    """
+    pos = [float(v) for v in position]
+    orn = [float(v) for v in orientation_xyzw]
+    if len(pos) != 3 or len(orn) != 4:
+        raise ValueError(f"position needs 3 and orientation 4 numbers, got {pos} and {orn}")
+    if spec.primitive is not None:
+        col, vis = _primitive_shapes(client, spec.primitive, spec.scale)
+        body = p.createMultiBody(baseMass=spec.primitive.mass * spec.scale ** 3, baseCollisionShapeIndex=col,
+                                 baseVisualShapeIndex=vis, basePosition=pos, baseOrientation=orn,
+                                 physicsClientId=client)
+    elif spec.urdf_path is not None:
+        if not os.path.isfile(spec.urdf_path):
+            raise FileNotFoundError(f"URDF of {spec.key} not found: {spec.urdf_path}")
+        body = p.loadURDF(str(spec.urdf_path), basePosition=pos, baseOrientation=orn, globalScaling=spec.scale,
+                          physicsClientId=client)
+    else:
+        raise ValueError(f"object spec {spec.key} has neither a URDF nor a primitive")
+    if body < 0:
+        raise RuntimeError(f"pybullet could not spawn {spec.key}")
+    set_object_friction(client, body)
+    return body
+
+
+def body_aabb(client: int, body_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounding box (min, max) of all links of a body, metres."""
+    lows, highs = [], []
+    for link in range(-1, p.getNumJoints(body_id, physicsClientId=client)):
+        lo, hi = p.getAABB(body_id, link, physicsClientId=client)
+        lows.append(lo)
+        highs.append(hi)
+    return np.min(np.asarray(lows), axis=0), np.max(np.asarray(highs), axis=0)

@@ -1,0 +1,94 @@
+"""The Simulation facade: reset, stepping, trajectories, gripper, eye-in-hand camera — without ROS."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from graspseg_ros.camera_model import CameraIntrinsics, backproject, transform_points
+from sim_bridge.scene import SceneConfig
+from sim_bridge.simulation import CameraMount, SimConfig, Simulation, scene_config_with
+from sim_bridge.trajectory import JointTrajectorySpec, TrajectoryError, TrajectoryPoint
+
+SMALL = SceneConfig(scene_type="pile", num_objects=3, seed=3, source="primitives", settle_time=1.0)
+
+
+@pytest.fixture(scope="module", params=["panda", "ur5"])
+def sim(request):
+    mount = CameraMount(intrinsics=CameraIntrinsics.realsense_d435(320, 240))
+    with Simulation(SimConfig(robot=request.param, scene=SMALL, eye_in_hand=mount)) as s:
+        yield s
+
+
+def rotation(quaternion_xyzw) -> np.ndarray:
+    return np.asarray(p.getMatrixFromQuaternion(list(quaternion_xyzw))).reshape(3, 3)
+
+
+def test_eye_in_hand_camera_looks_down_on_the_table_with_image_up_away_from_the_robot(sim):
+    position, quaternion = sim.camera_pose()
+    r = rotation(quaternion)
+    assert r[:, 2] @ np.array([0, 0, -1.0]) > math.cos(math.radians(5))  # optical z down
+    assert r[:, 1] @ np.array([-1.0, 0, 0]) > math.cos(math.radians(5))  # image down = towards the robot
+    assert 0.3 < position[2] < 0.8 and 0.2 < position[0] < 0.7
+
+
+def test_capture_is_consistent_with_the_camera_pose(sim):
+    cap = sim.capture()
+    assert cap.rgb.shape == (240, 320, 3) and cap.depth.shape == (240, 320) and cap.instances.shape == (240, 320)
+    assert cap.depth.dtype == np.float32 and cap.instances.dtype == np.uint16
+    np.testing.assert_allclose(cap.position, sim.camera_pose()[0])
+    # table pixels back-projected to world land on the table top (z = 0) to a few mm
+    xyz = backproject(cap.depth, cap.intrinsics).reshape(-1, 3)
+    table = (cap.instances.reshape(-1) == 0) & np.isfinite(xyz[:, 2])
+    world = transform_points(xyz[table], cap.position, cap.quaternion_xyzw)
+    on_top = np.abs(world[:, 2]) < 0.01
+    assert on_top.mean() > 0.9
+    assert np.median(np.abs(world[on_top, 2])) < 0.002
+    assert set(np.unique(cap.instances)) - {0} <= {o.label for o in sim.objects}
+
+
+def test_trajectory_is_followed_and_a_bad_one_leaves_the_motion_alone(sim):
+    names, q0, _, _ = sim.joint_state()
+    arm = sim.description.arm_joints
+    goal = [q0[names.index(n)] + 0.1 for n in arm]
+    sim.start_trajectory(JointTrajectorySpec(arm, (TrajectoryPoint(1.0, tuple(goal), None),)))
+    with pytest.raises(TrajectoryError, match="unknown"):
+        sim.start_trajectory(JointTrajectorySpec(("nope",), (TrajectoryPoint(1.0, (0.0,), None),)))
+    sim.step(int(1.5 * 240))
+    _, q1, _, _ = sim.joint_state()
+    np.testing.assert_allclose([q1[names.index(n)] for n in arm], goal, atol=0.01)
+    home = JointTrajectorySpec(arm, (TrajectoryPoint(1.0, tuple(sim.description.home), None),))
+    sim.start_trajectory(home)
+    sim.step(int(1.5 * 240))
+
+
+def test_gripper_command_is_clamped_and_bad_values_refused(sim):
+    assert sim.set_gripper(1.0, 20.0) == pytest.approx(sim.description.max_opening)
+    with pytest.raises(ValueError):
+        sim.set_gripper(math.nan, 20.0)
+    with pytest.raises(ValueError):
+        sim.set_gripper(0.02, 0.0)
+    sim.set_gripper(0.0, 20.0)
+    sim.step(240)
+    status = sim.gripper_status()
+    assert status.width < 0.005 and status.target_width == 0.0
+    sim.set_gripper(sim.description.max_opening, 20.0)
+    sim.step(240)
+    assert sim.gripper_status().width > sim.description.max_opening - 0.005
+
+
+def test_time_keeps_running_across_resets_and_bad_requests_change_nothing(sim):
+    t = sim.time
+    names = [o.spec.key for o in sim.objects]
+    with pytest.raises(ValueError, match="num_objects"):
+        sim.reset(scene_config_with(SMALL, {"num_objects": 101}))
+    assert [o.spec.key for o in sim.objects] == names
+    sim.reset(scene_config_with(SMALL, {"seed": 4, "num_objects": 2}))
+    assert sim.time >= t and len(sim.objects) == 2
+
+
+def test_scene_config_with_keeps_fields_for_empty_request_values():
+    merged = scene_config_with(SMALL, {"scene_type": "", "num_objects": 0, "seed": -1, "split": "test"})
+    assert (merged.scene_type, merged.num_objects, merged.seed, merged.split) == ("pile", 3, 3, "test")
