@@ -40,7 +40,7 @@ def workspace(tmp_path_factory) -> Path:
         else:
             shutil.copy2(path, src / name)
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), COLCON_HOME=str(ws / ".colcon"))
-    result = subprocess.run([str(colcon), "build", "--packages-select", "graspseg_ros"], cwd=ws, env=env,
+    result = subprocess.run([str(colcon), "build"], cwd=ws, env=env,
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
     return ws

@@ -192,3 +192,52 @@ def test_sim_publishes_and_serves_its_whole_contract(sim):
                 and all(srvs.get(k) == v for k, v in wanted_srvs.items()))
 
     assert spin(executor, complete, 10.0), (graph_of("pub"), graph_of("sub"), graph_of("srv"))
+
+
+def test_gripper_command_closes_the_jaws_and_state_reports_it(sim):
+    from graspseg_interfaces.msg import GripperCommand, GripperState
+
+    graph, node, client, executor, logs, _ = sim
+    states: list[GripperState] = []
+    sub = node.create_subscription(GripperState, contract.GRIPPER_STATE, states.append, 10)
+    pub = node.create_publisher(GripperCommand, contract.GRIPPER_COMMAND, 10)
+    assert spin(executor, lambda: pub.get_subscription_count() > 0 and bool(states), 10.0)
+    pub.publish(GripperCommand(width=0.0, max_effort=20.0))
+    assert spin(executor, lambda: states[-1].width < 0.005 and not states[-1].moving, 10.0), states[-1]
+    assert states[-1].target_width == 0.0
+    logs.clear()
+    pub.publish(GripperCommand(width=math.nan, max_effort=20.0))
+    refused = lambda: any(l.name == "sim_bridge" and "rejected gripper command" in l.msg for l in logs)
+    assert spin(executor, refused, 10.0)
+    pub.publish(GripperCommand(width=0.08, max_effort=20.0))
+    assert spin(executor, lambda: states[-1].width > 0.075, 10.0), states[-1]
+    node.destroy_publisher(pub)
+    node.destroy_subscription(sub)
+
+
+def test_ur5_with_overhead_camera_publishes_both_cameras(domain_id):
+    from sensor_msgs.msg import Image
+
+    overrides = {"sim_bridge": {"robot": "ur5", "capture_rate": 2.0, "overhead.enabled": True,
+                                "camera.width": 320, "camera.height": 240, "scene.num_objects": 2,
+                                "scene.source": "primitives", "scene.settle_time": 0.5}}
+    with GraphProcess().start("sim", domain_id=domain_id, overrides=overrides) as graph:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain_id)
+        try:
+            node = rclpy.create_node("ur5_topic_test", context=context)
+            executor = rclpy.executors.SingleThreadedExecutor(context=context)
+            executor.add_node(node)
+            got: dict[str, Image] = {}
+            for topic in (contract.DEPTH_IMAGE, "/overhead_camera/depth/image_raw"):
+                node.create_subscription(Image, topic, lambda m, t=topic: got.__setitem__(t, m), 5)
+            joints: list[JointState] = []
+            node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
+            assert spin(executor, lambda: len(got) == 2 and bool(joints), 60.0), list(got)
+            assert set(joints[-1].name) >= {"shoulder_pan_joint", "wrist_3_joint"}
+            assert (got[contract.DEPTH_IMAGE].width, got[contract.DEPTH_IMAGE].height) == (320, 240)
+            assert got["/overhead_camera/depth/image_raw"].header.frame_id == "overhead_camera_optical_frame"
+            node.destroy_node()
+        finally:
+            rclpy.try_shutdown(context=context)
+        assert graph.is_running()
