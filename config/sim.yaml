@@ -6,6 +6,7 @@
     real_time_factor: 1.0        # sim seconds per wall second; 0 = as fast as the CPU allows
     capture_rate: 1.0            # Hz of sim time; 0 = only on /sim/capture
     state_rate: 50.0             # Hz of sim time for /joint_states and /gripper/state
+    ground_truth_rate: 5.0       # Hz of sim time for /sim/ground_truth/objects (also sent with every capture)
     renderer: tiny               # tiny (CPU TinyRenderer) | opengl (needs GUI or EGL)
     publish_tf: true             # /tf when tf2_msgs is importable (not with the PyPI wheels)
     camera:

@@ -41,6 +41,7 @@ PARAMETERS: dict[str, Any] = {
     "real_time_factor": 1.0,
     "capture_rate": 1.0,
     "state_rate": 50.0,
+    "ground_truth_rate": 5.0,
     "renderer": "tiny",
     "publish_tf": True,
     "camera.width": 640,
@@ -131,6 +132,8 @@ class SimBridgeNode(Node):
         self.real_time_factor = float(values["real_time_factor"])
         self.capture_period = 1.0 / values["capture_rate"] if values["capture_rate"] > 0 else math.inf
         self.state_period = 1.0 / max(float(values["state_rate"]), 1e-3)
+        gt_rate = float(values["ground_truth_rate"])
+        self.ground_truth_period = 1.0 / gt_rate if gt_rate > 0 else math.inf
         if self.real_time_factor < 0:
             raise ValueError(f"real_time_factor must be >= 0 (0 = as fast as possible), got {self.real_time_factor}")
         started = time.monotonic()
@@ -167,6 +170,7 @@ class SimBridgeNode(Node):
         self._anchor_sim = self.sim.time
         self._next_state = self.sim.time
         self._next_capture = self.sim.time
+        self._next_ground_truth = self.sim.time
         self._last_capture_stamp = -1.0
         self.create_timer(0.005 if self.real_time_factor > 0 else 0.0, self._tick)
 
@@ -190,6 +194,9 @@ class SimBridgeNode(Node):
         if self.sim.time >= self._next_state:
             self._next_state = self.sim.time + self.state_period
             self._publish_state()
+        if self.sim.time >= self._next_ground_truth:
+            self._next_ground_truth = self.sim.time + self.ground_truth_period
+            self.pub_objects.publish(self._objects_msg(self.sim.time))
         if self.sim.time >= self._next_capture:
             self._next_capture = self.sim.time + self.capture_period
             self._publish_capture()
@@ -237,8 +244,11 @@ class SimBridgeNode(Node):
     def _objects_msg(self, stamp: float) -> SimObjectArray:
         msg = SimObjectArray(header=header(contract.WORLD_FRAME, stamp))
         for s in self.sim.object_states():
-            msg.objects.append(SimObject(body_id=s.body_id, label=s.label, name=s.name, source=s.source,
-                                         split=s.split, pose=pose_msg(s.position, s.quaternion_xyzw)))
+            obj = SimObject(body_id=s.body_id, label=s.label, name=s.name, source=s.source, split=s.split,
+                            pose=pose_msg(s.position, s.quaternion_xyzw))
+            obj.local_aabb_min.x, obj.local_aabb_min.y, obj.local_aabb_min.z = map(float, s.local_aabb_min)
+            obj.local_aabb_max.x, obj.local_aabb_max.y, obj.local_aabb_max.z = map(float, s.local_aabb_max)
+            msg.objects.append(obj)
         return msg
 
     def _make_tf_publisher(self, wanted: bool) -> tuple[Any, Any]:

@@ -19,7 +19,7 @@ import pybullet as p
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.depth_noise import DepthNoiseParams, noisy_depth
-from sim_bridge.objects import ObjectCatalog
+from sim_bridge.objects import ObjectCatalog, body_aabb
 from sim_bridge.rendering import Capture, render
 from sim_bridge.robots import RobotDescription, SimRobot, build_robot_description, joint_limits
 from sim_bridge.scene import (BinConfig, PlacedObject, SceneConfig, StaticWorld, TableConfig, build_static_world,
@@ -87,6 +87,19 @@ class ObjectState:
     split: str
     position: np.ndarray
     quaternion_xyzw: np.ndarray
+    local_aabb_min: np.ndarray  # bounding box in the object's base frame (m)
+    local_aabb_max: np.ndarray
+
+
+def local_bounds(client: int, body_id: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding box of a body in its own base frame: measured with the body briefly at the identity pose."""
+    position, orientation = p.getBasePositionAndOrientation(body_id, physicsClientId=client)
+    velocity = p.getBaseVelocity(body_id, physicsClientId=client)
+    p.resetBasePositionAndOrientation(body_id, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), physicsClientId=client)
+    lower, upper = body_aabb(client, body_id)
+    p.resetBasePositionAndOrientation(body_id, position, orientation, physicsClientId=client)
+    p.resetBaseVelocity(body_id, *velocity, physicsClientId=client)
+    return lower, upper
 
 
 def validate_scene_config(config: SceneConfig) -> None:
@@ -130,6 +143,7 @@ class Simulation:
         self.world: StaticWorld
         self.robot: SimRobot
         self.objects: list[PlacedObject] = []
+        self._local_bounds: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.reset(config.scene)
 
     # ----------------------------------------------------------------------------------------------- lifecycle
@@ -168,6 +182,7 @@ class Simulation:
         self.robot.set_gripper(self._gripper_target, self._gripper_effort)
         self.robot.hold_current()
         self.objects = populate_scene(c, scene, self.config.table, catalog, step_hook=self._count_step)
+        self._local_bounds = {o.body_id: local_bounds(c, o.body_id) for o in self.objects}
         self.robot.reset_joints(self.description.home, self.description.max_opening)
         self.robot.hold_current()
         self.scene_config = scene
@@ -257,8 +272,9 @@ class Simulation:
     def object_states(self) -> list[ObjectState]:
         states = []
         for obj, (pos, quat) in zip(self.objects, object_poses(self.client, self.objects)):
+            lower, upper = self._local_bounds[obj.body_id]
             states.append(ObjectState(obj.body_id, obj.label, obj.spec.key, obj.spec.source, obj.spec.split,
-                                      np.asarray(pos, dtype=float), np.asarray(quat, dtype=float)))
+                                      np.asarray(pos, dtype=float), np.asarray(quat, dtype=float), lower, upper))
         return states
 
     def remove_fallen_objects(self, min_z: float = -0.5) -> list[int]:

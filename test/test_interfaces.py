@@ -63,6 +63,7 @@ EXPECTED_FIELDS: dict[str, dict[str, str]] = {
     "msg.SimObject": {
         "body_id": "int32", "label": "uint16", "name": "string", "source": "string",
         "split": "string", "pose": "geometry_msgs/Pose",
+        "local_aabb_min": "geometry_msgs/Point", "local_aabb_max": "geometry_msgs/Point",
     },
     "msg.SimObjectArray": {
         "header": "std_msgs/Header",

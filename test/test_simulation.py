@@ -92,3 +92,12 @@ def test_time_keeps_running_across_resets_and_bad_requests_change_nothing(sim):
 def test_scene_config_with_keeps_fields_for_empty_request_values():
     merged = scene_config_with(SMALL, {"scene_type": "", "num_objects": 0, "seed": -1, "split": "test"})
     assert (merged.scene_type, merged.num_objects, merged.seed, merged.split) == ("pile", 3, 3, "test")
+
+
+def test_object_states_carry_the_local_bounding_box(sim):
+    for state, obj in zip(sim.object_states(), sim.objects):
+        size = state.local_aabb_max - state.local_aabb_min
+        assert np.all(size > 0.005) and np.all(size < 0.3)
+        prim = obj.spec.primitive
+        if prim is not None and prim.shape == "box":
+            np.testing.assert_allclose(size, 2 * np.asarray(prim.dims), atol=0.003)

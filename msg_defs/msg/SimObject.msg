@@ -17,3 +17,8 @@ string split
 
 # Pose of the object's base frame in the world frame (m, quaternion).
 geometry_msgs/Pose pose
+
+# Bounding box of the object in its own base frame (m): min and max corners. With the pose it gives the object's
+# footprint on the table (exact for boxes, the bounding box for other shapes); the arm node's OS/OE use it.
+geometry_msgs/Point local_aabb_min
+geometry_msgs/Point local_aabb_max
