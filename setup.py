@@ -13,6 +13,7 @@ PACKAGE = "graspseg_ros"
 # ROS node executables (`ros2 run graspseg_ros <name>`). Each is started by the launcher from config/graph_*.yaml.
 NODE_ENTRY_POINTS = [
     "sim_bridge = sim_bridge.node:main",
+    "arm_execution = graspseg_nodes.arm_execution:main",
 ]
 
 # Tools that are not ROS nodes.
@@ -20,6 +21,8 @@ TOOL_ENTRY_POINTS = [
     "graspseg-launch = graspseg_ros.launcher:main",
     "graspseg-demo = graspseg_nodes.snapshot_demo:main",
     "graspseg-bench-sim = sim_bridge.bench:main",
+    "graspseg-bench-ik = graspseg_ros.bench_ik:main",
+    "graspseg-gen-uois = sim_bridge.uois_data:main",
 ]
 
 setup(

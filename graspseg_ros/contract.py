@@ -60,6 +60,11 @@ GRIPPER_STATE = "/gripper/state"
 RESET_SCENE = "/sim/reset_scene"
 CAPTURE = "/sim/capture"
 
+# Arm execution.
+EXECUTE_GRASP = "/arm/execute_grasp"
+MOVE_CAMERA = "/arm/move_camera"
+GO_HOME = "/arm/go_home"
+
 SIM_ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(COLOR_IMAGE, "sensor_msgs/msg/Image", Direction.PUBLISH, "sim_bridge",
              "colour image, rgb8, stamp shared by every image of one capture"),
@@ -90,7 +95,26 @@ SIM_ENDPOINTS: tuple[Endpoint, ...] = (
              "render and publish one capture now"),
 )
 
-ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS
+ARM_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(EXECUTE_GRASP, "graspseg_interfaces/action/ExecuteGrasp", Direction.ACTION, "arm_execution",
+             "pick a grasp (camera frame at its stamp, world or base) and drop it in the bin or place it back"),
+    Endpoint(MOVE_CAMERA, "graspseg_interfaces/action/MoveCamera", Direction.ACTION, "arm_execution",
+             "put the eye-in-hand camera's optical frame at a pose"),
+    Endpoint(GO_HOME, "std_srvs/srv/Trigger", Direction.SERVICE, "arm_execution",
+             "move to the observation (home) pose"),
+    Endpoint(ARM_TRAJECTORY, "trajectory_msgs/msg/JointTrajectory", Direction.PUBLISH, "arm_execution",
+             "the planned arm motion, for the sim bridge or a real controller"),
+    Endpoint(GRIPPER_COMMAND, "graspseg_interfaces/msg/GripperCommand", Direction.PUBLISH, "arm_execution",
+             "jaw opening and force"),
+    Endpoint(JOINT_STATES, "sensor_msgs/msg/JointState", Direction.SUBSCRIBE, "arm_execution",
+             "measured joints: capture-time lookup of camera-frame grasps, stage completion"),
+    Endpoint(GRIPPER_STATE, "graspseg_interfaces/msg/GripperState", Direction.SUBSCRIBE, "arm_execution",
+             "contact stops the approach; the width judges the grasp"),
+    Endpoint(GT_OBJECTS, "graspseg_interfaces/msg/SimObjectArray", Direction.SUBSCRIBE, "arm_execution",
+             "sim only: object poses before and after a place-back for OS / OE", True),
+)
+
+ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + ARM_ENDPOINTS
 
 
 def endpoints_of(owner: str, direction: Direction | None = None) -> tuple[Endpoint, ...]:

@@ -9,12 +9,13 @@ Conventions: poses are rigid transforms ``parent_T_child`` (position in m, quate
 ``a @ b`` composes them. Poses returned by :meth:`RobotKinematics.fk` are in the URDF's root (robot base) frame.
 Orientation errors are rotation angles in rad. Joint values are rad.
 
-The IK (:meth:`RobotKinematics.ik`) is a damped least-squares Newton iteration on the 6-D error
+The IK (:meth:`RobotKinematics.ik`) is a damped least-squares (Levenberg-Marquardt) iteration on the 6-D error
 ``(p_target - p, log3(R_target R^T))`` expressed in the base frame with the base-aligned frame Jacobian
-(LOCAL_WORLD_ALIGNED); joints are clamped to their limits (a joint sitting on a limit and pushed outwards is
-frozen for that step) and, on redundant arms, a small null-space term pulls towards the seed. It restarts from
-random configurations (first near the seed, then uniform within the limits) when an attempt stalls, and always
-returns an honest :class:`IKResult` (``success`` False with the best residual when nothing converged).
+(LOCAL_WORLD_ALIGNED). Joints whose range spans a full turn wrap by 2 pi, the others are clamped to their limits
+(a joint sitting on a limit and pushed outwards is frozen for that step). An attempt that stalls is followed by
+restarts from random configurations (first near the seed, then uniform within the limits), and the result is
+always honest: :class:`IKResult` says whether it converged and gives the residual errors (``success`` False with
+the best configuration found when nothing converged).
 """
 from __future__ import annotations
 
@@ -28,8 +29,15 @@ import pinocchio as pin
 
 DEFAULT_TCP_FRAME = "graspseg_tcp"
 DEFAULT_CAMERA_FRAME = "graspseg_camera_optical"
+# IK restarts after the attempt from the seed, and how many of them start near the seed (the rest: uniform).
+# Random reachable poses (half of them seeded from home, up to a workspace away): with 4 restarts 0.7-1.5 % of the
+# Panda's stayed unsolved, with 10 about 0.15 %, with 20 none of 3000 per robot. Restarts only cost time on hard
+# (or unreachable) targets, where an attempt typically stalls out after 15-30 iterations (about 1 ms).
+DEFAULT_RESTARTS = 20
+NEAR_SEED_RESTARTS = 2
 
 _TWO_PI = 2.0 * math.pi
+_EYE6 = np.eye(6)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -237,6 +245,42 @@ def interpolate_pose(start: Pose, end: Pose, fraction: float) -> Pose:
 
 
 # ----------------------------------------------------------------------------------------------------------------
+# IK settings and result
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _IKSettings:
+    position_tolerance: float
+    orientation_tolerance: float
+    max_iterations: int
+    damping: float
+    min_damping: float
+    orientation_weight: float
+    max_step: float
+    stall_iterations: int
+
+    def __post_init__(self) -> None:
+        positive = ("position_tolerance", "orientation_tolerance", "min_damping", "orientation_weight", "max_step")
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"IK setting {name} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.damping) and self.damping >= 0.0):
+            raise ValueError(f"IK setting damping must be finite and >= 0, got {self.damping}")
+        if self.max_iterations < 1 or self.stall_iterations < 1:
+            raise ValueError(f"max_iterations and stall_iterations must be >= 1, got {self.max_iterations}, "
+                             f"{self.stall_iterations}")
+
+    def converged(self, position_error: float, orientation_error: float) -> bool:
+        return position_error <= self.position_tolerance and orientation_error <= self.orientation_tolerance
+
+    def cost(self, position_error: float, orientation_error: float) -> float:
+        """Residual in units of the tolerances (<= 2 when converged)."""
+        return position_error / self.position_tolerance + orientation_error / self.orientation_tolerance
+
+
+# ----------------------------------------------------------------------------------------------------------------
 # IK result
 # ----------------------------------------------------------------------------------------------------------------
 
@@ -313,11 +357,24 @@ class RobotKinematics:
         if np.any(~np.isfinite(self.lower)) or np.any(~np.isfinite(self.upper)) or np.any(self.lower > self.upper):
             raise ValueError(f"arm joints need finite limits lower <= upper, got {self.lower} .. {self.upper}")
         self._wraps = (self.upper - self.lower) >= _TWO_PI  # a 2 pi shift stays within the limits
+        self._clips = ~self._wraps
+        self._any_wraps = bool(self._wraps.any())
         self._frame_ids: dict[str, int] = {}
         for name in (tcp_frame, flange_frame):
             if name is not None:
                 self.frame_id(name)
         self._dof = len(self.arm_joints)
+
+    @classmethod
+    def from_description(cls, description: object, hand_eye: Pose | None = None) -> "RobotKinematics":
+        """From an object with ``urdf_path``, ``arm_joints``, ``tcp_link`` and ``flange_link`` attributes (e.g.
+        ``sim_bridge.robots.RobotDescription``; duck-typed, so this module does not import the sim bridge)."""
+        try:
+            return cls(description.urdf_path, description.arm_joints,  # type: ignore[attr-defined]
+                       tcp_frame=description.tcp_link, flange_frame=description.flange_link,  # type: ignore
+                       hand_eye=hand_eye)
+        except AttributeError as exc:
+            raise ValueError(f"not a robot description: {exc}") from None
 
     # ------------------------------------------------------------------ model construction
     @staticmethod
@@ -374,6 +431,18 @@ class RobotKinematics:
         q[self._q_index] = q_arm
         return q
 
+    def q_from_joint_state(self, names: Sequence[str], positions: Sequence[float]) -> np.ndarray:
+        """Arm configuration (rad, arm-joint order) picked out of a joint state (``sensor_msgs/JointState``-like
+        names + positions, any order, extra joints such as the fingers ignored). ValueError if an arm joint is
+        missing or a value is not finite."""
+        if len(names) != len(positions):
+            raise ValueError(f"joint state has {len(names)} names but {len(positions)} positions")
+        lookup = dict(zip(names, positions))
+        missing = [n for n in self.arm_joints if n not in lookup]
+        if missing:
+            raise ValueError(f"joint state lacks arm joints {missing}")
+        return self._arm_q([lookup[n] for n in self.arm_joints], "joint state positions")
+
     def within_limits(self, q: np.ndarray, tolerance: float = 1e-9) -> bool:
         q = np.asarray(q, dtype=float)
         return bool(np.all(q >= self.lower - tolerance) and np.all(q <= self.upper + tolerance))
@@ -384,10 +453,10 @@ class RobotKinematics:
 
     def _project(self, q: np.ndarray) -> np.ndarray:
         """Back into the limits: joints whose range spans a full turn wrap by 2 pi (same pose), others clip."""
-        outside = (q < self.lower) | (q > self.upper)
-        if np.any(outside & self._wraps):
-            shifted = np.where(q < self.lower, q + _TWO_PI, q - _TWO_PI)
-            q = np.where(outside & self._wraps, shifted, q)
+        if self._any_wraps:
+            below, above = (q < self.lower) & self._wraps, (q > self.upper) & self._wraps
+            if below.any() or above.any():
+                q = q + _TWO_PI * below - _TWO_PI * above
         return np.clip(q, self.lower, self.upper)
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
@@ -431,47 +500,55 @@ class RobotKinematics:
         position_tolerance: float = 1e-4,
         orientation_tolerance: float = 1e-3,
         max_iterations: int = 200,
-        restarts: int = 4,
+        restarts: int = DEFAULT_RESTARTS,
         rng: np.random.Generator | None = None,
-        damping: float = 1e-3,
-        nullspace_gain: float = 0.0,
+        damping: float = 0.1,
+        min_damping: float = 1e-8,
+        orientation_weight: float = 0.5,
         max_step: float = 0.5,
+        stall_iterations: int = 15,
     ) -> IKResult:
-        """Joint configuration that puts ``frame`` (default: TCP) at ``target`` (base frame).
+        """Joint configuration (rad) that puts ``frame`` (default: the TCP) at ``target`` (base frame).
 
-        Tolerances: position m, orientation rad. ``max_iterations`` is per attempt; after a failed first attempt
-        from ``q_seed`` up to ``restarts`` more start from random configurations (the first half near the seed,
-        the rest uniform within the limits, drawn from ``rng``; default: a fixed-seed generator so results are
-        reproducible). ``damping`` is the DLS damping (added to J J^T, scaled up with the error norm);
-        ``nullspace_gain`` pulls redundant arms towards the seed; ``max_step`` (rad) caps one Newton step.
-        ValueError for a malformed target/seed (non-finite values, wrong shape) or bad settings.
+        Converged means position error <= ``position_tolerance`` (m) and orientation error <=
+        ``orientation_tolerance`` (rad). ``max_iterations`` is per attempt; an attempt also ends after
+        ``stall_iterations`` steps without a 10 % improvement. After a failed first attempt from ``q_seed``, up
+        to ``restarts`` more start from random configurations: the first ``NEAR_SEED_RESTARTS`` near the seed
+        (Gaussian, sigma = min(0.6 rad, a quarter of the joint range)), the rest uniform within the limits, drawn
+        from ``rng`` (default: a fixed-seed generator, so a call is reproducible).
+
+        Step: Levenberg-Marquardt-damped least squares on the error (p_target - p, w log3(R_target R^T)) with
+        ``w = orientation_weight`` (m/rad); the damping added to J J^T is ``damping * |e|^2 + min_damping``, large
+        far from the target and vanishing near it (fast final convergence even at singular targets). A step is
+        scaled down to at most ``max_step`` rad per joint. ValueError for a malformed target or seed (non-finite
+        values, wrong shape) or bad settings; an unreachable target is not an error (``success`` False).
         """
         if not isinstance(target, Pose):
             raise ValueError(f"target must be a Pose, got {type(target).__name__}")
         seed = self._arm_q(q_seed, "q_seed")
-        if position_tolerance <= 0.0 or orientation_tolerance <= 0.0:
-            raise ValueError("IK tolerances must be > 0")
-        if max_iterations < 1 or restarts < 0:
-            raise ValueError(f"max_iterations must be >= 1 and restarts >= 0, got {max_iterations}, {restarts}")
-        if damping <= 0.0 or max_step <= 0.0:
-            raise ValueError(f"damping and max_step must be > 0, got {damping}, {max_step}")
+        settings = _IKSettings(position_tolerance, orientation_tolerance, max_iterations, damping, min_damping,
+                               orientation_weight, max_step, stall_iterations)
+        if restarts < 0:
+            raise ValueError(f"restarts must be >= 0, got {restarts}")
         fid = self.frame_id(frame)
-        generator = rng if rng is not None else np.random.default_rng(0)
-        seed_clamped = self.clamp(seed)
+        generator = rng
+        seed = self.clamp(seed)
+        goal = target.se3()
         best: tuple[float, np.ndarray, float, float] | None = None
         total_iterations = 0
         for attempt in range(restarts + 1):
-            start = seed_clamped if attempt == 0 else self._restart_configuration(seed_clamped, attempt, restarts,
-                                                                                   generator)
-            q, pos_err, rot_err, iterations = self._solve(target, start, seed_clamped, fid, position_tolerance,
-                                                          orientation_tolerance, max_iterations, damping,
-                                                          nullspace_gain, max_step)
+            if attempt == 0:
+                start = seed
+            else:
+                generator = generator if generator is not None else np.random.default_rng(0)
+                start = self._restart_configuration(seed, attempt, generator)
+            q, pos_err, rot_err, iterations = self._solve(goal, start, fid, settings)
             total_iterations += iterations
-            cost = pos_err / position_tolerance + rot_err / orientation_tolerance
+            cost = settings.cost(pos_err, rot_err)
             if best is None or cost < best[0]:
                 best = (cost, q, pos_err, rot_err)
-            if pos_err <= position_tolerance and rot_err <= orientation_tolerance:
-                q = self.unwrap_towards(q, seed_clamped)
+            if settings.converged(pos_err, rot_err):
+                q = self.unwrap_towards(q, seed)
                 return IKResult(True, q, pos_err, rot_err, total_iterations, attempt,
                                 f"converged after {total_iterations} iterations ({attempt} restarts)", target)
         assert best is not None
@@ -480,82 +557,58 @@ class RobotKinematics:
                         f"did not converge in {restarts + 1} attempts: best residual {pos_err * 1000:.2f} mm, "
                         f"{math.degrees(rot_err):.3f} deg", target)
 
-    def _restart_configuration(self, seed: np.ndarray, attempt: int, restarts: int,
-                               rng: np.random.Generator) -> np.ndarray:
-        near = attempt <= self._near_restarts
-        if near:
-            spread = 0.25 * (self.upper - self.lower)
-            return self.clamp(seed + rng.normal(0.0, 1.0, self._dof) * np.minimum(spread, 0.6))
+    def _restart_configuration(self, seed: np.ndarray, attempt: int, rng: np.random.Generator) -> np.ndarray:
+        if attempt <= NEAR_SEED_RESTARTS:
+            sigma = np.minimum(0.25 * (self.upper - self.lower), 0.6)
+            return self.clamp(seed + rng.normal(0.0, 1.0, self._dof) * sigma)
         return self.random_configuration(rng)
 
-    def _errors(self, target: pin.SE3, placement: pin.SE3) -> tuple[np.ndarray, float, float]:
-        error = np.empty(6)
-        error[:3] = target.translation - placement.translation
-        error[3:] = pin.log3(target.rotation @ placement.rotation.T)
-        return error, float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))
-
-    def _solve(self, target: Pose, start: np.ndarray, seed: np.ndarray, fid: int, position_tolerance: float,
-               orientation_tolerance: float, max_iterations: int, damping: float, nullspace_gain: float,
-               max_step: float) -> tuple[np.ndarray, float, float, int]:
+    def _solve(self, goal: pin.SE3, start: np.ndarray, fid: int,
+               settings: "_IKSettings") -> tuple[np.ndarray, float, float, int]:
         """One damped least-squares attempt from ``start``; returns (best q, pos err, rot err, iterations)."""
         model, data = self.model, self.data
-        goal = target.se3()
         q = start.copy()
         q_model = self._model_q(q)
-        redundant = self._dof > 6
         best_q, best_pos, best_rot, best_cost = q.copy(), math.inf, math.inf, math.inf
+        error = np.empty(6)
         stall = 0
-        iterations = 0
-        for iterations in range(1, max_iterations + 1):
+        for iteration in range(settings.max_iterations + 1):
             q_model[self._q_index] = q
             pin.computeJointJacobians(model, data, q_model)
             placement = pin.updateFramePlacement(model, data, fid)
-            error, pos_err, rot_err = self._errors(goal, placement)
-            cost = pos_err / position_tolerance + rot_err / orientation_tolerance
+            error[:3] = goal.translation - placement.translation
+            error[3:] = pin.log3(goal.rotation @ placement.rotation.T)
+            pos_err, rot_err = math.sqrt(error[:3] @ error[:3]), math.sqrt(error[3:] @ error[3:])
+            cost = settings.cost(pos_err, rot_err)
+            stall = 0 if cost < 0.9 * best_cost else stall + 1
             if cost < best_cost:
-                stall = 0 if cost < 0.9 * best_cost else stall + 1
                 best_q, best_pos, best_rot, best_cost = q.copy(), pos_err, rot_err, cost
-            else:
-                stall += 1
-            if pos_err <= position_tolerance and rot_err <= orientation_tolerance:
-                return best_q, best_pos, best_rot, iterations - 1
-            if stall >= self._patience:  # no real progress: leave it to a restart
-                break
+            if settings.converged(pos_err, rot_err):
+                return best_q, best_pos, best_rot, iteration
+            if stall >= settings.stall_iterations or iteration == settings.max_iterations:
+                return best_q, best_pos, best_rot, iteration
             jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)[:, self._v_index]
-            # the null-space pull is second-order visible in the task error: only use it while still far away
-            pull = nullspace_gain if redundant and cost > 10.0 else 0.0
-            jac[3:] *= self._rot_weight
-            error[3:] *= self._rot_weight
-            dq = self._dls_step(jac, error, q, seed, damping, pull)
+            jac[3:] *= settings.orientation_weight
+            error[3:] *= settings.orientation_weight
+            dq = self._dls_step(jac, error, q, settings.damping * float(error @ error) + settings.min_damping)
             largest = float(np.max(np.abs(dq)))
-            if largest > max_step:
-                dq *= max_step / largest
+            if largest > settings.max_step:
+                dq *= settings.max_step / largest
             q = self._project(q + dq)
-        return best_q, best_pos, best_rot, iterations
+        return best_q, best_pos, best_rot, settings.max_iterations  # not reached
 
-    def _dls_step(self, jac: np.ndarray, error: np.ndarray, q: np.ndarray, seed: np.ndarray, damping: float,
-                  nullspace_gain: float) -> np.ndarray:
-        """Damped least-squares step; joints on a limit that the step pushes outwards are frozen and re-solved."""
-        lam = self._lam(damping, error)
-        active = np.ones(self._dof, dtype=bool)
+    def _dls_step(self, jac: np.ndarray, error: np.ndarray, q: np.ndarray, lam: float) -> np.ndarray:
+        """Damped least-squares step J^T (J J^T + lam I)^-1 e; joints sitting on a limit that the step pushes
+        further out are frozen (their column removed) and the step is solved again once."""
+        dq = jac.T @ np.linalg.solve(jac @ jac.T + lam * _EYE6, error)
+        blocked = ((q <= self.lower) & (dq < 0.0)) | ((q >= self.upper) & (dq > 0.0))
+        blocked &= self._clips
+        if not blocked.any():
+            return dq
+        active = ~blocked
+        j = jac[:, active]
         dq = np.zeros(self._dof)
-        for _ in range(2):
-            j = jac[:, active]
-            jjt = j @ j.T
-            jjt[np.diag_indices(6)] += lam
-            solve = np.linalg.solve(jjt, np.column_stack([error, j]))
-            step = j.T @ solve[:, 0]
-            if nullspace_gain > 0.0:
-                pull = nullspace_gain * (seed[active] - q[active])
-                step += pull - j.T @ (solve[:, 1:] @ pull)
-            dq = np.zeros(self._dof)
-            dq[active] = step
-            blocked = ((q <= self.lower + 1e-9) & (dq < 0.0)) | ((q >= self.upper - 1e-9) & (dq > 0.0))
-            if not np.any(blocked & active):
-                break
-            active &= ~blocked
-            if not np.any(active):
-                return np.zeros(self._dof)
+        dq[active] = j.T @ np.linalg.solve(j @ j.T + lam * _EYE6, error)
         return dq
 
     def unwrap_towards(self, q: np.ndarray, reference: np.ndarray) -> np.ndarray:

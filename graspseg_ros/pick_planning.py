@@ -144,3 +144,13 @@ def plan_to_bin(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> 
 
 def plan_home(kin: RobotKinematics, q_now: np.ndarray, q_home: np.ndarray) -> StagePlan:
     return StagePlan("home", joint_move(q_now, np.asarray(q_home, float), kin.velocity_limits))
+
+
+def plan_camera_move(kin: RobotKinematics, q_now: np.ndarray, camera_target: Pose) -> StagePlan:
+    """Joint move that puts the eye-in-hand camera's optical frame at ``camera_target`` (no symmetry to exploit)."""
+    if kin.camera_frame is None:
+        return StagePlan("move_camera", None, REASON_INVALID_GOAL, "the kinematics have no hand-eye camera frame")
+    result = kin.ik(camera_target, q_now, frame=kin.camera_frame)
+    if not result.success:
+        return StagePlan("move_camera", None, REASON_NO_IK, f"camera pose has no IK solution ({result.message})")
+    return StagePlan("move_camera", joint_move(q_now, result.q, kin.velocity_limits))

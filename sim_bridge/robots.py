@@ -396,6 +396,7 @@ class SimRobot:
         self._gripper_effort = self.DEFAULT_GRIPPER_EFFORT
         self._gripper_target = description.max_opening
         self._set_finger_friction()
+        self._couple_fingers()
         self.reset_joints(description.home, gripper_width=description.max_opening)
 
     # ---------------------------------------------------------------- model introspection
@@ -414,6 +415,18 @@ class SimRobot:
             p.changeDynamics(self.body_id, link, lateralFriction=FINGER_LATERAL_FRICTION,
                              spinningFriction=FINGER_SPINNING_FRICTION, frictionAnchor=True,
                              physicsClientId=self._client)
+
+    def _couple_fingers(self) -> None:
+        """Gear the two fingers together (equal opening on both sides), as the real hand's mechanism does.
+
+        Without it each finger is an independent position servo: a held object and both fingers can slide as one
+        along the closing axis whenever the arm accelerates, and an off-centre object is dragged to the centre.
+        """
+        left, right = self._finger_link_indices()
+        constraint = p.createConstraint(self.body_id, left, self.body_id, right, jointType=p.JOINT_GEAR,
+                                        jointAxis=[1, 0, 0], parentFramePosition=[0, 0, 0],
+                                        childFramePosition=[0, 0, 0], physicsClientId=self._client)
+        p.changeConstraint(constraint, gearRatio=-1, erp=0.1, maxForce=100, physicsClientId=self._client)
 
     def _finger_link_indices(self) -> list[int]:
         # the child link of a finger joint has the joint's index

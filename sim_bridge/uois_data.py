@@ -236,7 +236,9 @@ class SceneRenderer:
         self.catalog = ObjectCatalog.from_source(params.source, params.split, params.objects_dir)
         self.intrinsics = params.intrinsics()
         self.object_rgbas = [s.primitive.rgba for s in self.catalog.specs if s.primitive is not None]
-        logging.getLogger("sim_bridge.scene").setLevel(logging.ERROR)  # objects falling off are counted instead
+        self._scene_log = logging.getLogger("sim_bridge.scene")
+        self._scene_log_level = self._scene_log.level
+        self._scene_log.setLevel(logging.ERROR)  # objects that fall off are counted in the metadata instead
 
     def close(self) -> None:
         import pybullet as p
@@ -244,6 +246,7 @@ class SceneRenderer:
         if self.client >= 0:
             p.disconnect(self.client)
             self.client = -1
+            self._scene_log.setLevel(self._scene_log_level)
 
     def _build_scene(self, rng: np.random.Generator) -> tuple[Any, list[Any], dict[str, Any]]:
         """A random table + bin + objects in the reset world; returns (static world, placed objects, meta)."""
@@ -388,7 +391,6 @@ _WORKER: SceneRenderer | None = None
 
 def _worker_init(params: GenerationParams) -> None:
     global _WORKER
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     _WORKER = SceneRenderer(params)
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 from graspseg_ros import contract
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "topics.md"
@@ -19,16 +21,24 @@ def doc_rows(section: str) -> dict[str, tuple[str, str]]:
     return rows
 
 
-def test_doc_lists_every_sim_endpoint_with_its_type_and_direction():
-    rows = doc_rows("Sim bridge")
-    expected = {e.name: (e.type, e.direction.value) for e in contract.endpoints_of("sim_bridge")}
+@pytest.mark.parametrize("section, owner", [("Sim bridge", "sim_bridge"), ("Arm execution", "arm_execution")])
+def test_doc_lists_every_endpoint_of_a_node_with_its_type_and_direction(section, owner):
+    rows = doc_rows(section)
+    expected = {e.name: (e.type, e.direction.value) for e in contract.endpoints_of(owner)}
     assert rows == expected
 
 
-def test_endpoint_names_are_absolute_and_unique():
+def test_endpoint_names_are_absolute_and_unique_per_node():
     names = [e.name for e in contract.ALL_ENDPOINTS]
-    assert len(names) == len(set(names))
+    assert len(set(zip(names, [e.owner for e in contract.ALL_ENDPOINTS]))) == len(names)
     assert all(re.fullmatch(r"(/[a-z][a-z0-9_]*)+", n) for n in names), names
+
+
+def test_every_topic_has_one_type_across_nodes():
+    types: dict[str, set[str]] = {}
+    for e in contract.ALL_ENDPOINTS:
+        types.setdefault(e.name, set()).add(e.type)
+    assert all(len(t) == 1 for t in types.values()), types
 
 
 def test_ground_truth_is_marked_evaluation_only_and_lives_under_sim():

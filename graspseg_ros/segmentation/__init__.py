@@ -1,0 +1,17 @@
+"""Fast UOIS unseen-object instance segmentation (ROS-free): U-Net, adaptive clustering, losses, metrics.
+
+Modules: `model` (network, checkpoints, input preparation), `clustering` (adaptive / distance / random seeding,
+Gaussian mean shift), `postprocess` (mask clean-up), `segmenter` (the whole pipeline), `losses` (training),
+`metrics` (UOIS overlap / boundary P/R/F).
+"""
+from .clustering import ClusteringConfig, adaptive_seeds, cluster, distance_seeds, mean_shift, merge_modes, \
+    random_seeds
+from .model import CheckpointError, SegmentationUNet, UNetConfig, load_model, save_model
+from .postprocess import PostprocessConfig, postprocess
+from .segmenter import FastUOISSegmenter, SegmentationResult, Segmenter
+
+__all__ = [
+    "CheckpointError", "ClusteringConfig", "FastUOISSegmenter", "PostprocessConfig", "SegmentationResult",
+    "SegmentationUNet", "Segmenter", "UNetConfig", "adaptive_seeds", "cluster", "distance_seeds", "load_model",
+    "mean_shift", "merge_modes", "postprocess", "random_seeds", "save_model",
+]

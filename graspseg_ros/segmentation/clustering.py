@@ -1,0 +1,384 @@
+"""Adaptive clustering of Fast UOIS (paper Sec. 3.2) and the seeding baselines of UOIS-Net-3D.
+
+Given the organised cloud P ``[H, W, 3]`` (camera optical frame, metres), a foreground (object) mask O and the
+predicted centre offsets V ``[H, W, 3]`` (metres), every foreground pixel casts the centre vote ``U = P + V``.
+Instances are found by Gaussian mean shift (GMS) on the votes, started from a few seed votes:
+
+* ``adaptive`` (Fast UOIS, Eqs. 10-11): take the norm of the 2D (x, y) part of the offsets on the foreground,
+  ``||V_O||``, and keep the pixels where it equals its k x k max-pooled value (stride 1: local maxima) plus the pixels
+  where ``-||V_O||`` equals its max-pooled value (local minima). Background pixels never take part in the pooling (they
+  count as -inf). The seeds are the votes U at those pixels. The max pooling is ``cv2.dilate`` with a k x k box,
+  which is the same operation (and ~10x faster than ``torch.max_pool2d`` with a large kernel on a CPU). Ties (flat
+  regions) all count as maxima, exactly as the equality test of Eq. 11 does. When there are more than ``max_seeds``
+  seeds (the paper's N = 300 at test time), an evenly spaced subset is kept, so the result stays deterministic.
+* ``distance`` (UOIS-Net-3D's seeding): farthest-point sampling of ``num_seeds`` votes; the first is drawn at random,
+  each next one is the vote farthest from all seeds chosen so far.
+* ``random``: ``num_seeds`` votes drawn uniformly without replacement.
+
+GMS moves every seed x to ``sum_n K(x, u_n) u_n / sum_n K(x, u_n)`` with the Gaussian kernel
+``K(x, u) = exp(-||x - u||^2 / (2 sigma^2))`` for ``iterations`` steps (10 at test time; the training loss unrolls 5).
+The exponent is clamped at ``-EXP_CLAMP`` (exp of very negative numbers underflows to denormals, which is very slow
+on a CPU; the clamped weights, e^-25 ~ 1e-11, are negligible next to the seed's own neighbourhood). The converged
+seeds (modes) closer than ``merge_radius`` to each other are merged (connected components of the "closer than"
+graph, each component's centre is the mean of its modes), every foreground vote is assigned to the nearest merged
+centre, and clusters with fewer than ``min_cluster_pixels`` pixels are dropped (label 0).
+
+Defaults follow UOIS-Net-3D's DSN settings: sigma = 0.02 m, merge radius (their "epsilon") 0.05 m, 10 GMS
+iterations; ``num_seeds = 300`` for the baselines as in the Fast UOIS paper. ``min_cluster_pixels = 125`` is the
+paper's 500 px at 640x480 scaled to 320x240 (the segmenter's default working resolution). ``kernel_size`` is in pixels
+of the image that is clustered.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+from torch import Tensor
+
+SEEDING_MODES = ("adaptive", "distance", "random")
+EXP_CLAMP = 25.0
+_NEG = np.float32(-3.0e38)  # "minus infinity" for the pooling (finite, so cv2 never sees inf arithmetic)
+
+
+@dataclass(frozen=True)
+class ClusteringConfig:
+    """Parameters of `cluster`.
+
+    seeding: 'adaptive' (Fast UOIS), 'distance' (farthest point, UOIS-Net-3D) or 'random'.
+    kernel_size: k of the k x k max pooling of the adaptive seeding (odd, pixels of the clustered image).
+    max_seeds: cap on the adaptive seed count (evenly spaced subset when exceeded).
+    num_seeds: seed count of the 'distance' and 'random' baselines.
+    sigma: Gaussian kernel bandwidth, metres.
+    iterations: GMS steps.
+    merge_radius: modes closer than this (metres) are one instance.
+    min_cluster_pixels: clusters with fewer pixels are dropped (pixels of the clustered image).
+    vote_stride: the density of the GMS is estimated from every vote_stride-th foreground vote (1 = all votes);
+        every vote is still assigned to a cluster.
+    tolerance: > 0 stops GMS early once no seed moves farther than this (metres) in a step; 0 = always
+        ``iterations`` steps, as in the paper.
+    random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
+    """
+
+    seeding: str = "adaptive"
+    kernel_size: int = 13
+    max_seeds: int = 300
+    num_seeds: int = 300
+    sigma: float = 0.02
+    iterations: int = 10
+    merge_radius: float = 0.05
+    min_cluster_pixels: int = 125
+    vote_stride: int = 1
+    tolerance: float = 0.0
+    random_state: int | None = 0
+
+    def __post_init__(self) -> None:
+        if self.seeding not in SEEDING_MODES:
+            raise ValueError(f"seeding must be one of {SEEDING_MODES}, got {self.seeding!r}")
+        _check_kernel_size(self.kernel_size)
+        for name in ("max_seeds", "num_seeds", "vote_stride"):
+            if int(getattr(self, name)) != getattr(self, name) or getattr(self, name) < 1:
+                raise ValueError(f"{name} must be a positive int, got {getattr(self, name)!r}")
+        if int(self.iterations) != self.iterations or self.iterations < 0:
+            raise ValueError(f"iterations must be an int >= 0, got {self.iterations!r}")
+        if int(self.min_cluster_pixels) != self.min_cluster_pixels or self.min_cluster_pixels < 0:
+            raise ValueError(f"min_cluster_pixels must be an int >= 0, got {self.min_cluster_pixels!r}")
+        if not (np.isfinite(self.sigma) and self.sigma > 0):
+            raise ValueError(f"sigma must be > 0 metres, got {self.sigma}")
+        if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
+            raise ValueError(f"tolerance must be >= 0 metres, got {self.tolerance}")
+        if not (np.isfinite(self.merge_radius) and self.merge_radius >= 0):
+            raise ValueError(f"merge_radius must be >= 0 metres, got {self.merge_radius}")
+
+
+@dataclass
+class ClusterInfo:
+    """What `cluster_with_info` did: seed / mode counts and the time of each stage (ms)."""
+
+    num_votes: int = 0
+    num_seeds: int = 0
+    num_modes: int = 0
+    num_clusters: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def _check_kernel_size(kernel_size: int) -> None:
+    if int(kernel_size) != kernel_size or kernel_size < 1 or kernel_size % 2 == 0:
+        raise ValueError(f"kernel_size must be an odd positive int (a centred k x k window), got {kernel_size!r}")
+
+
+def _to_numpy(x: Any, dtype: Any = np.float32) -> np.ndarray:
+    if isinstance(x, Tensor):
+        x = x.detach().to("cpu").numpy()
+    return np.asarray(x, dtype=dtype)
+
+
+def planar_offset_norm(offsets: np.ndarray | Tensor) -> np.ndarray:
+    """``[H, W]`` float32 norm of the (x, y) components of offsets ``[H, W, 3]`` (the paper's 2D offsets V_O)."""
+    off = _to_numpy(offsets)
+    if off.ndim != 3 or off.shape[2] < 2:
+        raise ValueError(f"offsets must be [H, W, 3], got shape {off.shape}")
+    return np.sqrt(off[..., 0] ** 2 + off[..., 1] ** 2)
+
+
+def local_extrema_mask(values: np.ndarray | Tensor, foreground: np.ndarray | Tensor,
+                       kernel_size: int) -> np.ndarray:
+    """``[H, W]`` bool: foreground pixels whose value equals the k x k max (or min) over the foreground around them.
+
+    Non-finite values are treated as not foreground.
+    """
+    _check_kernel_size(kernel_size)
+    vals = _to_numpy(values)
+    fg = _to_numpy(foreground, dtype=bool)
+    if vals.ndim != 2 or fg.shape != vals.shape:
+        raise ValueError(f"values {vals.shape} and foreground {fg.shape} must be the same [H, W] shape")
+    fg = fg & np.isfinite(vals)
+    if not fg.any():
+        return np.zeros(vals.shape, dtype=bool)
+    kernel = np.ones((kernel_size, kernel_size), dtype=np.uint8)
+    result = np.zeros(vals.shape, dtype=bool)
+    for signed in (vals, -vals):
+        masked = np.where(fg, signed, _NEG).astype(np.float32)
+        pooled = cv2.dilate(masked, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=float(_NEG))
+        result |= fg & (masked >= pooled)
+    return result
+
+
+def adaptive_seeds(offset_norm: np.ndarray | Tensor, foreground: np.ndarray | Tensor,
+                   kernel_size: int = 13) -> np.ndarray:
+    """Flat (row-major) pixel indices of the adaptive seeds: local maxima and minima of ``offset_norm`` on the
+    foreground in k x k windows (Eqs. 10-11). ``offset_norm`` is ``[H, W]`` (e.g. `planar_offset_norm`), ``foreground``
+    the ``[H, W]`` bool object mask. Sorted ascending, int64."""
+    return np.flatnonzero(local_extrema_mask(offset_norm, foreground, kernel_size)).astype(np.int64)
+
+
+def distance_seeds(votes: np.ndarray | Tensor, num_seeds: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Farthest-point seeding of UOIS-Net-3D: indices (int64) into ``votes [N, 3]``; the first is random, each next one
+    maximises the distance to the seeds chosen so far. Returns min(num_seeds, N) distinct indices."""
+    pts = _to_numpy(votes)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"votes must be [N, 3], got shape {pts.shape}")
+    if num_seeds < 1:
+        raise ValueError(f"num_seeds must be >= 1, got {num_seeds}")
+    n = pts.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    rng = np.random.default_rng() if rng is None else rng
+    count = min(int(num_seeds), n)
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = rng.integers(n)
+    cols = [np.ascontiguousarray(pts[:, k]) for k in range(3)]
+    nearest = np.full(n, np.inf, dtype=np.float32)
+    dist = np.empty(n, dtype=np.float32)
+    tmp = np.empty(n, dtype=np.float32)
+    for s in range(1, count):
+        last = pts[chosen[s - 1]]
+        np.subtract(cols[0], last[0], out=dist)
+        np.multiply(dist, dist, out=dist)
+        for k in (1, 2):
+            np.subtract(cols[k], last[k], out=tmp)
+            np.multiply(tmp, tmp, out=tmp)
+            np.add(dist, tmp, out=dist)
+        np.minimum(nearest, dist, out=nearest)
+        chosen[s] = int(nearest.argmax())
+    return chosen
+
+
+def random_seeds(n: int, num_seeds: int, rng: np.random.Generator | None = None) -> np.ndarray:
+    """min(num_seeds, n) distinct indices in [0, n), drawn uniformly (int64)."""
+    if n < 0 or num_seeds < 1:
+        raise ValueError(f"need n >= 0 and num_seeds >= 1, got n={n}, num_seeds={num_seeds}")
+    rng = np.random.default_rng() if rng is None else rng
+    return rng.choice(n, size=min(int(num_seeds), n), replace=False).astype(np.int64)
+
+
+def subsample_evenly(indices: np.ndarray, count: int) -> np.ndarray:
+    """``count`` entries of ``indices`` at evenly spaced positions (all of them when there are not more)."""
+    if len(indices) <= count:
+        return indices
+    return indices[np.linspace(0, len(indices) - 1, count).round().astype(np.int64)]
+
+
+def _augmented_data(data: Tensor) -> tuple[Tensor, Tensor]:
+    """``[N, 5] = [d, |d|^2, 1]`` (for the exponent matmul) and ``[N, 4] = [d, 1]`` (for the weighted sums)."""
+    ones = torch.ones(data.shape[0], 1, dtype=data.dtype)
+    return (torch.cat((data, (data * data).sum(dim=1, keepdim=True), ones), dim=1),
+            torch.cat((data, ones), dim=1))
+
+
+def _exponent(points: Tensor, data_aug: Tensor, sigma: float) -> Tensor:
+    """``[S, N]`` -||p_s - d_n||^2 / (2 sigma^2) as one matmul: [-2p, 1, |p|^2] . [d, |d|^2, 1]^T scaled."""
+    ones = torch.ones(points.shape[0], 1, dtype=points.dtype)
+    lhs = torch.cat((-2.0 * points, ones, (points * points).sum(dim=1, keepdim=True)), dim=1)
+    return (lhs * (-0.5 / (sigma * sigma))) @ data_aug.t()
+
+
+def gaussian_weights(points: Tensor, data: Tensor, sigma: float) -> Tensor:
+    """``[S, N]`` kernel values exp(-||p_s - d_n||^2 / (2 sigma^2)), exponent clamped to [-EXP_CLAMP, 0]."""
+    return torch.exp(_exponent(points, _augmented_data(data)[0], sigma).clamp(min=-EXP_CLAMP, max=0.0))
+
+
+def _shift(points: Tensor, data_aug: Tensor, data_one: Tensor, sigma: float) -> Tensor:
+    """One GMS step: the kernel-weighted mean of the data around every point."""
+    expo = _exponent(points, data_aug, sigma)
+    if torch.is_grad_enabled() and (expo.requires_grad or data_one.requires_grad):
+        weights = torch.exp(expo.clamp(min=-EXP_CLAMP, max=0.0))
+    else:
+        weights = expo.clamp_(min=-EXP_CLAMP, max=0.0).exp_()
+    sums = weights @ data_one  # [S, 4]: weighted coordinate sums and the weight sum
+    return sums[:, :3] / sums[:, 3:]
+
+
+def mean_shift(votes: Tensor | np.ndarray, seeds: Tensor | np.ndarray, sigma: float, iterations: int,
+               return_history: bool = False, tolerance: float = 0.0) -> Any:
+    """Gaussian mean shift of ``seeds [S, 3]`` over the data ``votes [N, 3]`` for ``iterations`` steps.
+
+    Differentiable with respect to both inputs when they are tensors that require grad (the clustering loss unrolls
+    it). ``tolerance > 0`` (metres) stops early once no seed moved farther than that in a step. Returns the modes
+    ``[S, 3]`` (numpy in -> numpy out); with ``return_history`` the list of the ``[S, 3]`` tensors after every step
+    (the start not included).
+    """
+    as_numpy = not isinstance(votes, Tensor)
+    z = torch.as_tensor(_to_numpy(votes)) if as_numpy else votes
+    x = torch.as_tensor(_to_numpy(seeds)) if not isinstance(seeds, Tensor) else seeds
+    if z.dim() != 2 or z.shape[1] != 3 or x.dim() != 2 or x.shape[1] != 3:
+        raise ValueError(f"votes and seeds must be [N, 3] and [S, 3], got {tuple(z.shape)} and {tuple(x.shape)}")
+    if not sigma > 0:
+        raise ValueError(f"sigma must be > 0, got {sigma}")
+    history: list[Tensor] = []
+    x = x.to(z.dtype)
+    if z.shape[0] > 0 and x.shape[0] > 0:
+        data_aug, data_one = _augmented_data(z)
+        for _ in range(int(iterations)):
+            moved = _shift(x, data_aug, data_one, sigma)
+            if return_history:
+                history.append(moved)
+            done = tolerance > 0 and float((moved - x).detach().abs().max()) <= tolerance
+            x = moved
+            if done:
+                break
+    if return_history:
+        return history
+    return x.detach().numpy() if as_numpy else x
+
+
+def merge_modes(modes: Tensor | np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge modes ``[S, 3]`` that are closer than ``radius`` (transitively).
+
+    Returns ``(centres [K, 3] float32, mapping [S] int64)``: ``mapping[s]`` is the centre of mode s; centres are the
+    means of their modes, numbered in order of first appearance.
+    """
+    m = _to_numpy(modes)
+    if m.ndim != 2 or m.shape[1] != 3:
+        raise ValueError(f"modes must be [S, 3], got shape {m.shape}")
+    if m.shape[0] == 0:
+        return np.zeros((0, 3), dtype=np.float32), np.zeros(0, dtype=np.int64)
+    diff = m[:, None, :] - m[None, :, :]
+    close = np.einsum("ijk,ijk->ij", diff, diff) < radius * radius
+    _, comp = connected_components(csr_matrix(close), directed=False)
+    # renumber in order of first appearance
+    _, first = np.unique(comp, return_index=True)
+    order = np.argsort(first)
+    remap = np.empty_like(order)
+    remap[order] = np.arange(len(order))
+    mapping = remap[comp].astype(np.int64)
+    k = len(order)
+    centres = np.zeros((k, 3), dtype=np.float64)
+    np.add.at(centres, mapping, m)
+    centres /= np.bincount(mapping, minlength=k)[:, None]
+    return centres.astype(np.float32), mapping
+
+
+def assign_to_centres(votes: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Index (int64) of the nearest centre for every vote ``[N, 3]``; centres ``[K, 3]`` with K >= 1."""
+    v = torch.as_tensor(votes)
+    c = torch.as_tensor(centres)
+    d2 = torch.addmm((c * c).sum(dim=1).unsqueeze(0), v, c.t(), beta=1.0, alpha=-2.0)
+    return d2.argmin(dim=1).numpy().astype(np.int64)
+
+
+def _check_inputs(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray) -> None:
+    if xyz.ndim != 3 or xyz.shape[2] != 3:
+        raise ValueError(f"xyz must be [H, W, 3], got shape {xyz.shape}")
+    if offsets.shape != xyz.shape:
+        raise ValueError(f"offsets {offsets.shape} must have the shape of xyz {xyz.shape}")
+    if foreground.shape != xyz.shape[:2]:
+        raise ValueError(f"foreground {foreground.shape} must be [H, W] = {xyz.shape[:2]}")
+
+
+def select_seeds(votes: np.ndarray, pixel_index: np.ndarray, offsets: np.ndarray, foreground: np.ndarray,
+                 config: ClusteringConfig, rng: np.random.Generator) -> np.ndarray:
+    """Seed indices into ``votes`` (whose pixels are ``pixel_index``, flat) for the configured seeding mode."""
+    if config.seeding == "adaptive":
+        seed_pixels = adaptive_seeds(planar_offset_norm(offsets), foreground, config.kernel_size)
+        # both arrays are sorted flat pixel indices; every seed pixel is a foreground vote
+        seeds = np.searchsorted(pixel_index, seed_pixels)
+        return subsample_evenly(seeds, config.max_seeds)
+    if config.seeding == "distance":
+        return distance_seeds(votes, config.num_seeds, rng)
+    return random_seeds(len(votes), config.num_seeds, rng)
+
+
+def cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray,
+                      config: ClusteringConfig = ClusteringConfig(),
+                      rng: np.random.Generator | None = None) -> tuple[np.ndarray, ClusterInfo]:
+    """`cluster`, also returning a `ClusterInfo` (counts and per-stage times in ms: 'seeds', 'mean_shift',
+    'assign')."""
+    xyz = _to_numpy(xyz)
+    offsets = _to_numpy(offsets)
+    fg = _to_numpy(foreground, dtype=bool)
+    _check_inputs(xyz, fg, offsets)
+    info = ClusterInfo()
+    height, width = fg.shape
+    labels = np.zeros((height, width), dtype=np.int32)
+    t0 = time.perf_counter()
+    pixel_index = np.flatnonzero(fg)
+    votes = (xyz.reshape(-1, 3)[pixel_index] + offsets.reshape(-1, 3)[pixel_index]).astype(np.float32)
+    finite = np.isfinite(votes).all(axis=1)  # NaN / inf in xyz or offsets propagate into the vote
+    if not finite.all():
+        pixel_index, votes = pixel_index[finite], votes[finite]
+        fg = np.zeros_like(fg)
+        fg.reshape(-1)[pixel_index] = True
+    info.num_votes = len(pixel_index)
+    if len(pixel_index) == 0:
+        return labels, info
+    origin = votes.mean(axis=0)
+    votes -= origin  # centred coordinates keep the |a|^2 + |b|^2 - 2ab distances accurate in float32
+    rng = np.random.default_rng(config.random_state) if rng is None else rng
+    seed_idx = select_seeds(votes, pixel_index, offsets, fg, config, rng)
+    info.num_seeds = len(seed_idx)
+    t1 = time.perf_counter()
+    density = votes[:: config.vote_stride]
+    with torch.no_grad():
+        modes = mean_shift(torch.from_numpy(density), torch.from_numpy(votes[seed_idx]), config.sigma,
+                           config.iterations, tolerance=config.tolerance)
+    t2 = time.perf_counter()
+    centres, _ = merge_modes(modes, config.merge_radius)
+    info.num_modes = len(centres)
+    nearest = assign_to_centres(votes, centres)
+    sizes = np.bincount(nearest, minlength=len(centres))
+    keep = sizes >= max(config.min_cluster_pixels, 1)
+    new_id = np.zeros(len(centres), dtype=np.int32)
+    new_id[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    labels.reshape(-1)[pixel_index] = new_id[nearest]
+    info.num_clusters = int(keep.sum())
+    t3 = time.perf_counter()
+    info.timings = {"seeds": (t1 - t0) * 1e3, "mean_shift": (t2 - t1) * 1e3, "assign": (t3 - t2) * 1e3}
+    return labels, info
+
+
+def cluster(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray,
+            config: ClusteringConfig = ClusteringConfig(), rng: np.random.Generator | None = None) -> np.ndarray:
+    """Instance labels ``[H, W]`` int32 (0 = no instance, 1..K) from the cloud ``xyz [H, W, 3]`` (metres, NaN =
+    invalid), the object mask ``foreground [H, W]`` bool and the predicted offsets ``[H, W, 3]`` (metres).
+
+    Foreground pixels with non-finite xyz or offsets are ignored. Labels are numbered in the order in which the
+    instances' modes first appear. ``rng`` drives the 'distance' / 'random' seeding (default: a generator seeded with
+    ``config.random_state``).
+    """
+    return cluster_with_info(xyz, foreground, offsets, config, rng)[0]

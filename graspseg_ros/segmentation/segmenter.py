@@ -1,0 +1,179 @@
+"""The Fast UOIS segmentation pipeline: organised cloud -> instance labels (ROS-free).
+
+`FastUOISSegmenter.segment(xyz)` with ``xyz [H, W, 3]`` float32 in the camera optical frame (metres, NaN = invalid):
+
+1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest by
+   default), NaN -> 0;
+2. network: the U-Net under ``torch.inference_mode``, bf16 autocast and channels_last (float32 when ``bf16=False``);
+   semantic = argmax of the logits, foreground = object class on valid pixels;
+3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
+4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then nearest upsampling of
+   labels and semantics to the input size.
+
+The minimum cluster size follows the resolution: ``min_cluster_fraction`` (default 500 / (640 * 480), the paper's
+grasping setting) times the working image's pixel count, overriding ``clustering.min_cluster_pixels`` unless it is
+None. Pixels that are invalid in the input get the label of their nearest working-resolution pixel (nearest
+upsampling), not 0; mask them with ``np.isfinite(xyz).all(-1)`` if only measured points are wanted.
+
+For benchmarks, `run_network` and `instances_from_output` split the pipeline so several clustering configurations can
+run on one network output.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from torch import nn
+
+from .clustering import ClusteringConfig, cluster_with_info
+from .model import OBJECT, RESIZE_MODES, SegmentationUNet, load_model, prepare_input, resize_cloud, valid_mask
+from .postprocess import PostprocessConfig, postprocess, resize_labels
+
+DEFAULT_INFERENCE_SIZE = (320, 240)
+DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
+
+
+@dataclass
+class SegmentationResult:
+    """labels [H, W] uint16 (0 = none, 1..K), semantic [H, W] uint8 (0 background, 1 table, 2 object), timings in ms
+    ('preprocess', 'network', 'clustering', 'postprocess', 'total'), num_instances = K, info: extra counts
+    ('num_seeds', 'num_votes', 'num_modes')."""
+
+    labels: np.ndarray
+    semantic: np.ndarray
+    timings: dict[str, float]
+    num_instances: int
+    info: dict[str, int] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Segmenter(Protocol):
+    """Anything that turns an organised cloud [H, W, 3] (metres, NaN invalid) into a `SegmentationResult`."""
+
+    def segment(self, xyz: np.ndarray) -> SegmentationResult:
+        ...
+
+
+@dataclass
+class NetworkOutput:
+    """Network result at the working resolution: xyz [h, w, 3] (NaN invalid), semantic [h, w] uint8,
+    offsets [h, w, 3] float32 (metres), foreground [h, w] bool (object class and valid)."""
+
+    xyz: np.ndarray
+    semantic: np.ndarray
+    offsets: np.ndarray
+    foreground: np.ndarray
+
+
+def _check_cloud(xyz: np.ndarray) -> np.ndarray:
+    xyz = np.asarray(xyz)
+    if xyz.ndim != 3 or xyz.shape[2] != 3:
+        raise ValueError(f"expected an organised cloud [H, W, 3], got shape {xyz.shape}")
+    if not np.issubdtype(xyz.dtype, np.floating):
+        raise ValueError(f"the cloud must be floating point metres (NaN = invalid), got dtype {xyz.dtype}")
+    return xyz.astype(np.float32, copy=False)
+
+
+class FastUOISSegmenter:
+    """Fast UOIS: U-Net + adaptive clustering + clean-up (module docstring).
+
+    model: a checkpoint path (`load_model`) or a `SegmentationUNet`. inference_size: working (width, height); None ->
+    the checkpoint metadata's 'input_size' if present, else 320 x 240. clustering / postprocessing: configs.
+    threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net.
+    min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
+    passes at construction (the first oneDNN calls are slow).
+    """
+
+    def __init__(self, model: str | Path | nn.Module, inference_size: tuple[int, int] | None = None,
+                 clustering: ClusteringConfig = ClusteringConfig(),
+                 postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
+                 bf16: bool = True, min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
+                 resize_mode: str = "nearest", warmup_runs: int = 1) -> None:
+        metadata: dict = {}
+        if isinstance(model, (str, Path)):
+            model, metadata = load_model(model)
+        if not isinstance(model, SegmentationUNet):
+            raise ValueError(f"model must be a checkpoint path or a SegmentationUNet, got {type(model).__name__}")
+        if resize_mode not in RESIZE_MODES:
+            raise ValueError(f"resize_mode must be one of {RESIZE_MODES}, got {resize_mode!r}")
+        if inference_size is None:
+            inference_size = tuple(metadata.get("input_size", DEFAULT_INFERENCE_SIZE))  # type: ignore[assignment]
+        if len(inference_size) != 2 or min(inference_size) < 1:
+            raise ValueError(f"inference_size must be (width, height) > 0, got {inference_size}")
+        if min_cluster_fraction is not None and not (0 <= min_cluster_fraction < 1):
+            raise ValueError(f"min_cluster_fraction must be in [0, 1), got {min_cluster_fraction}")
+        if threads is not None:
+            if threads < 1:
+                raise ValueError(f"threads must be >= 1, got {threads}")
+            torch.set_num_threads(int(threads))
+        self.inference_size = (int(inference_size[0]), int(inference_size[1]))
+        self.metadata = metadata
+        self.bf16 = bool(bf16)
+        self.resize_mode = resize_mode
+        self.postprocessing = postprocessing
+        if min_cluster_fraction is not None:
+            pixels = self.inference_size[0] * self.inference_size[1]
+            clustering = replace(clustering, min_cluster_pixels=int(round(min_cluster_fraction * pixels)))
+        self.clustering = clustering
+        self.model = model.eval().to(memory_format=torch.channels_last)
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        for _ in range(max(int(warmup_runs), 0)):
+            width, height = self.inference_size
+            self._forward(np.zeros((height, width, 3), dtype=np.float32))
+
+    def _forward(self, xyz_small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = prepare_input(xyz_small).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            logits, offsets = self.model(x)
+        semantic = logits[0].argmax(dim=0).to(torch.uint8).numpy()
+        return semantic, np.ascontiguousarray(offsets[0].permute(1, 2, 0).float().numpy())
+
+    def preprocess(self, xyz: np.ndarray) -> np.ndarray:
+        """The input cloud resampled to the working resolution."""
+        return resize_cloud(_check_cloud(xyz), self.inference_size, self.resize_mode)
+
+    def run_network(self, xyz_small: np.ndarray) -> NetworkOutput:
+        """Network on a working-resolution cloud ``[h, w, 3]`` (see `NetworkOutput`)."""
+        xyz_small = _check_cloud(xyz_small)
+        semantic, offsets = self._forward(xyz_small)
+        foreground = (semantic == OBJECT) & valid_mask(xyz_small)
+        return NetworkOutput(xyz_small, semantic, offsets, foreground)
+
+    def instances_from_output(self, output: NetworkOutput, clustering: ClusteringConfig | None = None,
+                              postprocessing: PostprocessConfig | None = None) -> tuple[np.ndarray, dict]:
+        """Clustering + clean-up at the working resolution: ``(labels [h, w] int32, info)``; info has the cluster
+        counts and 'clustering_ms' / 'postprocess_ms'."""
+        config = self.clustering if clustering is None else clustering
+        post = self.postprocessing if postprocessing is None else postprocessing
+        t0 = time.perf_counter()
+        labels, info = cluster_with_info(output.xyz, output.foreground, output.offsets, config)
+        t1 = time.perf_counter()
+        labels = postprocess(labels, post, config.min_cluster_pixels)
+        t2 = time.perf_counter()
+        return labels, {"num_votes": info.num_votes, "num_seeds": info.num_seeds, "num_modes": info.num_modes,
+                        "clustering_ms": (t1 - t0) * 1e3, "postprocess_ms": (t2 - t1) * 1e3}
+
+    def segment(self, xyz: np.ndarray) -> SegmentationResult:
+        """Segment one organised cloud ``[H, W, 3]`` (metres, camera optical frame, NaN invalid)."""
+        t0 = time.perf_counter()
+        xyz = _check_cloud(xyz)
+        height, width = xyz.shape[:2]
+        small = resize_cloud(xyz, self.inference_size, self.resize_mode)
+        t1 = time.perf_counter()
+        output = self.run_network(small)
+        t2 = time.perf_counter()
+        labels_small, info = self.instances_from_output(output)
+        t3 = time.perf_counter()
+        labels = resize_labels(labels_small.astype(np.uint16), (width, height))
+        semantic = resize_labels(output.semantic, (width, height))
+        t4 = time.perf_counter()
+        num = int(labels_small.max()) if labels_small.size else 0
+        timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "clustering": info["clustering_ms"],
+                   "postprocess": info["postprocess_ms"] + (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
+        counts = {k: int(info[k]) for k in ("num_votes", "num_seeds", "num_modes")}
+        return SegmentationResult(labels, semantic, timings, num, counts)

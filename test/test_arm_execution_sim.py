@@ -1,0 +1,182 @@
+"""arm_execution in the sim, through topics and the ExecuteGrasp / MoveCamera actions (graph: sim_bridge + arm)."""
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from rclpy.action import ActionClient
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
+from graspseg_interfaces.msg import Grasp
+from graspseg_nodes.capture_client import SimClient, spin_until
+from graspseg_nodes.conversions import pose_arrays, pose_msg, time_msg
+from graspseg_ros import contract
+from graspseg_ros.kinematics import Pose
+from graspseg_ros.launcher import GraphProcess
+
+BOX = (0.04, 0.06, 0.05)  # full size (m); the jaws close along the 4 cm side
+BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)
+
+
+@pytest.fixture(scope="module")
+def cell(module_domain_id, tmp_path_factory):
+    objects = tmp_path_factory.mktemp("objects")
+    sx, sy, sz = BOX
+    (objects / "box.urdf").write_text(textwrap.dedent(f"""\
+        <robot name="test_box"><link name="box">
+          <inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+          <visual><geometry><box size="{sx} {sy} {sz}"/></geometry></visual>
+          <collision><geometry><box size="{sx} {sy} {sz}"/></geometry></collision>
+        </link></robot>"""))
+    overrides = {"sim_bridge": {"capture_rate": 0.0, "real_time_factor": 0.0, "scene.num_objects": 1,
+                                "scene.source": "dir", "scene.objects_dir": str(objects), "scene.split": "all",
+                                "scene.type": "packed", "scene.settle_time": 0.5, "camera.width": 160,
+                                "camera.height": 120}}
+    graph = GraphProcess().start("pick", domain_id=module_domain_id, overrides=overrides,
+                                 log_dir=tmp_path_factory.mktemp("pick_logs"))
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=module_domain_id)
+    node = rclpy.create_node("arm_test", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    sim = SimClient(node, executor)
+    pick = ActionClient(node, ExecuteGrasp, contract.EXECUTE_GRASP)
+    camera = ActionClient(node, MoveCamera, contract.MOVE_CAMERA)
+    joints: list[JointState] = []
+    node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
+    assert pick.wait_for_server(timeout_sec=60.0), "arm_execution did not come up"
+    try:
+        yield graph, node, executor, sim, pick, camera, joints
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        graph.stop()
+
+
+def run_goal(executor, client, goal, timeout=180.0):
+    future = client.send_goal_async(goal)
+    assert spin_until(None, future.done, 30.0, executor)
+    handle = future.result()
+    assert handle.accepted
+    result_future = handle.get_result_async()
+    assert spin_until(None, result_future.done, timeout, executor), "no result"
+    return result_future.result().result
+
+
+def box_grasp(sim: SimClient) -> tuple[Grasp, object]:
+    """A top-down grasp across the box's narrow side, from the ground truth (frame world)."""
+    cap = sim.capture()
+    (obj,) = cap.messages["objects"].objects
+    position, quaternion = pose_arrays(obj.pose)
+    box_x = Pose(position, quaternion).rotation()[:, 0]
+    closing = np.array([box_x[0], box_x[1], 0.0]) / np.linalg.norm(box_x[:2])
+    approach = np.array([0.0, 0.0, -1.0])
+    rotation = np.column_stack([np.cross(closing, approach), closing, approach])
+    grasp_pose = Pose.from_rotation(position, rotation)
+    grasp = Grasp(pose=pose_msg(grasp_pose.position, grasp_pose.quaternion), width=BOX[0], quality=1.0,
+                  instance_id=int(obj.label))
+    grasp.header.frame_id = contract.WORLD_FRAME
+    return grasp, obj
+
+
+def latest_q(joints):
+    return np.array(joints[-1].position)
+
+
+def test_pick_a_box_and_drop_it_in_the_bin(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=1).success
+    grasp, obj = box_grasp(sim)
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp, place_back=False))
+    assert result.success, (result.failure_reason, result.message)
+    assert result.planning_time > 0 and result.execution_time > result.planning_time
+    (after,) = sim.capture().messages["objects"].objects
+    p = after.pose.position
+    assert abs(p.x - BIN_CENTER[0]) < BIN_INNER[0] / 2 and abs(p.y - BIN_CENTER[1]) < BIN_INNER[1] / 2, p
+    assert p.z < 0.0  # inside the bin, below the table top
+
+
+def test_place_back_scores_are_high_for_a_box(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=2).success
+    grasp, obj = box_grasp(sim)
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp, place_back=True))
+    assert result.success, (result.failure_reason, result.message)
+    assert result.os_score > 0.9 and result.oe_score > 0.9, (result.os_score, result.oe_score)
+
+
+@pytest.mark.parametrize("case, reason", [
+    ("out_of_reach", ExecuteGrasp.Result.REASON_UNREACHABLE),
+    ("nan", ExecuteGrasp.Result.REASON_INVALID_GOAL),
+    ("unknown_frame", ExecuteGrasp.Result.REASON_INVALID_GOAL),
+    ("stale", ExecuteGrasp.Result.REASON_INVALID_GOAL),
+])
+def test_bad_goals_fail_cleanly_and_leave_the_arm(cell, case, reason):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert spin_until(None, lambda: bool(joints), 10.0, executor)
+    grasp = Grasp(pose=pose_msg((0.5, 0.0, 0.05), (1.0, 0.0, 0.0, 0.0)), width=0.03)
+    grasp.header.frame_id = contract.WORLD_FRAME
+    if case == "out_of_reach":
+        grasp.pose.position.x = 2.0
+    elif case == "nan":
+        grasp.pose.position.y = math.nan
+    elif case == "unknown_frame":
+        grasp.header.frame_id = "moon"
+    elif case == "stale":
+        grasp.header.frame_id = contract.CAMERA_OPTICAL_FRAME
+        grasp.header.stamp = time_msg(0.001)
+    before = latest_q(joints)
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp), timeout=60.0)
+    assert not result.success and result.failure_reason == reason, (result.failure_reason, result.message)
+    joints.clear()
+    assert spin_until(None, lambda: len(joints) > 3, 10.0, executor)
+    assert np.max(np.abs(latest_q(joints)[:7] - before[:7])) < 0.01
+    assert graph.is_running()
+
+
+def test_move_camera_puts_the_camera_at_the_target_then_go_home(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    start_position, start_quaternion = pose_arrays(sim.capture().messages["pose"].pose)
+    target = PoseStamped()
+    target.header.frame_id = contract.WORLD_FRAME
+    target.pose = pose_msg(start_position + np.array([0.05, -0.04, 0.0]), start_quaternion)
+    result = run_goal(executor, camera, MoveCamera.Goal(target=target), timeout=60.0)
+    assert result.success, result.message
+    assert result.position_error < 0.005
+    reached = sim.capture().messages["pose"].pose.position
+    assert abs(reached.x - target.pose.position.x) < 0.005 and abs(reached.y - target.pose.position.y) < 0.005
+    home = node.create_client(Trigger, contract.GO_HOME)
+    response = sim.call(home, Trigger.Request(), 60.0)
+    assert response.success, response.message
+    back = sim.capture().messages["pose"].pose.position
+    assert abs(back.x - start_position[0]) < 0.005 and abs(back.y - start_position[1]) < 0.005
+
+
+def test_closing_on_nothing_is_an_empty_grasp(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=3).success
+    grasp, obj = box_grasp(sim)
+    away = -0.2 if obj.pose.position.y > 0 else 0.2  # an empty stretch of table beside the box
+    grasp.pose.position.y = obj.pose.position.y + away
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp))
+    assert not result.success and result.failure_reason == ExecuteGrasp.Result.REASON_EMPTY_GRASP, result.message
+
+
+def test_fingers_landing_on_the_box_are_a_collision_on_approach(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=4).success
+    grasp, obj = box_grasp(sim)
+    # close across the 6 cm side with a 2 cm opening (+2 cm margin): the fingers come down on the box top
+    turned = Pose(*pose_arrays(grasp.pose)) @ Pose.from_xyz_rpy((0, 0, 0), (0, 0, math.pi / 2))
+    grasp.pose = pose_msg(turned.position - np.array([0.0, 0.0, 0.015]), turned.quaternion)
+    grasp.width = 0.02
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp))
+    assert not result.success and result.failure_reason == ExecuteGrasp.Result.REASON_COLLISION, result.message
+    (after,) = sim.capture().messages["objects"].objects
+    assert abs(after.pose.position.z - obj.pose.position.z) < 0.01  # the box was not picked up

@@ -1,0 +1,146 @@
+"""graspseg_ros.trajectories: joint moves, straight Cartesian lines resolved by IK, concatenation."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from graspseg_ros.kinematics import Pose, RobotKinematics, rotation_about_z
+from graspseg_ros.trajectories import JointPath, PathError, cartesian_line, concatenate, joint_move, move_duration
+from sim_bridge.robots import ROBOT_KINDS, build_robot_description
+
+TOP_DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+@pytest.fixture(scope="module", params=ROBOT_KINDS)
+def robot(request: pytest.FixtureRequest):
+    description = build_robot_description(request.param)
+    return description, RobotKinematics(description.urdf_path, description.arm_joints)
+
+
+def distance_to_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    direction = (b - a) / np.linalg.norm(b - a)
+    offsets = points - a
+    along = np.clip(offsets @ direction, 0.0, np.linalg.norm(b - a))
+    return np.linalg.norm(offsets - along[:, None] * direction, axis=1)
+
+
+# ------------------------------------------------------------------------------------------------- joint moves
+
+
+@pytest.mark.parametrize("scaling", ["quintic", "cubic"])
+def test_joint_move_respects_limits_and_ends_at_rest_on_the_goal(scaling):
+    q0 = np.array([0.0, -0.5, 1.0])
+    q1 = np.array([1.5, 0.5, -1.0])
+    vmax = np.array([1.0, 2.0, 0.5])
+    path = joint_move(q0, q1, vmax, scaling=scaling, dt=0.01)
+    assert np.array_equal(path.positions[0], q0) and np.array_equal(path.positions[-1], q1)
+    assert np.all(path.velocities[0] == 0.0) and np.all(path.velocities[-1] == 0.0)
+    assert np.all(np.abs(path.velocities) <= vmax + 1e-12)
+    assert np.all(np.diff(path.times) > 0) and path.times[0] == 0.0
+    assert np.max(np.diff(path.times)) <= 0.01 + 1e-12
+    # the slowest joint (joint 3: 2 rad at 0.5 rad/s) sets the duration, at the safety factor's peak speed
+    assert np.max(np.abs(path.velocities[:, 2])) == pytest.approx(0.8 * 0.5, rel=0.01)
+    # velocities are the derivative of the positions
+    numeric = np.gradient(path.positions, path.times, axis=0)
+    assert np.allclose(numeric[2:-2], path.velocities[2:-2], atol=0.01)
+    # monotone, no overshoot
+    assert np.all(np.diff(path.positions[:, 0]) >= 0) and np.all(np.diff(path.positions[:, 2]) <= 0)
+
+
+def test_joint_move_acceleration_limit_and_minimum_duration():
+    q0, q1, vmax = np.zeros(2), np.array([0.01, 0.0]), np.array([1.0, 1.0])
+    assert joint_move(q0, q1, vmax, min_duration=0.5).duration == pytest.approx(0.5)
+    slow = move_duration(np.zeros(1), np.ones(1), [10.0], [0.5], min_duration=0.1)
+    assert slow == pytest.approx(math.sqrt(10 / math.sqrt(3) / (0.8 * 0.5)))
+    path = joint_move(np.zeros(1), np.ones(1), [10.0], acceleration_limits=[0.5], min_duration=0.1, dt=0.001)
+    acceleration = np.gradient(path.velocities[:, 0], path.times)
+    assert np.max(np.abs(acceleration)) <= 0.5 * 0.8 * 1.01
+
+
+def test_joint_move_rejects_bad_input():
+    with pytest.raises(PathError):
+        joint_move([0.0, 0.0], [1.0], [1.0, 1.0])
+    with pytest.raises(PathError):
+        joint_move([0.0], [1.0], [0.0])
+    with pytest.raises(PathError):
+        joint_move([0.0], [np.nan], [1.0])
+    with pytest.raises(PathError):
+        joint_move([0.0], [1.0], [1.0], scaling="linear")
+    assert issubclass(PathError, ValueError)
+
+
+def test_concatenate_shifts_times_and_checks_continuity():
+    a = joint_move([0.0], [1.0], [1.0], dt=0.1)
+    b = joint_move([1.0], [0.5], [1.0], dt=0.1)
+    both = concatenate([a, b])
+    assert len(both) == len(a) + len(b) - 1
+    assert both.duration == pytest.approx(a.duration + b.duration)
+    assert np.all(np.diff(both.times) > 0)
+    assert both.positions[-1, 0] == 0.5
+    with pytest.raises(PathError, match="starts"):
+        concatenate([a, joint_move([0.0], [1.0], [1.0])])
+    with pytest.raises(PathError):
+        concatenate([])
+
+
+def test_joint_path_validates_its_arrays():
+    with pytest.raises(PathError):
+        JointPath(np.array([0.0, 0.0]), np.zeros((2, 1)), np.zeros((2, 1)))
+    with pytest.raises(PathError):
+        JointPath(np.array([0.0, 1.0]), np.zeros((3, 1)), np.zeros((3, 1)))
+
+
+# ----------------------------------------------------------------------------------------------- Cartesian lines
+
+
+def test_cartesian_approach_and_lift_stay_on_the_line(robot):
+    description, kin = robot
+    home = np.array(description.home)
+    grasp = Pose.from_rotation([0.55, 0.1, 0.03], TOP_DOWN) @ rotation_about_z(0.6)
+    pre_grasp = Pose(grasp.position + np.array([0.0, 0.0, 0.12]), grasp.quaternion)
+    q_pre = kin.ik(pre_grasp, home).q
+    approach = cartesian_line(kin, q_pre, pre_grasp, grasp, speed=0.05, step=0.005)
+    lift = cartesian_line(kin, approach.end, grasp, pre_grasp, speed=0.1)
+    for path, a, b in ((approach, pre_grasp, grasp), (lift, grasp, pre_grasp)):
+        assert len(path) >= 0.12 / 0.005
+        samples = [kin.fk(q) for q in path.positions]
+        positions = np.array([pose.position for pose in samples])
+        assert np.max(distance_to_segment(positions, a.position, b.position)) < 1e-3
+        assert max(pose.distance(a)[1] for pose in samples) < math.radians(0.5)  # constant orientation
+        # between samples (what a joint-space interpolation plays) the TCP stays on the line as well
+        midpoints = np.array([kin.fk(q).position for q in 0.5 * (path.positions[1:] + path.positions[:-1])])
+        assert np.max(distance_to_segment(midpoints, a.position, b.position)) < 1e-3
+        assert np.linalg.norm(positions[0] - a.position) < 1e-3 and np.linalg.norm(positions[-1] - b.position) < 1e-3
+        assert np.max(np.abs(np.diff(path.positions, axis=0))) <= 0.1
+        assert np.all(np.abs(path.velocities) <= kin.velocity_limits)
+        assert np.all(path.velocities[0] == 0.0) and np.all(path.velocities[-1] == 0.0)
+    # peak TCP speed ~ the requested speed (quintic profile along 0.12 m)
+    assert approach.duration == pytest.approx(15 / 8 * 0.12 / 0.05, rel=1e-6)
+    tcp = np.array([kin.fk(q).position for q in approach.positions])
+    speeds = np.linalg.norm(np.diff(tcp, axis=0), axis=1) / np.diff(approach.times)
+    assert 0.04 < np.max(speeds) < 0.055
+    full = concatenate([approach, lift])
+    assert full.duration == pytest.approx(approach.duration + lift.duration)
+
+
+def test_cartesian_line_rejects_unreachable_lines(robot):
+    description, kin = robot
+    home = np.array(description.home)
+    start = kin.fk(home)
+    far = Pose(start.position + np.array([1.5, 0.0, 0.0]), start.quaternion)
+    with pytest.raises(PathError, match="IK failed|jumps"):  # near the reach limit the arm may jump first
+        cartesian_line(kin, home, start, far)
+
+
+def test_cartesian_line_rejects_joint_jumps(robot):
+    description, kin = robot
+    home = np.array(description.home)
+    start = kin.fk(home)
+    end = Pose(start.position + np.array([0.0, 0.0, -0.1]), start.quaternion)
+    # a start configuration far from the line's start pose: the first IK sample jumps
+    with pytest.raises(PathError, match="jumps"):
+        cartesian_line(kin, home + 0.3, start, end)
+    with pytest.raises(PathError, match="jumps"):
+        cartesian_line(kin, home, start, end, step=0.05, max_joint_step=1e-3)
