@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspseg_ros.camera_model import quaternion_to_matrix
+
 DEFAULT_RESOLUTION = 0.001  # m per grid cell
 FOOTPRINT_METHODS = ("hull", "points")
 
@@ -297,15 +299,6 @@ def footprint_scores(points_before_world: np.ndarray, points_after_world: np.nda
 # ----------------------------------------------------------------------------------------------------------------
 
 
-def _quaternion_matrix(quaternion_xyzw: np.ndarray) -> np.ndarray:
-    x, y, z, w = quaternion_xyzw / np.linalg.norm(quaternion_xyzw)
-    return np.array([
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-        [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-        [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
-    ])
-
-
 def _pose_arrays(pose: object, what: str) -> tuple[np.ndarray, np.ndarray]:
     if hasattr(pose, "position") and hasattr(pose, "quaternion"):
         position, quaternion = pose.position, pose.quaternion  # type: ignore[attr-defined]
@@ -335,7 +328,7 @@ def object_points_world(local_points: np.ndarray, position: Sequence[float] | ob
     pts = np.asarray(local_points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or pts.shape[0] == 0 or not np.all(np.isfinite(pts)):
         raise ValueError(f"local_points must be finite with shape (N, 3), got {pts.shape}")
-    return pts @ _quaternion_matrix(q).T + p
+    return pts @ quaternion_to_matrix(q).T + p
 
 
 def footprint_scores_from_poses(local_points: np.ndarray, pose_before: object, pose_after: object,
