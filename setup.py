@@ -14,6 +14,7 @@ PACKAGE = "graspseg_ros"
 NODE_ENTRY_POINTS = [
     "sim_bridge = sim_bridge.node:main",
     "arm_execution = graspseg_nodes.arm_execution:main",
+    "segmentation = graspseg_nodes.segmentation:main",
 ]
 
 # Tools that are not ROS nodes.
@@ -23,6 +24,8 @@ TOOL_ENTRY_POINTS = [
     "graspseg-bench-sim = sim_bridge.bench:main",
     "graspseg-bench-ik = graspseg_ros.bench_ik:main",
     "graspseg-gen-uois = sim_bridge.uois_data:main",
+    "graspseg-train-uois = graspseg_ros.segmentation.train:main",
+    "graspseg-bench-segmentation = sim_bridge.bench_segmentation:main",
 ]
 
 setup(
@@ -31,12 +34,14 @@ setup(
     description="Unseen-object segmentation and grasping as a ROS 2 node graph with a pybullet sim bridge",
     license="BSD-3-Clause",
     python_requires=">=3.11",
-    packages=["graspseg_ros", "graspseg_nodes", "sim_bridge"],
+    packages=["graspseg_ros", "graspseg_ros.segmentation", "graspseg_nodes", "sim_bridge"],
     package_dir={"graspseg_nodes": "nodes"},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", sorted(glob("config/*.yaml") + glob("config/*.xml"))),
+        (f"share/{PACKAGE}/weights", sorted(p for p in glob("weights/*.pt") + glob("weights/*.md")
+                                            if not p.endswith(".last.pt"))),
     ],
     install_requires=["setuptools"],
     zip_safe=False,

@@ -60,6 +60,11 @@ GRIPPER_STATE = "/gripper/state"
 RESET_SCENE = "/sim/reset_scene"
 CAPTURE = "/sim/capture"
 
+# Segmentation.
+SEG_INSTANCES = "/segmentation/instances"
+SEG_OVERLAY = "/segmentation/overlay"
+SEGMENT_SERVICE = "/segmentation/segment"
+
 # Arm execution.
 EXECUTE_GRASP = "/arm/execute_grasp"
 MOVE_CAMERA = "/arm/move_camera"
@@ -114,7 +119,22 @@ ARM_ENDPOINTS: tuple[Endpoint, ...] = (
              "sim only: object poses before and after a place-back for OS / OE", True),
 )
 
-ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + ARM_ENDPOINTS
+SEGMENTATION_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(SEG_INSTANCES, "sensor_msgs/msg/Image", Direction.PUBLISH, "segmentation",
+             "instance labels, mono16, 0 = not an object, 1..K, header copied from the depth"),
+    Endpoint(SEG_OVERLAY, "sensor_msgs/msg/Image", Direction.PUBLISH, "segmentation",
+             "rgb8 debug view: instances over the colour image (or the coloured depth)"),
+    Endpoint(SEGMENT_SERVICE, "graspseg_interfaces/srv/SegmentDepth", Direction.SERVICE, "segmentation",
+             "segment one depth image on request"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "segmentation",
+             "depth, 32FC1 m or 16UC1 mm, best-effort (connects to any driver QoS)"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "segmentation",
+             "intrinsics of the depth image"),
+    Endpoint(COLOR_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "segmentation",
+             "optional: background of the overlay"),
+)
+
+ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + SEGMENTATION_ENDPOINTS + ARM_ENDPOINTS
 
 
 def endpoints_of(owner: str, direction: Direction | None = None) -> tuple[Endpoint, ...]:

@@ -52,3 +52,15 @@ def config_dir() -> Path:
         if candidate.is_dir():
             return candidate
     return source_config_dir()
+
+
+def weights_file(name: str) -> Path:
+    """An installed model file: `<prefix>/share/graspseg_ros/weights/<name>` (pip or colcon), else the source tree's
+    `weights/<name>`. FileNotFoundError lists every place looked at."""
+    prefixes = [sys.prefix] + [p.strip() for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p.strip()]
+    candidates = [Path(prefix) / "share" / PACKAGE_NAME / "weights" / name for prefix in prefixes]
+    candidates.append(Path(__file__).resolve().parents[1] / "weights" / name)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f"weights {name!r} not found in {[str(c) for c in candidates]}")

@@ -28,6 +28,7 @@ set(GRASPSEG_INTERFACE_FILES
   "msg/SimObject.msg"
   "msg/SimObjectArray.msg"
   "srv/ResetScene.srv"
+  "srv/SegmentDepth.srv"
   "action/ExecuteGrasp.action"
   "action/MoveCamera.action"
 )

@@ -15,6 +15,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Header
 
 from graspseg_ros.camera_model import CameraIntrinsics, depth_to_metres
+from graspseg_ros.contract import DEPTH_ENCODINGS_ACCEPTED
 
 _ENCODING_DTYPES: dict[str, tuple[np.dtype, int]] = {
     "rgb8": (np.dtype(np.uint8), 3),
@@ -85,6 +86,8 @@ def image_array(msg: Image) -> np.ndarray:
 
 def depth_image_metres(msg: Image) -> np.ndarray:
     """A depth image (32FC1 metres or 16UC1/mono16 millimetres) as float32 metres, NaN where invalid."""
+    if msg.encoding not in DEPTH_ENCODINGS_ACCEPTED:
+        raise ImageConversionError(f"depth encoding {msg.encoding!r} is not one of {DEPTH_ENCODINGS_ACCEPTED}")
     return depth_to_metres(image_array(msg), msg.encoding)
 
 
@@ -125,3 +128,26 @@ def pose_arrays(msg: Pose) -> tuple[np.ndarray, np.ndarray]:
     """Position and xyzw quaternion of a Pose as float arrays."""
     return (np.array([msg.position.x, msg.position.y, msg.position.z]),
             np.array([msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w]))
+
+
+class InputError(ValueError):
+    """A frame a node cannot use (it logs a throttled warning, publishes nothing for it and keeps running)."""
+
+
+def depth_frame(depth: Image, info: CameraInfo | None, max_pixels: int) -> tuple[np.ndarray, CameraIntrinsics]:
+    """Validated depth (float32 m, NaN invalid) and intrinsics of one frame; InputError says what is wrong."""
+    if info is None:
+        raise InputError("no camera_info received yet")
+    if depth.width * depth.height > max_pixels:
+        raise InputError(f"image of {depth.width}x{depth.height} exceeds max_image_pixels={max_pixels}")
+    try:
+        intr = intrinsics_from_camera_info(info)
+        metres = depth_image_metres(depth)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    if (intr.width, intr.height) != (depth.width, depth.height):
+        raise InputError(f"depth is {depth.width}x{depth.height} but camera_info says {intr.width}x{intr.height}")
+    valid = np.isfinite(metres) & (metres > 0)
+    if not valid.any():
+        raise InputError("depth image has no valid pixel (all NaN / zero)")
+    return metres, intr

@@ -17,35 +17,16 @@ import cv2
 import numpy as np
 
 
-def colourise_depth(depth: np.ndarray) -> np.ndarray:
-    """Depth (m, NaN invalid) as a BGR image: near = warm, invalid = black."""
-    valid = np.isfinite(depth)
-    out = np.zeros(depth.shape + (3,), np.uint8)
-    if valid.any():
-        lo, hi = np.percentile(depth[valid], [1, 99])
-        scaled = np.clip((depth - lo) / max(hi - lo, 1e-6), 0, 1)
-        coloured = cv2.applyColorMap((255 * (1 - np.nan_to_num(scaled))).astype(np.uint8), cv2.COLORMAP_TURBO)
-        out[valid] = coloured[valid]
-    return out
-
-
-def colourise_labels(labels: np.ndarray) -> np.ndarray:
-    """Instance labels as a BGR image with a stable colour per label, 0 black."""
-    rng = np.random.default_rng(7)
-    palette = rng.integers(40, 256, size=(int(labels.max()) + 1, 3), dtype=np.uint8)
-    palette[0] = 0
-    return palette[labels]
-
-
 def write_snapshot(out_dir: Path, capture: object) -> dict:
     """Write one capture (graspseg_nodes.capture_client.CaptureMessages) to ``out_dir``; returns the summary."""
     from graspseg_nodes.conversions import pose_arrays
+    from graspseg_ros.visualization import colourise_depth, colourise_labels
 
     out_dir.mkdir(parents=True, exist_ok=True)
     rgb, depth, labels = capture.rgb, capture.depth, capture.instances
     cv2.imwrite(str(out_dir / "rgb.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    cv2.imwrite(str(out_dir / "depth.png"), colourise_depth(depth))
-    cv2.imwrite(str(out_dir / "instances.png"), colourise_labels(labels))
+    cv2.imwrite(str(out_dir / "depth.png"), cv2.cvtColor(colourise_depth(depth), cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(out_dir / "instances.png"), cv2.cvtColor(colourise_labels(labels), cv2.COLOR_RGB2BGR))
     np.savez_compressed(out_dir / "capture.npz", rgb=rgb, depth=depth, instances=labels,
                         K=capture.intrinsics.matrix())
     position, quaternion = pose_arrays(capture.messages["pose"].pose)

@@ -21,7 +21,8 @@ def doc_rows(section: str) -> dict[str, tuple[str, str]]:
     return rows
 
 
-@pytest.mark.parametrize("section, owner", [("Sim bridge", "sim_bridge"), ("Arm execution", "arm_execution")])
+@pytest.mark.parametrize("section, owner", [("Sim bridge", "sim_bridge"), ("Segmentation", "segmentation"),
+                                            ("Arm execution", "arm_execution")])
 def test_doc_lists_every_endpoint_of_a_node_with_its_type_and_direction(section, owner):
     rows = doc_rows(section)
     expected = {e.name: (e.type, e.direction.value) for e in contract.endpoints_of(owner)}

@@ -31,7 +31,7 @@ MSG_NAMES = (
     "Grasp", "GraspArray", "ObjectGrasps", "ObjectGraspsArray",
     "GripperCommand", "GripperState", "SimObject", "SimObjectArray",
 )
-SRV_NAMES = ("ResetScene",)
+SRV_NAMES = ("ResetScene", "SegmentDepth")
 ACTION_NAMES = ("ExecuteGrasp", "MoveCamera")
 
 # Expected field name -> ROS type, in declaration order: the interface contract.
@@ -76,6 +76,13 @@ EXPECTED_FIELDS: dict[str, dict[str, str]] = {
     "srv.ResetScene.Response": {
         "success": "boolean", "message": "string",
         "objects": "sequence<graspseg_interfaces/SimObject>",
+    },
+    "srv.SegmentDepth.Request": {
+        "depth": "sensor_msgs/Image", "camera_info": "sensor_msgs/CameraInfo",
+    },
+    "srv.SegmentDepth.Response": {
+        "success": "boolean", "message": "string", "instances": "sensor_msgs/Image", "num_instances": "uint32",
+        "network_ms": "float", "clustering_ms": "float", "postprocess_ms": "float",
     },
     "action.ExecuteGrasp.Goal": {
         "grasp": "graspseg_interfaces/Grasp", "place_back": "boolean",

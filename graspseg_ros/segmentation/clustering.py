@@ -31,8 +31,9 @@ of the image that is clustered.
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterator
 
 import cv2
 import numpy as np
@@ -63,6 +64,10 @@ class ClusteringConfig:
     tolerance: > 0 stops GMS early once no seed moves farther than this (metres) in a step; 0 = always
         ``iterations`` steps, as in the paper.
     random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
+    torch_threads: torch intra-op threads while clustering (restored afterwards); None = leave the global setting.
+        The GMS matrices are small and memory-bound: 1 thread is nearly as fast as 2 on an idle machine and many
+        times faster when other processes compete for the cores (every OpenMP barrier then waits for a descheduled
+        thread).
     """
 
     seeding: str = "adaptive"
@@ -76,6 +81,7 @@ class ClusteringConfig:
     vote_stride: int = 1
     tolerance: float = 0.0
     random_state: int | None = 0
+    torch_threads: int | None = None
 
     def __post_init__(self) -> None:
         if self.seeding not in SEEDING_MODES:
@@ -90,6 +96,9 @@ class ClusteringConfig:
             raise ValueError(f"min_cluster_pixels must be an int >= 0, got {self.min_cluster_pixels!r}")
         if not (np.isfinite(self.sigma) and self.sigma > 0):
             raise ValueError(f"sigma must be > 0 metres, got {self.sigma}")
+        if self.torch_threads is not None and (int(self.torch_threads) != self.torch_threads or
+                                               self.torch_threads < 1):
+            raise ValueError(f"torch_threads must be None or a positive int, got {self.torch_threads!r}")
         if not (np.isfinite(self.tolerance) and self.tolerance >= 0):
             raise ValueError(f"tolerance must be >= 0 metres, got {self.tolerance}")
         if not (np.isfinite(self.merge_radius) and self.merge_radius >= 0):
@@ -105,6 +114,20 @@ class ClusterInfo:
     num_modes: int = 0
     num_clusters: int = 0
     timings: dict[str, float] = field(default_factory=dict)
+
+
+@contextmanager
+def torch_threads(count: int | None) -> Iterator[None]:
+    """Run a block with ``count`` torch intra-op threads (None: unchanged), restoring the previous count."""
+    previous = torch.get_num_threads()
+    if count is None or count == previous:
+        yield
+        return
+    torch.set_num_threads(int(count))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def _check_kernel_size(kernel_size: int) -> None:
@@ -329,6 +352,12 @@ def cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarr
                       rng: np.random.Generator | None = None) -> tuple[np.ndarray, ClusterInfo]:
     """`cluster`, also returning a `ClusterInfo` (counts and per-stage times in ms: 'seeds', 'mean_shift',
     'assign')."""
+    with torch_threads(config.torch_threads):
+        return _cluster_with_info(xyz, foreground, offsets, config, rng)
+
+
+def _cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray, config: ClusteringConfig,
+                       rng: np.random.Generator | None) -> tuple[np.ndarray, ClusterInfo]:
     xyz = _to_numpy(xyz)
     offsets = _to_numpy(offsets)
     fg = _to_numpy(foreground, dtype=bool)

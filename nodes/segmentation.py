@@ -1,0 +1,159 @@
+"""ROS 2 node ``segmentation``: unseen-object instance segmentation from depth (Fast UOIS).
+
+Subscribes a depth image (32FC1 metres or 16UC1 millimetres), its CameraInfo and, optionally, the colour image for
+the overlay; publishes ``/segmentation/instances`` (mono16, 0 = not an object, 1..K, header copied from the depth)
+and ``/segmentation/overlay`` (rgb8). ``/segmentation/segment`` (graspseg_interfaces/SegmentDepth) segments one
+depth image on request. Subscriptions are best-effort so they connect to reliable and best-effort drivers alike;
+only the newest frame is kept, so a slow CPU drops frames instead of queueing them.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+
+from graspseg_interfaces.srv import SegmentDepth
+from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
+from graspseg_ros import contract
+from graspseg_ros.camera_model import backproject
+from graspseg_ros.paths import weights_file
+from graspseg_ros.segmentation.clustering import ClusteringConfig
+from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult
+from graspseg_ros.visualization import colourise_depth, instance_overlay
+
+DEFAULT_WEIGHTS = "fast_uois.pt"
+
+PARAMETERS: dict[str, Any] = {
+    "weights": "",  # '' = the shipped weights/fast_uois.pt
+    "inference_width": 320,
+    "inference_height": 240,
+    "kernel_size": 13,  # k of the adaptive seeding's max-pooling
+    "sigma": 0.02,  # m, mean-shift bandwidth
+    "seeding": "adaptive",  # adaptive | distance | random (the baselines)
+    "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
+    "threads": 2,
+    "bf16": True,
+    "max_image_pixels": 4096 * 3072,
+    "publish_overlay": True,
+}
+
+
+class SegmentationNode(Node):
+    def __init__(self) -> None:
+        super().__init__("segmentation")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        path = v["weights"] or str(weights_file(DEFAULT_WEIGHTS))
+        clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]))
+        started = time.monotonic()
+        self.segmenter = FastUOISSegmenter(path, inference_size=(int(v["inference_width"]),
+                                                                 int(v["inference_height"])),
+                                           clustering=clustering, threads=int(v["threads"]), bf16=bool(v["bf16"]),
+                                           min_cluster_fraction=float(v["min_cluster_fraction"]))
+        self.max_pixels = int(v["max_image_pixels"])
+        self.publish_overlay = bool(v["publish_overlay"])
+        self._info: CameraInfo | None = None
+        self._color: Image | None = None
+        self._warned: dict[str, float] = {}
+        latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, latest)
+        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, latest)
+        self.create_subscription(Image, contract.COLOR_IMAGE, self._on_color, latest)
+        self.pub_instances = self.create_publisher(Image, contract.SEG_INSTANCES, 5)
+        self.pub_overlay = self.create_publisher(Image, contract.SEG_OVERLAY, 5)
+        self.create_service(SegmentDepth, contract.SEGMENT_SERVICE, self._on_request)
+        self.get_logger().info(f"segmentation ready: {path} at {self.segmenter.inference_size[0]}x"
+                               f"{self.segmenter.inference_size[1]}, {v['seeding']} seeding, k={v['kernel_size']} "
+                               f"(loaded in {time.monotonic() - started:.1f} s)")
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        self._info = msg
+
+    def _on_color(self, msg: Image) -> None:
+        self._color = msg
+
+    def segment(self, depth: Image, info: CameraInfo | None) -> tuple[Image, SegmentationResult, np.ndarray]:
+        """Instances of one depth frame as a mono16 image with the depth's header; raises InputError."""
+        metres, intr = depth_frame(depth, info, self.max_pixels)
+        result = self.segmenter.segment(backproject(metres, intr))
+        return image_msg(result.labels, contract.INSTANCE_ENCODING, depth.header), result, metres
+
+    def _on_depth(self, msg: Image) -> None:
+        try:
+            instances, result, metres = self.segment(msg, self._info)
+        except InputError as exc:
+            self._warn_throttled(f"frame skipped: {exc}")
+            return
+        self.pub_instances.publish(instances)
+        t = result.timings
+        self.get_logger().debug(f"{result.num_instances} instances; network {t['network']:.0f} ms, clustering "
+                                f"{t['clustering']:.0f} ms, post {t['postprocess']:.0f} ms")
+        if self.publish_overlay and self.pub_overlay.get_subscription_count() > 0:
+            self.pub_overlay.publish(image_msg(self._overlay(result.labels, metres), contract.COLOR_ENCODING,
+                                               msg.header))
+
+    def _warn_throttled(self, message: str, period: float = 5.0) -> None:
+        """A warning at most every ``period`` s per kind of problem (the text before any number)."""
+        key = message.split(":")[1][:40] if ":" in message else message[:40]
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= period:
+            self._warned[key] = now
+            self.get_logger().warn(message)
+
+    def _overlay(self, labels: np.ndarray, metres: np.ndarray) -> np.ndarray:
+        background = None
+        if self._color is not None and self._color.encoding in ("rgb8", "bgr8"):
+            try:
+                background = np.array(image_array(self._color))
+                if self._color.encoding == "bgr8":
+                    background = background[..., ::-1]
+            except ValueError:
+                background = None
+        if background is None:
+            background = colourise_depth(metres)
+        return instance_overlay(background, labels)
+
+    def _on_request(self, request: SegmentDepth.Request, response: SegmentDepth.Response) -> SegmentDepth.Response:
+        info = request.camera_info if request.camera_info.width else self._info
+        try:
+            response.instances, result, _ = self.segment(request.depth, info)
+        except InputError as exc:
+            response.success, response.message = False, f"not segmented: {exc}"
+            return response
+        response.success, response.num_instances = True, int(result.num_instances)
+        response.message = f"{result.num_instances} instances"
+        response.network_ms = float(result.timings["network"])
+        response.clustering_ms = float(result.timings["clustering"])
+        response.postprocess_ms = float(result.timings["postprocess"])
+        return response
+
+
+def main(argv: list[str] | None = None) -> int:
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    try:
+        node = SegmentationNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"segmentation: cannot start: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

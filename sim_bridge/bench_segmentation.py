@@ -1,0 +1,141 @@
+"""`graspseg-bench-segmentation`: Fast UOIS on held-out synthetic scenes (prints figures; not a test).
+
+Renders N scenes of held-out objects (the test split by default, or every URDF of ``--objects-dir``) with the same
+randomisation as the training data, runs the segmenter with adaptive seeding and with the baselines it replaces
+(UOIS-Net-3D's distance seeding with 300 seeds, random seeds) on the same network output, and reports overlap and
+boundary P/R/F (UOIS definitions), instances found vs present and the latency per stage (median, p90) at 640x480
+and 320x240 input (the network always runs at the model's inference size).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    arr = np.asarray(values, float)
+    return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90))}
+
+
+def render_views(num_scenes: int, size: tuple[int, int], seed: int, split: str, objects_dir: str | None
+                 ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(xyz [H,W,3] with NaN invalid, ground-truth instances [H,W]) for one view of each scene."""
+    from graspseg_ros.camera_model import backproject
+    from graspseg_ros.segmentation_data import decode_depth
+    from sim_bridge.uois_data import GenerationParams, SceneRenderer
+
+    params = GenerationParams(num_scenes=num_scenes, views_per_scene=1, width=size[0], height=size[1], seed=seed,
+                              split="all" if objects_dir else split, source="dir" if objects_dir else "mixed",
+                              objects_dir=objects_dir, shard_size=1)
+    renderer = SceneRenderer(params)
+    views = []
+    try:
+        for scene in range(num_scenes):
+            (view,) = renderer.render_scene(scene)
+            depth = decode_depth(view["depth"])
+            views.append((backproject(depth, renderer.intrinsics), view["instances"].astype(np.int64)))
+    finally:
+        renderer.close()
+    return views
+
+
+def bench_size(segmenter, views, seedings: dict) -> dict:
+    """Scores and timings of every seeding mode on the same network outputs."""
+    from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
+    from graspseg_ros.segmentation.postprocess import resize_labels
+
+    per_mode: dict[str, dict[str, list]] = {m: {"scores": [], "clustering": [], "postprocess": [], "found": []}
+                                            for m in seedings}
+    network, preprocess, present = [], [], []
+    for xyz, gt in views:
+        height, width = gt.shape
+        t0 = time.perf_counter()
+        small = segmenter.preprocess(xyz)
+        t1 = time.perf_counter()
+        output = segmenter.run_network(small)
+        t2 = time.perf_counter()
+        preprocess.append(1e3 * (t1 - t0))
+        network.append(1e3 * (t2 - t1))
+        present.append(len(np.unique(gt[gt > 0])))
+        for mode, config in seedings.items():
+            labels, info = segmenter.instances_from_output(output, clustering=config)
+            t3 = time.perf_counter()
+            full = resize_labels(labels.astype(np.uint16), (width, height))
+            t4 = time.perf_counter()
+            rec = per_mode[mode]
+            rec["clustering"].append(info["clustering_ms"])
+            rec["postprocess"].append(info["postprocess_ms"] + 1e3 * (t4 - t3))
+            rec["found"].append(int(labels.max()) if labels.size else 0)
+            rec["scores"].append(evaluate(full.astype(np.int64), gt))
+    out = {"network_ms": stats(network), "preprocess_ms": stats(preprocess),
+           "instances_present": float(np.mean(present)), "modes": {}}
+    for mode, rec in per_mode.items():
+        total = [a + b + c + d for a, b, c, d in zip(preprocess, network, rec["clustering"], rec["postprocess"])]
+        out["modes"][mode] = {"metrics": mean_metrics(rec["scores"]), "clustering_ms": stats(rec["clustering"]),
+                              "postprocess_ms": stats(rec["postprocess"]), "total_ms": stats(total),
+                              "instances_found": float(np.mean(rec["found"]))}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", default="", help="checkpoint (default: the shipped weights/fast_uois.pt)")
+    parser.add_argument("--scenes", type=int, default=50)
+    parser.add_argument("--seed", type=int, default=1000, help="scene seed (the training data used 0, val 1)")
+    parser.add_argument("--split", default="test", choices=["test", "val", "train"])
+    parser.add_argument("--objects-dir", default=None, help="held-out URDFs to use instead of the test split")
+    parser.add_argument("--sizes", default="640x480,320x240")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--kernel-size", type=int, default=13)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+    from graspseg_ros.paths import weights_file
+    from graspseg_ros.segmentation.clustering import ClusteringConfig
+    from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
+
+    weights = args.weights or str(weights_file("fast_uois.pt"))
+    results: dict = {"weights": weights, "scenes": args.scenes, "seed": args.seed,
+                     "objects": args.objects_dir or f"{args.split} split", "threads": args.threads, "sizes": {}}
+    for size_text in args.sizes.split(","):
+        size = tuple(int(v) for v in size_text.lower().split("x"))
+        segmenter = FastUOISSegmenter(weights, threads=args.threads, warmup_runs=3)
+        base = replace(segmenter.clustering, kernel_size=args.kernel_size)
+        seedings = {"adaptive": base, "distance_300": replace(base, seeding="distance", num_seeds=300),
+                    "random_300": replace(base, seeding="random", num_seeds=300)}
+        started = time.perf_counter()
+        views = render_views(args.scenes, size, args.seed, args.split, args.objects_dir)
+        print(f"{size_text}: rendered {len(views)} scenes in {time.perf_counter() - started:.0f} s", flush=True)
+        r = bench_size(segmenter, views, seedings)
+        results["sizes"][size_text] = r
+        print(f"{size_text}: network median {r['network_ms']['median']:.1f} ms (p90 {r['network_ms']['p90']:.1f}), "
+              f"{r['instances_present']:.1f} objects visible per view")
+        for mode, m in r["modes"].items():
+            mt = m["metrics"]
+            print(f"  {mode:13s} overlap P/R/F {100 * mt['overlap_P']:.1f}/{100 * mt['overlap_R']:.1f}/"
+                  f"{100 * mt['overlap_F']:.1f}  boundary P/R/F {100 * mt['boundary_P']:.1f}/"
+                  f"{100 * mt['boundary_R']:.1f}/{100 * mt['boundary_F']:.1f}  %75 {100 * mt['pct_075']:.1f}  "
+                  f"found {m['instances_found']:.1f}  clustering {m['clustering_ms']['median']:.1f} ms (p90 "
+                  f"{m['clustering_ms']['p90']:.1f})  post {m['postprocess_ms']['median']:.1f} ms  total "
+                  f"{m['total_ms']['median']:.1f} ms (p90 {m['total_ms']['p90']:.1f})", flush=True)
+        adaptive, baseline = r["modes"]["adaptive"], r["modes"]["distance_300"]
+        speedup = baseline["clustering_ms"]["median"] / max(adaptive["clustering_ms"]["median"], 1e-6)
+        r["clustering_speedup_vs_distance_300"] = speedup
+        print(f"  adaptive clustering is {speedup:.1f}x faster than the 300-seed distance baseline")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=2))
+        print(f"figures written to {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
