@@ -34,6 +34,7 @@ demo: setup
 	$(VENV_ABS)/bin/graspseg-demo
 
 test: setup
+	$(PY) -m pyflakes graspseg_ros nodes sim_bridge test
 	$(VENV_ABS)/bin/pytest $(PYTEST_ARGS)
 
 bench: setup

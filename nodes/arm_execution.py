@@ -20,11 +20,9 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -32,6 +30,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
 from graspseg_interfaces.msg import GripperCommand, GripperState, SimObjectArray
+from graspseg_nodes.runner import run_node
 from graspseg_nodes.conversions import header, pose_arrays, pose_stamped_msg, time_seconds
 from graspseg_ros import contract
 from graspseg_ros.grasp_scores import footprint_scores
@@ -471,23 +470,7 @@ class ArmExecutionNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = None
-    try:
-        node = ArmExecutionNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"arm_execution: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ArmExecutionNode, "arm_execution", argv, threads=4)
 
 
 if __name__ == "__main__":

@@ -14,13 +14,12 @@ import time
 from typing import Any
 
 import numpy as np
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from graspseg_interfaces.srv import SegmentDepth
+from graspseg_nodes.runner import run_node
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
@@ -138,21 +137,7 @@ class SegmentationNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = None
-    try:
-        node = SegmentationNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"segmentation: cannot start: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SegmentationNode, "segmentation", argv)
 
 
 if __name__ == "__main__":

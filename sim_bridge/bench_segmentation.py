@@ -99,7 +99,6 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     from graspseg_ros.paths import weights_file
-    from graspseg_ros.segmentation.clustering import ClusteringConfig
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
     weights = args.weights or str(weights_file("fast_uois.pt"))

@@ -11,8 +11,6 @@ import sys
 import time
 from typing import Any
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, HistoryPolicy
@@ -23,6 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from graspseg_interfaces.msg import GripperCommand, GripperState, SimObject, SimObjectArray
 from graspseg_interfaces.srv import ResetScene
+from graspseg_nodes.runner import run_node
 from graspseg_nodes.conversions import camera_info_msg, header, image_msg, pose_msg, pose_stamped_msg, time_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
@@ -329,23 +328,7 @@ class SimBridgeNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = None
-    try:
-        node = SimBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ValueError as exc:
-        print(f"sim_bridge: bad configuration: {exc}", file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.sim.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.try_shutdown()
-    return 0
+    return run_node(SimBridgeNode, "sim_bridge", argv, cleanup=lambda node: node.sim.close())
 
 
 if __name__ == "__main__":

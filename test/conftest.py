@@ -3,6 +3,9 @@ from __future__ import annotations
 
 import itertools
 import os
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, Iterator
 
 import pytest
 
@@ -32,3 +35,41 @@ def domain_id() -> int:
 def module_domain_id() -> int:
     """A fresh ROS domain id shared by the tests of one module."""
     return next_domain_id()
+
+
+@dataclass
+class RosSession:
+    """A launched graph and a client node (with its own context and executor) in the graph's domain."""
+
+    graph: Any
+    node: Any
+    executor: Any
+
+
+@contextmanager
+def _launched(graph_name: str, domain_id: int, overrides: dict | None = None, log_dir: Any = None,
+              node_name: str = "test_client") -> Iterator[RosSession]:
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from graspseg_ros.launcher import GraphProcess
+
+    graph = GraphProcess().start(graph_name, domain_id=domain_id, overrides=overrides, log_dir=log_dir)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = rclpy.create_node(node_name, context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        yield RosSession(graph, node, executor)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        graph.stop()
+
+
+@pytest.fixture(scope="session")
+def launch_graph():
+    """``with launch_graph(name, domain_id, overrides, log_dir) as session:`` starts a graph file of config/ through
+    the launcher and gives a client node in the same private domain; everything is stopped on exit."""
+    return _launched

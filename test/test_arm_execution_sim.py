@@ -6,7 +6,6 @@ import textwrap
 
 import numpy as np
 import pytest
-import rclpy
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
@@ -18,14 +17,13 @@ from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import pose_arrays, pose_msg, time_msg
 from graspseg_ros import contract
 from graspseg_ros.kinematics import Pose
-from graspseg_ros.launcher import GraphProcess
 
 BOX = (0.04, 0.06, 0.05)  # full size (m); the jaws close along the 4 cm side
 BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)
 
 
 @pytest.fixture(scope="module")
-def cell(module_domain_id, tmp_path_factory):
+def cell(module_domain_id, tmp_path_factory, launch_graph):
     objects = tmp_path_factory.mktemp("objects")
     sx, sy, sz = BOX
     (objects / "box.urdf").write_text(textwrap.dedent(f"""\
@@ -38,25 +36,14 @@ def cell(module_domain_id, tmp_path_factory):
                                 "scene.source": "dir", "scene.objects_dir": str(objects), "scene.split": "all",
                                 "scene.type": "packed", "scene.settle_time": 0.5, "camera.width": 160,
                                 "camera.height": 120}}
-    graph = GraphProcess().start("pick", domain_id=module_domain_id, overrides=overrides,
-                                 log_dir=tmp_path_factory.mktemp("pick_logs"))
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=module_domain_id)
-    node = rclpy.create_node("arm_test", context=context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    sim = SimClient(node, executor)
-    pick = ActionClient(node, ExecuteGrasp, contract.EXECUTE_GRASP)
-    camera = ActionClient(node, MoveCamera, contract.MOVE_CAMERA)
-    joints: list[JointState] = []
-    node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
-    assert pick.wait_for_server(timeout_sec=60.0), "arm_execution did not come up"
-    try:
-        yield graph, node, executor, sim, pick, camera, joints
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        graph.stop()
+    with launch_graph("pick", module_domain_id, overrides, tmp_path_factory.mktemp("pick_logs"), "arm_test") as s:
+        sim = SimClient(s.node, s.executor)
+        pick = ActionClient(s.node, ExecuteGrasp, contract.EXECUTE_GRASP)
+        camera = ActionClient(s.node, MoveCamera, contract.MOVE_CAMERA)
+        joints: list[JointState] = []
+        s.node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
+        assert pick.wait_for_server(timeout_sec=60.0), "arm_execution did not come up"
+        yield s.graph, s.node, s.executor, sim, pick, camera, joints
 
 
 def run_goal(executor, client, goal, timeout=180.0):

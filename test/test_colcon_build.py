@@ -14,7 +14,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
-COPY = ["package.xml", "setup.py", "setup.cfg", "resource", "graspseg_ros", "nodes", "sim_bridge", "config"]
+COPY = ["package.xml", "setup.py", "setup.cfg", "resource", "graspseg_ros", "nodes", "sim_bridge", "config", "weights"]
 
 
 def node_executables() -> list[str]:
@@ -36,7 +36,7 @@ def workspace(tmp_path_factory) -> Path:
     for name in COPY:
         path = REPO / name
         if path.is_dir():
-            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+            shutil.copytree(path, src / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.last.pt"))
         else:
             shutil.copy2(path, src / name)
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), COLCON_HOME=str(ws / ".colcon"))
@@ -53,7 +53,8 @@ def test_every_node_executable_is_installed_where_ros2_run_looks(workspace):
         assert exe.is_file() and os.access(exe, os.X_OK), f"{exe} missing"
     marker = workspace / "install" / "graspseg_ros" / "share" / "ament_index" / "resource_index" / "packages"
     assert (marker / "graspseg_ros").exists()
-    assert (workspace / "install" / "graspseg_ros" / "share" / "graspseg_ros" / "config" / "sim.yaml").exists()
+    share = workspace / "install" / "graspseg_ros" / "share" / "graspseg_ros"
+    assert (share / "config" / "sim.yaml").exists() and (share / "weights" / "fast_uois.pt").exists()
 
 
 @pytest.mark.parametrize("name", node_executables())

@@ -5,7 +5,6 @@ import math
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import Log
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
@@ -15,7 +14,6 @@ from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import header, image_array, image_msg, time_seconds
 from graspseg_ros import contract
 from graspseg_ros.camera_model import metres_to_16uc1
-from graspseg_ros.launcher import GraphProcess
 from graspseg_ros.segmentation.metrics import evaluate
 
 # An uncluttered 5-object scene of held-out (test split) objects, seen from the home pose.
@@ -27,28 +25,18 @@ MIN_OVERLAP_F = 0.75
 
 
 @pytest.fixture(scope="module")
-def graph(module_domain_id, tmp_path_factory):
-    g = GraphProcess().start("segmentation", domain_id=module_domain_id, overrides=OVERRIDES,
-                             log_dir=tmp_path_factory.mktemp("seg_logs"))
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=module_domain_id)
-    node = rclpy.create_node("seg_test", context=context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    sim = SimClient(node, executor)
-    instances: list[Image] = []
-    node.create_subscription(Image, contract.SEG_INSTANCES, instances.append,
-                             QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
-    logs: list[Log] = []
-    node.create_subscription(Log, "/rosout", logs.append, 50)
-    segment = node.create_client(SegmentDepth, contract.SEGMENT_SERVICE)
-    assert segment.wait_for_service(timeout_sec=90.0), "segmentation did not come up"
-    try:
-        yield g, node, executor, sim, instances, logs, segment
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        g.stop()
+def graph(module_domain_id, tmp_path_factory, launch_graph):
+    with launch_graph("segmentation", module_domain_id, OVERRIDES, tmp_path_factory.mktemp("seg_logs"),
+                      "seg_test") as s:
+        sim = SimClient(s.node, s.executor)
+        instances: list[Image] = []
+        s.node.create_subscription(Image, contract.SEG_INSTANCES, instances.append,
+                                   QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE))
+        logs: list[Log] = []
+        s.node.create_subscription(Log, "/rosout", logs.append, 50)
+        segment = s.node.create_client(SegmentDepth, contract.SEGMENT_SERVICE)
+        assert segment.wait_for_service(timeout_sec=90.0), "segmentation did not come up"
+        yield s.graph, s.node, s.executor, sim, instances, logs, segment
 
 
 def test_segments_a_sim_scene_through_topics(graph):

@@ -2,11 +2,9 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
-import rclpy
 from rcl_interfaces.msg import Log
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
@@ -15,7 +13,6 @@ from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import intrinsics_from_camera_info
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
-from graspseg_ros.launcher import GraphProcess
 
 ARM_GOAL_DELTA = np.array([0.25, -0.15, 0.2, 0.2, -0.2, 0.15, 0.3])
 
@@ -29,27 +26,16 @@ OVERRIDES = {"sim_bridge": {
 
 
 @pytest.fixture(scope="module")
-def sim(module_domain_id, tmp_path_factory):
+def sim(module_domain_id, tmp_path_factory, launch_graph):
     """The launched sim graph and a client node in the same domain."""
-    log_dir = tmp_path_factory.mktemp("sim_logs")
-    graph = GraphProcess().start("sim", domain_id=module_domain_id, overrides=OVERRIDES, log_dir=log_dir)
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=module_domain_id)
-    node = rclpy.create_node("sim_topic_test", context=context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
-    client = SimClient(node, executor)
-    logs: list[Log] = []
-    node.create_subscription(Log, "/rosout", logs.append, 100)
-    joints: list[JointState] = []
-    node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
-    assert client.reset_client.wait_for_service(timeout_sec=60.0), "sim_bridge did not come up"
-    try:
-        yield graph, node, client, executor, logs, joints
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=context)
-        graph.stop()
+    with launch_graph("sim", module_domain_id, OVERRIDES, tmp_path_factory.mktemp("sim_logs"), "sim_topic_test") as s:
+        client = SimClient(s.node, s.executor)
+        logs: list[Log] = []
+        s.node.create_subscription(Log, "/rosout", logs.append, 100)
+        joints: list[JointState] = []
+        s.node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
+        assert client.reset_client.wait_for_service(timeout_sec=60.0), "sim_bridge did not come up"
+        yield s.graph, s.node, client, s.executor, logs, joints
 
 
 def spin(executor, done, timeout):
@@ -215,29 +201,20 @@ def test_gripper_command_closes_the_jaws_and_state_reports_it(sim):
     node.destroy_subscription(sub)
 
 
-def test_ur5_with_overhead_camera_publishes_both_cameras(domain_id):
+def test_ur5_with_overhead_camera_publishes_both_cameras(domain_id, launch_graph):
     from sensor_msgs.msg import Image
 
     overrides = {"sim_bridge": {"robot": "ur5", "capture_rate": 2.0, "overhead.enabled": True,
                                 "camera.width": 320, "camera.height": 240, "scene.num_objects": 2,
                                 "scene.source": "primitives", "scene.settle_time": 0.5}}
-    with GraphProcess().start("sim", domain_id=domain_id, overrides=overrides) as graph:
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=domain_id)
-        try:
-            node = rclpy.create_node("ur5_topic_test", context=context)
-            executor = rclpy.executors.SingleThreadedExecutor(context=context)
-            executor.add_node(node)
-            got: dict[str, Image] = {}
-            for topic in (contract.DEPTH_IMAGE, "/overhead_camera/depth/image_raw"):
-                node.create_subscription(Image, topic, lambda m, t=topic: got.__setitem__(t, m), 5)
-            joints: list[JointState] = []
-            node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
-            assert spin(executor, lambda: len(got) == 2 and bool(joints), 60.0), list(got)
-            assert set(joints[-1].name) >= {"shoulder_pan_joint", "wrist_3_joint"}
-            assert (got[contract.DEPTH_IMAGE].width, got[contract.DEPTH_IMAGE].height) == (320, 240)
-            assert got["/overhead_camera/depth/image_raw"].header.frame_id == "overhead_camera_optical_frame"
-            node.destroy_node()
-        finally:
-            rclpy.try_shutdown(context=context)
-        assert graph.is_running()
+    with launch_graph("sim", domain_id, overrides, None, "ur5_topic_test") as s:
+        got: dict[str, Image] = {}
+        for topic in (contract.DEPTH_IMAGE, "/overhead_camera/depth/image_raw"):
+            s.node.create_subscription(Image, topic, lambda m, t=topic: got.__setitem__(t, m), 5)
+        joints: list[JointState] = []
+        s.node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
+        assert spin(s.executor, lambda: len(got) == 2 and bool(joints), 60.0), list(got)
+        assert set(joints[-1].name) >= {"shoulder_pan_joint", "wrist_3_joint"}
+        assert (got[contract.DEPTH_IMAGE].width, got[contract.DEPTH_IMAGE].height) == (320, 240)
+        assert got["/overhead_camera/depth/image_raw"].header.frame_id == "overhead_camera_optical_frame"
+        assert s.graph.is_running()

@@ -1,0 +1,38 @@
+"""The one `main()` every graspseg_ros node shares: init, spin, clean shutdown, exit codes."""
+from __future__ import annotations
+
+import sys
+from typing import Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = None, threads: int = 1,
+             cleanup: Callable[[Node], None] | None = None) -> int:
+    """Build the node with ``factory`` and spin it until Ctrl-C / SIGTERM.
+
+    Returns 0 on a clean stop and 2 when the node refuses its configuration (ValueError / FileNotFoundError from
+    the factory, printed as one line). ``threads`` > 1 spins a MultiThreadedExecutor (nodes that block in action
+    callbacks need one); ``cleanup`` runs before the node is destroyed.
+    """
+    rclpy.init(args=argv if argv is not None else sys.argv)
+    node = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"{name}: cannot start: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            if cleanup is not None:
+                cleanup(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
