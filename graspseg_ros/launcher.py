@@ -506,6 +506,9 @@ def node_environment(
     env["RMW_IMPLEMENTATION"] = "rmw_fastrtps_cpp"
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # Busy-waiting OpenMP threads make torch 20x slower when the other core is taken (measured: a 2-thread
+    # U-Net forward of 44 ms became 960 ms next to a training job); passive waiting costs nothing when idle.
+    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     graph_sets_profile = FASTDDS_PROFILE_ENV in graph.env or FASTDDS_PROFILE_ENV in node.env
     if profile is not None and not graph_sets_profile:
         env.setdefault(FASTDDS_PROFILE_ENV, str(profile))

@@ -16,7 +16,8 @@ H, W = 32, 48
 
 def make_batch(spacing: float = 0.008, boxes=((4, 14, 4, 14), (4, 14, 30, 44), (20, 30, 10, 24))):
     """One image: a table (class 1) at z = 0.7 m filling the frame, a background strip (class 0) and square objects
-    raised 5 cm, pixels ``spacing`` metres apart (object centres > 0.1 m apart); exact GT offsets (object centre - point)."""
+    raised 5 cm, pixels ``spacing`` metres apart (object centres > 0.1 m apart); exact GT offsets (object centre -
+    point)."""
     v, u = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
     xyz = np.stack([u * spacing, v * spacing, np.full(u.shape, 0.7)], axis=-1).astype(np.float32)
     semantic = np.full((H, W), TABLE, dtype=np.int64)
@@ -31,8 +32,8 @@ def make_batch(spacing: float = 0.008, boxes=((4, 14, 4, 14), (4, 14, 30, 44), (
         m = instance == k
         offsets[m] = xyz[m].mean(axis=0) - xyz[m]
     to_t = lambda a: torch.from_numpy(a).permute(2, 0, 1)[None].contiguous()  # noqa: E731
-    return {"xyz": to_t(xyz), "semantic": torch.from_numpy(semantic)[None], "instance": torch.from_numpy(instance)[None],
-            "offsets": to_t(offsets)}
+    return {"xyz": to_t(xyz), "semantic": torch.from_numpy(semantic)[None],
+            "instance": torch.from_numpy(instance)[None], "offsets": to_t(offsets)}
 
 
 def perfect_logits(semantic: torch.Tensor, margin: float = 30.0) -> torch.Tensor:
@@ -90,7 +91,8 @@ def test_clustering_loss_zero_for_perfect_votes_and_positive_otherwise(batch):
     votes = batch["xyz"] + batch["offsets"]  # every vote exactly on its object's centre; centres >= 0.1 m apart
     loss = clustering_loss(votes, batch["offsets"], batch["instance"])
     assert loss.item() < 1e-8
-    noisy_off = batch["offsets"] + 0.02 * torch.randn(batch["offsets"].shape, generator=torch.Generator().manual_seed(0))
+    noise = torch.randn(batch["offsets"].shape, generator=torch.Generator().manual_seed(0))
+    noisy_off = batch["offsets"] + 0.02 * noise
     noisy_off = noisy_off.requires_grad_(True)
     noisy = clustering_loss(batch["xyz"] + noisy_off, noisy_off, batch["instance"],
                             generator=torch.Generator().manual_seed(1))

@@ -26,7 +26,13 @@ centre, and clusters with fewer than ``min_cluster_pixels`` pixels are dropped (
 Defaults follow UOIS-Net-3D's DSN settings: sigma = 0.02 m, merge radius (their "epsilon") 0.05 m, 10 GMS
 iterations; ``num_seeds = 300`` for the baselines as in the Fast UOIS paper. ``min_cluster_pixels = 125`` is the
 paper's 500 px at 640x480 scaled to 320x240 (the segmenter's default working resolution). ``kernel_size`` is in pixels
-of the image that is clustered.
+of the image that is clustered: k = 13 at 320x240 spans the scene area of 26 x 26 px at 640x480 (the paper's Table 3
+shows F nearly independent of k in 9..17, while fewer seeds mean less GMS work). Most adaptive seeds are local maxima
+along object rims (where the offset norm peaks), about perimeter / k per object, plus about one minimum at each centre.
+
+Cost: GMS is S x N work per step (S seeds, N votes), so the time is roughly proportional to the seed count;
+``tolerance`` > 0 (e.g. 1e-4 m) lets converged runs stop early, which roughly halved the time of every mode on
+synthetic scenes with identical labels.
 """
 from __future__ import annotations
 
@@ -65,9 +71,8 @@ class ClusteringConfig:
         ``iterations`` steps, as in the paper.
     random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
     torch_threads: torch intra-op threads while clustering (restored afterwards); None = leave the global setting.
-        The GMS matrices are small and memory-bound: 1 thread is nearly as fast as 2 on an idle machine and many
-        times faster when other processes compete for the cores (every OpenMP barrier then waits for a descheduled
-        thread).
+        Default 1: the GMS matrices are small and memory-bound, and with other processes on the cores a 2-thread run
+        was measured 1.5x (OMP_WAIT_POLICY=PASSIVE) to 20x (default spin-waiting OpenMP) slower than 1 thread.
     """
 
     seeding: str = "adaptive"
@@ -81,7 +86,7 @@ class ClusteringConfig:
     vote_stride: int = 1
     tolerance: float = 0.0
     random_state: int | None = 0
-    torch_threads: int | None = None
+    torch_threads: int | None = 1
 
     def __post_init__(self) -> None:
         if self.seeding not in SEEDING_MODES:

@@ -224,7 +224,8 @@ def resize_cloud(xyz: np.ndarray, size: tuple[int, int], mode: str = "nearest") 
 
 
 def _check_metadata(value: Any, where: str = "metadata") -> None:
-    """Metadata must survive ``torch.load(weights_only=True)``: str/int/float/bool/None, lists/tuples, str-keyed dicts."""
+    """Metadata must survive ``torch.load(weights_only=True)``: str/int/float/bool/None, lists/tuples and dicts
+    with str keys."""
     if value is None or isinstance(value, (str, int, float, bool)):
         return
     if isinstance(value, (list, tuple)):

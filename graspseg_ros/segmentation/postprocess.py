@@ -17,7 +17,8 @@ from scipy import ndimage
 @dataclass(frozen=True)
 class PostprocessConfig:
     """open_close: per-mask opening then closing with a ``morph_kernel`` x ``morph_kernel`` square (pixels of the
-    processed image; a square keeps the corners of boxes); largest_component: keep only each mask's largest 8-connected component."""
+    processed image; a square keeps the corners of boxes); largest_component: keep only each mask's largest
+    8-connected component."""
 
     open_close: bool = True
     morph_kernel: int = 3

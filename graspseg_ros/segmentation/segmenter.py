@@ -17,6 +17,10 @@ upsampling), not 0; mask them with ``np.isfinite(xyz).all(-1)`` if only measured
 
 For benchmarks, `run_network` and `instances_from_output` split the pipeline so several clustering configurations can
 run on one network output.
+
+Threads: on a shared 2-core machine start the process with ``OMP_WAIT_POLICY=PASSIVE`` (before torch is imported).
+With the default spin-waiting OpenMP, a 2-thread forward pass was measured 20x slower (960 ms instead of 43 ms at
+320x240) while another process kept both cores busy; with PASSIVE it ran as fast as 1 thread.
 """
 from __future__ import annotations
 
@@ -81,7 +85,8 @@ def _check_cloud(xyz: np.ndarray) -> np.ndarray:
 class FastUOISSegmenter:
     """Fast UOIS: U-Net + adaptive clustering + clean-up (module docstring).
 
-    model: a checkpoint path (`load_model`) or a `SegmentationUNet`. inference_size: working (width, height); None ->
+    model: a checkpoint path (`load_model`) or a `SegmentationUNet` (put in eval mode and channels_last memory format
+    in place; call ``.train()`` on it to resume training). inference_size: working (width, height); None ->
     the checkpoint metadata's 'input_size' if present, else 320 x 240. clustering / postprocessing: configs.
     threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net.
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
@@ -119,9 +124,7 @@ class FastUOISSegmenter:
             pixels = self.inference_size[0] * self.inference_size[1]
             clustering = replace(clustering, min_cluster_pixels=int(round(min_cluster_fraction * pixels)))
         self.clustering = clustering
-        self.model = model.eval().to(memory_format=torch.channels_last)
-        for p in self.model.parameters():
-            p.requires_grad_(False)
+        self.model = model.eval().to(memory_format=torch.channels_last)  # in place: a given module is modified
         for _ in range(max(int(warmup_runs), 0)):
             width, height = self.inference_size
             self._forward(np.zeros((height, width, 3), dtype=np.float32))
