@@ -15,6 +15,8 @@ NODE_ENTRY_POINTS = [
     "sim_bridge = sim_bridge.node:main",
     "arm_execution = graspseg_nodes.arm_execution:main",
     "segmentation = graspseg_nodes.segmentation:main",
+    "grasp_detection = graspseg_nodes.grasp_detection:main",
+    "object_grasp_matching = graspseg_nodes.object_grasp_matching:main",
 ]
 
 # Tools that are not ROS nodes.
@@ -26,6 +28,8 @@ TOOL_ENTRY_POINTS = [
     "graspseg-gen-uois = sim_bridge.uois_data:main",
     "graspseg-train-uois = graspseg_ros.segmentation.train:main",
     "graspseg-bench-segmentation = sim_bridge.bench_segmentation:main",
+    "graspseg-gen-grasps = sim_bridge.grasp_labels:main",
+    "graspseg-train-grasps = graspseg_ros.grasping.train:main",
 ]
 
 setup(
@@ -34,7 +38,7 @@ setup(
     description="Unseen-object segmentation and grasping as a ROS 2 node graph with a pybullet sim bridge",
     license="BSD-3-Clause",
     python_requires=">=3.11",
-    packages=["graspseg_ros", "graspseg_ros.segmentation", "graspseg_nodes", "sim_bridge"],
+    packages=["graspseg_ros", "graspseg_ros.segmentation", "graspseg_ros.grasping", "graspseg_nodes", "sim_bridge"],
     package_dir={"graspseg_nodes": "nodes"},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),

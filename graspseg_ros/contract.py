@@ -65,6 +65,15 @@ SEG_INSTANCES = "/segmentation/instances"
 SEG_OVERLAY = "/segmentation/overlay"
 SEGMENT_SERVICE = "/segmentation/segment"
 
+# Grasp detection and object-grasp matching.
+GRASP_CANDIDATES = "/grasps/candidates"
+GRASP_CANDIDATE_POSES = "/grasps/candidate_poses"
+GRASP_MARKERS = "/grasps/markers"
+GRASP_OVERLAY = "/grasps/overlay"
+GRASPS_PER_OBJECT = "/grasps/per_object"
+GRASP_SELECTED = "/grasps/selected"
+GRASP_SELECTED_POSE = "/grasps/selected_pose"
+
 # Arm execution.
 EXECUTE_GRASP = "/arm/execute_grasp"
 MOVE_CAMERA = "/arm/move_camera"
@@ -134,7 +143,35 @@ SEGMENTATION_ENDPOINTS: tuple[Endpoint, ...] = (
              "optional: background of the overlay"),
 )
 
-ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + SEGMENTATION_ENDPOINTS + ARM_ENDPOINTS
+GRASP_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(GRASP_CANDIDATES, "graspseg_interfaces/msg/GraspArray", Direction.PUBLISH, "grasp_detection",
+             "grasp candidates in the camera optical frame with instance ids, best first"),
+    Endpoint(GRASP_CANDIDATE_POSES, "geometry_msgs/msg/PoseArray", Direction.PUBLISH, "grasp_detection",
+             "the same candidates as poses, for standard consumers"),
+    Endpoint(GRASP_MARKERS, "visualization_msgs/msg/MarkerArray", Direction.PUBLISH, "grasp_detection",
+             "an arrow per candidate, green = high quality"),
+    Endpoint(GRASP_OVERLAY, "sensor_msgs/msg/Image", Direction.PUBLISH, "grasp_detection",
+             "rgb8 debug view: rectangles over the coloured depth and instances"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "grasp_detection", "depth, best-effort"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "grasp_detection", "intrinsics"),
+    Endpoint(SEG_INSTANCES, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "grasp_detection",
+             "instances of the same stamp as the depth"),
+    Endpoint(GRASPS_PER_OBJECT, "graspseg_interfaces/msg/ObjectGraspsArray", Direction.PUBLISH,
+             "object_grasp_matching", "every instance with its box, centroid, pixel count and grasps best first"),
+    Endpoint(GRASP_SELECTED, "graspseg_interfaces/msg/Grasp", Direction.PUBLISH, "object_grasp_matching",
+             "the grasp to execute, by the selection policy"),
+    Endpoint(GRASP_SELECTED_POSE, "geometry_msgs/msg/PoseStamped", Direction.PUBLISH, "object_grasp_matching",
+             "its pose, for standard consumers"),
+    Endpoint(GRASP_CANDIDATES, "graspseg_interfaces/msg/GraspArray", Direction.SUBSCRIBE, "object_grasp_matching",
+             "the detector's candidates"),
+    Endpoint(SEG_INSTANCES, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "object_grasp_matching",
+             "instance masks of the same stamp"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "object_grasp_matching",
+             "depth for 3D centroids, best-effort"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "object_grasp_matching", "intrinsics"),
+)
+
+ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + SEGMENTATION_ENDPOINTS + GRASP_ENDPOINTS + ARM_ENDPOINTS
 
 
 def endpoints_of(owner: str, direction: Direction | None = None) -> tuple[Endpoint, ...]:

@@ -6,7 +6,8 @@ milliseconds per frame, see shared/notes/ros2-from-wheels.md) and read zero-copy
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from dataclasses import dataclass
+from typing import Any, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -151,3 +152,33 @@ def depth_frame(depth: Image, info: CameraInfo | None, max_pixels: int) -> tuple
     if not valid.any():
         raise InputError("depth image has no valid pixel (all NaN / zero)")
     return metres, intr
+
+
+# ----------------------------------------------------------------------------------------------------------- grasps
+def grasp_msg(rect: Any, position: Sequence[float], quaternion_xyzw: Sequence[float], width_m: float, quality: float,
+              instance_id: int, hdr: Header) -> Any:
+    """graspseg_interfaces/Grasp from a rectangle (graspseg_ros.grasping.rectangles.GraspRectangle) and a 3D grasp."""
+    from graspseg_interfaces.msg import Grasp
+
+    msg = Grasp(header=hdr, pose=pose_msg(position, quaternion_xyzw), width=float(width_m), quality=float(quality),
+                instance_id=int(instance_id))
+    msg.center_u, msg.center_v, msg.angle = float(rect.u), float(rect.v), float(rect.angle)
+    msg.rect_width, msg.rect_height = float(rect.width), float(rect.height)
+    return msg
+
+
+@dataclass
+class GraspCandidate:
+    """A Grasp message with its image rectangle, in the shape the matching / selection library functions read."""
+
+    msg: Any
+    rectangle: Any
+    quality: float
+    instance_id: int
+
+
+def grasp_candidate(msg: Any) -> GraspCandidate:
+    from graspseg_ros.grasping.rectangles import GraspRectangle
+
+    rect = GraspRectangle(msg.center_u, msg.center_v, msg.angle, msg.rect_width, msg.rect_height, msg.quality)
+    return GraspCandidate(msg, rect, float(msg.quality), int(msg.instance_id))

@@ -22,6 +22,8 @@ def doc_rows(section: str) -> dict[str, tuple[str, str]]:
 
 
 @pytest.mark.parametrize("section, owner", [("Sim bridge", "sim_bridge"), ("Segmentation", "segmentation"),
+                                            ("Grasp detection", "grasp_detection"),
+                                            ("Object-grasp matching", "object_grasp_matching"),
                                             ("Arm execution", "arm_execution")])
 def test_doc_lists_every_endpoint_of_a_node_with_its_type_and_direction(section, owner):
     rows = doc_rows(section)

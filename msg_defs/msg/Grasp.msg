@@ -22,7 +22,7 @@ float32 quality
 int32 instance_id -1
 
 # Image-space grasp rectangle in the image the grasp was detected in (pixel coordinates,
-# u = column to the right, v = row downwards, origin at the top-left pixel corner).
+# u = column to the right, v = row downwards; pixel centres at integer coordinates, as in OpenCV and CameraInfo).
 # Rectangle centre, column (px).
 float32 center_u
 # Rectangle centre, row (px).

@@ -1,0 +1,551 @@
+"""Grasp detection with the grasp net: whole scene or one instance at a time, each peak turned into a 3D grasp.
+
+Frames and units: the depth image ``[H, W]`` holds the optical-frame Z in metres (NaN / inf / <= 0 invalid); the
+intrinsics are those of that image; grasp rectangles are in its pixels (pixel centres at integer coordinates, see
+`graspseg_ros.camera_model`); 3D grasps are in the camera optical frame (REP-103), grasp frame +z = approach,
++y = closing axis (`rectangles.Grasp3D`).
+
+Pipeline of one call:
+
+1. preprocess: square crop windows of the full image, resampled to ``crop_size`` x ``crop_size``
+   (NaN-aware area averaging; a window is never smaller than ``crop_size``, so objects are never enlarged), then the
+   net input normalisation (`model.prepare_depth_input`: minus the crop's valid median, invalid -> 0).
+
+   * scene (`detect_scene`): ``scene_mode='centre'``: one ``crop_size`` window around the image centre at the native
+     resolution (the 224 x 224 "monozone" of MCIGP / GR-ConvNet); ``'tiles'``: overlapping ``crop_size`` windows
+     covering the whole image, one batch.
+   * instance (`detect_instance(s)`), as the Fast UOIS robot experiment: only the instance's depth is kept; every
+     other pixel (other objects, the table, the parts of the window outside the image) is replaced by the **table
+     surface fitted under the instance**: a plane ``1/Z = a u + b v + c`` (exact for a planar table under a pinhole
+     camera) fitted to the valid non-object pixels (label 0) of the window, with one round of outlier rejection
+     (``background='plane'``); with too few such pixels (fewer than 30) or ``background='median'`` their median
+     depth; with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the instance get
+     the instance's median depth. The window is centred on the instance's bounding box and has the side
+     ``max(crop_size, (1 + 2 instance_margin) * longest box side)``.
+2. network: `run_network` (bf16 weights with BatchNorm folded and channels-last when ``bf16``; see
+   `model.inference_copy`), quality = sigmoid of the quality logits.
+3. postprocess: `grasp_maps.detect_grasps` on each crop's maps (Gaussian smoothing ``smoothing_sigma`` of quality and
+   angle, peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only
+   on the instance's mask); rectangles mapped back to full-image pixels (centre and width scaled by the window's
+   resampling factor); tiles merged by the same distance suppression. Each rectangle becomes a 3D grasp:
+
+   * surface depth: median of the valid depths in a ``depth_window_px`` square around the centre pixel (instance
+     mode: only the instance's pixels), else the crop's resampled depth there; grasps without a depth are dropped;
+   * TCP depth = surface depth + ``grasp_depth_offset_m`` (the pads close below the top of the object); in instance
+     mode at most the table depth under the centre - ``table_clearance_m`` (and never above the surface);
+   * the TCP is the back-projection of the centre pixel at the TCP depth, approach = camera +z, closing axis = the
+     rectangle's angle in the image plane, width (m) = width (px) * Z_tcp / f (`rectangles.rectangle_to_grasp`, the
+     inverse of the `rectangles.grasp_to_rectangle` the labels come from), capped at ``max_width_m``;
+   * the rectangle's height (jaw size, px) = ``jaw_size_m`` * sqrt(fx fy) / Z_tcp, as in `grasp_to_rectangle`.
+
+Timings (ms) of the last call: `GraspDetector.last_timings` ('preprocess', 'network', 'postprocess', 'total').
+
+Threads: start processes on a shared machine with ``OMP_WAIT_POLICY=PASSIVE`` (see the segmenter's docstring).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from graspseg_ros.camera_model import CameraIntrinsics
+
+from .grasp_maps import GraspMaps, detect_grasps
+from .model import GraspNet, inference_copy, load_model, prepare_depth_input
+from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
+from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_stats, order_instances
+
+SCENE_MODES = ("centre", "tiles")
+BACKGROUND_MODES = ("plane", "median")
+MIN_TABLE_PIXELS = 30
+
+
+@dataclass(frozen=True)
+class Grasp2D3D:
+    """One detected grasp: the rectangle in full-image pixels (its ``quality`` = ``quality``), the quality (0..1),
+    the 3D grasp in the camera optical frame, the surface depth (m) it was placed under, and the instance it was
+    detected on (-1 = scene detection / unassigned)."""
+
+    rectangle: GraspRectangle
+    quality: float
+    grasp: Grasp3D
+    surface_depth_m: float
+    instance_id: int = -1
+
+    @property
+    def position(self) -> np.ndarray:
+        """TCP (3,) in the camera optical frame (m)."""
+        return self.grasp.position
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """Grasp frame orientation (x, y, z, w) in the camera optical frame."""
+        return self.grasp.quaternion
+
+    @property
+    def width_m(self) -> float:
+        """Pad opening (m)."""
+        return float(self.grasp.width)
+
+
+@dataclass(frozen=True)
+class CropWindow:
+    """A square window of the full image: top-left pixel (x0 = column, y0 = row), side (px, may reach outside the
+    image) and the resampling factor ``scale`` = side / crop_size (full-image px per crop px)."""
+
+    x0: int
+    y0: int
+    side: int
+    crop_size: int
+
+    @property
+    def scale(self) -> float:
+        return self.side / self.crop_size
+
+    def to_full(self, u: float, v: float) -> tuple[float, float]:
+        """Crop pixel coordinates -> full-image pixel coordinates (pixel-centre convention)."""
+        s = self.scale
+        return self.x0 - 0.5 + (u + 0.5) * s, self.y0 - 0.5 + (v + 0.5) * s
+
+    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Full-image (u, v) of every window pixel (side x side, float64)."""
+        cols = np.arange(self.x0, self.x0 + self.side, dtype=np.float64)
+        rows = np.arange(self.y0, self.y0 + self.side, dtype=np.float64)
+        return np.meshgrid(cols, rows)
+
+
+@dataclass
+class _Crop:
+    window: CropWindow
+    depth: np.ndarray  # crop_size x crop_size, metres (NaN invalid)
+    rgb: np.ndarray | None
+    mask: np.ndarray | None  # instance mask at crop resolution
+    instance_id: int = -1
+    table: "_TableModel | None" = None
+
+
+@dataclass(frozen=True)
+class _TableModel:
+    """Depth of the table under an instance: a plane 1/Z = a u + b v + c, or a constant (a = b = 0, c = 1 / Z)."""
+
+    a: float
+    b: float
+    c: float
+
+    @classmethod
+    def constant(cls, depth: float) -> "_TableModel":
+        return cls(0.0, 0.0, 1.0 / depth)
+
+    def depth(self, u: np.ndarray | float, v: np.ndarray | float) -> np.ndarray:
+        inv = self.a * np.asarray(u, dtype=np.float64) + self.b * np.asarray(v, dtype=np.float64) + self.c
+        return np.where(inv > 1e-6, 1.0 / np.maximum(inv, 1e-6), np.nan)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Image helpers
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _valid(depth: np.ndarray) -> np.ndarray:
+    return np.isfinite(depth) & (depth > 0)
+
+
+def _window_slice(img: np.ndarray, window: CropWindow, fill: float) -> np.ndarray:
+    """The window's pixels of ``img`` ([H, W] or [H, W, C]); outside the image: ``fill``."""
+    side = window.side
+    out = np.full((side, side) + img.shape[2:], fill, dtype=img.dtype)
+    h, w = img.shape[:2]
+    r0, c0 = max(window.y0, 0), max(window.x0, 0)
+    r1, c1 = min(window.y0 + side, h), min(window.x0 + side, w)
+    if r1 > r0 and c1 > c0:
+        out[r0 - window.y0:r1 - window.y0, c0 - window.x0:c1 - window.x0] = img[r0:r1, c0:c1]
+    return out
+
+
+def resize_depth(depth: np.ndarray, size: int) -> np.ndarray:
+    """Square depth ``[S, S]`` (m, NaN invalid) -> ``[size, size]`` by averaging the valid pixels of each area
+    (NaN where an area has none)."""
+    if depth.shape[0] == size and depth.shape[1] == size:
+        return depth.astype(np.float32, copy=True)
+    valid = _valid(depth)
+    filled = np.where(valid, depth, 0.0).astype(np.float32)
+    total = cv2.resize(filled, (size, size), interpolation=cv2.INTER_AREA)
+    weight = cv2.resize(valid.astype(np.float32), (size, size), interpolation=cv2.INTER_AREA)
+    out = np.full((size, size), np.nan, np.float32)
+    ok = weight > 1e-3
+    out[ok] = total[ok] / weight[ok]
+    return out
+
+
+def _resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
+    if mask.shape[0] == size:
+        return mask.copy()
+    return cv2.resize(mask.astype(np.float32), (size, size), interpolation=cv2.INTER_AREA) >= 0.5
+
+
+def _resize_rgb(rgb: np.ndarray, size: int) -> np.ndarray:
+    if rgb.shape[0] == size:
+        return rgb
+    return cv2.resize(rgb, (size, size), interpolation=cv2.INTER_AREA)
+
+
+def fit_table(depth: np.ndarray, table_mask: np.ndarray, window: CropWindow, mode: str = "plane",
+              rejection_m: float = 0.01) -> _TableModel | None:
+    """Table model from the window's valid ``table_mask`` pixels (window-sized arrays); None without any."""
+    z = depth[table_mask]
+    ok = np.isfinite(z) & (z > 0)
+    if not ok.any():
+        return None
+    us, vs = window.pixel_grid()
+    u, v, z = us[table_mask][ok], vs[table_mask][ok], z[ok].astype(np.float64)
+    if mode == "median" or z.size < MIN_TABLE_PIXELS:
+        return _TableModel.constant(float(np.median(z)))
+    if z.size > 4000:  # a regular subsample is plenty for three parameters
+        step = int(math.ceil(z.size / 4000))
+        u, v, z = u[::step], v[::step], z[::step]
+    design = np.column_stack([u, v, np.ones_like(u)])
+    keep = np.ones(z.size, bool)
+    coef = None
+    for _ in range(2):
+        coef, *_ = np.linalg.lstsq(design[keep], 1.0 / z[keep], rcond=None)
+        pred = 1.0 / np.maximum(design @ coef, 1e-6)
+        new_keep = np.abs(pred - z) < rejection_m
+        if new_keep.sum() < MIN_TABLE_PIXELS or np.array_equal(new_keep, keep):
+            break
+        keep = new_keep
+    return _TableModel(float(coef[0]), float(coef[1]), float(coef[2]))
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Detector
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class GraspDetector:
+    """Grasp net inference (module docstring).
+
+    model_or_path: a `GraspNet`, a checkpoint path (`model.load_model`) or any module returning the four maps
+    (quality logits, cos 2θ, sin 2θ, width / max_width_px; then ``max_width_px`` must be given). crop_size: net input
+    side (px). threads: torch intra-op threads to set (None: leave). bf16: bf16 inference. quality_threshold,
+    top_k, nms_distance_px, smoothing_sigma: peak detection on the smoothed quality map (crop pixels).
+    max_width_m: cap on the 3D opening. Further keywords: see the module docstring.
+    """
+
+    def __init__(self, model_or_path: str | Path | nn.Module, crop_size: int = 224, threads: int | None = 2,
+                 bf16: bool = True, quality_threshold: float = 0.3, top_k: int = 5, nms_distance_px: int = 10,
+                 smoothing_sigma: float = 2.0, max_width_m: float = 0.08, *, grasp_depth_offset_m: float = 0.015,
+                 jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, scene_mode: str = "centre",
+                 instance_margin: float = 0.25, background: str = "plane", background_margin_m: float = 0.02,
+                 table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
+                 max_width_px: float | None = None, warmup_runs: int = 1) -> None:
+        self.metadata: dict = {}
+        if isinstance(model_or_path, (str, Path)):
+            model_or_path, self.metadata = load_model(model_or_path)
+        if not isinstance(model_or_path, nn.Module):
+            raise ValueError(f"model_or_path must be a GraspNet, a module or a checkpoint path, got "
+                             f"{type(model_or_path).__name__}")
+        self._check_params(crop_size, quality_threshold, top_k, nms_distance_px, smoothing_sigma, max_width_m,
+                           grasp_depth_offset_m, depth_window_px, scene_mode, instance_margin, background)
+        if threads is not None:
+            if threads < 1:
+                raise ValueError(f"threads must be >= 1, got {threads}")
+            torch.set_num_threads(int(threads))
+        self.model = model_or_path.eval()
+        self.bf16 = bool(bf16)
+        if isinstance(self.model, GraspNet):
+            self.in_channels = self.model.config.in_channels
+            self.max_width_px = float(self.model.config.max_width_px if max_width_px is None else max_width_px)
+            self._net: nn.Module = inference_copy(self.model, torch.bfloat16 if self.bf16 else torch.float32)
+            self._cast = torch.bfloat16 if self.bf16 else torch.float32
+            self._autocast = False
+        else:
+            if max_width_px is None:
+                raise ValueError("max_width_px must be given for a model that is not a GraspNet")
+            self.in_channels = int(getattr(getattr(self.model, "config", None), "in_channels", 1))
+            self.max_width_px = float(max_width_px)
+            self._net, self._cast, self._autocast = self.model, torch.float32, self.bf16
+        self.crop_size = int(crop_size)
+        self.quality_threshold = float(quality_threshold)
+        self.top_k = int(top_k)
+        self.nms_distance_px = int(nms_distance_px)
+        self.smoothing_sigma = float(smoothing_sigma)
+        self.max_width_m = float(max_width_m)
+        self.grasp_depth_offset_m = float(grasp_depth_offset_m)
+        self.jaw_size_m = float(jaw_size_m)
+        self.depth_window_px = int(depth_window_px)
+        self.scene_mode = scene_mode
+        self.instance_margin = float(instance_margin)
+        self.background = background
+        self.background_margin_m = float(background_margin_m)
+        self.table_clearance_m = float(table_clearance_m)
+        self.isolation_px = int(isolation_px)
+        self.last_timings: dict[str, float] = {}
+        for _ in range(max(int(warmup_runs), 0)):
+            self.run_network(torch.zeros(1, self.in_channels, self.crop_size, self.crop_size))
+
+    @staticmethod
+    def _check_params(crop_size: int, quality_threshold: float, top_k: int, nms_distance_px: int,
+                      smoothing_sigma: float, max_width_m: float, grasp_depth_offset_m: float, depth_window_px: int,
+                      scene_mode: str, instance_margin: float, background: str) -> None:
+        if int(crop_size) != crop_size or crop_size < 8:
+            raise ValueError(f"crop_size must be an int >= 8 px, got {crop_size}")
+        if not 0.0 <= quality_threshold <= 1.0:
+            raise ValueError(f"quality_threshold must be in [0, 1], got {quality_threshold}")
+        if int(top_k) != top_k or top_k < 1:
+            raise ValueError(f"top_k must be an int >= 1, got {top_k}")
+        if int(nms_distance_px) != nms_distance_px or nms_distance_px < 0:
+            raise ValueError(f"nms_distance_px must be an int >= 0, got {nms_distance_px}")
+        if not (math.isfinite(smoothing_sigma) and smoothing_sigma >= 0):
+            raise ValueError(f"smoothing_sigma must be >= 0 px, got {smoothing_sigma}")
+        if not (math.isfinite(max_width_m) and max_width_m > 0):
+            raise ValueError(f"max_width_m must be > 0 m, got {max_width_m}")
+        if not (math.isfinite(grasp_depth_offset_m) and grasp_depth_offset_m >= 0):
+            raise ValueError(f"grasp_depth_offset_m must be >= 0 m, got {grasp_depth_offset_m}")
+        if int(depth_window_px) != depth_window_px or depth_window_px < 1:
+            raise ValueError(f"depth_window_px must be an int >= 1, got {depth_window_px}")
+        if scene_mode not in SCENE_MODES:
+            raise ValueError(f"scene_mode must be one of {SCENE_MODES}, got {scene_mode!r}")
+        if not (math.isfinite(instance_margin) and instance_margin >= 0):
+            raise ValueError(f"instance_margin must be >= 0, got {instance_margin}")
+        if background not in BACKGROUND_MODES:
+            raise ValueError(f"background must be one of {BACKGROUND_MODES}, got {background!r}")
+
+    # ------------------------------------------------------------------------------------------------ input checks
+    @staticmethod
+    def _check_depth(depth_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+        depth = np.asarray(depth_m)
+        if depth.ndim != 2:
+            raise ValueError(f"depth must be a 2-D [H, W] image in metres, got shape {depth.shape}")
+        if not np.issubdtype(depth.dtype, np.floating):
+            raise ValueError(f"depth must be floating point metres (NaN = invalid), got dtype {depth.dtype}")
+        if depth.shape != (intrinsics.height, intrinsics.width):
+            raise ValueError(f"depth shape {depth.shape} does not match the intrinsics "
+                             f"({intrinsics.height}, {intrinsics.width})")
+        return depth.astype(np.float32, copy=False)
+
+    def _check_rgb(self, rgb: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
+        if self.in_channels == 1:
+            return None
+        if rgb is None:
+            raise ValueError("this grasp net takes RGB-D input: pass rgb [H, W, 3]")
+        colour = np.asarray(rgb)
+        if colour.shape != (*shape, 3):
+            raise ValueError(f"rgb must be [H, W, 3] matching the depth {shape}, got {colour.shape}")
+        return colour
+
+    # ------------------------------------------------------------------------------------------------ network
+    def run_network(self, batch: torch.Tensor) -> list[GraspMaps]:
+        """Net on a normalised batch ``[B, C, S, S]``: one `grasp_maps.GraspMaps` per crop (quality in [0, 1],
+        width / ``max_width_px``)."""
+        x = batch.to(self._cast).contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self._autocast):
+            out = self._net(x)
+        quality = torch.sigmoid(out[0].float())[:, 0].numpy()
+        cos2, sin2, width = (t.float()[:, 0].numpy() for t in out[1:4])
+        return [GraspMaps(quality[i], cos2[i], sin2[i], width[i], self.max_width_px) for i in range(len(quality))]
+
+    def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
+        return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
+
+    # ------------------------------------------------------------------------------------------------ crops
+    def scene_windows(self, width: int, height: int) -> list[CropWindow]:
+        """Crop windows of a ``width`` x ``height`` image for `detect_scene` (``scene_mode``)."""
+        s = self.crop_size
+        if self.scene_mode == "centre":
+            return [CropWindow((width - s) // 2, (height - s) // 2, s, s)]
+
+        def starts(length: int) -> list[int]:
+            if length <= s:
+                return [(length - s) // 2]
+            n = int(math.ceil((length - s) / (0.9 * s))) + 1
+            return [int(round(k * (length - s) / (n - 1))) for k in range(n)]
+        return [CropWindow(x, y, s, s) for y in starts(height) for x in starts(width)]
+
+    def _scene_crop(self, depth: np.ndarray, rgb: np.ndarray | None, window: CropWindow) -> _Crop:
+        d = _window_slice(depth, window, np.nan)
+        colour = None if rgb is None else _resize_rgb(_window_slice(rgb, window, 0), self.crop_size)
+        return _Crop(window, resize_depth(d, self.crop_size), colour, None)
+
+    def instance_window(self, labels: np.ndarray, instance_id: int) -> CropWindow:
+        """The window of `detect_instance`: centred on the instance's box, side max(crop_size, (1 + 2 margin) *
+        longest box side)."""
+        mask = np.asarray(labels) == instance_id
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if rows.size == 0:
+            raise ValueError(f"instance {instance_id} is not in the label image")
+        x, y, w, h = int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+        side = max(self.crop_size, int(math.ceil((1.0 + 2.0 * self.instance_margin) * max(w, h))))
+        cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
+        return CropWindow(int(round(cx - (side - 1) / 2.0)), int(round(cy - (side - 1) / 2.0)), side, self.crop_size)
+
+    def _instance_crop(self, depth: np.ndarray, labels: np.ndarray, rgb: np.ndarray | None,
+                       instance_id: int) -> _Crop | None:
+        """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp)."""
+        window = self.instance_window(labels, instance_id)
+        d = _window_slice(depth, window, np.nan)
+        lab = _window_slice(labels, window, -1)
+        mask = lab == instance_id
+        inst_depth = d[mask & _valid(d)]
+        if inst_depth.size == 0:
+            return None
+        table = fit_table(d, lab == 0, window, self.background)
+        if table is None:
+            table = _TableModel.constant(float(inst_depth.max()) + self.background_margin_m)
+        us, vs = window.pixel_grid()
+        filled = table.depth(us, vs).astype(np.float32)
+        filled[mask] = np.where(_valid(d[mask]), d[mask], np.float32(np.median(inst_depth)))
+        colour = None
+        if rgb is not None:
+            c = _window_slice(rgb, window, 0).astype(np.float32)
+            c[~mask] = 127.5 if np.issubdtype(rgb.dtype, np.integer) else 0.5
+            colour = _resize_rgb(c, self.crop_size)
+            if np.issubdtype(rgb.dtype, np.integer):
+                colour = colour / 255.0
+        return _Crop(window, resize_depth(filled, self.crop_size), colour, _resize_mask(mask, self.crop_size),
+                     instance_id, table)
+
+    def masked_instance_depth(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
+                              intrinsics: CameraIntrinsics) -> tuple[np.ndarray, CropWindow]:
+        """The crop the net sees for one instance (``crop_size`` squared, metres, before normalisation) and its
+        window: the instance's depth, everything else the fitted table."""
+        depth = self._check_depth(depth_m, intrinsics)
+        lab = self._check_labels(labels, depth.shape)
+        crop = self._instance_crop(depth, lab, None, int(instance_id))
+        if crop is None:
+            raise ValueError(f"instance {instance_id} has no valid depth")
+        return crop.depth, crop.window
+
+    @staticmethod
+    def _check_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        lab = check_labels(labels)
+        if lab.shape != shape:
+            raise ValueError(f"labels shape {lab.shape} does not match the depth {shape}")
+        return lab
+
+    # ------------------------------------------------------------------------------------------------ postprocess
+    def _surface_depth(self, depth: np.ndarray, u: float, v: float, mask: np.ndarray | None) -> float:
+        r = self.depth_window_px // 2
+        col, row = int(round(u)), int(round(v))
+        h, w = depth.shape
+        r0, r1, c0, c1 = max(row - r, 0), min(row + r + 1, h), max(col - r, 0), min(col + r + 1, w)
+        if r1 <= r0 or c1 <= c0:
+            return math.nan
+        patch = depth[r0:r1, c0:c1]
+        ok = _valid(patch)
+        if mask is not None:
+            ok &= mask[r0:r1, c0:c1]
+        return float(np.median(patch[ok])) if ok.any() else math.nan
+
+    def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
+                  intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
+        window = crop.window
+        u, v = window.to_full(rect_crop.u, rect_crop.v)
+        width_px = rect_crop.width * window.scale
+        instance_mask = None if labels is None else labels == crop.instance_id
+        surface = self._surface_depth(depth, u, v, instance_mask)
+        if not math.isfinite(surface):
+            cu, cv_ = int(round(rect_crop.u)), int(round(rect_crop.v))
+            fallback = float(crop.depth[min(max(cv_, 0), self.crop_size - 1), min(max(cu, 0), self.crop_size - 1)])
+            if not (math.isfinite(fallback) and fallback > 0):
+                return None
+            surface = fallback
+        tcp_depth = surface + self.grasp_depth_offset_m
+        if crop.table is not None:
+            table_depth = float(crop.table.depth(u, v))
+            if math.isfinite(table_depth):
+                tcp_depth = max(min(tcp_depth, table_depth - self.table_clearance_m), surface)
+        quality = float(rect_crop.quality)
+        height_px = self.jaw_size_m * math.sqrt(intrinsics.fx * intrinsics.fy) / tcp_depth
+        rect = GraspRectangle(u, v, rect_crop.angle, width_px, height_px, quality).normalized()
+        grasp = rectangle_to_grasp(rect, tcp_depth, intrinsics)
+        if grasp.width > self.max_width_m:
+            grasp = dataclasses.replace(grasp, width=self.max_width_m)
+        return Grasp2D3D(rect, quality, grasp, surface, crop.instance_id)
+
+    def _postprocess(self, crops: Sequence[_Crop], maps: Sequence[GraspMaps], depth: np.ndarray,
+                     labels: np.ndarray | None, intrinsics: CameraIntrinsics) -> list[list[Grasp2D3D]]:
+        results = []
+        for crop, m in zip(crops, maps):
+            rects = detect_grasps(m, self.top_k, self.quality_threshold, self.nms_distance_px, height_px=1.0,
+                                  mask=crop.mask, quality_sigma=self.smoothing_sigma,
+                                  angle_sigma=self.smoothing_sigma)
+            grasps = [g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects) if g is not None]
+            results.append(grasps)
+        return results
+
+    def _suppress(self, grasps: Sequence[Grasp2D3D]) -> list[Grasp2D3D]:
+        """Best first, each more than nms_distance_px (full-image px) from every better one, top_k."""
+        kept: list[Grasp2D3D] = []
+        for g in sorted(grasps, key=lambda g: -g.quality):
+            if all(math.hypot(g.rectangle.u - k.rectangle.u, g.rectangle.v - k.rectangle.v) > self.nms_distance_px
+                   for k in kept):
+                kept.append(g)
+                if len(kept) == self.top_k:
+                    break
+        return kept
+
+    # ------------------------------------------------------------------------------------------------ public
+    def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
+                     rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
+        """Grasps in the whole scene (``scene_mode`` windows), best first, at most ``top_k``."""
+        t0 = time.perf_counter()
+        depth = self._check_depth(depth_m, intrinsics)
+        colour = self._check_rgb(rgb, depth.shape)
+        crops = [self._scene_crop(depth, colour, w) for w in self.scene_windows(intrinsics.width, intrinsics.height)]
+        batch = self._batch(crops)
+        t1 = time.perf_counter()
+        maps = self.run_network(batch)
+        t2 = time.perf_counter()
+        per_crop = self._postprocess(crops, maps, depth, None, intrinsics)
+        grasps = self._suppress([g for gs in per_crop for g in gs])
+        self._record(t0, t1, t2, time.perf_counter())
+        return grasps
+
+    def detect_instance(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
+                        intrinsics: CameraIntrinsics, rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
+        """Grasps of one instance on its masked depth (module docstring), best first, at most ``top_k``, all
+        with ``instance_id`` set. ValueError when the instance is not in ``labels``."""
+        return self.detect_instances(depth_m, labels, intrinsics, [int(instance_id)], rgb)[int(instance_id)]
+
+    def detect_instances(self, depth_m: np.ndarray, labels: np.ndarray, intrinsics: CameraIntrinsics,
+                         instance_ids: Sequence[int] | None = None,
+                         rgb: np.ndarray | None = None) -> dict[int, list[Grasp2D3D]]:
+        """`detect_instance` for several instances in one network batch: {id: grasps}. ``instance_ids`` None: all
+        instances, in `choose_instances` order."""
+        t0 = time.perf_counter()
+        depth = self._check_depth(depth_m, intrinsics)
+        lab = self._check_labels(labels, depth.shape)
+        colour = self._check_rgb(rgb, depth.shape)
+        ids = self.choose_instances(lab, depth) if instance_ids is None else [int(i) for i in instance_ids]
+        result: dict[int, list[Grasp2D3D]] = {i: [] for i in ids}
+        crops = [c for c in (self._instance_crop(depth, lab, colour, i) for i in ids) if c is not None]
+        if not crops:
+            now = time.perf_counter()
+            self._record(t0, now, now, now)
+            return result
+        batch = self._batch(crops)
+        t1 = time.perf_counter()
+        maps = self.run_network(batch)
+        t2 = time.perf_counter()
+        for crop, grasps in zip(crops, self._postprocess(crops, maps, depth, lab, intrinsics)):
+            result[crop.instance_id] = grasps
+        self._record(t0, t1, t2, time.perf_counter())
+        return result
+
+    def choose_instances(self, labels: np.ndarray, depth_m: np.ndarray, policy: str = "isolated_first") -> list[int]:
+        """Instance ids in the order to try them: 'isolated_first' (isolated instances, then the others, each
+        closest to the camera first; Fast UOIS) or 'closest_to_camera' (`selection.order_instances`)."""
+        lab = check_labels(labels)
+        return order_instances(instance_stats(lab, depth_m, self.isolation_px), policy)
+
+    def _record(self, t0: float, t1: float, t2: float, t3: float) -> None:
+        self.last_timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,
+                             "postprocess": (t3 - t2) * 1e3, "total": (t3 - t0) * 1e3}

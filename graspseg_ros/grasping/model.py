@@ -1,0 +1,392 @@
+"""GR-ConvNet-style pixelwise grasp network on depth crops (optionally RGB-D), its loss and checkpoints.
+
+Input ``[B, C, H, W]`` float32, C = 1 (depth) or 4 (depth + RGB), built by `prepare_depth_input`:
+
+* depth channel: the crop's depth (metres, optical-frame Z) **minus its median over the valid pixels**, invalid pixels
+  (NaN / inf / <= 0) set to 0, i.e. to the median height. The net therefore sees relative depth in metres (objects on
+  a table come out negative: closer to the camera than the typical pixel) and is independent of the camera height.
+* RGB channels (C = 4 only): colour in [0, 1] minus 0.5.
+
+Output, all at the input resolution (`GraspNetOutput`):
+
+* ``quality``: **logits**; the grasp quality in [0, 1] is ``sigmoid(quality)`` (`GraspNetOutput.quality_prob`). The loss
+  applies the same sigmoid, so training and inference agree.
+* ``cos2``, ``sin2``: cos 2θ and sin 2θ of the angle θ of the jaw-closing axis (rad, image +u towards +v). Linear
+  heads (no tanh), as GR-ConvNet; θ = atan2(sin2, cos2) / 2 does not depend on the vector's length.
+* ``width``: opening width along the closing axis divided by the config's ``max_width_px`` (0..1 in the labels,
+  linear head; clamp before use).
+
+Architecture (GR-ConvNet, Kumra et al., made smaller for a 2-core CPU): 3x3 conv + BatchNorm + ReLU stem at full
+resolution; three stride-2 conv-BN-ReLU downsamplings; ``num_residual`` residual blocks (two 3x3 conv-BN, identity
+shortcut) at 1/8 resolution; three 4x4 stride-2 transposed conv-BN-ReLU upsamplings back to full resolution, each
+followed by an additive skip connection from the encoder level of the same size (``skips=True``; GR-ConvNet has none,
+they sharpen the peak positions for almost no cost); one 3x3 conv-BN-ReLU and four 1x1 heads. The heads run in
+float32 also under bf16 autocast. H and W need not be multiples of 8: the input is padded at the bottom / right with
+0 (= the median depth) and the outputs cropped back.
+
+Loss (`grasp_loss`): GR-ConvNet's smooth L1 on the four maps, summed. The quality term covers every pixel; the cos 2θ,
+sin 2θ and width terms by default (``geometry_where_quality=True``) only cover the pixels whose target quality is > 0,
+because elsewhere the labels carry no angle or width (GG-CNN's zero targets there would shrink the predictions next to
+the grasp). With ``geometry_where_quality=False`` all four terms cover every pixel, exactly as GR-ConvNet.
+
+Checkpoints (`save_model` / `load_model`): ``{'state_dict', 'config', 'metadata'}`` readable with
+``torch.load(weights_only=True)``, as the segmentation model's. Conventional metadata keys (optional):
+``'crop_size'`` (px), ``'train_steps'``, ``'data'``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, NamedTuple
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from graspseg_ros.segmentation.model import CheckpointError, _check_metadata, count_parameters
+
+__all__ = [
+    "CHECKPOINT_KEYS", "CheckpointError", "GraspNet", "GraspNetConfig", "GraspNetOutput", "LossTerms",
+    "count_parameters", "grasp_loss", "inference_copy", "load_model", "normalise_depth", "prepare_depth_input",
+    "quality_logits", "save_model",
+]
+
+CHECKPOINT_KEYS = ("state_dict", "config", "metadata")
+HEAD_NAMES = ("quality", "cos2", "sin2", "width")
+
+
+@dataclass(frozen=True)
+class GraspNetConfig:
+    """Size of the grasp net.
+
+    in_channels: 1 (depth) or 4 (depth + RGB).
+    channels: channels of the full-resolution level and of the three downsampled levels (1/2, 1/4, 1/8).
+    num_residual: residual blocks at 1/8 resolution (GR-ConvNet: 5).
+    skips: additive encoder -> decoder skip connections at 1/4, 1/2 and full resolution.
+    max_width_px: the width head predicts opening width / max_width_px (px of the network input).
+    """
+
+    in_channels: int = 1
+    channels: tuple[int, int, int, int] = (16, 32, 64, 96)
+    num_residual: int = 5
+    skips: bool = True
+    max_width_px: float = 150.0
+
+    def __post_init__(self) -> None:
+        if self.in_channels not in (1, 4):
+            raise ValueError(f"in_channels must be 1 (depth) or 4 (RGB-D), got {self.in_channels!r}")
+        chans = tuple(self.channels)
+        if len(chans) != 4 or any(not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in chans):
+            raise ValueError(f"channels must be 4 positive ints (full, 1/2, 1/4, 1/8 resolution), "
+                             f"got {self.channels!r}")
+        object.__setattr__(self, "channels", chans)
+        if not isinstance(self.num_residual, int) or isinstance(self.num_residual, bool) or self.num_residual < 0:
+            raise ValueError(f"num_residual must be an int >= 0, got {self.num_residual!r}")
+        if not (isinstance(self.max_width_px, (int, float)) and math.isfinite(self.max_width_px)
+                and self.max_width_px > 0):
+            raise ValueError(f"max_width_px must be a positive number of pixels, got {self.max_width_px!r}")
+
+    multiple = 8  # H and W are padded to a multiple of 2 ** 3
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (lists, not tuples) for a checkpoint."""
+        data = dataclasses.asdict(self)
+        data["channels"] = list(self.channels)
+        return data
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "GraspNetConfig":
+        """Config from a dict (as stored in a checkpoint); unknown keys are an error."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown GraspNetConfig keys {sorted(unknown)}; known: {sorted(known)}")
+        values = dict(data)
+        if "channels" in values:
+            values["channels"] = tuple(values["channels"])
+        return cls(**values)
+
+
+class GraspNetOutput(NamedTuple):
+    """The four output maps, each ``[B, 1, H, W]`` float32 (see the module docstring for their meaning)."""
+
+    quality: Tensor  # logits
+    cos2: Tensor
+    sin2: Tensor
+    width: Tensor  # opening / max_width_px
+
+    def quality_prob(self) -> Tensor:
+        """Grasp quality in [0, 1] (sigmoid of the logits)."""
+        return torch.sigmoid(self.quality)
+
+    def angle(self) -> Tensor:
+        """Angle of the closing axis (rad, in (-pi/2, pi/2]) from cos 2θ and sin 2θ."""
+        return 0.5 * torch.atan2(self.sin2, self.cos2)
+
+
+def _conv_bn_relu(in_ch: int, out_ch: int, stride: int = 1) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(in_ch, out_ch, 3, stride=stride, padding=1, bias=False),
+                         nn.BatchNorm2d(out_ch), nn.ReLU(inplace=True))
+
+
+def _up_bn_relu(in_ch: int, out_ch: int) -> nn.Sequential:
+    """4x4 stride-2 transposed conv: exactly doubles H and W."""
+    return nn.Sequential(nn.ConvTranspose2d(in_ch, out_ch, 4, stride=2, padding=1, bias=False),
+                         nn.BatchNorm2d(out_ch), nn.ReLU(inplace=True))
+
+
+class ResidualBlock(nn.Module):
+    """conv3x3-BN-ReLU-conv3x3-BN + identity, then ReLU (GR-ConvNet's residual block)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(nn.Conv2d(channels, channels, 3, padding=1, bias=False), nn.BatchNorm2d(channels),
+                                  nn.ReLU(inplace=True),
+                                  nn.Conv2d(channels, channels, 3, padding=1, bias=False), nn.BatchNorm2d(channels))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.relu(x + self.body(x))
+
+
+class GraspNet(nn.Module):
+    """``forward(x [B, C, H, W]) -> GraspNetOutput`` at the input resolution (see the module docstring)."""
+
+    def __init__(self, config: GraspNetConfig = GraspNetConfig()) -> None:
+        super().__init__()
+        self.config = config
+        c0, c1, c2, c3 = config.channels
+        self.stem = _conv_bn_relu(config.in_channels, c0)
+        self.down1 = _conv_bn_relu(c0, c1, stride=2)
+        self.down2 = _conv_bn_relu(c1, c2, stride=2)
+        self.down3 = _conv_bn_relu(c2, c3, stride=2)
+        self.residual = nn.Sequential(*[ResidualBlock(c3) for _ in range(config.num_residual)])
+        self.up3 = _up_bn_relu(c3, c2)
+        self.up2 = _up_bn_relu(c2, c1)
+        self.up1 = _up_bn_relu(c1, c0)
+        self.refine = _conv_bn_relu(c0, c0)
+        self.heads = nn.Conv2d(c0, len(HEAD_NAMES), kernel_size=1)  # one 1x1 conv = four 1-channel heads
+        self._init_heads()
+
+    def _init_heads(self) -> None:
+        nn.init.normal_(self.heads.weight, std=1e-2)
+        nn.init.zeros_(self.heads.bias)
+        with torch.no_grad():
+            self.heads.bias[0] = -2.0  # untrained quality ~ sigmoid(-2) = 0.12: mostly "no grasp", like the labels
+
+    def forward(self, x: Tensor) -> GraspNetOutput:
+        if x.dim() != 4 or x.shape[1] != self.config.in_channels:
+            raise ValueError(f"expected input [B, {self.config.in_channels}, H, W], got {tuple(x.shape)}")
+        height, width = x.shape[-2:]
+        m = GraspNetConfig.multiple
+        pad_h, pad_w = (-height) % m, (-width) % m
+        if pad_h or pad_w:
+            x = F.pad(x, (0, pad_w, 0, pad_h))
+        f0 = self.stem(x)
+        f1 = self.down1(f0)
+        f2 = self.down2(f1)
+        y = self.residual(self.down3(f2))
+        y = self.up3(y)
+        if self.config.skips:
+            y = y + f2
+        y = self.up2(y)
+        if self.config.skips:
+            y = y + f1
+        y = self.up1(y)
+        if self.config.skips:
+            y = y + f0
+        y = self.refine(y)
+        with torch.autocast(device_type=y.device.type, enabled=False):
+            out = self.heads(y.float())
+        if pad_h or pad_w:
+            out = out[..., :height, :width]
+        q, c, s, w = out.split(1, dim=1)
+        return GraspNetOutput(q, c, s, w)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Input
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def normalise_depth(depth_m: np.ndarray) -> np.ndarray:
+    """Depth crop ``[H, W]`` (m, NaN / inf / <= 0 invalid) -> float32 depth minus its valid median, invalid -> 0.
+
+    An all-invalid crop gives all zeros.
+    """
+    d = np.asarray(depth_m, dtype=np.float32)
+    if d.ndim != 2:
+        raise ValueError(f"depth crop must be 2-D [H, W], got shape {d.shape}")
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
+        return np.zeros(d.shape, dtype=np.float32)
+    median = np.float32(np.median(d[valid]))
+    return np.where(valid, d - median, np.float32(0.0)).astype(np.float32)
+
+
+def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None) -> Tensor:
+    """Network input ``[1, C, H, W]`` float32 from a depth crop ``[H, W]`` (m) and optionally an RGB crop.
+
+    Depth: `normalise_depth` (minus the valid median, invalid -> 0). RGB ``[H, W, 3]`` uint8 (0..255) or float
+    (0..1): scaled to [0, 1] and shifted by -0.5; gives C = 4 (depth first). Also accepts a batch of depth crops
+    ``[B, H, W]`` (without RGB).
+    """
+    d = np.asarray(depth_m)
+    if d.ndim == 3 and rgb is None:
+        return torch.cat([prepare_depth_input(crop) for crop in d], dim=0)
+    depth = torch.from_numpy(normalise_depth(d))[None, None]
+    if rgb is None:
+        return depth
+    colour = np.asarray(rgb)
+    if colour.shape != (*d.shape, 3):
+        raise ValueError(f"rgb must be [H, W, 3] matching the depth {d.shape}, got {colour.shape}")
+    colour = colour.astype(np.float32) / (255.0 if np.issubdtype(colour.dtype, np.integer) else 1.0) - 0.5
+    return torch.cat([depth, torch.from_numpy(np.ascontiguousarray(colour.transpose(2, 0, 1)))[None]], dim=1)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Loss
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class LossTerms(NamedTuple):
+    """Total loss and its four smooth-L1 terms (scalars)."""
+
+    total: Tensor
+    quality: Tensor
+    cos2: Tensor
+    sin2: Tensor
+    width: Tensor
+
+
+def _as_target(t: Tensor, like: Tensor, name: str) -> Tensor:
+    if t.dim() == 3:
+        t = t.unsqueeze(1)
+    if t.shape != like.shape:
+        raise ValueError(f"target {name} has shape {tuple(t.shape)}, expected {tuple(like.shape)} (or without the "
+                         f"channel dim)")
+    return t.to(like.dtype)
+
+
+def grasp_loss(pred: GraspNetOutput, target: GraspNetOutput | tuple[Tensor, Tensor, Tensor, Tensor], *,
+               geometry_where_quality: bool = True, beta: float = 1.0,
+               weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)) -> LossTerms:
+    """Smooth L1 (GR-ConvNet) of ``pred`` against ``target`` = (quality 0..1, cos 2θ, sin 2θ, width / max_width_px).
+
+    The quality term compares ``sigmoid(pred.quality)`` with the target on every pixel. With
+    ``geometry_where_quality`` the other three terms are means over the pixels whose target quality is > 0 (0 when
+    there are none); otherwise means over every pixel. Targets may be ``[B, H, W]`` or ``[B, 1, H, W]``. ``weights``
+    multiply the four terms in the total.
+    """
+    tq, tc, ts, tw = (_as_target(t, p, n) for t, p, n in zip(target, pred, HEAD_NAMES))
+    pq = torch.sigmoid(pred.quality.float())
+    quality = F.smooth_l1_loss(pq, tq, beta=beta)
+    if geometry_where_quality:
+        mask = (tq > 0).to(pq.dtype)
+        count = mask.sum()
+
+        def masked(p: Tensor, t: Tensor) -> Tensor:
+            per_pixel = F.smooth_l1_loss(p.float(), t, beta=beta, reduction="none")
+            return (per_pixel * mask).sum() / count.clamp(min=1.0)
+    else:
+        def masked(p: Tensor, t: Tensor) -> Tensor:
+            return F.smooth_l1_loss(p.float(), t, beta=beta)
+    cos2, sin2, width = masked(pred.cos2, tc), masked(pred.sin2, ts), masked(pred.width, tw)
+    total = weights[0] * quality + weights[1] * cos2 + weights[2] * sin2 + weights[3] * width
+    return LossTerms(total, quality, cos2, sin2, width)
+
+
+def quality_logits(probability: Tensor, eps: float = 1e-4) -> Tensor:
+    """Inverse sigmoid (clamped to [eps, 1 - eps]): logits whose `GraspNetOutput.quality_prob` is ``probability``."""
+    p = probability.clamp(eps, 1.0 - eps)
+    return torch.log(p) - torch.log1p(-p)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Checkpoints
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def save_model(path: str | Path, model: GraspNet, metadata: Mapping[str, Any] | None = None) -> None:
+    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (parents created, atomic replace).
+
+    Tensors are saved on the CPU (floating point ones as float32); metadata must hold only str/int/float/bool/None,
+    lists and str-keyed dicts so that the file loads with ``weights_only=True``.
+    """
+    metadata = dict(metadata or {})
+    _check_metadata(metadata)
+    state = {k: v.detach().to("cpu", torch.float32) if v.is_floating_point() else v.detach().cpu()
+             for k, v in model.state_dict().items()}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save({"state_dict": state, "config": model.config.to_dict(), "metadata": metadata}, tmp)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[GraspNet, dict]:
+    """Load a checkpoint written by `save_model`: ``(model in eval mode, metadata dict)``.
+
+    FileNotFoundError when ``path`` does not exist; `CheckpointError` (a ValueError) when it is not a torch
+    checkpoint, lacks a key, has an invalid config or weights that do not fit the config.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"grasp net checkpoint not found: {path}")
+    try:
+        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as exc:  # pickle / zip errors of many kinds
+        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
+    if not isinstance(checkpoint, dict):
+        raise CheckpointError(f"{path}: expected a dict with keys {CHECKPOINT_KEYS}, got {type(checkpoint).__name__}")
+    missing = [k for k in CHECKPOINT_KEYS if k not in checkpoint]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint lacks keys {missing} (has {sorted(map(str, checkpoint))})")
+    if not isinstance(checkpoint["config"], dict) or not isinstance(checkpoint["metadata"], dict):
+        raise CheckpointError(f"{path}: 'config' and 'metadata' must be dicts")
+    try:
+        config = GraspNetConfig.from_dict(checkpoint["config"])
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: invalid grasp net config: {exc}") from exc
+    model = GraspNet(config)
+    try:
+        model.load_state_dict(checkpoint["state_dict"], strict=True)
+    except (RuntimeError, TypeError, AttributeError) as exc:
+        raise CheckpointError(f"{path}: weights do not match the config {config}: {exc}") from exc
+    model.eval()
+    return model, dict(checkpoint["metadata"])
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Inference
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _fuse_sequential(seq: nn.Sequential) -> None:
+    """Fold every (Conv2d | ConvTranspose2d, BatchNorm2d) pair of ``seq`` into the conv, in place."""
+    mods = list(seq)
+    for i in range(len(mods) - 1):
+        conv, bn = mods[i], mods[i + 1]
+        if isinstance(bn, nn.BatchNorm2d) and isinstance(conv, (nn.Conv2d, nn.ConvTranspose2d)):
+            seq[i] = torch.nn.utils.fusion.fuse_conv_bn_eval(conv, bn, transpose=isinstance(conv, nn.ConvTranspose2d))
+            seq[i + 1] = nn.Identity()
+
+
+def inference_copy(model: GraspNet, dtype: torch.dtype = torch.float32, channels_last: bool = True) -> GraspNet:
+    """A copy of ``model`` for fast CPU inference: eval mode, BatchNorm folded into the convolutions, weights cast to
+    ``dtype`` (e.g. torch.bfloat16; the 1x1 heads stay float32), channels-last memory format. The original is not
+    touched. Feed it inputs of the same dtype (and channels-last); outputs are float32 GraspNetOutput.
+    """
+    import copy
+
+    fused = copy.deepcopy(model).eval()
+    for module in list(fused.modules()):
+        if isinstance(module, nn.Sequential):
+            _fuse_sequential(module)
+    fused = fused.to(dtype)
+    fused.heads.float()
+    if channels_last:
+        fused = fused.to(memory_format=torch.channels_last)
+    return fused

@@ -1,0 +1,194 @@
+"""Which object to grasp: per-instance statistics, instance order, and one (object, grasp) by a policy.
+
+Instance statistics (`instance_stats`), from a label image ``[H, W]`` (0 = no object, 1..K instances) and the depth
+image (metres, optical-frame Z, NaN invalid):
+
+* isolated: no pixel of another instance within ``isolation_px`` pixels of the instance's mask (the mask dilated by a
+  square of half-size ``isolation_px`` touches no other label). Isolated objects can be grasped without disturbing
+  their neighbours (the Fast UOIS robot experiment grasps them first).
+* near_depth_m: "how close to the camera" = the ``near_percentile`` (default 10 %) percentile of the instance's valid
+  depths: the top of the object for a camera looking down, robust to a few noisy pixels. NaN without valid depth.
+
+Policies (`POLICIES`):
+
+* 'isolated_first': isolated instances before touching ones (Fast UOIS). `order_instances`: each group by
+  near_depth_m (closest first). `select_grasp`: among the objects of the first non-empty group that have grasps,
+  the one whose best grasp has the highest quality.
+* 'closest_to_camera': by near_depth_m. `select_grasp`: the objects within ``depth_tie_m`` of the closest one tie
+  and the highest quality wins.
+* 'best_quality': the single highest-quality grasp of all objects (ties: the closer object).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, Sequence
+
+import cv2
+import numpy as np
+
+POLICIES = ("isolated_first", "closest_to_camera", "best_quality")
+DEFAULT_ISOLATION_PX = 5
+DEFAULT_NEAR_PERCENTILE = 10.0
+
+
+@dataclass(frozen=True)
+class InstanceStats:
+    """Per-instance numbers used by the policies (see the module docstring)."""
+
+    instance_id: int
+    pixel_count: int
+    isolated: bool
+    near_depth_m: float
+    bbox: tuple[int, int, int, int]  # x (column of the left-most pixel), y (top row), w, h in px
+
+
+def check_labels(labels: np.ndarray) -> np.ndarray:
+    """A 2-D integer label image (0 = none), as int32. ValueError otherwise."""
+    lab = np.asarray(labels)
+    if lab.ndim != 2:
+        raise ValueError(f"labels must be a 2-D [H, W] image, got shape {lab.shape}")
+    if not (np.issubdtype(lab.dtype, np.integer) or lab.dtype == bool):
+        raise ValueError(f"labels must be integers (0 = no object), got dtype {lab.dtype}")
+    if lab.size and int(lab.min()) < 0:
+        raise ValueError("labels must be >= 0 (0 = no object)")
+    return lab.astype(np.int32, copy=False)
+
+
+def check_policy(policy: str) -> str:
+    if policy not in POLICIES:
+        raise ValueError(f"unknown policy {policy!r}; expected one of {POLICIES}")
+    return policy
+
+
+def instance_ids(labels: np.ndarray) -> list[int]:
+    """Sorted ids > 0 present in ``labels``."""
+    ids = np.unique(check_labels(labels))
+    return [int(i) for i in ids if i > 0]
+
+
+def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    return int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+
+
+def is_isolated(labels: np.ndarray, instance_id: int, isolation_px: int = DEFAULT_ISOLATION_PX) -> bool:
+    """True when no other instance lies within ``isolation_px`` px (Chebyshev distance) of the instance's mask."""
+    lab = check_labels(labels)
+    mask = lab == instance_id
+    if not mask.any():
+        raise ValueError(f"instance {instance_id} is not in the label image")
+    if isolation_px < 0:
+        raise ValueError(f"isolation_px must be >= 0, got {isolation_px}")
+    x, y, w, h = _bbox(mask)
+    r = int(isolation_px)
+    y0, y1 = max(y - r, 0), min(y + h + r, lab.shape[0])
+    x0, x1 = max(x - r, 0), min(x + w + r, lab.shape[1])
+    local = lab[y0:y1, x0:x1]
+    grown = cv2.dilate((local == instance_id).astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+    others = (local > 0) & (local != instance_id)
+    return not bool((grown & others).any())
+
+
+def _valid_depth(depth_m: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    depth = np.asarray(depth_m, dtype=np.float32)
+    if depth.shape != shape:
+        raise ValueError(f"depth image shape {depth.shape} does not match the labels {shape}")
+    return depth
+
+
+def near_depth(depth_m: np.ndarray, mask: np.ndarray, percentile: float = DEFAULT_NEAR_PERCENTILE) -> float:
+    """The ``percentile`` percentile (m) of the valid depths (finite, > 0) under ``mask``; NaN if there are none."""
+    values = np.asarray(depth_m)[mask]
+    values = values[np.isfinite(values) & (values > 0)]
+    return float(np.percentile(values, percentile)) if values.size else math.nan
+
+
+def instance_stats(labels: np.ndarray, depth_m: np.ndarray, isolation_px: int = DEFAULT_ISOLATION_PX,
+                   near_percentile: float = DEFAULT_NEAR_PERCENTILE) -> dict[int, InstanceStats]:
+    """`InstanceStats` of every instance in ``labels``, keyed by id."""
+    lab = check_labels(labels)
+    depth = _valid_depth(depth_m, lab.shape)
+    stats = {}
+    for i in instance_ids(lab):
+        mask = lab == i
+        stats[i] = InstanceStats(i, int(mask.sum()), is_isolated(lab, i, isolation_px),
+                                 near_depth(depth, mask, near_percentile), _bbox(mask))
+    return stats
+
+
+def _depth_key(value: float) -> float:
+    return math.inf if not math.isfinite(value) else value
+
+
+def order_instances(stats: Sequence[InstanceStats] | dict[int, InstanceStats],
+                    policy: str = "isolated_first") -> list[int]:
+    """Instance ids in the order they should be tried: 'isolated_first' (isolated ones, then the rest, each closest
+    first) or 'closest_to_camera' (closest first). 'best_quality' needs grasps: use `select_grasp`."""
+    check_policy(policy)
+    items = list(stats.values()) if isinstance(stats, dict) else list(stats)
+    if policy == "best_quality":
+        raise ValueError("'best_quality' orders grasps, not instances; use select_grasp")
+    if policy == "isolated_first":
+        items.sort(key=lambda s: (not s.isolated, _depth_key(s.near_depth_m), s.instance_id))
+    else:
+        items.sort(key=lambda s: (_depth_key(s.near_depth_m), s.instance_id))
+    return [s.instance_id for s in items]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# One (object, grasp)
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class _ObjectLike(Protocol):
+    instance_id: int
+    isolated: bool
+    near_depth_m: float
+    grasps: Sequence[Any]  # each with a float ``quality``
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The chosen object (an entry of the per-object list) and its grasp."""
+
+    object: Any
+    grasp: Any
+
+    @property
+    def instance_id(self) -> int:
+        return int(self.object.instance_id)
+
+
+def _best(obj: _ObjectLike) -> Any:
+    return max(obj.grasps, key=lambda g: float(g.quality))
+
+
+def select_grasp(objects: Sequence[_ObjectLike], policy: str = "isolated_first",
+                 depth_tie_m: float = 0.005) -> Selection | None:
+    """One (object, grasp) from per-object lists (e.g. `matching.ObjectSummary`) by ``policy`` (module docstring).
+
+    Objects without grasps are skipped; None when no object has a grasp. Within an object the grasp with the highest
+    quality is taken.
+    """
+    check_policy(policy)
+    if not (math.isfinite(depth_tie_m) and depth_tie_m >= 0):
+        raise ValueError(f"depth_tie_m must be >= 0 m, got {depth_tie_m}")
+    candidates = [o for o in objects if len(o.grasps) > 0]
+    if not candidates:
+        return None
+
+    def by_quality(pool: Sequence[_ObjectLike]) -> Selection:
+        obj = max(pool, key=lambda o: (float(_best(o).quality), -_depth_key(o.near_depth_m), -o.instance_id))
+        return Selection(obj, _best(obj))
+
+    if policy == "isolated_first":
+        isolated = [o for o in candidates if o.isolated]
+        return by_quality(isolated or candidates)
+    if policy == "closest_to_camera":
+        closest = min(_depth_key(o.near_depth_m) for o in candidates)
+        if math.isinf(closest):
+            return by_quality(candidates)
+        return by_quality([o for o in candidates if _depth_key(o.near_depth_m) <= closest + depth_tie_m])
+    return by_quality(candidates)

@@ -1,0 +1,186 @@
+"""ROS 2 node ``grasp_detection``: pixelwise grasp net on instance-masked depth (GG-CNN / GR-ConvNet style).
+
+Subscribes the depth image, its CameraInfo and ``/segmentation/instances``; a depth frame is processed when the
+instance image with the same stamp arrives (both are kept for a few frames). In ``instances`` mode each instance
+is cut out (everything else set to the fitted table, as the Fast UOIS robot experiment does) and the net runs on
+its crop; ``scene`` mode runs it on the whole image. Publishes ``/grasps/candidates`` (GraspArray with instance
+ids, camera optical frame), ``/grasps/candidate_poses`` (PoseArray), ``/grasps/markers`` (MarkerArray) and
+``/grasps/overlay`` (rgb8 with the rectangles).
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from typing import Any
+
+import cv2
+import numpy as np
+from geometry_msgs.msg import PoseArray
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image
+from visualization_msgs.msg import Marker, MarkerArray
+
+from graspseg_interfaces.msg import GraspArray
+from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, pose_msg,
+                                        time_seconds)
+from graspseg_nodes.runner import run_node
+from graspseg_ros import contract
+from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.paths import weights_file
+from graspseg_ros.visualization import colourise_depth, instance_overlay
+
+PARAMETERS: dict[str, Any] = {
+    "weights": "",  # '' = the shipped weights/grasp_net.pt
+    "mode": "instances",  # instances (per segmented instance) | scene (whole image)
+    "instance_order": "isolated_first",  # isolated_first | closest_to_camera: order of the instances processed
+    "max_instances": 8,  # at most this many instances per frame (in instance_order)
+    "crop_size": 224,
+    "quality_threshold": 0.3,
+    "top_k": 5,  # grasps per instance (scene mode: per frame)
+    "nms_distance_px": 10,
+    "grasp_depth_offset": 0.015,  # m below the surface the TCP goes
+    "threads": 2,
+    "bf16": True,
+    "max_image_pixels": 4096 * 3072,
+    "publish_overlay": True,
+}
+
+
+class GraspDetectionNode(Node):
+    def __init__(self) -> None:
+        super().__init__("grasp_detection")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        if v["mode"] not in ("instances", "scene"):
+            raise ValueError(f"mode must be 'instances' or 'scene', got {v['mode']!r}")
+        path = v["weights"] or str(weights_file("grasp_net.pt"))
+        self.detector = GraspDetector(path, crop_size=int(v["crop_size"]), threads=int(v["threads"]),
+                                      bf16=bool(v["bf16"]), quality_threshold=float(v["quality_threshold"]),
+                                      top_k=int(v["top_k"]), nms_distance_px=int(v["nms_distance_px"]),
+                                      grasp_depth_offset_m=float(v["grasp_depth_offset"]))
+        self.mode, self.order, self.max_instances = v["mode"], v["instance_order"], int(v["max_instances"])
+        self.max_pixels = int(v["max_image_pixels"])
+        self.publish_overlay = bool(v["publish_overlay"])
+        self._info: CameraInfo | None = None
+        self._depth: OrderedDict[float, Image] = OrderedDict()
+        self._labels: OrderedDict[float, Image] = OrderedDict()
+        self._warned: dict[str, float] = {}
+        sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, sensor)
+        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, sensor)
+        self.create_subscription(Image, contract.SEG_INSTANCES, self._on_instances, 5)
+        self.pub_grasps = self.create_publisher(GraspArray, contract.GRASP_CANDIDATES, 5)
+        self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
+        self.pub_markers = self.create_publisher(MarkerArray, contract.GRASP_MARKERS, 5)
+        self.pub_overlay = self.create_publisher(Image, contract.GRASP_OVERLAY, 5)
+        self.get_logger().info(f"grasp_detection ready: {path}, {self.mode} mode")
+
+    # --------------------------------------------------------------------------------------------- input
+    def _on_info(self, msg: CameraInfo) -> None:
+        self._info = msg
+
+    def _remember(self, store: OrderedDict, msg: Image) -> float:
+        stamp = round(time_seconds(msg.header.stamp), 9)
+        store[stamp] = msg
+        while len(store) > 4:
+            store.popitem(last=False)
+        return stamp
+
+    def _on_depth(self, msg: Image) -> None:
+        stamp = self._remember(self._depth, msg)
+        if self.mode == "scene":
+            self._process(msg, None)
+        elif stamp in self._labels:
+            self._process(msg, self._labels.pop(stamp))
+
+    def _on_instances(self, msg: Image) -> None:
+        stamp = self._remember(self._labels, msg)
+        if self.mode == "instances" and stamp in self._depth:
+            self._process(self._depth.pop(stamp), self._labels.pop(stamp))
+
+    def _warn(self, message: str, period: float = 5.0) -> None:
+        key = message[:48]
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= period:
+            self._warned[key] = now
+            self.get_logger().warn(message)
+
+    # --------------------------------------------------------------------------------------------- work
+    def detect(self, depth: Image, labels_msg: Image | None) -> tuple[list, np.ndarray, np.ndarray | None]:
+        """Grasps of one frame (library objects), the depth in metres and the labels; raises InputError."""
+        metres, intr = depth_frame(depth, self._info, self.max_pixels)
+        if labels_msg is None:
+            return self.detector.detect_scene(metres, intr), metres, None
+        try:
+            labels = np.array(image_array(labels_msg)).astype(np.int32)
+        except ValueError as exc:
+            raise InputError(f"instance image: {exc}") from None
+        if labels.shape != metres.shape:
+            raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
+        order = self.detector.choose_instances(labels, metres, self.order)[:self.max_instances]
+        if not order:
+            return [], metres, labels
+        per_instance = self.detector.detect_instances(metres, labels, intr, ids=order)
+        grasps = [g for i in order for g in per_instance.get(i, [])]
+        return grasps, metres, labels
+
+    def _process(self, depth: Image, labels_msg: Image | None) -> None:
+        try:
+            grasps, metres, labels = self.detect(depth, labels_msg)
+        except InputError as exc:
+            self._warn(f"frame skipped: {exc}")
+            return
+        hdr = depth.header
+        array = GraspArray(header=hdr)
+        poses = PoseArray(header=hdr)
+        for g in sorted(grasps, key=lambda g: -g.quality):
+            array.grasps.append(grasp_msg(g.rectangle, g.position, g.quaternion, g.width_m, g.quality,
+                                          g.instance_id, hdr))
+            poses.poses.append(pose_msg(g.position, g.quaternion))
+        self.pub_grasps.publish(array)
+        self.pub_poses.publish(poses)
+        self.pub_markers.publish(self._markers(array))
+        if self.publish_overlay and self.pub_overlay.get_subscription_count() > 0:
+            self.pub_overlay.publish(image_msg(draw_grasps(metres, labels, array.grasps), contract.COLOR_ENCODING,
+                                               hdr))
+
+    @staticmethod
+    def _markers(array: GraspArray) -> MarkerArray:
+        markers = MarkerArray(markers=[Marker(header=array.header, action=Marker.DELETEALL)])
+        for i, g in enumerate(array.grasps):
+            m = Marker(header=array.header, ns="grasps", id=i, type=Marker.ARROW, action=Marker.ADD, pose=g.pose)
+            m.scale.x, m.scale.y, m.scale.z = 0.05, 0.005, max(float(g.width), 0.005)
+            m.color.r, m.color.g, m.color.a = 1.0 - float(g.quality), float(g.quality), 0.9
+            markers.markers.append(m)
+        return markers
+
+
+def draw_grasps(depth_m: np.ndarray, labels: np.ndarray | None, grasps: list) -> np.ndarray:
+    """Grasp rectangles (jaws red, opening green, best thickest) over the coloured depth and instances."""
+    image = colourise_depth(depth_m)
+    if labels is not None:
+        image = instance_overlay(image, labels, alpha=0.35)
+    image = np.ascontiguousarray(image)
+    for rank, g in enumerate(grasps):
+        c, s = math.cos(g.angle), math.sin(g.angle)
+        w, h = g.rect_width / 2.0, g.rect_height / 2.0
+        corners = [(g.center_u + dx * c - dy * s, g.center_v + dx * s + dy * c)
+                   for dx, dy in ((-w, -h), (w, -h), (w, h), (-w, h))]
+        pts = np.round(np.array(corners)).astype(np.int32)
+        thickness = 2 if rank == 0 else 1
+        for a, b, colour in ((0, 1, (0, 255, 0)), (1, 2, (255, 0, 0)), (2, 3, (0, 255, 0)), (3, 0, (255, 0, 0))):
+            cv2.line(image, tuple(int(x) for x in pts[a]), tuple(int(x) for x in pts[b]), colour, thickness)
+    return image
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(GraspDetectionNode, "grasp_detection", argv)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

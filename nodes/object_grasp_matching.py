@@ -1,0 +1,152 @@
+"""ROS 2 node ``object_grasp_matching``: grasp candidates -> objects, and the one grasp to execute.
+
+Subscribes ``/grasps/candidates``, ``/segmentation/instances`` and the depth + CameraInfo (for 3D centroids);
+frames are paired by stamp. The assignment ``strategy`` is ``mask`` (centre and both jaw contacts on the instance,
+jaws clear of other instances), ``keypoint`` (the keypoint paper's rule: rectangle IoU with the object box over 0.4,
+closest object centre) or ``detector`` (keep the instance id the detector gave). Publishes ``/grasps/per_object``
+(ObjectGraspsArray, best grasp first per object) and, by the selection ``policy`` (isolated_first,
+closest_to_camera, best_quality), ``/grasps/selected`` (Grasp) and ``/grasps/selected_pose`` (PoseStamped). An
+empty scene gives an empty, well-formed ObjectGraspsArray and no selection.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import Point, PoseStamped
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
+
+from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
+from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, time_seconds
+from graspseg_nodes.runner import run_node
+from graspseg_ros import contract
+from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
+from graspseg_ros.grasping.selection import POLICIES, select_grasp
+
+STRATEGIES = ("mask", "keypoint", "detector")
+
+PARAMETERS: dict[str, Any] = {
+    "strategy": "mask",
+    "policy": "isolated_first",
+    "keypoint_iou_threshold": 0.4,
+    "contact_tolerance_px": 6,
+    "max_image_pixels": 4096 * 3072,
+}
+
+
+class ObjectGraspMatchingNode(Node):
+    def __init__(self) -> None:
+        super().__init__("object_grasp_matching")
+        for name, default in PARAMETERS.items():
+            self.declare_parameter(name, default)
+        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        if v["strategy"] not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {STRATEGIES}, got {v['strategy']!r}")
+        if v["policy"] not in POLICIES:
+            raise ValueError(f"policy must be one of {POLICIES}, got {v['policy']!r}")
+        self.strategy, self.policy = v["strategy"], v["policy"]
+        self.iou_threshold = float(v["keypoint_iou_threshold"])
+        self.contact_tolerance = int(v["contact_tolerance_px"])
+        self.max_pixels = int(v["max_image_pixels"])
+        self._info: CameraInfo | None = None
+        self._stores: dict[str, OrderedDict[float, Any]] = {k: OrderedDict() for k in ("grasps", "labels", "depth")}
+        self._warned: dict[str, float] = {}
+        sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        self.create_subscription(GraspArray, contract.GRASP_CANDIDATES, lambda m: self._on("grasps", m), 5)
+        self.create_subscription(Image, contract.SEG_INSTANCES, lambda m: self._on("labels", m), 5)
+        self.create_subscription(Image, contract.DEPTH_IMAGE, lambda m: self._on("depth", m), sensor)
+        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, sensor)
+        self.pub_objects = self.create_publisher(ObjectGraspsArray, contract.GRASPS_PER_OBJECT, 5)
+        self.pub_selected = self.create_publisher(Grasp, contract.GRASP_SELECTED, 5)
+        self.pub_selected_pose = self.create_publisher(PoseStamped, contract.GRASP_SELECTED_POSE, 5)
+        self.get_logger().info(f"object_grasp_matching ready: {self.strategy} matching, {self.policy} selection")
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        first = self._info is None
+        self._info = msg
+        if first:  # frames that came before the first camera_info are still waiting
+            for stamp in list(self._stores["grasps"]):
+                self._try(stamp)
+
+    def _on(self, key: str, msg: Any) -> None:
+        stamp = round(time_seconds(msg.header.stamp), 9)
+        store = self._stores[key]
+        store[stamp] = msg
+        while len(store) > 4:
+            store.popitem(last=False)
+        self._try(stamp)
+
+    def _try(self, stamp: float) -> None:
+        """Process the frame of ``stamp`` once its candidates, instances, depth and a camera_info are all in."""
+        if not all(stamp in s for s in self._stores.values()):
+            return
+        if self._info is None:
+            self._warn("waiting for camera_info")
+            return
+        grasps, labels, depth = (self._stores[k].pop(stamp) for k in ("grasps", "labels", "depth"))
+        try:
+            self.process(grasps, labels, depth)
+        except InputError as exc:
+            self._warn(f"frame skipped: {exc}")
+
+    def _warn(self, message: str, period: float = 5.0) -> None:
+        key = message[:48]
+        now = time.monotonic()
+        if now - self._warned.get(key, -math.inf) >= period:
+            self._warned[key] = now
+            self.get_logger().warn(message)
+
+    def assign(self, candidates: list, labels: np.ndarray) -> list[int]:
+        if self.strategy == "mask":
+            return match_by_mask(candidates, labels, contact_tolerance_px=self.contact_tolerance)
+        if self.strategy == "keypoint":
+            return match_by_keypoint_rule(candidates, boxes_from_labels(labels), iou_threshold=self.iou_threshold)
+        known = set(np.unique(labels).tolist()) - {0}
+        return [c.instance_id if c.instance_id in known else -1 for c in candidates]
+
+    def process(self, grasps: GraspArray, labels_msg: Image, depth: Image) -> ObjectGraspsArray:
+        """Match, summarise, select and publish one frame; returns the per-object message."""
+        metres, intr = depth_frame(depth, self._info, self.max_pixels)
+        try:
+            labels = np.array(image_array(labels_msg)).astype(np.int32)
+        except ValueError as exc:
+            raise InputError(f"instance image: {exc}") from None
+        if labels.shape != metres.shape:
+            raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
+        candidates = [grasp_candidate(g) for g in grasps.grasps]
+        assignment = self.assign(candidates, labels) if candidates else []
+        objects = summarise_objects(labels, metres, intr, candidates, assignment)
+        out = ObjectGraspsArray(header=grasps.header)
+        for obj in objects:
+            x, y, w, h = obj.bbox
+            entry = ObjectGrasps(instance_id=int(obj.instance_id), pixel_count=int(obj.pixel_count),
+                                 bbox=RegionOfInterest(x_offset=int(x), y_offset=int(y), width=int(w), height=int(h)))
+            if np.all(np.isfinite(obj.centroid_m)):
+                entry.centroid = Point(x=float(obj.centroid_m[0]), y=float(obj.centroid_m[1]),
+                                       z=float(obj.centroid_m[2]))
+            for c in obj.grasps:
+                c.msg.instance_id = int(obj.instance_id)
+                entry.grasps.append(c.msg)
+            out.objects.append(entry)
+        self.pub_objects.publish(out)
+        choice = select_grasp(objects, self.policy)
+        if choice is not None:
+            msg = choice.grasp.msg
+            self.pub_selected.publish(msg)
+            self.pub_selected_pose.publish(PoseStamped(header=msg.header, pose=msg.pose))
+        return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(ObjectGraspMatchingNode, "object_grasp_matching", argv)
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(main())

@@ -1,0 +1,250 @@
+"""Grasp detector on synthetic depth: peaks -> 3D grasps, instance masking, instance order, timings."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from graspseg_ros.camera_model import CameraIntrinsics, backproject, quaternion_to_matrix
+from graspseg_ros.grasping.detector import CropWindow, Grasp2D3D, GraspDetector, resize_depth
+from graspseg_ros.grasping.grasp_maps import GraspMaps
+from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
+
+INTR = CameraIntrinsics.realsense_d435(320, 240)  # fx = fy = 307.5 px
+TABLE_Z = 0.6
+BOX_TOP_Z = 0.57
+TINY = GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)
+
+
+@pytest.fixture(autouse=True)
+def _threads():
+    previous = torch.get_num_threads()
+    yield
+    torch.set_num_threads(previous)
+
+
+def scene(boxes):
+    """Depth of a table at TABLE_Z with boxes [(col0, row0, w, h, top_z)] and their label image (1, 2, ...)."""
+    depth = np.full((INTR.height, INTR.width), TABLE_Z, np.float32)
+    labels = np.zeros(depth.shape, np.int32)
+    for k, (c, r, w, h, z) in enumerate(boxes, start=1):
+        depth[r:r + h, c:c + w] = z
+        labels[r:r + h, c:c + w] = k
+    return depth, labels
+
+
+def detector(**kwargs) -> GraspDetector:
+    kwargs.setdefault("threads", 1)
+    kwargs.setdefault("warmup_runs", 0)
+    return GraspDetector(GraspNet(TINY), **kwargs)
+
+
+def hand_made_maps(size, peaks, max_width_px=150.0):
+    """Maps with Gaussian quality bumps [(u, v, quality, angle, width_px)] in crop pixels."""
+    vv, uu = np.mgrid[0:size, 0:size].astype(np.float32)
+    q = np.zeros((size, size), np.float32)
+    c = np.zeros_like(q)
+    s = np.zeros_like(q)
+    w = np.zeros_like(q)
+    for u, v, quality, angle, width_px in peaks:
+        bump = quality * np.exp(-((uu - u) ** 2 + (vv - v) ** 2) / (2 * 4.0 ** 2))
+        near = bump > q
+        q = np.maximum(q, bump)
+        c[near], s[near], w[near] = math.cos(2 * angle), math.sin(2 * angle), width_px / max_width_px
+    return GraspMaps(q, c, s, w, max_width_px)
+
+
+def crop_coords(window: CropWindow, u: float, v: float) -> tuple[float, float]:
+    s = window.scale
+    return (u - window.x0 + 0.5) / s - 0.5, (v - window.y0 + 0.5) / s - 0.5
+
+
+def patch_network(det: GraspDetector, make_maps):
+    calls = []
+
+    def fake(batch):
+        calls.append(batch.clone())
+        return [make_maps(i) for i in range(batch.shape[0])]
+    det.run_network = fake
+    return calls
+
+
+def test_scene_peak_becomes_3d_grasp_at_the_right_place():
+    depth, _ = scene([(180, 110, 40, 40, BOX_TOP_Z)])
+    det = detector(grasp_depth_offset_m=0.015)
+    window = det.scene_windows(INTR.width, INTR.height)[0]
+    assert (window.x0, window.y0, window.side) == (48, 8, 224)
+    u, v, angle, width_px = 200.0, 130.0, 0.3, 30.0
+    cu, cv = crop_coords(window, u, v)
+    patch_network(det, lambda i: hand_made_maps(224, [(cu, cv, 0.9, angle, width_px)]))
+    grasps = det.detect_scene(depth, INTR)
+    assert len(grasps) == 1
+    g = grasps[0]
+    assert isinstance(g, Grasp2D3D) and g.instance_id == -1
+    assert g.rectangle.u == pytest.approx(u, abs=0.01) and g.rectangle.v == pytest.approx(v, abs=0.01)
+    assert g.rectangle.angle == pytest.approx(angle, abs=1e-3)
+    assert g.quality == pytest.approx(0.9 * 16 / (16 + 4), abs=0.01)  # bump sigma 4 smoothed by sigma 2
+    assert g.surface_depth_m == pytest.approx(BOX_TOP_Z, abs=1e-6)
+    tcp_z = BOX_TOP_Z + 0.015
+    expected = backproject(np.full(depth.shape, tcp_z, np.float32), INTR)[130, 200]
+    np.testing.assert_allclose(g.position, expected, atol=2e-3)
+    surface_point = backproject(depth, INTR)[130, 200]
+    np.testing.assert_allclose(g.position[:2], surface_point[:2], atol=5e-3)  # pushed (almost) straight down
+    assert g.width_m == pytest.approx(width_px * tcp_z / INTR.fx, rel=0.02)
+    R = quaternion_to_matrix(g.quaternion)
+    np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-6)  # approach = camera +z
+    np.testing.assert_allclose(R[:, 1], [math.cos(angle), math.sin(angle), 0], atol=1e-6)  # closing axis
+    np.testing.assert_allclose(np.cross(R[:, 1], R[:, 2]), R[:, 0], atol=1e-6)
+    assert g.rectangle.height == pytest.approx(0.02 * INTR.fx / tcp_z, rel=1e-3)
+    assert set(det.last_timings) == {"preprocess", "network", "postprocess", "total"}
+
+
+def test_threshold_top_k_and_width_cap():
+    depth, _ = scene([(60, 40, 200, 160, BOX_TOP_Z)])
+    det = detector(top_k=2, quality_threshold=0.5, max_width_m=0.05)
+    peaks = [(40, 40, 0.95, 0.0, 140.0), (120, 120, 0.8, 0.5, 30.0), (180, 60, 0.7, 1.0, 30.0),
+             (60, 180, 0.3, 0.0, 30.0)]
+    patch_network(det, lambda i: hand_made_maps(224, peaks))
+    grasps = det.detect_scene(depth, INTR)
+    assert len(grasps) == 2
+    assert grasps[0].quality > grasps[1].quality > 0.5
+    assert grasps[0].width_m == pytest.approx(0.05)  # 140 px at 0.585 m = 0.27 m, capped
+    assert grasps[0].rectangle.width == pytest.approx(140.0, abs=2.0)
+
+
+def test_instance_masking_leaves_only_the_instance():
+    # instance 1 and a taller neighbour 2 next to it, on a tilted table (a plane in 3D)
+    rays = backproject(np.ones((INTR.height, INTR.width), np.float32), INTR)
+    normal, offset = np.array([0.0, -0.2, 1.0]), 0.6  # plane n . p = offset
+    table = (offset / (rays @ normal)).astype(np.float32)
+    depth = table.copy()
+    labels = np.zeros(depth.shape, np.int32)
+    depth[100:140, 120:160] -= 0.03
+    labels[100:140, 120:160] = 1
+    depth[100:140, 165:185] -= 0.08
+    labels[100:140, 165:185] = 2
+    depth[90:92, 100:110] = np.nan  # a hole in the table
+    det = detector()
+    crop, window = det.masked_instance_depth(depth, labels, 1, INTR)
+    assert crop.shape == (224, 224) and window.scale == 1.0
+    assert np.all(np.isfinite(crop))
+    us, vs = window.pixel_grid()
+    inside = (us >= 120) & (us < 160) & (vs >= 100) & (vs < 140)
+    np.testing.assert_allclose(crop[inside], depth[100:140, 120:160].ravel(), atol=1e-6)
+    rays_w = np.stack([(us - INTR.cx) / INTR.fx, (vs - INTR.cy) / INTR.fy, np.ones_like(us)], axis=-1)
+    expected_table = offset / (rays_w @ normal)
+    assert np.max(np.abs(crop[~inside] - expected_table[~inside])) < 1e-3  # neighbour gone, table extrapolated
+    # the network input is the crop minus its median; peaks only on the instance
+    cu, cv = crop_coords(window, 140, 120)
+    calls = patch_network(det, lambda i: hand_made_maps(224, [(cu, cv, 0.6, 0.0, 30.0),
+                                                              crop_coords(window, 175, 120) + (0.9, 0.0, 30.0)]))
+    grasps = det.detect_instance(depth, labels, 1, INTR)
+    assert len(calls) == 1 and calls[0].shape == (1, 1, 224, 224)
+    net_in = calls[0][0, 0].numpy()
+    np.testing.assert_allclose(net_in, crop - np.median(crop), atol=1e-5)
+    assert len(grasps) == 1 and grasps[0].instance_id == 1
+    assert grasps[0].rectangle.u == pytest.approx(140, abs=0.5)
+    assert grasps[0].surface_depth_m == pytest.approx(float(depth[120, 140]), abs=1e-3)
+
+
+def test_large_instance_window_is_downscaled_and_mapped_back():
+    depth, labels = scene([(20, 20, 280, 200, BOX_TOP_Z)])
+    det = detector(instance_margin=0.1)
+    window = det.instance_window(labels, 1)
+    assert window.side == math.ceil(1.2 * 280) and window.scale > 1.0
+    cu, cv = crop_coords(window, 150.0, 110.0)
+    patch_network(det, lambda i: hand_made_maps(224, [(cu, cv, 0.9, 0.0, 40.0)]))
+    g = det.detect_instance(depth, labels, 1, INTR)[0]
+    assert g.rectangle.u == pytest.approx(150.0, abs=0.6) and g.rectangle.v == pytest.approx(110.0, abs=0.6)
+    assert g.rectangle.width == pytest.approx(40.0 * window.scale, rel=0.03)
+
+
+def test_thin_object_tcp_stays_above_the_table():
+    depth, labels = scene([(140, 100, 40, 40, TABLE_Z - 0.01)])
+    det = detector(grasp_depth_offset_m=0.015, table_clearance_m=0.005)
+    window = det.instance_window(labels, 1)
+    patch_network(det, lambda i: hand_made_maps(224, [crop_coords(window, 160, 120) + (0.9, 0.0, 30.0)]))
+    g = det.detect_instance(depth, labels, 1, INTR)[0]
+    assert g.position[2] == pytest.approx(TABLE_Z - 0.005, abs=1e-4)
+
+
+def test_choose_instances_order():
+    # 1: isolated; 2 and 3 touch each other, 3 is the closest to the camera
+    depth, labels = scene([(20, 20, 30, 30, 0.56), (150, 100, 30, 30, 0.57), (180, 100, 30, 30, 0.55)])
+    det = detector()
+    assert det.choose_instances(labels, depth, "isolated_first") == [1, 3, 2]
+    assert det.choose_instances(labels, depth, "closest_to_camera") == [3, 1, 2]
+    with pytest.raises(ValueError, match="policy"):
+        det.choose_instances(labels, depth, "random")
+    # all instances in one batch, in that order
+    calls = patch_network(det, lambda i: hand_made_maps(224, []))
+    result = det.detect_instances(depth, labels, INTR)
+    assert list(result) == [1, 3, 2] and all(v == [] for v in result.values())
+    assert calls[0].shape[0] == 3
+
+
+def test_real_tiny_net_end_to_end_and_tiles():
+    torch.manual_seed(0)
+    net = GraspNet(TINY)
+    with torch.no_grad():
+        net.heads.bias[0] = 3.0  # quality ~ 0.95 everywhere
+    depth, labels = scene([(140, 100, 40, 40, BOX_TOP_Z)])
+    depth[0:5, :] = np.nan
+    det = GraspDetector(net, threads=1, warmup_runs=1, scene_mode="tiles", top_k=4)
+    windows = det.scene_windows(INTR.width, INTR.height)
+    assert len(windows) == 4 and min(w.x0 for w in windows) == 0 and max(w.x0 + w.side for w in windows) == 320
+    grasps = det.detect_scene(depth, INTR)
+    assert 1 <= len(grasps) <= 4
+    assert all(np.all(np.isfinite(g.position)) for g in grasps)
+    inst = det.detect_instance(depth, labels, 1, INTR)
+    assert all(labels[int(round(g.rectangle.v)), int(round(g.rectangle.u))] == 1 for g in inst)
+    assert det.last_timings["network"] > 0
+
+
+def test_bad_input():
+    det = detector()
+    depth, labels = scene([(140, 100, 40, 40, BOX_TOP_Z)])
+    with pytest.raises(ValueError, match="intrinsics"):
+        det.detect_scene(depth[:-1], INTR)
+    with pytest.raises(ValueError, match="floating"):
+        det.detect_scene((depth * 1000).astype(np.uint16), INTR)
+    with pytest.raises(ValueError, match="not in the label image"):
+        det.detect_instance(depth, labels, 7, INTR)
+    with pytest.raises(ValueError, match="labels shape"):
+        det.detect_instance(depth, labels[:-1], 1, INTR)
+    with pytest.raises(ValueError, match="scene_mode"):
+        detector(scene_mode="everywhere")
+    with pytest.raises(ValueError, match="max_width_px"):
+        GraspDetector(torch.nn.Identity(), threads=None, warmup_runs=0)
+    # an instance without any valid depth has no grasps
+    depth[100:140, 140:180] = np.nan
+    patch_network(det, lambda i: hand_made_maps(224, [(112, 112, 0.9, 0.0, 30.0)]))
+    assert det.detect_instance(depth, labels, 1, INTR) == []
+    # an empty scene: no grasps
+    patch_network(det, lambda i: hand_made_maps(224, []))
+    assert det.detect_scene(np.full(depth.shape, np.nan, np.float32), INTR) == []
+    assert det.detect_instances(depth, np.zeros_like(labels), INTR) == {}
+
+
+def test_resize_depth_ignores_invalid_pixels():
+    d = np.full((4, 4), 0.5, np.float32)
+    d[0, 0] = np.nan
+    d[2:, 2:] = np.nan
+    out = resize_depth(d, 2)
+    np.testing.assert_allclose(out[0, 0], 0.5)
+    assert np.isnan(out[1, 1])
+
+
+def test_detector_from_checkpoint(tmp_path):
+    from graspseg_ros.grasping.model import save_model
+
+    path = tmp_path / "grasp.pt"
+    save_model(path, GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=0, max_width_px=100.0)),
+               metadata={"crop_size": 224})
+    det = GraspDetector(path, threads=1, warmup_runs=0, bf16=False)
+    assert det.max_width_px == 100.0 and det.metadata == {"crop_size": 224}
+    maps = det.run_network(torch.zeros(2, 1, 32, 32))
+    assert len(maps) == 2 and maps[0].quality.shape == (32, 32) and maps[0].max_width_px == 100.0
+    assert 0.0 <= maps[0].quality.min() <= maps[0].quality.max() <= 1.0
