@@ -30,6 +30,7 @@ TOOL_ENTRY_POINTS = [
     "graspseg-bench-segmentation = sim_bridge.bench_segmentation:main",
     "graspseg-gen-grasps = sim_bridge.grasp_labels:main",
     "graspseg-train-grasps = graspseg_ros.grasping.train:main",
+    "graspseg-bench-grasping = sim_bridge.bench_grasping:main",
 ]
 
 setup(

@@ -428,7 +428,8 @@ class GraspTester:
     def _run(self, pos: np.ndarray, quat: np.ndarray, opening: float, target: int | None) -> TrialResult:
         cfg, hand = self.trial, self.gripper
         approach = quaternion_to_matrix(quat)[:, 2]
-        z0 = 0.0 if target is None else float(p.getBasePositionAndOrientation(target, physicsClientId=self.client)[0][2])
+        z0 = 0.0 if target is None else float(
+            p.getBasePositionAndOrientation(target, physicsClientId=self.client)[0][2])
         if target is not None:
             hand.teleport(pos, quat, opening)
             if hand.fingers_near(target, cfg.finger_clearance):

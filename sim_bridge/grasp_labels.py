@@ -9,12 +9,13 @@ Grasp candidates come from the scene geometry, per object visible in some view (
 
 - *antipodal*: an approach direction within ``max_approach_tilt_deg`` of straight down, a point on the object's top
   surface (a ray cast along the approach), the TCP ``depth_range`` below it (fingertips kept above the table), a
-  random closing direction perpendicular to the approach; two rays along the closing axis from outside the jaws
-  towards the TCP find the contact points; kept when both hit the object from outside, the contacts are at most
-  ``max_opening - 2 side_clearance`` apart and both surface normals lie within ``friction_cone_deg`` of the closing
-  axis. The TCP is then centred between the contacts; the jaws open to contact width + ``open_margin`` (capped);
+  random closing direction perpendicular to the approach; rays along the closing axis from outside the object
+  towards the TCP line, over the finger area (JAW_LEVELS x JAW_LATERALS), find how far it reaches towards each jaw;
+  kept when both rays on the TCP line hit it, its extent is at most ``max_opening - 2 side_clearance`` and the
+  surface normals at the outermost contacts lie within ``friction_cone_deg`` of the closing axis. The TCP is then centred between the contacts; the jaws open to contact width + ``open_margin`` (capped);
 - *perturbed*: an antipodal candidate turned about the approach by 25-90 degrees and shifted sideways (near misses);
-- *random*: a surface point, approach, depth and closing direction with no test at all.
+- *random*: a surface point, approach, depth and closing direction with no test; the jaws open to twice the
+  object's larger reach from the TCP line + ``open_margin`` (capped), fully when the line misses the object.
 
 Each candidate is tried with the floating Panda hand (sim_bridge.floating_gripper: pre-grasp 10 cm back, approach,
 close with 40 N per finger, lift 15 cm, shake), always from the same saved world state. Successes and failures are
@@ -705,7 +706,8 @@ class GraspLabeler:
                 "semantic": view["semantic"],
                 "object_keys": keys,
                 "object_poses": poses,
-                "camera_pose": np.concatenate([np.asarray(cap.position, float), np.asarray(cap.quaternion_xyzw, float)]),
+                "camera_pose": np.concatenate([np.asarray(cap.position, float),
+                                               np.asarray(cap.quaternion_xyzw, float)]),
                 "meta": np.array(json.dumps(_rounded(view_meta), sort_keys=True)),
             }
             if params.save_rgb:

@@ -139,7 +139,8 @@ def _views(folder: Path) -> list:
 
 
 def _world_trials(folder: Path) -> list[dict]:
-    """One record per (scene, trial): world closing / approach axes, the box's axes, kind, success, outcome."""
+    """One record per (scene, trial): world TCP recovered from the image rectangle, closing / approach axes, the
+    box's centre and axes, kind, success, outcome."""
     seen: dict[tuple[int, int], dict] = {}
     for gv in _views(folder):
         view, labels = gv.view, gv.labels
@@ -148,7 +149,12 @@ def _world_trials(folder: Path) -> list[dict]:
         for k in range(len(labels)):
             key = (view.scene_id, int(labels.trial_ids[k]))
             R = R_wc @ quaternion_to_matrix(labels.poses[k, 3:])
-            seen.setdefault(key, {"closing": R[:, 1], "approach": R[:, 2], "box_x": R_box[:, 0],
+            # 2D -> 3D: the rectangle and the TCP's depth back to the camera frame, then to the world
+            grasp = rectangle_to_grasp(GraspRectangle.from_array(labels.rectangles[k]), float(labels.poses[k, 2]),
+                                       view.intrinsics, approach=quaternion_to_matrix(labels.poses[k, 3:])[:, 2])
+            tcp = R_wc @ grasp.position + view.camera_pose[:3]
+            seen.setdefault(key, {"tcp": tcp, "box_centre": gv.object_poses[0, :3],
+                                  "closing": R[:, 1], "approach": R[:, 2], "box_x": R_box[:, 0],
                                   "box_y": R_box[:, 1], "kind": CANDIDATE_KINDS[labels.kinds[k]],
                                   "success": bool(labels.success[k]), "outcome": OUTCOMES[labels.outcomes[k]]})
     return list(seen.values())
@@ -173,6 +179,11 @@ def test_successes_close_across_the_narrow_side(labelled: Path) -> None:
     across_long = [t for t in trials if _angle_deg(t["closing"], t["box_y"]) <= 30.0]
     assert not any(t["success"] for t in across_long)
     assert all(_angle_deg(t["approach"], np.array([0.0, 0.0, 1.0])) <= 20.5 for t in trials)
+    # the TCPs recovered from the image rectangles sit where the sim put them: centred between the box's long faces
+    for t in antipodal:
+        offset = t["tcp"] - t["box_centre"]
+        assert abs(float(offset @ t["box_x"])) < 2e-3
+        assert abs(float(offset @ t["box_y"])) < BOX_HALF[1] and 0.0 < t["tcp"][2] < 2 * BOX_HALF[2]
 
 
 def test_stored_labels_are_consistent(labelled: Path) -> None:

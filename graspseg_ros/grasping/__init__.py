@@ -12,5 +12,6 @@ __all__ = [
     "CANDIDATE_KINDS", "Grasp3D", "GraspLabels", "GraspMaps", "GraspRectangle", "GraspView", "angle_difference",
     "best_match", "detect_grasps", "encode_grasp_maps", "find_peaks", "grasp_to_rectangle", "grasp_view_from_npz",
     "load_grasp_view", "rectangle_iou", "rectangle_mask", "rectangle_match", "rectangle_to_grasp",
-    "rectangles_from_array", "rectangles_to_array", "refine_peak", "smooth_maps", "transform_grasp", "view_grasp_maps", "wrap_angle",
+    "rectangles_from_array", "rectangles_to_array", "refine_peak", "smooth_maps", "transform_grasp", "view_grasp_maps",
+    "wrap_angle",
 ]

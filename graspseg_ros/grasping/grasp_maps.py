@@ -179,14 +179,14 @@ def detect_grasps(maps: GraspMaps, num_grasps: int = 5, threshold: float = 0.2, 
 
     ``height_px`` is the jaw size to give the rectangles (None: half the width, as GG-CNN draws them);
     ``quality`` of each rectangle is the smoothed quality at its peak. ``refine`` moves each centre to the middle of
-    the peak's flat top (:func:`refine_peak`, radius min_distance / 2); angle and width are read at the pixel
+    the peak's flat top (:func:`refine_peak`, radius 2 min_distance); angle and width are read at the pixel
     nearest to the centre.
     """
     s = smooth_maps(maps, quality_sigma, angle_sigma, width_sigma)
     out = []
     for r, c in find_peaks(s.quality, num_grasps, threshold, min_distance, mask):
         q = float(s.quality[r, c])
-        v, u = refine_peak(s.quality, r, c, max(1, int(min_distance) // 2)) if refine else (float(r), float(c))
+        v, u = refine_peak(s.quality, r, c, max(2, 2 * int(min_distance))) if refine else (float(r), float(c))
         ri, ci = int(round(v)), int(round(u))
         angle = 0.5 * math.atan2(float(s.sin2[ri, ci]), float(s.cos2[ri, ci]))
         width = float(s.width[ri, ci]) * maps.max_width_px

@@ -48,7 +48,8 @@ def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int 
     samples: list[Sample] = []
     for shard, count in list_shards(root):
         for index in range(count):
-            view, labels = load_grasp_view(shard, index)
+            stored = load_grasp_view(shard, index)
+            view, labels = stored.view, stored.labels
             intr = view.intrinsics
             for label in np.unique(labels.labels):
                 keep = labels.success & labels.visible & (labels.labels == label)
@@ -148,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
         optimizer.step()
         step += 1
         for name, value in terms._asdict().items():
-            running[name] = 0.98 * running.get(name, float(value)) + 0.02 * float(value)
+            value = float(value.detach()) if torch.is_tensor(value) else float(value)
+            running[name] = 0.98 * running.get(name, value) + 0.02 * value
         if progress is not None:
             progress.update(1)
             progress.set_postfix({k: f"{v:.4f}" for k, v in running.items()})
