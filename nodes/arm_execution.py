@@ -30,7 +30,7 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
 from graspseg_interfaces.msg import GripperCommand, GripperState, SimObjectArray
-from graspseg_nodes.runner import run_node
+from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_nodes.conversions import header, pose_arrays, pose_stamped_msg, time_seconds
 from graspseg_ros import contract
 from graspseg_ros.grasp_scores import footprint_scores
@@ -99,9 +99,7 @@ def box_points(lower: np.ndarray, upper: np.ndarray, per_axis: int = 8) -> np.nd
 class ArmExecutionNode(Node):
     def __init__(self) -> None:
         super().__init__("arm_execution")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        v = declare_parameters(self, PARAMETERS)
         self.kin, self.home, base_link = self._load_robot(v)
         self.base_frames = {v["base_frame"] or base_link, base_link, contract.WORLD_FRAME}
         self.camera_frame = v["camera_frame"]

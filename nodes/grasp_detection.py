@@ -25,7 +25,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from graspseg_interfaces.msg import GraspArray
 from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, pose_msg,
                                         time_seconds)
-from graspseg_nodes.runner import run_node
+from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.paths import weights_file
@@ -51,9 +51,7 @@ PARAMETERS: dict[str, Any] = {
 class GraspDetectionNode(Node):
     def __init__(self) -> None:
         super().__init__("grasp_detection")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        v = declare_parameters(self, PARAMETERS)
         if v["mode"] not in ("instances", "scene"):
             raise ValueError(f"mode must be 'instances' or 'scene', got {v['mode']!r}")
         path = v["weights"] or str(weights_file("grasp_net.pt"))

@@ -23,7 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
 from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, time_seconds
-from graspseg_nodes.runner import run_node
+from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
 from graspseg_ros.grasping.selection import POLICIES, select_grasp
@@ -42,9 +42,7 @@ PARAMETERS: dict[str, Any] = {
 class ObjectGraspMatchingNode(Node):
     def __init__(self) -> None:
         super().__init__("object_grasp_matching")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        v = declare_parameters(self, PARAMETERS)
         if v["strategy"] not in STRATEGIES:
             raise ValueError(f"strategy must be one of {STRATEGIES}, got {v['strategy']!r}")
         if v["policy"] not in POLICIES:

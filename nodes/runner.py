@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import sys
-from typing import Callable
+from typing import Any, Callable
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -36,3 +36,11 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def declare_parameters(node: Node, parameters: dict[str, Any]) -> dict[str, Any]:
+    """Declare every (name, default) of ``parameters`` on ``node`` and return the values in effect (defaults
+    overridden by params files / --ros-args)."""
+    for name, default in parameters.items():
+        node.declare_parameter(name, default)
+    return {name: node.get_parameter(name).value for name in parameters}

@@ -19,7 +19,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from graspseg_interfaces.srv import SegmentDepth
-from graspseg_nodes.runner import run_node
+from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
@@ -48,9 +48,7 @@ PARAMETERS: dict[str, Any] = {
 class SegmentationNode(Node):
     def __init__(self) -> None:
         super().__init__("segmentation")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        v = {name: self.get_parameter(name).value for name in PARAMETERS}
+        v = declare_parameters(self, PARAMETERS)
         path = v["weights"] or str(weights_file(DEFAULT_WEIGHTS))
         clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]))
         started = time.monotonic()

@@ -143,6 +143,15 @@ def bench_latency(profile: str | None, domain_id: int, count: int, rate: float, 
     return result
 
 
+def write_figures(path: Path | None, results: dict) -> None:
+    """The figures of a benchmark as indented JSON (nothing when ``path`` is None)."""
+    if path is None:
+        return
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results, indent=2))
+    print(f"figures written to {path}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command")
@@ -191,10 +200,7 @@ def main(argv: list[str] | None = None) -> int:
                       f"{r['received']}/{r['sent']} (loss {100 * r['loss']:.1f} %), median "
                       f"{lat.get('median', float('nan')):.1f} ms, p90 {lat.get('p90', float('nan')):.1f} ms",
                       flush=True)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
-        print(f"figures written to {args.json}")
+    write_figures(args.json, results)
     return 0
 
 

@@ -12,13 +12,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from sim_bridge.bench import write_figures
 
 
 def stats(values: list[float]) -> dict[str, float]:
@@ -136,10 +137,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")
     print("latency at 640x480 (median / p90 ms): " + ", ".join(
         f"{k} {v['median']:.1f} / {v['p90']:.1f}" for k, v in lat.items()))
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
-        print(f"figures written to {args.json}")
+    write_figures(args.json, results)
     return 0
 
 

@@ -9,7 +9,6 @@ and 320x240 input (the network always runs at the model's inference size).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -17,6 +16,8 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+
+from sim_bridge.bench import write_figures
 
 
 def stats(values: list[float]) -> dict[str, float]:
@@ -129,10 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         speedup = baseline["clustering_ms"]["median"] / max(adaptive["clustering_ms"]["median"], 1e-6)
         r["clustering_speedup_vs_distance_300"] = speedup
         print(f"  adaptive clustering is {speedup:.1f}x faster than the 300-seed distance baseline")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(results, indent=2))
-        print(f"figures written to {args.json}")
+    write_figures(args.json, results)
     return 0
 
 

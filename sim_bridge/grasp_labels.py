@@ -48,6 +48,7 @@ from graspseg_ros.camera_model import CameraIntrinsics, invert_pose, matrix_to_q
 from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels
 from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, grasp_to_rectangle, transform_grasp
 from sim_bridge.floating_gripper import OUTCOMES, GripperConfig, TrialConfig
+from sim_bridge.uois_data import parse_size
 
 LOG = logging.getLogger(__name__)
 
@@ -968,20 +969,12 @@ def generate(out_dir: str | Path, num_scenes: int, views_per_scene: int = 4, wid
 
 
 # ------------------------------------------------------------------------------------------------- CLI
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from exc
-    return w, h
-
-
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="graspseg-gen-grasps", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="output folder (shards + manifest.json)")
     ap.add_argument("--scenes", type=int, required=True, help="number of scenes")
     ap.add_argument("--views", type=int, default=4, help="camera views per scene (default 4)")
-    ap.add_argument("--size", type=_size, default=(640, 480), help="image WIDTHxHEIGHT (default 640x480)")
+    ap.add_argument("--size", type=parse_size, default=(640, 480), help="image WIDTHxHEIGHT (default 640x480)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--shard-size", type=int, default=16, help="views per shard (multiple of --views; default 16)")

@@ -21,7 +21,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from graspseg_interfaces.msg import GripperCommand, GripperState, SimObject, SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.runner import run_node
+from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_nodes.conversions import camera_info_msg, header, image_msg, pose_msg, pose_stamped_msg, time_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
@@ -125,9 +125,7 @@ class SimBridgeNode(Node):
 
     def __init__(self) -> None:
         super().__init__("sim_bridge")
-        for name, default in PARAMETERS.items():
-            self.declare_parameter(name, default)
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values = declare_parameters(self, PARAMETERS)
         self.real_time_factor = float(values["real_time_factor"])
         self.capture_period = 1.0 / values["capture_rate"] if values["capture_rate"] > 0 else math.inf
         self.state_period = 1.0 / max(float(values["state_rate"]), 1e-3)

@@ -525,11 +525,12 @@ def generate(out_dir: str | Path, num_scenes: int, views_per_scene: int = 2, wid
 
 
 # ------------------------------------------------------------------------------------------------- CLI
-def _size(text: str) -> tuple[int, int]:
+def parse_size(text: str) -> tuple[int, int]:
+    """argparse type for WIDTHxHEIGHT."""
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"size must look like 320x240, got {text!r}") from exc
+        raise argparse.ArgumentTypeError(f"size must look like WIDTHxHEIGHT (320x240), got {text!r}") from exc
     return w, h
 
 
@@ -538,7 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", required=True, help="output folder (shards + manifest.json)")
     ap.add_argument("--scenes", type=int, required=True, help="number of scenes")
     ap.add_argument("--views", type=int, default=2, help="camera views per scene (default 2)")
-    ap.add_argument("--size", type=_size, default=(320, 240), help="image WIDTHxHEIGHT (default 320x240)")
+    ap.add_argument("--size", type=parse_size, default=(320, 240), help="image WIDTHxHEIGHT (default 320x240)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     ap.add_argument("--shard-size", type=int, default=32, help="views per shard (multiple of --views; default 32)")

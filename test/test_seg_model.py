@@ -7,7 +7,8 @@ import torch
 
 from graspseg_ros.segmentation.clustering import ClusteringConfig
 from graspseg_ros.segmentation.metrics import evaluate
-from graspseg_ros.segmentation.model import (OBJECT, TABLE, CheckpointError, SegmentationUNet, UNetConfig,
+from graspseg_ros.checkpoints import CheckpointError
+from graspseg_ros.segmentation.model import (OBJECT, TABLE, SegmentationUNet, UNetConfig,
                                              count_parameters, load_model, prepare_input, resize_cloud, save_model)
 from graspseg_ros.segmentation.segmenter import (FastUOISSegmenter, NetworkOutput, SegmentationResult, Segmenter)
 

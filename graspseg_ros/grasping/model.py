@@ -46,7 +46,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from graspseg_ros.segmentation.model import CheckpointError, _check_metadata, count_parameters
+from graspseg_ros.checkpoints import CHECKPOINT_KEYS, CheckpointError, load_checkpoint, save_checkpoint
+from graspseg_ros.segmentation.model import count_parameters
 
 __all__ = [
     "CHECKPOINT_KEYS", "CheckpointError", "GraspNet", "GraspNetConfig", "GraspNetOutput", "LossTerms",
@@ -54,7 +55,6 @@ __all__ = [
     "quality_logits", "save_model",
 ]
 
-CHECKPOINT_KEYS = ("state_dict", "config", "metadata")
 HEAD_NAMES = ("quality", "cos2", "sin2", "width")
 
 
@@ -310,20 +310,8 @@ def quality_logits(probability: Tensor, eps: float = 1e-4) -> Tensor:
 
 
 def save_model(path: str | Path, model: GraspNet, metadata: Mapping[str, Any] | None = None) -> None:
-    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (parents created, atomic replace).
-
-    Tensors are saved on the CPU (floating point ones as float32); metadata must hold only str/int/float/bool/None,
-    lists and str-keyed dicts so that the file loads with ``weights_only=True``.
-    """
-    metadata = dict(metadata or {})
-    _check_metadata(metadata)
-    state = {k: v.detach().to("cpu", torch.float32) if v.is_floating_point() else v.detach().cpu()
-             for k, v in model.state_dict().items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"state_dict": state, "config": model.config.to_dict(), "metadata": metadata}, tmp)
-    tmp.replace(path)
+    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints)."""
+    save_checkpoint(path, model, model.config.to_dict(), metadata)
 
 
 def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[GraspNet, dict]:
@@ -332,31 +320,8 @@ def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tu
     FileNotFoundError when ``path`` does not exist; `CheckpointError` (a ValueError) when it is not a torch
     checkpoint, lacks a key, has an invalid config or weights that do not fit the config.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"grasp net checkpoint not found: {path}")
-    try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle / zip errors of many kinds
-        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
-    if not isinstance(checkpoint, dict):
-        raise CheckpointError(f"{path}: expected a dict with keys {CHECKPOINT_KEYS}, got {type(checkpoint).__name__}")
-    missing = [k for k in CHECKPOINT_KEYS if k not in checkpoint]
-    if missing:
-        raise CheckpointError(f"{path}: checkpoint lacks keys {missing} (has {sorted(map(str, checkpoint))})")
-    if not isinstance(checkpoint["config"], dict) or not isinstance(checkpoint["metadata"], dict):
-        raise CheckpointError(f"{path}: 'config' and 'metadata' must be dicts")
-    try:
-        config = GraspNetConfig.from_dict(checkpoint["config"])
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: invalid grasp net config: {exc}") from exc
-    model = GraspNet(config)
-    try:
-        model.load_state_dict(checkpoint["state_dict"], strict=True)
-    except (RuntimeError, TypeError, AttributeError) as exc:
-        raise CheckpointError(f"{path}: weights do not match the config {config}: {exc}") from exc
-    model.eval()
-    return model, dict(checkpoint["metadata"])
+    return load_checkpoint(path, lambda config: GraspNet(GraspNetConfig.from_dict(config)), "grasp net",
+                           map_location)
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -6,7 +6,9 @@ Gaussian mean shift), `postprocess` (mask clean-up), `segmenter` (the whole pipe
 """
 from .clustering import ClusteringConfig, adaptive_seeds, cluster, distance_seeds, mean_shift, merge_modes, \
     random_seeds
-from .model import CheckpointError, SegmentationUNet, UNetConfig, load_model, save_model
+from graspseg_ros.checkpoints import CheckpointError
+
+from .model import SegmentationUNet, UNetConfig, load_model, save_model
 from .postprocess import PostprocessConfig, postprocess
 from .segmenter import FastUOISSegmenter, SegmentationResult, Segmenter
 

@@ -40,17 +40,14 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from graspseg_ros.checkpoints import load_checkpoint, save_checkpoint
+
 BACKGROUND = 0
 TABLE = 1
 OBJECT = 2
 NUM_CLASSES = 3
 
-CHECKPOINT_KEYS = ("state_dict", "config", "metadata")
 RESIZE_MODES = ("nearest", "area")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file that exists but cannot be used (corrupt, wrong keys, mismatching weights)."""
 
 
 @dataclass(frozen=True)
@@ -223,43 +220,16 @@ def resize_cloud(xyz: np.ndarray, size: tuple[int, int], mode: str = "nearest") 
     return out
 
 
-def _check_metadata(value: Any, where: str = "metadata") -> None:
-    """Metadata must survive ``torch.load(weights_only=True)``: str/int/float/bool/None, lists/tuples and dicts
-    with str keys."""
-    if value is None or isinstance(value, (str, int, float, bool)):
-        return
-    if isinstance(value, (list, tuple)):
-        for i, item in enumerate(value):
-            _check_metadata(item, f"{where}[{i}]")
-        return
-    if isinstance(value, dict):
-        for key, item in value.items():
-            if not isinstance(key, str):
-                raise ValueError(f"{where} keys must be str, got {key!r}")
-            _check_metadata(item, f"{where}[{key!r}]")
-        return
-    raise ValueError(f"{where} holds a {type(value).__name__}; only str/int/float/bool/None, lists and dicts are "
-                     f"allowed so the checkpoint loads with weights_only=True")
-
-
 def save_model(path: str | Path, model: SegmentationUNet, config: UNetConfig | None = None,
                metadata: Mapping[str, Any] | None = None) -> None:
-    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (parent directories are created).
+    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints).
 
-    ``config`` defaults to ``model.config`` and must match it. Tensors are saved on the CPU in float32.
+    ``config`` defaults to ``model.config`` and must match it.
     """
     config = model.config if config is None else config
     if config != model.config:
         raise ValueError(f"config {config} does not match the model's {model.config}")
-    metadata = dict(metadata or {})
-    _check_metadata(metadata)
-    state = {k: v.detach().to("cpu", torch.float32) if v.is_floating_point() else v.detach().cpu()
-             for k, v in model.state_dict().items()}
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save({"state_dict": state, "config": dataclasses.asdict(config), "metadata": metadata}, tmp)
-    tmp.replace(path)
+    save_checkpoint(path, model, dataclasses.asdict(config), metadata)
 
 
 def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tuple[SegmentationUNet, dict]:
@@ -268,28 +238,5 @@ def load_model(path: str | Path, map_location: str | torch.device = "cpu") -> tu
     Raises FileNotFoundError when ``path`` does not exist and `CheckpointError` (a ValueError) when the file is not a
     torch checkpoint, lacks one of ``'state_dict'``, ``'config'``, ``'metadata'``, or its weights do not fit its config.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"segmentation checkpoint not found: {path}")
-    try:
-        checkpoint = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as exc:  # pickle / zip errors of many kinds
-        raise CheckpointError(f"{path} is not a readable torch checkpoint: {exc}") from exc
-    if not isinstance(checkpoint, dict):
-        raise CheckpointError(f"{path}: expected a dict with keys {CHECKPOINT_KEYS}, got {type(checkpoint).__name__}")
-    missing = [k for k in CHECKPOINT_KEYS if k not in checkpoint]
-    if missing:
-        raise CheckpointError(f"{path}: checkpoint lacks keys {missing} (has {sorted(map(str, checkpoint))})")
-    if not isinstance(checkpoint["config"], dict) or not isinstance(checkpoint["metadata"], dict):
-        raise CheckpointError(f"{path}: 'config' and 'metadata' must be dicts")
-    try:
-        config = UNetConfig.from_dict(checkpoint["config"])
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{path}: invalid model config: {exc}") from exc
-    model = SegmentationUNet(config)
-    try:
-        model.load_state_dict(checkpoint["state_dict"], strict=True)
-    except (RuntimeError, TypeError, AttributeError) as exc:
-        raise CheckpointError(f"{path}: weights do not match the config {config}: {exc}") from exc
-    model.eval()
-    return model, dict(checkpoint["metadata"])
+    return load_checkpoint(path, lambda config: SegmentationUNet(UNetConfig.from_dict(config)), "segmentation",
+                           map_location)
