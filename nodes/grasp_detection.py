@@ -78,7 +78,11 @@ class GraspDetectionNode(Node):
 
     # --------------------------------------------------------------------------------------------- input
     def _on_info(self, msg: CameraInfo) -> None:
+        first = self._info is None
         self._info = msg
+        if first:  # pairs that were complete before the first camera_info
+            for stamp in [t for t in self._depth if t in self._labels]:
+                self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
     def _remember(self, store: OrderedDict, msg: Image) -> float:
         stamp = round(time_seconds(msg.header.stamp), 9)
@@ -121,15 +125,24 @@ class GraspDetectionNode(Node):
         order = self.detector.choose_instances(labels, metres, self.order)[:self.max_instances]
         if not order:
             return [], metres, labels
-        per_instance = self.detector.detect_instances(metres, labels, intr, ids=order)
+        per_instance = self.detector.detect_instances(metres, labels, intr, instance_ids=order)
         grasps = [g for i in order for g in per_instance.get(i, [])]
         return grasps, metres, labels
 
     def _process(self, depth: Image, labels_msg: Image | None) -> None:
+        if self._info is None:  # keep the pair until the intrinsics arrive (topics race at start-up)
+            self._depth[round(time_seconds(depth.header.stamp), 9)] = depth
+            if labels_msg is not None:
+                self._labels[round(time_seconds(labels_msg.header.stamp), 9)] = labels_msg
+            self._warn("waiting for camera_info")
+            return
         try:
             grasps, metres, labels = self.detect(depth, labels_msg)
         except InputError as exc:
             self._warn(f"frame skipped: {exc}")
+            return
+        except Exception as exc:  # a frame must never take the node down
+            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
             return
         hdr = depth.header
         array = GraspArray(header=hdr)

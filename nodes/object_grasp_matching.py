@@ -91,6 +91,8 @@ class ObjectGraspMatchingNode(Node):
             self.process(grasps, labels, depth)
         except InputError as exc:
             self._warn(f"frame skipped: {exc}")
+        except Exception as exc:  # a frame must never take the node down
+            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
 
     def _warn(self, message: str, period: float = 5.0) -> None:
         key = message[:48]

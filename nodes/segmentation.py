@@ -61,6 +61,7 @@ class SegmentationNode(Node):
         self._info: CameraInfo | None = None
         self._color: Image | None = None
         self._warned: dict[str, float] = {}
+        self._waiting: Image | None = None
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, latest)
         self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, latest)
@@ -73,7 +74,11 @@ class SegmentationNode(Node):
                                f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:
+        first = self._info is None
         self._info = msg
+        if first and self._waiting is not None:  # a frame that came before the first camera_info
+            waiting, self._waiting = self._waiting, None
+            self._on_depth(waiting)
 
     def _on_color(self, msg: Image) -> None:
         self._color = msg
@@ -85,10 +90,17 @@ class SegmentationNode(Node):
         return image_msg(result.labels, contract.INSTANCE_ENCODING, depth.header), result, metres
 
     def _on_depth(self, msg: Image) -> None:
+        if self._info is None:  # keep the newest frame until the intrinsics arrive (topics race at start-up)
+            self._waiting = msg
+            self._warn_throttled("waiting for camera_info")
+            return
         try:
             instances, result, metres = self.segment(msg, self._info)
         except InputError as exc:
             self._warn_throttled(f"frame skipped: {exc}")
+            return
+        except Exception as exc:  # a frame must never take the node down
+            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
             return
         self.pub_instances.publish(instances)
         t = result.timings

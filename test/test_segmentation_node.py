@@ -18,7 +18,9 @@ from graspseg_ros.segmentation.metrics import evaluate
 
 # An uncluttered 5-object scene of held-out (test split) objects, seen from the home pose.
 OVERRIDES = {"sim_bridge": {"capture_rate": 0.0, "scene.num_objects": 5, "scene.type": "packed",
-                            "scene.split": "test", "scene.source": "mixed", "scene.settle_time": 1.0}}
+                            "scene.split": "test", "scene.source": "mixed", "scene.settle_time": 1.0},
+             # a 'huge' frame must still fit through the transport to reach the node: lower the node's limit
+             "segmentation": {"max_image_pixels": 1_000_000}}
 # Floor for one uncluttered scene. The benchmark's mean over held-out clutter is the real measure (docs/benchmarks.md);
 # one scene may lose an object to an occluded fragment or a bad split, which costs ~0.2 of F on 5 objects.
 MIN_OVERLAP_F = 0.75
@@ -83,7 +85,7 @@ def test_bad_frames_are_skipped_with_a_warning_and_the_node_keeps_running(graph,
     elif case == "all_nan":
         bad = image_msg(np.full((480, 640), np.nan, np.float32), "32FC1", header("x", 1.0))
     else:
-        bad = image_msg(np.full((4000, 4000), 0.5, np.float32), "32FC1", header("x", 1.0))
+        bad = image_msg(np.full((1024, 1280), 0.5, np.float32), "32FC1", header("x", 1.0))
     response = sim.call(segment, SegmentDepth.Request(depth=bad, camera_info=info), 30.0)
     assert not response.success and response.message
     pub = node.create_publisher(Image, contract.DEPTH_IMAGE, 5)
