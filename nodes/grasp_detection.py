@@ -10,7 +10,6 @@ ids, camera optical frame), ``/grasps/candidate_poses`` (PoseArray), ``/grasps/m
 from __future__ import annotations
 
 import math
-import time
 from collections import OrderedDict
 from typing import Any
 
@@ -25,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from graspseg_interfaces.msg import GraspArray
 from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, pose_msg,
                                         time_seconds)
-from graspseg_nodes.runner import declare_parameters, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.paths import weights_file
@@ -65,7 +64,7 @@ class GraspDetectionNode(Node):
         self._info: CameraInfo | None = None
         self._depth: OrderedDict[float, Image] = OrderedDict()
         self._labels: OrderedDict[float, Image] = OrderedDict()
-        self._warned: dict[str, float] = {}
+        self._warn = ThrottledWarnings(self)
         sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, sensor)
         self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, sensor)
@@ -102,13 +101,6 @@ class GraspDetectionNode(Node):
         stamp = self._remember(self._labels, msg)
         if self.mode == "instances" and stamp in self._depth:
             self._process(self._depth.pop(stamp), self._labels.pop(stamp))
-
-    def _warn(self, message: str, period: float = 5.0) -> None:
-        key = message[:48]
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= period:
-            self._warned[key] = now
-            self.get_logger().warn(message)
 
     # --------------------------------------------------------------------------------------------- work
     def detect(self, depth: Image, labels_msg: Image | None) -> tuple[list, np.ndarray, np.ndarray | None]:

@@ -10,8 +10,6 @@ empty scene gives an empty, well-formed ObjectGraspsArray and no selection.
 """
 from __future__ import annotations
 
-import math
-import time
 from collections import OrderedDict
 from typing import Any
 
@@ -23,7 +21,7 @@ from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
 from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, time_seconds
-from graspseg_nodes.runner import declare_parameters, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
 from graspseg_ros.grasping.selection import POLICIES, select_grasp
@@ -53,7 +51,7 @@ class ObjectGraspMatchingNode(Node):
         self.max_pixels = int(v["max_image_pixels"])
         self._info: CameraInfo | None = None
         self._stores: dict[str, OrderedDict[float, Any]] = {k: OrderedDict() for k in ("grasps", "labels", "depth")}
-        self._warned: dict[str, float] = {}
+        self._warn = ThrottledWarnings(self)
         sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(GraspArray, contract.GRASP_CANDIDATES, lambda m: self._on("grasps", m), 5)
         self.create_subscription(Image, contract.SEG_INSTANCES, lambda m: self._on("labels", m), 5)
@@ -93,13 +91,6 @@ class ObjectGraspMatchingNode(Node):
             self._warn(f"frame skipped: {exc}")
         except Exception as exc:  # a frame must never take the node down
             self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
-
-    def _warn(self, message: str, period: float = 5.0) -> None:
-        key = message[:48]
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= period:
-            self._warned[key] = now
-            self.get_logger().warn(message)
 
     def assign(self, candidates: list, labels: np.ndarray) -> list[int]:
         if self.strategy == "mask":

@@ -1,7 +1,9 @@
 """The one `main()` every graspseg_ros node shares: init, spin, clean shutdown, exit codes."""
 from __future__ import annotations
 
+import math
 import sys
+import time
 from typing import Any, Callable
 
 import rclpy
@@ -44,3 +46,17 @@ def declare_parameters(node: Node, parameters: dict[str, Any]) -> dict[str, Any]
     for name, default in parameters.items():
         node.declare_parameter(name, default)
     return {name: node.get_parameter(name).value for name in parameters}
+
+
+class ThrottledWarnings:
+    """At most one warning every ``period`` s per kind of message (its first 48 characters)."""
+
+    def __init__(self, node: Node, period: float = 5.0) -> None:
+        self._node, self._period, self._last = node, period, {}
+
+    def __call__(self, message: str) -> None:
+        key = message[:48]
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) >= self._period:
+            self._last[key] = now
+            self._node.get_logger().warn(message)

@@ -8,7 +8,6 @@ only the newest frame is kept, so a slow CPU drops frames instead of queueing th
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from typing import Any
@@ -19,7 +18,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from graspseg_interfaces.srv import SegmentDepth
-from graspseg_nodes.runner import declare_parameters, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
@@ -60,7 +59,7 @@ class SegmentationNode(Node):
         self.publish_overlay = bool(v["publish_overlay"])
         self._info: CameraInfo | None = None
         self._color: Image | None = None
-        self._warned: dict[str, float] = {}
+        self._warn = ThrottledWarnings(self)
         self._waiting: Image | None = None
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, latest)
@@ -92,12 +91,12 @@ class SegmentationNode(Node):
     def _on_depth(self, msg: Image) -> None:
         if self._info is None:  # keep the newest frame until the intrinsics arrive (topics race at start-up)
             self._waiting = msg
-            self._warn_throttled("waiting for camera_info")
+            self._warn("waiting for camera_info")
             return
         try:
             instances, result, metres = self.segment(msg, self._info)
         except InputError as exc:
-            self._warn_throttled(f"frame skipped: {exc}")
+            self._warn(f"frame skipped: {exc}")
             return
         except Exception as exc:  # a frame must never take the node down
             self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
@@ -109,14 +108,6 @@ class SegmentationNode(Node):
         if self.publish_overlay and self.pub_overlay.get_subscription_count() > 0:
             self.pub_overlay.publish(image_msg(self._overlay(result.labels, metres), contract.COLOR_ENCODING,
                                                msg.header))
-
-    def _warn_throttled(self, message: str, period: float = 5.0) -> None:
-        """A warning at most every ``period`` s per kind of problem (the text before any number)."""
-        key = message.split(":")[1][:40] if ":" in message else message[:40]
-        now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= period:
-            self._warned[key] = now
-            self.get_logger().warn(message)
 
     def _overlay(self, labels: np.ndarray, metres: np.ndarray) -> np.ndarray:
         background = None

@@ -48,7 +48,7 @@ from graspseg_ros.camera_model import CameraIntrinsics, invert_pose, matrix_to_q
 from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels
 from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, grasp_to_rectangle, transform_grasp
 from sim_bridge.floating_gripper import OUTCOMES, GripperConfig, TrialConfig
-from sim_bridge.uois_data import parse_size
+from sim_bridge.uois_data import SOURCE_CHOICES, SPLIT_CHOICES, check_dataset_params, parse_size
 
 LOG = logging.getLogger(__name__)
 
@@ -56,8 +56,6 @@ GENERATOR_VERSION = 1
 GRASP_FORMAT_VERSION = 1
 MAX_VIEW_TRIES = 10
 MAX_SCENE_TRIES = 3
-SOURCE_CHOICES = ("mixed", "random_urdfs", "primitives", "dir")
-SPLIT_CHOICES = ("train", "val", "test", "all")
 ANTIPODAL, PERTURBED, RANDOM = range(len(CANDIDATE_KINDS))
 FINGERTIP_BEYOND_TCP = 0.0538 - 0.045  # m: the pad tips reach this far past the TCP along the approach
 FINGER_HALF_WIDTH = 0.0105  # m: half the fingers' extent along the grasp x axis
@@ -176,23 +174,7 @@ class GenerationParams:
     gripper: GripperConfig = field(default_factory=GripperConfig)
 
     def __post_init__(self) -> None:
-        for name in ("num_scenes", "views_per_scene", "shard_size"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v}")
-        if int(self.width) != self.width or int(self.height) != self.height or min(self.width, self.height) < 16:
-            raise ValueError(f"image size must be integers >= 16, got {self.width}x{self.height}")
-        if self.shard_size % self.views_per_scene:
-            raise ValueError(f"shard_size ({self.shard_size}) must be a multiple of views_per_scene "
-                             f"({self.views_per_scene}) so that no scene straddles two shards")
-        if self.split not in SPLIT_CHOICES:
-            raise ValueError(f"split {self.split!r} is not one of {SPLIT_CHOICES}")
-        if self.source not in SOURCE_CHOICES:
-            raise ValueError(f"source {self.source!r} is not one of {SOURCE_CHOICES}")
-        if (self.source == "dir") != (self.objects_dir is not None):
-            raise ValueError("objects_dir is needed with source 'dir' and only then")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
+        check_dataset_params(self)
         if not (math.isfinite(self.jaw_size_m) and self.jaw_size_m > 0):
             raise ValueError(f"jaw_size_m must be > 0, got {self.jaw_size_m}")
 

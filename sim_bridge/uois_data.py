@@ -88,6 +88,29 @@ class SceneRandomization:
             raise ValueError("table_height must exceed the table thickness by more than the bin depth (0.25 m)")
 
 
+def check_dataset_params(params: Any) -> None:
+    """ValueError for generation parameters no data set can be made from (shared by every sharded generator:
+    num_scenes, views_per_scene, shard_size, width, height, split, source, objects_dir, seed)."""
+    for name in ("num_scenes", "views_per_scene", "shard_size"):
+        v = getattr(params, name)
+        if int(v) != v or v < 1:
+            raise ValueError(f"{name} must be a positive integer, got {v}")
+    width, height = params.width, params.height
+    if int(width) != width or int(height) != height or min(width, height) < 16:
+        raise ValueError(f"image size must be integers >= 16, got {params.width}x{params.height}")
+    if params.shard_size % params.views_per_scene:
+        raise ValueError(f"shard_size ({params.shard_size}) must be a multiple of views_per_scene "
+                         f"({params.views_per_scene}) so that no scene straddles two shards")
+    if params.split not in SPLIT_CHOICES:
+        raise ValueError(f"split {params.split!r} is not one of {SPLIT_CHOICES}")
+    if params.source not in SOURCE_CHOICES:
+        raise ValueError(f"source {params.source!r} is not one of {SOURCE_CHOICES}")
+    if (params.source == "dir") != (params.objects_dir is not None):
+        raise ValueError("objects_dir is needed with source 'dir' and only then")
+    if int(params.seed) != params.seed or params.seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {params.seed}")
+
+
 @dataclass(frozen=True)
 class GenerationParams:
     """Everything that determines the content of a data set (stored in the manifest, checked on resume)."""
@@ -105,23 +128,7 @@ class GenerationParams:
     randomization: SceneRandomization = field(default_factory=SceneRandomization)
 
     def __post_init__(self) -> None:
-        for name in ("num_scenes", "views_per_scene", "shard_size"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v}")
-        if int(self.width) != self.width or int(self.height) != self.height or min(self.width, self.height) < 16:
-            raise ValueError(f"image size must be integers >= 16, got {self.width}x{self.height}")
-        if self.shard_size % self.views_per_scene:
-            raise ValueError(f"shard_size ({self.shard_size}) must be a multiple of views_per_scene "
-                             f"({self.views_per_scene}) so that no scene straddles two shards")
-        if self.split not in SPLIT_CHOICES:
-            raise ValueError(f"split {self.split!r} is not one of {SPLIT_CHOICES}")
-        if self.source not in SOURCE_CHOICES:
-            raise ValueError(f"source {self.source!r} is not one of {SOURCE_CHOICES}")
-        if (self.source == "dir") != (self.objects_dir is not None):
-            raise ValueError("objects_dir is needed with source 'dir' and only then")
-        if int(self.seed) != self.seed or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
+        check_dataset_params(self)
 
     @property
     def num_views(self) -> int:
