@@ -44,9 +44,14 @@ def graph(module_domain_id, tmp_path_factory, launch_graph):
 def test_segments_a_sim_scene_through_topics(graph):
     g, node, executor, sim, instances, logs, segment = graph
     assert sim.reset(seed=3).success
-    cap = sim.capture()
-    got = lambda: any(math.isclose(time_seconds(m.header.stamp), cap.stamp, abs_tol=1e-9) for m in instances)
-    assert spin_until(None, got, 30.0, executor), "no instances for the capture"
+    # capture again until the node answers one (a frame published before the node's subscription has matched the
+    # sim's publisher is lost, as with any camera stream)
+    for _ in range(10):
+        cap = sim.capture()
+        got = lambda: any(math.isclose(time_seconds(m.header.stamp), cap.stamp, abs_tol=1e-9) for m in instances)
+        if spin_until(None, got, 5.0, executor):
+            break
+    assert got(), "no instances for any of 10 captures"
     msg = next(m for m in instances if math.isclose(time_seconds(m.header.stamp), cap.stamp, abs_tol=1e-9))
     assert msg.encoding == "mono16" and msg.header.frame_id == contract.CAMERA_OPTICAL_FRAME
     assert (msg.width, msg.height) == (640, 480)
@@ -91,9 +96,12 @@ def test_bad_frames_are_skipped_with_a_warning_and_the_node_keeps_running(graph,
     pub = node.create_publisher(Image, contract.DEPTH_IMAGE, 5)
     assert spin_until(None, lambda: pub.get_subscription_count() > 0, 10.0, executor)
     logs.clear()
-    pub.publish(bad)
     skipped = lambda: any(l.name == "segmentation" and "frame skipped" in l.msg for l in logs)
-    assert spin_until(None, skipped, 15.0, executor), [l.msg for l in logs]
+    for _ in range(20):  # a stream: a best-effort subscriber that has not matched yet drops the first frames
+        pub.publish(bad)
+        if spin_until(None, skipped, 0.75, executor):
+            break
+    assert skipped(), [l.msg for l in logs]
     node.destroy_publisher(pub)
     before = len(instances)
     sim.capture()
