@@ -6,6 +6,7 @@ milliseconds per frame, see shared/notes/ros2-from-wheels.md) and read zero-copy
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -182,3 +183,13 @@ def grasp_candidate(msg: Any) -> GraspCandidate:
 
     rect = GraspRectangle(msg.center_u, msg.center_v, msg.angle, msg.rect_width, msg.rect_height, msg.quality)
     return GraspCandidate(msg, rect, float(msg.quality), int(msg.instance_id))
+
+
+def remember(store: "OrderedDict[float, Any]", msg: Any, keep: int = 4) -> float:
+    """Keep ``msg`` in ``store`` under its header stamp (s, rounded to ns), dropping the oldest beyond ``keep``;
+    returns the stamp. Nodes pair messages of one capture (depth, instances, grasps) by it."""
+    stamp = round(time_seconds(msg.header.stamp), 9)
+    store[stamp] = msg
+    while len(store) > keep:
+        store.popitem(last=False)
+    return stamp

@@ -23,7 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from graspseg_interfaces.msg import GraspArray
 from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, pose_msg,
-                                        time_seconds)
+                                        remember)
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.detector import GraspDetector
@@ -83,22 +83,15 @@ class GraspDetectionNode(Node):
             for stamp in [t for t in self._depth if t in self._labels]:
                 self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
-    def _remember(self, store: OrderedDict, msg: Image) -> float:
-        stamp = round(time_seconds(msg.header.stamp), 9)
-        store[stamp] = msg
-        while len(store) > 4:
-            store.popitem(last=False)
-        return stamp
-
     def _on_depth(self, msg: Image) -> None:
-        stamp = self._remember(self._depth, msg)
+        stamp = remember(self._depth, msg)
         if self.mode == "scene":
             self._process(msg, None)
         elif stamp in self._labels:
             self._process(msg, self._labels.pop(stamp))
 
     def _on_instances(self, msg: Image) -> None:
-        stamp = self._remember(self._labels, msg)
+        stamp = remember(self._labels, msg)
         if self.mode == "instances" and stamp in self._depth:
             self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
@@ -123,9 +116,9 @@ class GraspDetectionNode(Node):
 
     def _process(self, depth: Image, labels_msg: Image | None) -> None:
         if self._info is None:  # keep the pair until the intrinsics arrive (topics race at start-up)
-            self._depth[round(time_seconds(depth.header.stamp), 9)] = depth
+            remember(self._depth, depth)
             if labels_msg is not None:
-                self._labels[round(time_seconds(labels_msg.header.stamp), 9)] = labels_msg
+                remember(self._labels, labels_msg)
             self._warn("waiting for camera_info")
             return
         try:

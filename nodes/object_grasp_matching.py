@@ -20,7 +20,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
-from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, time_seconds
+from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, remember
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
@@ -70,12 +70,7 @@ class ObjectGraspMatchingNode(Node):
                 self._try(stamp)
 
     def _on(self, key: str, msg: Any) -> None:
-        stamp = round(time_seconds(msg.header.stamp), 9)
-        store = self._stores[key]
-        store[stamp] = msg
-        while len(store) > 4:
-            store.popitem(last=False)
-        self._try(stamp)
+        self._try(remember(self._stores[key], msg))
 
     def _try(self, stamp: float) -> None:
         """Process the frame of ``stamp`` once its candidates, instances, depth and a camera_info are all in."""
