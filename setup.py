@@ -17,12 +17,16 @@ NODE_ENTRY_POINTS = [
     "segmentation = graspseg_nodes.segmentation:main",
     "grasp_detection = graspseg_nodes.grasp_detection:main",
     "object_grasp_matching = graspseg_nodes.object_grasp_matching:main",
+    "declutter = graspseg_nodes.declutter:main",
+    "monozone_view_alignment = graspseg_nodes.monozone_view_alignment:main",
 ]
 
 # Tools that are not ROS nodes.
 TOOL_ENTRY_POINTS = [
     "graspseg-launch = graspseg_ros.launcher:main",
-    "graspseg-demo = graspseg_nodes.snapshot_demo:main",
+    "graspseg-demo = graspseg_ros.declutter_demo:main",
+    "graspseg-snapshot = graspseg_nodes.snapshot_demo:main",
+    "graspseg-bench-declutter = graspseg_ros.bench_declutter:main",
     "graspseg-bench-sim = sim_bridge.bench:main",
     "graspseg-bench-ik = graspseg_ros.bench_ik:main",
     "graspseg-gen-uois = sim_bridge.uois_data:main",

@@ -1,15 +1,25 @@
 # Parameters of grasp_detection and object_grasp_matching (each node reads its own keys).
 grasp_detection:
   ros__parameters:
-    weights: ""                  # '' = the shipped weights/grasp_net.pt (see weights/README.md)
-    mode: instances              # instances (each segmented instance cut out) | scene (whole image)
+    # method: mask_geometry (model-free: jaws across the narrow side of each instance mask, at its middle;
+    #   docs/grasping.md) | net (the grasp net, weights below). mask_geometry is the default until the net
+    #   meets its targets; it needs instances (mode scene falls back to instances with an error).
+    method: mask_geometry
+    weights: ""                  # net only; '' = the shipped weights/grasp_net.pt (see weights/README.md)
+    mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera
-    max_instances: 8
-    crop_size: 224               # px fed to the net
+    max_instances: 12
+    crop_size: 224               # px of the instance crops (fed to the net)
     quality_threshold: 0.3
     top_k: 5                     # grasps per instance
     nms_distance_px: 10
     grasp_depth_offset: 0.015    # m below the visible surface for the TCP
+    max_width: 0.08              # m, the gripper's largest opening (Panda hand)
+    width_margin: 0.02           # m, mask_geometry: objects wider than max_width - width_margin get no grasp
+                                 #   (the arm opens to width + 0.02 m: the fingers need that clearance)
+    collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
+    open_margin: 0.02            # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
+    finger_length: 0.045         # m from the TCP up to the palm's underside (Panda hand)
     threads: 2
     bf16: true
     max_image_pixels: 12582912

@@ -7,6 +7,8 @@
     kernel_size: 13              # k of the adaptive seeding's k x k max-pooling (pixels at the inference size)
     sigma: 0.02                  # m, Gaussian mean-shift bandwidth
     seeding: adaptive            # adaptive (Fast UOIS) | distance (UOIS-Net-3D, 300 seeds) | random
+    seed_spacing: 0.02           # m: seeds closer than this in vote space are dropped before mean shift (they climb
+                                 #   to the same mode); 0 = every seed, as in the paper (docs/segmentation.md)
     min_cluster_fraction: 0.0016276041666666667  # 500 px at 640x480, scaled with the resolution
     threads: 2                   # torch threads
     bf16: true                   # bfloat16 autocast for the network

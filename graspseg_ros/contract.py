@@ -18,6 +18,7 @@ class Direction(str, Enum):
     SUBSCRIBE = "subscribe"
     SERVICE = "service"
     ACTION = "action"
+    CLIENT = "client"  # the owner calls this service / sends goals to this action
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,11 @@ GRASP_OVERLAY = "/grasps/overlay"
 GRASPS_PER_OBJECT = "/grasps/per_object"
 GRASP_SELECTED = "/grasps/selected"
 GRASP_SELECTED_POSE = "/grasps/selected_pose"
+
+# Monozone view alignment (MCIGP).
+MONOZONE_ALIGN = "/monozone/align_and_detect"
+MONOZONE_DEBUG = "/monozone/debug"
+MONOZONE_RESET = "/monozone/reset_memory"
 
 # Arm execution.
 EXECUTE_GRASP = "/arm/execute_grasp"
@@ -171,7 +177,70 @@ GRASP_ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "object_grasp_matching", "intrinsics"),
 )
 
-ALL_ENDPOINTS: tuple[Endpoint, ...] = SIM_ENDPOINTS + SEGMENTATION_ENDPOINTS + GRASP_ENDPOINTS + ARM_ENDPOINTS
+MONOZONE_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(MONOZONE_ALIGN, "std_srvs/srv/Trigger", Direction.SERVICE, "monozone_view_alignment",
+             "align the camera on the next target and detect its grasps; the message ends with the final stamp"),
+    Endpoint(MONOZONE_RESET, "std_srvs/srv/Trigger", Direction.SERVICE, "monozone_view_alignment",
+             "forget the targets handed out (a new scene)"),
+    Endpoint(GRASPS_PER_OBJECT, "graspseg_interfaces/msg/ObjectGraspsArray", Direction.PUBLISH,
+             "monozone_view_alignment", "the target with its grasps (empty: nothing on the table)"),
+    Endpoint(GRASP_SELECTED, "graspseg_interfaces/msg/Grasp", Direction.PUBLISH, "monozone_view_alignment",
+             "the final grasp on the target"),
+    Endpoint(GRASP_SELECTED_POSE, "geometry_msgs/msg/PoseStamped", Direction.PUBLISH, "monozone_view_alignment",
+             "its pose"),
+    Endpoint(MONOZONE_DEBUG, "sensor_msgs/msg/Image", Direction.PUBLISH, "monozone_view_alignment",
+             "rgb8: each view with its alignment point, then the target mask and grasps"),
+    Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.CLIENT, "monozone_view_alignment",
+             "sim: a capture after each move"),
+    Endpoint(MOVE_CAMERA, "graspseg_interfaces/action/MoveCamera", Direction.CLIENT, "monozone_view_alignment",
+             "the alignment moves"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "monozone_view_alignment",
+             "depth of each view, best-effort"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "monozone_view_alignment",
+             "intrinsics"),
+    Endpoint(CAMERA_POSE, "geometry_msgs/msg/PoseStamped", Direction.SUBSCRIBE, "monozone_view_alignment",
+             "camera pose of each view (world)"),
+    Endpoint(SEG_INSTANCES, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "monozone_view_alignment",
+             "instances of the final view (the promptable segmentation)"),
+)
+
+DECLUTTER_ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint(RESET_SCENE, "graspseg_interfaces/srv/ResetScene", Direction.CLIENT, "declutter",
+             "sim only: a new scene per episode"),
+    Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
+             "sim: one capture per attempt (a real camera streams; trigger_capture false)"),
+    Endpoint(GO_HOME, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter", "observation pose before each capture"),
+    Endpoint(EXECUTE_GRASP, "graspseg_interfaces/action/ExecuteGrasp", Direction.CLIENT, "declutter",
+             "the selected grasp, in the camera frame at the capture stamp"),
+    Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter",
+             "stamps of captures, the depth image of each attempt"),
+    Endpoint(SEG_INSTANCES, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter", "stage timing"),
+    Endpoint(SEG_OVERLAY, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter", "attempt images"),
+    Endpoint(GRASP_CANDIDATES, "graspseg_interfaces/msg/GraspArray", Direction.SUBSCRIBE, "declutter",
+             "stage timing"),
+    Endpoint(GRASP_OVERLAY, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter", "attempt images"),
+    Endpoint(GRASPS_PER_OBJECT, "graspseg_interfaces/msg/ObjectGraspsArray", Direction.SUBSCRIBE, "declutter",
+             "objects seen (none: the table is clear) and alternatives to a grasp that failed before"),
+    Endpoint(GRASP_SELECTED, "graspseg_interfaces/msg/Grasp", Direction.SUBSCRIBE, "declutter",
+             "the grasp to execute"),
+    Endpoint(MONOZONE_ALIGN, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
+             "with view_alignment: one alignment + detection per attempt instead of a capture"),
+    Endpoint(MOVE_CAMERA, "graspseg_interfaces/action/MoveCamera", Direction.CLIENT, "declutter",
+             "extra views when the observation pose shows nothing to grasp"),
+    Endpoint(CAMERA_POSE, "geometry_msgs/msg/PoseStamped", Direction.SUBSCRIBE, "declutter",
+             "the camera pose at the observation pose (extra views are offsets from it)"),
+    Endpoint(MONOZONE_RESET, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
+             "with view_alignment: a new episode's scene"),
+    Endpoint(MONOZONE_DEBUG, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter",
+             "with view_alignment: attempt images"),
+    Endpoint(GT_OBJECTS, "graspseg_interfaces/msg/SimObjectArray", Direction.SUBSCRIBE, "declutter",
+             "sim only: objects on the table / in the bin for the declutter rate", True),
+    Endpoint(GT_INSTANCES, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter",
+             "sim only: the name of the object under each grasp, for the records", True),
+)
+
+ALL_ENDPOINTS: tuple[Endpoint, ...] = (SIM_ENDPOINTS + SEGMENTATION_ENDPOINTS + GRASP_ENDPOINTS + ARM_ENDPOINTS
+                                       + MONOZONE_ENDPOINTS + DECLUTTER_ENDPOINTS)
 
 
 def endpoints_of(owner: str, direction: Direction | None = None) -> tuple[Endpoint, ...]:

@@ -61,7 +61,7 @@ EXIT_USAGE = 2
 GRAPH_KEYS = ("env", "nodes")
 NODE_KEYS = (
     "name", "executable", "module", "params", "parameters", "remap", "env",
-    "required", "respawn", "respawn_delay", "max_respawns", "args",
+    "required", "respawn", "respawn_delay", "max_respawns", "args", "ends_graph",
 )
 _NODE_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _ENV_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -97,6 +97,7 @@ class NodeSpec:
     respawn_delay: float = 1.0  # seconds
     max_respawns: int = 5
     args: list[str] = field(default_factory=list)
+    ends_graph: bool = False  # its exit ends the graph: exit 0 = a normal end, any other code = a failure
 
 
 @dataclass
@@ -238,6 +239,7 @@ def _node_from_dict(data: Any, index: int, source: Path | None) -> NodeSpec:
         respawn_delay=float(delay),
         max_respawns=max_respawns,
         args=_as_str_list(data.get("args"), f"{where}: 'args'", allow_numbers=True),
+        ends_graph=_as_bool(data.get("ends_graph", False), f"{where}: 'ends_graph'"),
     )
 
 
@@ -602,7 +604,8 @@ def format_plan(launches: list[NodeLaunch], domain_id: int, graph: Graph, base_e
     lines = [f"# graph {graph.source or '(in memory)'}: {len(launches)} node(s), ROS_DOMAIN_ID={domain_id}"]
     for launch in launches:
         spec = launch.spec
-        flags = [f for f, on in (("required", spec.required), ("respawn", spec.respawn)) if on]
+        flags = [f for f, on in (("required", spec.required), ("respawn", spec.respawn),
+                                 ("ends_graph", spec.ends_graph)) if on]
         lines.append(f"[{spec.name}]{' (' + ', '.join(flags) + ')' if flags else ''}")
         lines.append(f"  command: {shlex.join(launch.argv)}")
         changed, removed = launch.env_changes(base_env)
@@ -827,6 +830,7 @@ class GraphProcess:
         self.domain_id: int | None = None
         self.launches: list[NodeLaunch] = []
         self.failures: list[NodeFailure] = []
+        self._ended_by = ""  # name of the ends_graph node whose exit (code 0) ended the graph
         self.returncode: int | None = None
         self._runs: list[_NodeRun] = []
         self._all_procs: list[subprocess.Popen[bytes]] = []
@@ -1017,7 +1021,7 @@ class GraphProcess:
             while not self._stop_requested.is_set():
                 with self._lock:
                     self._poll_children()
-                    if self.failures or self._graph_finished():
+                    if self.failures or self._ended_by or self._graph_finished():
                         break
                 self._stop_requested.wait(POLL_INTERVAL_S)
             if self._stop_requested.is_set():
@@ -1066,6 +1070,13 @@ class GraphProcess:
             return
         run.finished = True
         suffix = f" after {run.restarts} respawn(s)" if run.restarts else ""
+        if spec.ends_graph:
+            if code != 0:
+                self._fail(run.name, code, f"{run.name} failed ({what}){suffix}")
+            else:
+                self._ended_by = run.name
+                self._sink.message(f"{run.name} finished ({what}); ending the graph")
+            return
         if spec.required:
             others = [r.name for r in self._runs if r is not run and (r.alive() or r.next_start is not None)]
             if code != 0:

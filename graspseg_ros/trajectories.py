@@ -189,9 +189,10 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
 
     The line is sampled every ``step`` m of translation (and at most every ``angle_step`` rad of the orientation
     slerp); each sample is solved by IK seeded with the previous solution (the first with ``q0``, which should be
-    the configuration at ``start``) without random restarts, so the arm keeps its branch. PathError when any IK
-    fails or a joint moves more than ``max_joint_step`` rad between consecutive samples (including from ``q0``
-    to the first sample).
+    the configuration at ``start``) without random restarts, so the arm keeps its branch. A sample whose joints
+    move more than ``max_joint_step`` rad from the previous one is approached in halved steps (up to 3 times: fast
+    but continuous motion near a singularity passes); PathError when any IK fails or a joint still jumps (another
+    IK branch), including from ``q0`` to the first sample.
 
     Timing: rest-to-rest quintic profile along the line with peak linear speed ``speed`` (m/s) and peak angular
     speed ``angular_speed`` (rad/s); stretched if a joint would exceed ``velocity_scale`` times its velocity limit.
@@ -206,7 +207,7 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     q_start = _vector(q0, "q0", kin.dof)
     length, angle = start.distance(end)
     fractions = _line_fractions(length, angle, step, angle_step)
-    positions = _solve_line(kin, q_start, start, end, fractions, max_joint_step, frame, ik_options)
+    fractions, positions = _solve_line(kin, q_start, start, end, fractions, max_joint_step, frame, ik_options)
     peak = _PEAK_VELOCITY["quintic"]
     duration = max(peak * length / speed, peak * angle / angular_speed, 1e-3)
     times = _quintic_times(fractions, duration)
@@ -219,23 +220,41 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
 
 
 def _solve_line(kin: RobotKinematics, q0: np.ndarray, start: Pose, end: Pose, fractions: np.ndarray,
-                max_joint_step: float, frame: str | None, ik_options: dict[str, object]) -> np.ndarray:
+                max_joint_step: float, frame: str | None, ik_options: dict[str, object],
+                max_splits: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """IK along the line: (fractions, positions). A sample whose solution jumps more than ``max_joint_step`` from
+    the previous one is approached by halving the step (at most ``max_splits`` times): a continuous but fast joint
+    motion (near a singularity) shrinks with the step and passes, a jump to another IK branch does not and fails."""
     options: dict[str, object] = {"restarts": 0}
     options.update(ik_options)
-    positions = np.empty((fractions.size, kin.dof))
-    previous = q0
-    for k, fraction in enumerate(fractions):
-        target = interpolate_pose(start, end, float(fraction))
-        result = kin.ik(target, previous, frame, **options)  # type: ignore[arg-type]
+    out_fractions: list[float] = []
+    out_positions: list[np.ndarray] = []
+    previous, previous_fraction = q0, None
+
+    def solve(fraction: float, seed: np.ndarray, k: int) -> np.ndarray:
+        result = kin.ik(interpolate_pose(start, end, fraction), seed, frame, **options)  # type: ignore[arg-type]
         if not result.success:
             raise PathError(f"IK failed at {fraction:.3f} of the line ({k}/{fractions.size - 1}): {result.message}")
-        jump = float(np.max(np.abs(result.q - previous)))
-        if jump > max_joint_step:
-            joint = kin.arm_joints[int(np.argmax(np.abs(result.q - previous)))]
-            raise PathError(f"joint {joint} jumps {jump:.3f} rad (> {max_joint_step}) at {fraction:.3f} of the line")
-        positions[k] = result.q
-        previous = result.q
-    return positions
+        return result.q
+
+    for k, fraction in enumerate(fractions):
+        fraction = float(fraction)
+        pending = [(fraction, 0)]
+        while pending:
+            target, depth = pending[-1]
+            q = solve(target, previous, k)
+            jump = float(np.max(np.abs(q - previous)))
+            if jump <= max_joint_step:
+                out_fractions.append(target)
+                out_positions.append(q)
+                previous, previous_fraction = q, target
+                pending.pop()
+                continue
+            if previous_fraction is None or depth >= max_splits:
+                joint = kin.arm_joints[int(np.argmax(np.abs(q - previous)))]
+                raise PathError(f"joint {joint} jumps {jump:.3f} rad (> {max_joint_step}) at {target:.3f} of the line")
+            pending.append((0.5 * (previous_fraction + target), depth + 1))
+    return np.asarray(out_fractions), np.asarray(out_positions)
 
 
 def concatenate(paths: Sequence[JointPath]) -> JointPath:

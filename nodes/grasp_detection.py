@@ -1,11 +1,12 @@
-"""ROS 2 node ``grasp_detection``: pixelwise grasp net on instance-masked depth (GG-CNN / GR-ConvNet style).
+"""ROS 2 node ``grasp_detection``: pixelwise grasp maps on instance-masked depth (GG-CNN / GR-ConvNet style).
 
 Subscribes the depth image, its CameraInfo and ``/segmentation/instances``; a depth frame is processed when the
 instance image with the same stamp arrives (both are kept for a few frames). In ``instances`` mode each instance
-is cut out (everything else set to the fitted table, as the Fast UOIS robot experiment does) and the net runs on
-its crop; ``scene`` mode runs it on the whole image. Publishes ``/grasps/candidates`` (GraspArray with instance
-ids, camera optical frame), ``/grasps/candidate_poses`` (PoseArray), ``/grasps/markers`` (MarkerArray) and
-``/grasps/overlay`` (rgb8 with the rectangles).
+is cut out (everything else set to the fitted table, as the Fast UOIS robot experiment does) and its grasp maps
+come from the ``method``: ``net`` (the grasp net on the crop) or ``mask_geometry`` (model-free, from the instance
+mask: `graspseg_ros.grasping.geometric`); ``scene`` mode (net only) runs the net on the whole image. Publishes
+``/grasps/candidates`` (GraspArray with instance ids, camera optical frame), ``/grasps/candidate_poses``
+(PoseArray), ``/grasps/markers`` (MarkerArray) and ``/grasps/overlay`` (rgb8 with the rectangles).
 """
 from __future__ import annotations
 
@@ -26,20 +27,26 @@ from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, imag
                                         remember)
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
-from graspseg_ros.grasping.detector import GraspDetector
-from graspseg_ros.paths import weights_file
+from graspseg_ros.grasping.clearance import GripperClearance
+from graspseg_ros.grasping.methods import make_instance_detector
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {
-    "weights": "",  # '' = the shipped weights/grasp_net.pt
-    "mode": "instances",  # instances (per segmented instance) | scene (whole image)
+    "method": "mask_geometry",  # net (grasp net) | mask_geometry (model-free, from the instance masks)
+    "weights": "",  # net only; '' = the shipped weights/grasp_net.pt
+    "mode": "instances",  # instances (per segmented instance) | scene (whole image, net only)
     "instance_order": "isolated_first",  # isolated_first | closest_to_camera: order of the instances processed
-    "max_instances": 8,  # at most this many instances per frame (in instance_order)
+    "max_instances": 12,  # at most this many instances per frame (in instance_order)
     "crop_size": 224,
     "quality_threshold": 0.3,
     "top_k": 5,  # grasps per instance (scene mode: per frame)
     "nms_distance_px": 10,
     "grasp_depth_offset": 0.015,  # m below the surface the TCP goes
+    "max_width": 0.08,  # m, the gripper's largest opening (wider grasps are capped / not proposed)
+    "width_margin": 0.02,  # m, mask_geometry only: objects wider than max_width - width_margin get no grasp
+    "collision_check": True,  # drop grasps whose open fingers / palm would meet a surface (depth image check)
+    "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
+    "finger_length": 0.045,  # m from the TCP up to the palm's underside
     "threads": 2,
     "bf16": True,
     "max_image_pixels": 4096 * 3072,
@@ -53,12 +60,24 @@ class GraspDetectionNode(Node):
         v = declare_parameters(self, PARAMETERS)
         if v["mode"] not in ("instances", "scene"):
             raise ValueError(f"mode must be 'instances' or 'scene', got {v['mode']!r}")
-        path = v["weights"] or str(weights_file("grasp_net.pt"))
-        self.detector = GraspDetector(path, crop_size=int(v["crop_size"]), threads=int(v["threads"]),
-                                      bf16=bool(v["bf16"]), quality_threshold=float(v["quality_threshold"]),
-                                      top_k=int(v["top_k"]), nms_distance_px=int(v["nms_distance_px"]),
-                                      grasp_depth_offset_m=float(v["grasp_depth_offset"]))
-        self.mode, self.order, self.max_instances = v["mode"], v["instance_order"], int(v["max_instances"])
+        self.mode = v["mode"]
+        if v["method"] == "mask_geometry" and self.mode == "scene":
+            self.get_logger().error("method 'mask_geometry' needs the segmented instances and cannot run in mode "
+                                    "'scene': using mode 'instances' (set method:=net for scene detection)")
+            self.mode = "instances"
+        self.detector = make_instance_detector(v["method"], v["weights"] or None, crop_size=int(v["crop_size"]),
+                                               threads=int(v["threads"]), bf16=bool(v["bf16"]),
+                                               quality_threshold=float(v["quality_threshold"]),
+                                               top_k=int(v["top_k"]), nms_distance_px=int(v["nms_distance_px"]),
+                                               grasp_depth_offset_m=float(v["grasp_depth_offset"]),
+                                               max_width_m=float(v["max_width"]),
+                                               width_margin_m=float(v["width_margin"]),
+                                               clearance=GripperClearance(
+                                                   open_margin_m=float(v["open_margin"]),
+                                                   max_opening_m=float(v["max_width"]),
+                                                   finger_length_m=float(v["finger_length"]))
+                                               if v["collision_check"] else None)
+        self.order, self.max_instances = v["instance_order"], int(v["max_instances"])
         self.max_pixels = int(v["max_image_pixels"])
         self.publish_overlay = bool(v["publish_overlay"])
         self._info: CameraInfo | None = None
@@ -73,7 +92,8 @@ class GraspDetectionNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
         self.pub_markers = self.create_publisher(MarkerArray, contract.GRASP_MARKERS, 5)
         self.pub_overlay = self.create_publisher(Image, contract.GRASP_OVERLAY, 5)
-        self.get_logger().info(f"grasp_detection ready: {path}, {self.mode} mode")
+        source = f" ({v['weights'] or 'shipped grasp_net.pt'})" if v["method"] == "net" else ""
+        self.get_logger().info(f"grasp_detection ready: method {v['method']}{source}, {self.mode} mode")
 
     # --------------------------------------------------------------------------------------------- input
     def _on_info(self, msg: CameraInfo) -> None:

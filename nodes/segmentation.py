@@ -36,6 +36,7 @@ PARAMETERS: dict[str, Any] = {
     "kernel_size": 13,  # k of the adaptive seeding's max-pooling
     "sigma": 0.02,  # m, mean-shift bandwidth
     "seeding": "adaptive",  # adaptive | distance | random (the baselines)
+    "seed_spacing": 0.02,  # m: seeds closer than this in vote space are dropped before mean shift (0 = the paper)
     "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
     "threads": 2,
     "bf16": True,
@@ -49,7 +50,8 @@ class SegmentationNode(Node):
         super().__init__("segmentation")
         v = declare_parameters(self, PARAMETERS)
         path = v["weights"] or str(weights_file(DEFAULT_WEIGHTS))
-        clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]))
+        clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]),
+                                      seed_spacing=float(v["seed_spacing"]))
         started = time.monotonic()
         self.segmenter = FastUOISSegmenter(path, inference_size=(int(v["inference_width"]),
                                                                  int(v["inference_height"])),

@@ -109,8 +109,11 @@ def main(argv: list[str] | None = None) -> int:
         size = tuple(int(v) for v in size_text.lower().split("x"))
         segmenter = FastUOISSegmenter(weights, threads=args.threads, warmup_runs=3)
         base = replace(segmenter.clustering, kernel_size=args.kernel_size)
-        seedings = {"adaptive": base, "distance_300": replace(base, seeding="distance", num_seeds=300),
-                    "random_300": replace(base, seeding="random", num_seeds=300)}
+        seedings = {"adaptive": replace(base, seed_spacing=0.0),
+                    "adaptive_spaced": replace(base, seed_spacing=base.sigma),
+                    "distance_300": replace(base, seeding="distance", num_seeds=300, seed_spacing=0.0),
+                    "distance_300_spaced": replace(base, seeding="distance", num_seeds=300, seed_spacing=base.sigma),
+                    "random_300": replace(base, seeding="random", num_seeds=300, seed_spacing=0.0)}
         started = time.perf_counter()
         views = render_views(args.scenes, size, args.seed, args.split, args.objects_dir)
         print(f"{size_text}: rendered {len(views)} scenes in {time.perf_counter() - started:.0f} s", flush=True)
@@ -120,16 +123,17 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['instances_present']:.1f} objects visible per view")
         for mode, m in r["modes"].items():
             mt = m["metrics"]
-            print(f"  {mode:13s} overlap P/R/F {100 * mt['overlap_P']:.1f}/{100 * mt['overlap_R']:.1f}/"
+            print(f"  {mode:19s} overlap P/R/F {100 * mt['overlap_P']:.1f}/{100 * mt['overlap_R']:.1f}/"
                   f"{100 * mt['overlap_F']:.1f}  boundary P/R/F {100 * mt['boundary_P']:.1f}/"
                   f"{100 * mt['boundary_R']:.1f}/{100 * mt['boundary_F']:.1f}  %75 {100 * mt['pct_075']:.1f}  "
                   f"found {m['instances_found']:.1f}  clustering {m['clustering_ms']['median']:.1f} ms (p90 "
                   f"{m['clustering_ms']['p90']:.1f})  post {m['postprocess_ms']['median']:.1f} ms  total "
                   f"{m['total_ms']['median']:.1f} ms (p90 {m['total_ms']['p90']:.1f})", flush=True)
-        adaptive, baseline = r["modes"]["adaptive"], r["modes"]["distance_300"]
-        speedup = baseline["clustering_ms"]["median"] / max(adaptive["clustering_ms"]["median"], 1e-6)
-        r["clustering_speedup_vs_distance_300"] = speedup
-        print(f"  adaptive clustering is {speedup:.1f}x faster than the 300-seed distance baseline")
+        baseline = r["modes"]["distance_300"]["clustering_ms"]["median"]
+        for mode in ("adaptive", "adaptive_spaced"):
+            speedup = baseline / max(r["modes"][mode]["clustering_ms"]["median"], 1e-6)
+            r[f"clustering_speedup_{mode}_vs_distance_300"] = speedup
+            print(f"  {mode} clustering is {speedup:.1f}x faster than the 300-seed distance baseline")
     write_figures(args.json, results)
     return 0
 

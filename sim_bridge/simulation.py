@@ -185,8 +185,26 @@ class Simulation:
         self._local_bounds = {o.body_id: local_bounds(c, o.body_id) for o in self.objects}
         self.robot.reset_joints(self.description.home, self.description.max_opening)
         self.robot.hold_current()
+        self._remove_objects_on_robot()
         self.scene_config = scene
         return self.objects
+
+    def _remove_objects_on_robot(self) -> None:
+        """Objects touching the robot once it is home (a pile object can end up resting on the hand) are taken out
+        of the scene with a warning, as populate does with objects that fell off the table: an episode must start
+        with the gripper free."""
+        ids = {o.body_id for o in self.objects}
+        touching = {c[2] for c in p.getContactPoints(bodyA=self.robot.body_id, physicsClientId=self.client)} & ids
+        p.performCollisionDetection(physicsClientId=self.client)
+        touching |= {c[2] for c in p.getContactPoints(bodyA=self.robot.body_id, physicsClientId=self.client)} & ids
+        if not touching:
+            return
+        gone = [o for o in self.objects if o.body_id in touching]
+        for o in gone:
+            p.removeBody(o.body_id, physicsClientId=self.client)
+        self.objects = [o for o in self.objects if o.body_id not in touching]
+        LOG.warning("%d object(s) removed from the scene (resting on the robot at home): %s", len(gone),
+                    ", ".join(o.spec.key for o in gone))
 
     # ------------------------------------------------------------------------------------------------- stepping
     def _count_step(self) -> None:

@@ -24,7 +24,9 @@ def doc_rows(section: str) -> dict[str, tuple[str, str]]:
 @pytest.mark.parametrize("section, owner", [("Sim bridge", "sim_bridge"), ("Segmentation", "segmentation"),
                                             ("Grasp detection", "grasp_detection"),
                                             ("Object-grasp matching", "object_grasp_matching"),
-                                            ("Arm execution", "arm_execution")])
+                                            ("Arm execution", "arm_execution"),
+                                            ("Monozone view alignment", "monozone_view_alignment"),
+                                            ("Declutter task", "declutter")])
 def test_doc_lists_every_endpoint_of_a_node_with_its_type_and_direction(section, owner):
     rows = doc_rows(section)
     expected = {e.name: (e.type, e.direction.value) for e in contract.endpoints_of(owner)}

@@ -1,4 +1,5 @@
-"""grasp_detection + object_grasp_matching in the launched perception graph, with the committed weights."""
+"""grasp_detection (the net method, with the committed weights) + object_grasp_matching in the launched perception
+graph; the default mask_geometry method runs through the whole graph in test_declutter.py."""
 from __future__ import annotations
 
 import math
@@ -18,7 +19,7 @@ OVERRIDES = {"sim_bridge": {"capture_rate": 0.0, "scene.num_objects": 4, "scene.
                             "scene.split": "test", "scene.source": "primitives", "scene.settle_time": 1.0},
              # this test checks the plumbing and geometry of the nodes, not the net's quality (the benchmark does):
              # a low threshold makes sure every instance yields candidates
-             "grasp_detection": {"quality_threshold": 0.01}}
+             "grasp_detection": {"method": "net", "quality_threshold": 0.01}}
 
 
 @pytest.fixture(scope="module")

@@ -354,6 +354,25 @@ def test_required_node_failure_stops_graph(tmp_path: Path) -> None:
     assert not any(_pid_alive(pid) for pid in pids.values())
 
 
+def test_ends_graph_node_ends_the_graph_normally_or_as_a_failure(tmp_path: Path) -> None:
+    ok = _write_graph(tmp_path, {"nodes": [
+        _dummy("steady"),
+        _dummy("task", "--exit-code", 0, "--after", 0.3, ends_graph=True),
+    ]})
+    result = _run_cli(str(ok), "--domain-id", str(TEST_DOMAIN))
+    assert result.returncode == 0, result.stderr
+    assert "task finished (exit code 0); ending the graph" in result.stderr
+    assert "[steady] got SIGINT" in result.stdout
+    assert not any(_pid_alive(pid) for pid in _pids(result.stdout).values())
+    bad = _write_graph(tmp_path, {"nodes": [
+        _dummy("steady"),
+        _dummy("task", "--exit-code", 4, "--after", 0.3, ends_graph=True),
+    ]}, name="bad.yaml")
+    result = _run_cli(str(bad), "--domain-id", str(TEST_DOMAIN))
+    assert result.returncode == 1
+    assert re.search(r"task failed \(exit code 4\)", result.stderr), result.stderr
+
+
 def test_respawn_restarts_crashing_node(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [
         _dummy("crasher", "--exit-code", 1, "--after", 0.05, respawn=True, respawn_delay=0.1, max_respawns=3),
@@ -463,7 +482,7 @@ def test_graph_process_api_reaps_every_child(tmp_path: Path) -> None:
 
 
 def test_graph_process_reports_required_failure() -> None:
-    graph = graph_from_dict({"nodes": [_dummy("must", "--exit-code", 5, required=True), _dummy("other")]})
+    graph = graph_from_dict({"nodes": [_dummy("must", "--exit-code", 5, "--after", 1.0, required=True), _dummy("other")]})
     graph_proc = GraphProcess(output=None, messages=None).start(graph, domain_id=TEST_DOMAIN)
     assert graph_proc.wait(10) == 1
     assert [(f.name, f.returncode) for f in graph_proc.failures] == [("must", 5)]

@@ -207,3 +207,19 @@ def test_closing_does_not_steal_pixels_of_another_instance():
     out = open_close(labels, 3)
     assert (out[2:10, 7:10] == 2).all()
     assert set(np.unique(out[2:10, 2:6]).tolist()) == {1}
+
+
+def test_seed_spacing_thins_seeds_in_vote_space_and_keeps_the_objects(scene):
+    from graspseg_ros.segmentation.clustering import space_seeds
+
+    votes = np.array([[0, 0, 0], [0.005, 0, 0], [0.03, 0, 0], [0.031, 0.001, 0], [0.1, 0, 0]], np.float32)
+    assert space_seeds(votes, 0.02).tolist() == [0, 2, 4]  # greedy: each kept seed is >= 2 cm from the kept ones
+    assert space_seeds(votes, 0.0).tolist() == [0, 1, 2, 3, 4]
+    xyz, instance, offsets = scene
+    full, info_full = cluster_with_info(xyz, instance > 0, offsets, ClusteringConfig(min_cluster_pixels=20))
+    spaced, info_spaced = cluster_with_info(xyz, instance > 0, offsets,
+                                            ClusteringConfig(min_cluster_pixels=20, seed_spacing=0.02))
+    assert_recovers(spaced, instance)
+    assert instance.max() <= info_spaced.num_seeds < info_full.num_seeds / 2
+    with pytest.raises(ValueError):
+        ClusteringConfig(seed_spacing=-0.01)

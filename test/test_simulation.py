@@ -101,3 +101,15 @@ def test_object_states_carry_the_local_bounding_box(sim):
         prim = obj.spec.primitive
         if prim is not None and prim.shape == "box":
             np.testing.assert_allclose(size, 2 * np.asarray(prim.dims), atol=0.003)
+
+
+def test_no_object_rests_on_the_robot_after_a_reset(sim):
+    # this 20-object pile (test split, seed 0) stacks its last drop onto the hand at the home pose: such objects
+    # are taken out of the scene, so an episode starts with the gripper free
+    sim.reset(SceneConfig(scene_type="pile", num_objects=20, seed=0, source="mixed", split="test"))
+    p.performCollisionDetection(physicsClientId=sim.client)
+    ids = {o.body_id for o in sim.objects}
+    touching = {c[2] for c in p.getContactPoints(bodyA=sim.robot.body_id, physicsClientId=sim.client)} & ids
+    assert not touching
+    assert 18 <= len(sim.objects) < 20  # the one on the hand is gone (and at most one fell off the table)
+    assert not sim.robot.finger_contact_bodies()

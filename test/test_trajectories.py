@@ -144,3 +144,30 @@ def test_cartesian_line_rejects_joint_jumps(robot):
         cartesian_line(kin, home + 0.3, start, end)
     with pytest.raises(PathError, match="jumps"):
         cartesian_line(kin, home, start, end, step=0.05, max_joint_step=1e-3)
+
+
+class _LineKinematics:
+    """A one-joint stand-in: the IK solution of a pose is a function of its x (the line runs x = 0 -> 0.1 m)."""
+
+    arm_joints = ("j",)
+    dof = 1
+    velocity_limits = np.array([10.0])
+
+    def __init__(self, q_of_x):
+        self.q_of_x = q_of_x
+
+    def ik(self, target, seed, frame=None, **options):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(success=True, q=np.array([self.q_of_x(float(target.position[0]))]), message="")
+
+
+def test_a_fast_but_continuous_joint_motion_is_sampled_finer_and_a_branch_flip_still_fails():
+    start, end = Pose(np.zeros(3), np.array([0, 0, 0, 1.0])), Pose(np.array([0.1, 0, 0]), np.array([0, 0, 0, 1.0]))
+    steep = _LineKinematics(lambda x: 30.0 * max(x - 0.05, 0.0))  # 0.15 rad per 5 mm step past the middle
+    path = cartesian_line(steep, [0.0], start, end, step=0.005, max_joint_step=0.1)
+    assert np.max(np.abs(np.diff(path.positions[:, 0]))) <= 0.1 + 1e-9
+    assert path.positions[-1, 0] == pytest.approx(1.5)
+    flip = _LineKinematics(lambda x: 0.0 if x < 0.05 else 1.0)  # another IK branch: no step is small enough
+    with pytest.raises(PathError, match="jumps"):
+        cartesian_line(flip, [0.0], start, end, step=0.005, max_joint_step=0.1)

@@ -22,8 +22,9 @@ Pipeline of one call:
      depth; with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the instance get
      the instance's median depth. The window is centred on the instance's bounding box and has the side
      ``max(crop_size, (1 + 2 instance_margin) * longest box side)``.
-2. network: `run_network` (bf16 weights with BatchNorm folded and channels-last when ``bf16``; see
-   `model.inference_copy`), quality = sigmoid of the quality logits.
+2. network: `predict_maps`, by default `run_network` (bf16 weights with BatchNorm folded and channels-last when
+   ``bf16``; see `model.inference_copy`), quality = sigmoid of the quality logits. `geometric.MaskGeometryDetector`
+   replaces it by maps computed from the instance masks.
 3. postprocess: `grasp_maps.detect_grasps` on each crop's maps (Gaussian smoothing ``smoothing_sigma`` of quality and
    angle, peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only
    on the instance's mask); rectangles mapped back to full-image pixels (centre and width scaled by the window's
@@ -36,7 +37,11 @@ Pipeline of one call:
    * the TCP is the back-projection of the centre pixel at the TCP depth, approach = camera +z, closing axis = the
      rectangle's angle in the image plane, width (m) = width (px) * Z_tcp / f (`rectangles.rectangle_to_grasp`, the
      inverse of the `rectangles.grasp_to_rectangle` the labels come from), capped at ``max_width_m``;
-   * the rectangle's height (jaw size, px) = ``jaw_size_m`` * sqrt(fx fy) / Z_tcp, as in `grasp_to_rectangle`.
+   * the rectangle's height (jaw size, px) = ``jaw_size_m`` * sqrt(fx fy) / Z_tcp, as in `grasp_to_rectangle`;
+   * with ``clearance`` (a `clearance.GripperClearance`), a grasp whose open fingers or palm would meet a surface on the
+     way down (the full depth image under their footprints, `clearance.gripper_fits`) is turned about its centre
+     (instance mode, `clearance.fit_by_rotation`: 15..90 degrees, the opening re-measured on the instance mask) until
+     it fits, or dropped.
 
 Timings (ms) of the last call: `GraspDetector.last_timings` ('preprocess', 'network', 'postprocess', 'total').
 
@@ -58,6 +63,7 @@ from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
 
+from .clearance import GripperClearance, fit_by_rotation, gripper_fits
 from .grasp_maps import GraspMaps, detect_grasps
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
@@ -245,8 +251,10 @@ class GraspDetector:
                  jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, scene_mode: str = "centre",
                  instance_margin: float = 0.25, background: str = "plane", background_margin_m: float = 0.02,
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
-                 max_width_px: float | None = None, warmup_runs: int = 1) -> None:
+                 max_width_px: float | None = None, warmup_runs: int = 1,
+                 clearance: GripperClearance | None = None) -> None:
         self.metadata: dict = {}
+        self.clearance = clearance
         if isinstance(model_or_path, (str, Path)):
             model_or_path, self.metadata = load_model(model_or_path)
         if not isinstance(model_or_path, nn.Module):
@@ -351,6 +359,13 @@ class GraspDetector:
         quality = torch.sigmoid(out[0].float())[:, 0].numpy()
         cos2, sin2, width = (t.float()[:, 0].numpy() for t in out[1:4])
         return [GraspMaps(quality[i], cos2[i], sin2[i], width[i], self.max_width_px) for i in range(len(quality))]
+
+    def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
+                     intrinsics: CameraIntrinsics) -> list[GraspMaps]:
+        """One `grasp_maps.GraspMaps` per crop (crop pixels; quality in [0, 1], width / ``max_width_px``) from the
+        crops and their normalised batch ``[B, C, S, S]``. Here: `run_network` on the batch; a subclass may compute
+        the maps another way (`graspseg_ros.grasping.geometric.MaskGeometryDetector` uses the crops' masks)."""
+        return self.run_network(batch)
 
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
         return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
@@ -478,8 +493,33 @@ class GraspDetector:
                                   mask=crop.mask, quality_sigma=self.smoothing_sigma,
                                   angle_sigma=self.smoothing_sigma)
             grasps = [g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects) if g is not None]
+            if self.clearance is not None:
+                grasps = [f for f in (self._fit(g, depth, labels, intrinsics) for g in grasps) if f is not None]
             results.append(grasps)
         return results
+
+    def _fit(self, g: Grasp2D3D, depth: np.ndarray, labels: np.ndarray | None,
+             intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
+        """``g`` if the open gripper fits down to it, else (instance mode) the first turned version that fits
+        (`clearance.fit_by_rotation`, the opening re-measured on the instance mask), else None."""
+        assert self.clearance is not None
+        tcp_depth = float(g.grasp.position[2])
+        if gripper_fits(depth, intrinsics, g.rectangle, tcp_depth, g.width_m, self.clearance):
+            return g
+        if labels is None or g.instance_id < 0:
+            return None
+        turned = fit_by_rotation(depth, intrinsics, g.rectangle, tcp_depth, labels == g.instance_id,
+                                 self.max_fitting_width_m(), self.clearance)
+        if turned is None:
+            return None
+        rect, width_m = turned
+        grasp = dataclasses.replace(rectangle_to_grasp(rect, tcp_depth, intrinsics), width=width_m)
+        return Grasp2D3D(rect, float(rect.quality), grasp, g.surface_depth_m, g.instance_id)
+
+    def max_fitting_width_m(self) -> float:
+        """The widest object (m) a grasp may close on: the hand's opening less the arm's open margin."""
+        margin = self.clearance.open_margin_m if self.clearance is not None else 0.0
+        return max(self.max_width_m - margin, 0.0)
 
     def _suppress(self, grasps: Sequence[Grasp2D3D]) -> list[Grasp2D3D]:
         """Best first, each more than nms_distance_px (full-image px) from every better one, top_k."""
@@ -502,7 +542,7 @@ class GraspDetector:
         crops = [self._scene_crop(depth, colour, w) for w in self.scene_windows(intrinsics.width, intrinsics.height)]
         batch = self._batch(crops)
         t1 = time.perf_counter()
-        maps = self.run_network(batch)
+        maps = self.predict_maps(crops, batch, intrinsics)
         t2 = time.perf_counter()
         per_crop = self._postprocess(crops, maps, depth, None, intrinsics)
         grasps = self._suppress([g for gs in per_crop for g in gs])
@@ -533,7 +573,7 @@ class GraspDetector:
             return result
         batch = self._batch(crops)
         t1 = time.perf_counter()
-        maps = self.run_network(batch)
+        maps = self.predict_maps(crops, batch, intrinsics)
         t2 = time.perf_counter()
         for crop, grasps in zip(crops, self._postprocess(crops, maps, depth, lab, intrinsics)):
             result[crop.instance_id] = grasps

@@ -32,7 +32,9 @@ along object rims (where the offset norm peaks), about perimeter / k per object,
 
 Cost: GMS is S x N work per step (S seeds, N votes), so the time is roughly proportional to the seed count;
 ``tolerance`` > 0 (e.g. 1e-4 m) lets converged runs stop early, which roughly halved the time of every mode on
-synthetic scenes with identical labels.
+synthetic scenes with identical labels. ``seed_spacing`` > 0 thins the seeds in vote space before GMS (seeds that
+start within one kernel width of each other reach the same mode): our addition, off in the paper's configuration,
+on (sigma) in the segmentation node's default, and benchmarked both ways (docs/benchmarks.md).
 """
 from __future__ import annotations
 
@@ -69,6 +71,10 @@ class ClusteringConfig:
         every vote is still assigned to a cluster.
     tolerance: > 0 stops GMS early once no seed moves farther than this (metres) in a step; 0 = always
         ``iterations`` steps, as in the paper.
+    seed_spacing: > 0 keeps, before GMS, only seeds whose votes lie at least this far (metres) from every seed kept
+        before them (greedy, in seed order); 0 = every seed (the paper). Seeds closer than the kernel's sigma start
+        inside one another's kernel and climb to the same mode; the adaptive seeds of an object are mostly rim
+        maxima whose votes all point at its centre, so spacing them by sigma removes most of the GMS work.
     random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
     torch_threads: torch intra-op threads while clustering (restored afterwards); None = leave the global setting.
         Default 1: the GMS matrices are small and memory-bound, and with other processes on the cores a 2-thread run
@@ -85,6 +91,7 @@ class ClusteringConfig:
     min_cluster_pixels: int = 125
     vote_stride: int = 1
     tolerance: float = 0.0
+    seed_spacing: float = 0.0
     random_state: int | None = 0
     torch_threads: int | None = 1
 
@@ -108,6 +115,8 @@ class ClusteringConfig:
             raise ValueError(f"tolerance must be >= 0 metres, got {self.tolerance}")
         if not (np.isfinite(self.merge_radius) and self.merge_radius >= 0):
             raise ValueError(f"merge_radius must be >= 0 metres, got {self.merge_radius}")
+        if not (np.isfinite(self.seed_spacing) and self.seed_spacing >= 0):
+            raise ValueError(f"seed_spacing must be >= 0 metres, got {self.seed_spacing}")
 
 
 @dataclass
@@ -230,6 +239,24 @@ def subsample_evenly(indices: np.ndarray, count: int) -> np.ndarray:
     if len(indices) <= count:
         return indices
     return indices[np.linspace(0, len(indices) - 1, count).round().astype(np.int64)]
+
+
+def space_seeds(seed_votes: np.ndarray, spacing: float) -> np.ndarray:
+    """Indices (into ``seed_votes [S, 3]``, increasing) of the seeds kept when each must lie at least ``spacing``
+    (metres) from every seed kept before it (greedy in order); all of them for spacing 0."""
+    count = len(seed_votes)
+    if spacing <= 0 or count <= 1:
+        return np.arange(count, dtype=np.int64)
+    v = np.asarray(seed_votes, dtype=np.float64)
+    d2 = ((v[:, None, :] - v[None, :, :]) ** 2).sum(axis=2)
+    close = d2 < spacing * spacing
+    alive = np.ones(count, dtype=bool)
+    kept = []
+    for i in range(count):
+        if alive[i]:
+            kept.append(i)
+            alive &= ~close[i]
+    return np.asarray(kept, dtype=np.int64)
 
 
 def _augmented_data(data: Tensor) -> tuple[Tensor, Tensor]:
@@ -385,6 +412,7 @@ def _cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndar
     votes -= origin  # centred coordinates keep the |a|^2 + |b|^2 - 2ab distances accurate in float32
     rng = np.random.default_rng(config.random_state) if rng is None else rng
     seed_idx = select_seeds(votes, pixel_index, offsets, fg, config, rng)
+    seed_idx = seed_idx[space_seeds(votes[seed_idx], config.seed_spacing)]
     info.num_seeds = len(seed_idx)
     t1 = time.perf_counter()
     density = votes[:: config.vote_stride]

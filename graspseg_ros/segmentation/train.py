@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.utils.data import ConcatDataset
 
 from graspseg_ros.segmentation.losses import LossConfig, total_loss
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
@@ -69,7 +70,8 @@ def evaluate_segmenter(model: SegmentationUNet, dataset: UOISDataset, count: int
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train", type=Path, default=Path("data/uois/train"))
+    parser.add_argument("--train", type=Path, nargs="+", default=[Path("data/uois/train")],
+                        help="one or more data set folders (graspseg-gen-uois output)")
     parser.add_argument("--val", type=Path, default=Path("data/uois/val"))
     parser.add_argument("--out", type=Path, default=Path("weights/fast_uois.pt"))
     parser.add_argument("--steps", type=int, default=6000)
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(args.seed)
     weights = tuple(float(w) for w in args.loss_weights.split(","))
     loss_config = LossConfig(weights=weights)  # validates the four weights
-    train_set = UOISDataset(args.train, train=True, seed=args.seed, cache_size=10_000)
+    train_set = ConcatDataset([UOISDataset(root, train=True, seed=args.seed, cache_size=10_000) for root in args.train])
     val_set = UOISDataset(args.val, train=False, cache_size=10_000)
     full_h, full_w = train_set[0]["semantic"].shape
     crop = (full_w, full_h) if args.crop == "full" else tuple(int(v) for v in args.crop.lower().split("x"))
@@ -118,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     def metadata(extra: dict) -> dict:
         return {"steps": step, "batch": args.batch, "crop": list(crop), "lr": args.lr, "loss_weights": list(weights),
                 "input_size": [full_w, full_h], "train_views": len(train_set), "val_views": len(val_set),
-                "train_data": str(args.train), "seed": args.seed, "history": history,
+                "train_data": [str(root) for root in args.train], "seed": args.seed, "history": history,
                 "train_seconds": elapsed_before + (time.monotonic() - started), "best_val_f": best_f,
                 "command": "graspseg-train-uois " + " ".join(argv if argv is not None else sys.argv[1:]), **extra}
 

@@ -1,0 +1,23 @@
+# The declutter graph with MCIGP's monozone view alignment: monozone_view_alignment replaces grasp_detection and
+# object_grasp_matching (it publishes the same /grasps/per_object and /grasps/selected) and moves the camera.
+nodes:
+  - name: sim_bridge
+    executable: sim_bridge
+    params: [sim.yaml]
+    parameters: {capture_rate: 0.0, real_time_factor: 0.0, scene: {num_objects: 1}}
+  - name: segmentation
+    executable: segmentation
+    params: [segmentation.yaml]
+  - name: monozone_view_alignment
+    executable: monozone_view_alignment
+    params: [monozone.yaml]
+  - name: arm_execution
+    executable: arm_execution
+    params: [arm.yaml]
+  - name: declutter
+    executable: declutter
+    params: [declutter.yaml]
+    parameters:
+      view_alignment: true
+      expected_nodes: [sim_bridge, segmentation, monozone_view_alignment, arm_execution]
+    ends_graph: true

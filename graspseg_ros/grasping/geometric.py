@@ -1,0 +1,194 @@
+"""Model-free grasp detection on instance masks (method ``mask_geometry``): hand-made grasp maps instead of the net.
+
+A baseline in the spirit of the hand-crafted centre / fill scores of the three-stage paper: close the jaws across the
+narrow side of the object, at the middle of the object. It only needs the instance's mask and depth, so it works
+before the grasp net meets its targets, and it serves as the reference the net has to beat.
+
+Everything except the maps is `detector.GraspDetector`'s instance mode (crop window around the instance, table fill,
+resampling to ``crop_size``, peaks on the smoothed quality map inside the mask, refinement, 2D -> 3D, width cap,
+suppression); this class only replaces `GraspDetector.predict_maps`. Per crop (crop pixels, ``crop.mask`` the
+instance mask at crop resolution, ``crop.depth`` metres):
+
+* closing axis θ: the direction of the **short side** of the minimum-area rectangle of the mask's largest outer
+  contour (``cv2.minAreaRect``), angle from image +u towards +v (the `rectangles.GraspRectangle` convention); one
+  axis for the whole instance;
+* chords: the mask is sampled (nearest neighbour, 1 crop px spacing) on a grid turned by θ, so that the closing axis
+  runs along the grid's rows; the run of mask samples through a pixel along a row is its **closing chord**, along a
+  column its **cross chord** (the object's extent along the other axis there); both are looked up back at every crop
+  pixel;
+* width map = closing chord length (crop px) / ``max_width_px`` (``max_width_px`` = sqrt(2) ``crop_size``, the
+  longest chord a crop can hold, so the map stays in [0, 1]); `grasp_maps.detect_grasps` multiplies it back;
+* quality map in [0, 1] = tent(position along the closing chord) * tent(position along the cross chord): 1 at the
+  middle of both chords, falling linearly towards the mask's edge; 0 off the mask, where the depth is invalid, and
+  where the closing chord's metric width ``chord * window.scale * Z / sqrt(fx fy)`` (Z = the crop's depth at the
+  pixel, m) exceeds ``max_width_m - width_margin_m`` (the object does not fit between the open jaws);
+* cos2 / sin2 maps = cos 2θ, sin 2θ (everywhere in the crop).
+
+The quality is a geometric score, not a success probability: thresholds tuned for the net do not carry over one to
+one (a round object of radius r crop px peaks at about 1 after smoothing when r >> ``smoothing_sigma``).
+
+Instance mode only: `MaskGeometryDetector.detect_scene` raises ValueError.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch import nn
+
+from graspseg_ros.camera_model import CameraIntrinsics
+
+from .clearance import GripperClearance
+from .detector import Grasp2D3D, GraspDetector, _Crop
+from .grasp_maps import GraspMaps
+from .rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
+from .selection import DEFAULT_ISOLATION_PX
+
+__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps"]
+
+
+class _NoNetwork(nn.Module):
+    """Stands in for the net in `GraspDetector`'s constructor; the geometric method never runs a network."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        raise RuntimeError("MaskGeometryDetector has no network: its maps come from predict_maps")
+
+
+def closing_axis_angle(mask: np.ndarray) -> float | None:
+    """Angle (rad, [-pi/2, pi/2), from image +u towards +v) of the short side of the minimum-area rectangle around
+    the largest outer contour of ``mask`` ([H, W] bool); None for an empty mask. For a square-ish outline either side
+    may come out."""
+    contours, _ = cv2.findContours(np.asarray(mask, dtype=np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    largest = max(contours, key=lambda c: (cv2.contourArea(c), len(c)))
+    corners = cv2.boxPoints(cv2.minAreaRect(largest)).astype(np.float64)
+    side_a, side_b = corners[1] - corners[0], corners[2] - corners[1]
+    short = side_a if np.hypot(*side_a) <= np.hypot(*side_b) else side_b
+    return wrap_angle(math.atan2(float(short[1]), float(short[0])))
+
+
+def _row_runs(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every True pixel of a bool [R, C] image: the length (px) of the run of True along its row that holds it,
+    and a tent (0..1] that is 1 at the run's middle and 1 / length at its end pixels; 0 on False pixels."""
+    rows, cols = samples.shape
+    padded = np.zeros((rows, cols + 2), bool)
+    padded[:, 1:-1] = samples
+    flat = padded.ravel()
+    step = np.diff(flat.astype(np.int8))
+    starts = np.flatnonzero(step == 1) + 1
+    ends = np.flatnonzero(step == -1) + 1  # first False after each run (rows are padded: runs never wrap)
+    length = np.zeros(flat.size, np.float32)
+    tent = np.zeros(flat.size, np.float32)
+    if starts.size:
+        marks = np.zeros(flat.size, np.int64)
+        marks[starts] = 1
+        run = np.cumsum(marks) - 1
+        idx = np.flatnonzero(flat)
+        n = (ends - starts)[run[idx]].astype(np.float32)
+        pos = (idx - starts[run[idx]]).astype(np.float32)
+        length[idx] = n
+        tent[idx] = 1.0 - np.abs(pos - (n - 1.0) / 2.0) / (n / 2.0)
+    shape = (rows, cols + 2)
+    return length.reshape(shape)[:, 1:-1], tent.reshape(shape)[:, 1:-1]
+
+
+def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Chords of ``mask`` ([H, W] bool) through each of its pixels, along the axis at ``angle`` (rad, image +u towards
+    +v) and across it: (closing chord length px, closing tent, cross chord length px, cross tent), [H, W] float32
+    each, 0 off the mask (tents as `_row_runs`: 1 at the chord's middle)."""
+    m = np.asarray(mask, dtype=bool)
+    if m.ndim != 2:
+        raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
+    h, w = m.shape
+    cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
+    half = int(math.ceil(math.hypot(w, h) / 2.0)) + 1  # the turned grid covers the whole image
+    c, s = math.cos(angle), math.sin(angle)
+    b, a = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float32)  # a along the axis (columns), b across (rows)
+    map_u = (cu + a * c - b * s).astype(np.float32)
+    map_v = (cv_ + a * s + b * c).astype(np.float32)
+    samples = cv2.remap(m.astype(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=0) > 0
+    along_len, along_tent = _row_runs(samples)
+    cross_len, cross_tent = (x.T for x in _row_runs(samples.T))
+    # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
+    # only) takes the largest value of the 3 x 3 samples around it
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    du, dv = uu - cu, vv - cv_
+    cols = np.clip(np.rint(du * c + dv * s).astype(np.int64) + half, 0, 2 * half)
+    rows = np.clip(np.rint(-du * s + dv * c).astype(np.int64) + half, 0, 2 * half)
+    kernel = np.ones((3, 3), np.uint8)
+    out = []
+    for grid in (along_len, along_tent, cross_len, cross_tent):
+        filled = np.where(samples, grid, cv2.dilate(np.ascontiguousarray(grid), kernel))
+        out.append(np.where(m, filled[rows, cols], 0.0).astype(np.float32))
+    return out[0], out[1], out[2], out[3]
+
+
+def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_at_1m: float, max_width_m: float,
+                    max_width_px: float) -> GraspMaps:
+    """The geometric maps of one crop (module docstring). mask: [S, S] bool (None or empty: all-zero maps); depth_m:
+    [S, S] metres (NaN invalid); metres_per_px_at_1m: metres one crop pixel spans at Z = 1 m (window scale / f);
+    max_width_m: the largest metric chord still graspable; max_width_px: the width map's normaliser."""
+    depth = np.asarray(depth_m, dtype=np.float32)
+    zeros = np.zeros(depth.shape, np.float32)
+    angle = None if mask is None else closing_axis_angle(mask)
+    if angle is None:
+        return GraspMaps(zeros, zeros.copy(), zeros.copy(), zeros.copy(), max_width_px)
+    chord, along, _, cross = chord_maps(mask, angle)
+    with np.errstate(invalid="ignore"):
+        metric = chord * depth * np.float32(metres_per_px_at_1m)
+        fits = np.isfinite(depth) & (depth > 0) & (metric <= max_width_m)
+    quality = np.where(fits, along * cross, 0.0).astype(np.float32)
+    return GraspMaps(np.clip(quality, 0.0, 1.0), np.full(depth.shape, math.cos(2.0 * angle), np.float32),
+                     np.full(depth.shape, math.sin(2.0 * angle), np.float32),
+                     (chord / np.float32(max_width_px)).astype(np.float32), float(max_width_px))
+
+
+class MaskGeometryDetector(GraspDetector):
+    """Model-free instance grasp detector (module docstring); `detect_instance` / `detect_instances` /
+    `choose_instances` as `GraspDetector`.
+
+    Keywords as `GraspDetector` (crop pixels for the peak knobs, metres for the rest); ``width_margin_m`` (m, >= 0,
+    below ``max_width_m``): the chord must fit into ``max_width_m - width_margin_m``. The base is built around a
+    placeholder module (`_NoNetwork`, never run) with ``max_width_px`` = sqrt(2) ``crop_size``, no warm-up, no
+    thread setting and no bf16: there is no network.
+    """
+
+    def __init__(self, crop_size: int = 224, quality_threshold: float = 0.3, top_k: int = 5,
+                 nms_distance_px: int = 10, smoothing_sigma: float = 2.0, max_width_m: float = 0.08, *,
+                 width_margin_m: float = 0.0, grasp_depth_offset_m: float = 0.015,
+                 jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, instance_margin: float = 0.25,
+                 background: str = "plane", background_margin_m: float = 0.02, table_clearance_m: float = 0.005,
+                 isolation_px: int = DEFAULT_ISOLATION_PX, clearance: GripperClearance | None = None) -> None:
+        super().__init__(_NoNetwork(), crop_size=crop_size, threads=None, bf16=False, clearance=clearance,
+                         quality_threshold=quality_threshold, top_k=top_k, nms_distance_px=nms_distance_px,
+                         smoothing_sigma=smoothing_sigma, max_width_m=max_width_m,
+                         grasp_depth_offset_m=grasp_depth_offset_m, jaw_size_m=jaw_size_m,
+                         depth_window_px=depth_window_px, instance_margin=instance_margin, background=background,
+                         background_margin_m=background_margin_m, table_clearance_m=table_clearance_m,
+                         isolation_px=isolation_px, max_width_px=math.sqrt(2.0) * crop_size, warmup_runs=0)
+        if not (math.isfinite(width_margin_m) and 0.0 <= width_margin_m < self.max_width_m):
+            raise ValueError(f"width_margin_m must be in [0, max_width_m = {self.max_width_m}) m, got {width_margin_m}")
+        self.width_margin_m = float(width_margin_m)
+        self.metadata = {"method": "mask_geometry"}
+
+    def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
+        """No network input is needed: an empty [B, 0] placeholder."""
+        return torch.zeros(len(crops), 0)
+
+    def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
+                     intrinsics: CameraIntrinsics) -> list[GraspMaps]:
+        """The geometric maps of each crop from its mask and depth (module docstring); ``batch`` is unused."""
+        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        limit = self.max_width_m - self.width_margin_m
+        return [mask_grasp_maps(c.mask, c.depth, c.window.scale / focal, limit, self.max_width_px) for c in crops]
+
+    def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
+                     rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
+        """Not available: ValueError (the geometric method works on instance masks)."""
+        raise ValueError("the mask_geometry grasp method needs instances: use detect_instance(s) with a label "
+                         "image (scene detection is only available with the grasp net)")

@@ -1,0 +1,35 @@
+"""Choosing the grasp detection method by name (for the node and the scripts).
+
+* ``'net'``: `detector.GraspDetector` with the grasp net from a checkpoint (scene and instance mode);
+* ``'mask_geometry'``: `geometric.MaskGeometryDetector`, model-free, instance mode only.
+
+Both take the same settings, so a caller can pass one set of keywords: the keywords only the other method knows
+(`NET_ONLY_KEYWORDS`, `GEOMETRY_ONLY_KEYWORDS`) are left out for the method that does not take them; any other
+unknown keyword is a TypeError as usual.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from graspseg_ros.paths import weights_file
+
+from .detector import GraspDetector
+from .geometric import MaskGeometryDetector
+
+DETECTION_METHODS: tuple[str, ...] = ("net", "mask_geometry")
+DEFAULT_WEIGHTS = "grasp_net.pt"
+NET_ONLY_KEYWORDS = frozenset({"threads", "bf16", "warmup_runs", "max_width_px", "scene_mode"})
+GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m"})
+
+
+def make_instance_detector(method: str, weights: str | Path | None = None, **kwargs: Any) -> GraspDetector:
+    """The detector of ``method`` (one of `DETECTION_METHODS`). ``weights``: the net's checkpoint for ``'net'``
+    (None or '': the shipped ``grasp_net.pt``, `graspseg_ros.paths.weights_file`); ignored by ``'mask_geometry'``.
+    ``kwargs``: detector settings (see the module docstring). ValueError for an unknown method."""
+    if method not in DETECTION_METHODS:
+        raise ValueError(f"unknown grasp detection method {method!r}; expected one of {DETECTION_METHODS}")
+    if method == "net":
+        path = Path(weights) if weights else weights_file(DEFAULT_WEIGHTS)
+        return GraspDetector(path, **{k: v for k, v in kwargs.items() if k not in GEOMETRY_ONLY_KEYWORDS})
+    return MaskGeometryDetector(**{k: v for k, v in kwargs.items() if k not in NET_ONLY_KEYWORDS})

@@ -1,0 +1,167 @@
+"""The declutter task: stop rules, regions, scenarios, the harness's method/override plumbing (no ROS), and whole
+episodes through the launched graph (a 3-object scene is cleared; a node killed mid-episode ends it with a clear
+failure record)."""
+from __future__ import annotations
+
+import json
+import math
+import signal
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from graspseg_ros.bench_declutter import Methods, graph_overrides, parse_methods, run_declutter
+from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
+                                    STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
+                                    EpisodeTracker, Scenario, WorldBox, census, perception_stop_reason,
+                                    scenario_from)
+
+
+def test_tracker_stops_after_consecutive_failures_not_after_interleaved_ones() -> None:
+    tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=2), num_objects=10)
+    for outcome in (False, True, False, True, False):
+        tracker.record(outcome)
+        assert tracker.stop_reason(0.0) == ""
+    tracker.record(False)
+    assert tracker.stop_reason(0.0) == STOP_CONSECUTIVE_FAILURES
+    assert (tracker.attempts, tracker.successes) == (6, 2)
+
+
+def test_tracker_attempt_budget_and_time_limit() -> None:
+    tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=5), num_objects=2)
+    assert tracker.limits.attempt_budget(2) == 9  # 2 x objects + 5
+    for _ in range(9):
+        assert tracker.stop_reason(0.0) == ""
+        tracker.record(True)
+    assert tracker.stop_reason(0.0) == STOP_MAX_ATTEMPTS
+    limited = EpisodeTracker(EpisodeLimits(max_attempts=3, max_episode_s=10.0), num_objects=50)
+    assert limited.stop_reason(10.0) == STOP_TIMEOUT
+    with pytest.raises(ValueError):
+        EpisodeLimits(max_consecutive_failures=0)
+
+
+def test_perception_stop_reasons() -> None:
+    assert perception_stop_reason(0, 0) == STOP_TABLE_CLEAR
+    assert perception_stop_reason(3, 0) == STOP_NO_GRASP
+    assert perception_stop_reason(3, 1) == ""
+
+
+def test_census_sorts_objects_into_table_bin_and_elsewhere() -> None:
+    positions = np.array([[0.5, 0.0, 0.03],      # on the table
+                          [-0.06, 0.55, -0.18],  # in the bin
+                          [0.5, 0.0, -0.7],      # fell to the floor under the table
+                          [0.95, 0.0, 0.02]])    # just past the table edge
+    c = census([1, 2, 3, 4], positions)
+    assert c.on_table == (1,) and c.in_bin == (2,) and c.elsewhere == (3, 4)
+    assert census([], np.zeros((0, 3))).on_table == ()
+    # the default regions do not overlap
+    assert not (DEFAULT_TABLE_REGION.contains([0.1, 0.45, -0.1])[0] and DEFAULT_BIN_REGION.contains([0.1, 0.45, -0.1])[0])
+    with pytest.raises(ValueError):
+        WorldBox((0, 0, 0), (1, -1, 1))
+
+
+def test_scenarios_and_their_checks() -> None:
+    mid = scenario_from("mid")
+    assert (mid.num_objects, mid.scene_type, mid.split) == (20, "pile", "test")
+    assert scenario_from("high").num_objects == 50 and scenario_from("dense").num_objects == 100
+    assert scenario_from("mid", robot="ur5", num_objects=None).robot == "ur5"
+    with pytest.raises(ValueError, match="unknown scenario"):
+        scenario_from("huge")
+    with pytest.raises(ValueError):
+        Scenario("x", num_objects=101)
+    with pytest.raises(ValueError):
+        Scenario("x", object_source="dir")  # needs objects_dir
+
+
+def test_methods_parse_and_map_to_node_parameters(tmp_path: Path) -> None:
+    m = parse_methods("detector=net, policy=best_quality")
+    assert m == Methods(detector="net", policy="best_quality")
+    assert parse_methods("default") == Methods()
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        parse_methods("detector")
+    with pytest.raises(ValueError):
+        parse_methods("detector=magic")
+    o = graph_overrides(scenario_from("high", robot="ur5"), m, 3, tmp_path, "run1", place_back=True, max_attempts=4)
+    assert o["grasp_detection"] == {"method": "net"}
+    assert o["object_grasp_matching"] == {"strategy": "mask", "policy": "best_quality"}
+    assert o["sim_bridge"]["robot"] == o["arm_execution"]["robot"] == "ur5"
+    d = o["declutter"]
+    assert (d["num_objects"], d["episodes"], d["place_back"], d["max_attempts"], d["run_name"]) == (50, 3, True, 4,
+                                                                                                    "run1")
+
+
+# ------------------------------------------------------------------------------------------------ launched graph
+FAST = {"declutter": {"perception_timeout": 20.0, "max_consecutive_failures": 3},
+        "sim_bridge": {"camera": {"width": 320, "height": 240}}}
+
+
+def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -> None:
+    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3)
+    outcome = run_declutter(scenario, Methods(), 1, tmp_path, "three", domain_id=domain_id, timeout_s=420,
+                            extra=FAST)
+    assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
+    (episode,) = outcome.episodes
+    assert episode.objects_present == 3
+    assert episode.stop_reason == STOP_TABLE_CLEAR, (episode.message, [a.to_dict() for a in outcome.attempts])
+    assert episode.objects_removed == 3
+    assert outcome.metrics["dr"] == 1.0
+    assert outcome.metrics["successes"] == 3 and len(outcome.attempts) >= 3
+    summary = json.loads((outcome.run_dir / "summary.json").read_text())
+    assert summary["episodes"][0]["methods"]["grasp_detection.method"] == "mask_geometry"
+    first = outcome.attempts[0]
+    assert first.object_name and math.isfinite(first.grasp_quality) and first.wall_time_s > 0
+    assert {"capture", "segmentation", "detection", "matching", "execution"} <= set(first.stage_times_s)
+    for name in ("attempts.csv", "contact_sheet.png", "success_per_attempt.png", "stage_times.png"):
+        assert (outcome.run_dir / name).is_file(), name
+    assert all((outcome.run_dir / p).is_file() for p in first.images.values()) and "chosen_grasp" in first.images
+
+
+def test_node_dying_mid_episode_ends_it_with_a_failure_record(tmp_path: Path, domain_id: int) -> None:
+    from graspseg_ros.launcher import GraphProcess
+
+    overrides = graph_overrides(Scenario("pile", "packed", 4, split="train", object_source="primitives", seed=5),
+                                Methods(), 1, tmp_path, "dies", save_images=False,
+                                extra={**FAST, "declutter": {"perception_timeout": 8.0}})
+    graph = GraphProcess(output=None, messages=None)
+    with graph.start("declutter", domain_id=domain_id, overrides=overrides, log_dir=tmp_path / "logs"):
+        graph.wait_for_output(r"episode 0 attempt 1:", node="declutter", timeout=300)
+        os.kill(graph.node_pids()["grasp_detection"], signal.SIGKILL)
+        code = graph.wait(timeout=120)  # not a hang: the task notices within its timeouts
+    assert code == 1
+    summary = json.loads((tmp_path / "dies" / "summary.json").read_text())
+    (episode,) = summary["episodes"]
+    assert episode["stop_reason"] == "node_failure"
+    assert "grasp_detection" in episode["message"]
+    assert episode["attempts"] >= 1
+
+
+def _log_tail(run_dir: Path, lines: int = 40) -> str:
+    log = run_dir / "logs" / "declutter.log"
+    return "\n".join(log.read_text().splitlines()[-lines:]) if log.exists() else "(no log)"
+
+
+def test_episode_with_monozone_view_alignment_goes_through_the_alignment_node(tmp_path: Path, domain_id: int) -> None:
+    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3)
+    outcome = run_declutter(scenario, Methods(view_alignment="depth"), 1, tmp_path, "mva", domain_id=domain_id,
+                            timeout_s=420, extra=FAST)
+    assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
+    (episode,) = outcome.episodes
+    assert episode.methods["monozone_view_alignment.alignment"] == "depth"
+    assert episode.objects_removed >= 2, [a.to_dict() for a in outcome.attempts]
+    first = outcome.attempts[0]
+    assert "mva_debug" in first.images and "alignment" in first.stage_times_s
+    log = (outcome.run_dir / "logs" / "monozone_view_alignment.log").read_text()
+    assert "global move 1" in log
+
+
+def test_footprint_width_of_boxes_in_any_pose() -> None:
+    from graspseg_ros.declutter import footprint_width
+
+    lo, hi = (-0.02, -0.06, -0.015), (0.02, 0.06, 0.015)  # a 4 x 12 x 3 cm box
+    assert footprint_width(lo, hi, (0.5, 0, 0.015), (0, 0, 0, 1)) == pytest.approx(0.04, abs=1e-4)
+    yawed = (0, 0, math.sin(0.35), math.cos(0.35))  # 40 degrees about z
+    assert footprint_width(lo, hi, (0.5, 0, 0.015), yawed) == pytest.approx(0.04, abs=1e-4)
+    on_end = (math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4))  # stood on its 4 x 3 cm end (90 deg about x)
+    assert footprint_width(lo, hi, (0.5, 0, 0.06), on_end) == pytest.approx(0.03, abs=1e-4)

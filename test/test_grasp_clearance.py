@@ -1,0 +1,83 @@
+"""The open-gripper footprint check on synthetic depth images (table at 0.6 m, fx = fy = 600: 1 cm = 10 px)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.grasping.clearance import GripperClearance, blocking_depth, gripper_fits
+from graspseg_ros.grasping.rectangles import GraspRectangle
+
+INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
+TABLE = 0.6
+
+
+def scene(*boxes: tuple[int, int, int, int, float]) -> np.ndarray:
+    """Depth with boxes (u0, v0, u1, v1, height m) on the table."""
+    d = np.full((480, 640), TABLE, np.float32)
+    for u0, v0, u1, v1, h in boxes:
+        d[v0:v1, u0:u1] = TABLE - h
+    return d
+
+
+# a 3 cm wide, 3 cm tall bar across the image centre, grasped across its width (closing axis along u)
+BAR = (305, 180, 335, 300, 0.03)
+RECT = GraspRectangle(320.0, 240.0, 0.0, 30.0, 20.0)
+TCP = TABLE - 0.03 + 0.015
+WIDTH = 0.03
+
+
+def test_a_lone_bar_fits_and_a_tall_neighbour_beside_a_jaw_blocks_the_finger() -> None:
+    assert gripper_fits(scene(BAR), INTR, RECT, TCP, WIDTH)
+    # a 4 cm tall box 1 cm beside the bar, where the open finger (opening 5 cm) comes down
+    neighbour = (345, 220, 375, 260, 0.04)
+    stick, part = blocking_depth(scene(BAR, neighbour), INTR, RECT, TCP, WIDTH)
+    assert part == "finger" and stick > 0.02
+    assert not gripper_fits(scene(BAR, neighbour), INTR, RECT, TCP, WIDTH)
+    # the same neighbour along the bar (beyond the jaws' ends, a low box) does not block
+    assert gripper_fits(scene(BAR, (300, 320, 340, 350, 0.01)), INTR, RECT, TCP, WIDTH)
+
+
+def test_a_tall_object_under_the_palm_blocks_and_a_too_wide_target_blocks_its_own_grasp() -> None:
+    tower = (395, 225, 415, 255, 0.12)  # 12 cm tall, 8 cm along the closing axis: under the palm, not the fingers
+    stick, part = blocking_depth(scene(BAR, tower), INTR, RECT, TCP, WIDTH)
+    assert part == "palm" and stick > 0
+    wide = (275, 180, 365, 300, 0.03)  # 9 cm wide: the 8 cm maximum opening puts the fingers on it
+    assert not gripper_fits(scene(wide), INTR, GraspRectangle(320.0, 240.0, 0.0, 80.0, 20.0), TCP, 0.08)
+
+
+def test_invalid_depth_never_blocks_and_bad_sizes_are_refused() -> None:
+    d = scene(BAR)
+    d[:, 340:400] = np.nan
+    assert gripper_fits(d, INTR, RECT, TCP, WIDTH)
+    assert blocking_depth(np.full((480, 640), np.nan), INTR, RECT, TCP, WIDTH) == (-np.inf, "")
+    with pytest.raises(ValueError):
+        GripperClearance(open_margin_m=-0.01)
+
+
+def test_a_finger_past_the_image_border_blocks_unless_told_otherwise() -> None:
+    edge = scene((0, 180, 30, 300, 0.03))  # a bar cut by the left border, grasped across
+    rect = GraspRectangle(15.0, 240.0, 0.0, 30.0, 20.0)
+    assert blocking_depth(edge, INTR, rect, TCP, WIDTH) == (np.inf, "outside")
+    assert gripper_fits(edge, INTR, rect, TCP, WIDTH, GripperClearance(unseen_blocks=False))
+
+
+def test_a_blocked_grasp_is_turned_until_the_fingers_fit() -> None:
+    from graspseg_ros.grasping.clearance import fit_by_rotation, mask_chord_px
+
+    # a 3 x 3 cm square block with 4 cm tall walls 1 cm away left and right: grasping across u is blocked, across v
+    # (turned by 90 degrees) is clear
+    block = (305, 225, 335, 255, 0.03)
+    walls = ((280, 200, 295, 280, 0.04), (345, 200, 360, 280, 0.04))
+    d = scene(block, *walls)
+    mask = np.zeros((480, 640), bool)
+    mask[225:255, 305:335] = True
+    assert mask_chord_px(mask, 320.0, 240.0, np.array([1.0, 0.0])) == pytest.approx(30.0, abs=1.0)
+    rect = GraspRectangle(320.0, 240.0, 0.0, 30.0, 20.0, quality=0.8)
+    assert not gripper_fits(d, INTR, rect, TCP, WIDTH)
+    turned = fit_by_rotation(d, INTR, rect, TCP, mask, max_width_m=0.06)
+    assert turned is not None
+    new_rect, width = turned
+    assert abs(abs(new_rect.angle) - np.pi / 2) < 0.3  # close to across v
+    assert 0.02 < width < 0.06 and new_rect.quality < 0.8
+    assert fit_by_rotation(d, INTR, rect, TCP, mask, max_width_m=0.02) is None  # every chord is wider than 2 cm
