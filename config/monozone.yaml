@@ -33,7 +33,8 @@
     finger_length: 0.045         # m from the TCP to the palm's underside
     grasp_depth_offset: 0.015    # m below the visible surface for the TCP
     trigger_capture: true        # /sim/capture after each move; false = the camera's next frame
-    capture_timeout: 15.0        # s
+    capture_timeout: 20.0        # s for one capture's depth + pose + instances, retries included
+    recapture_after: 6.0         # s without all of a capture's messages before it is taken again (a lost frame)
     move_timeout: 60.0           # s per MoveCamera goal
     threads: 2
     max_image_pixels: 12582912

@@ -91,7 +91,8 @@ PARAMETERS: dict[str, Any] = {
     "finger_length": 0.045,
     "grasp_depth_offset": 0.015,
     "trigger_capture": True,
-    "capture_timeout": 15.0,       # s for one capture's depth + pose + instances
+    "capture_timeout": 20.0,       # s for one capture's depth + pose + instances, retries included
+    "recapture_after": 6.0,        # s without all of a capture's messages before it is taken again (a lost frame)
     "move_timeout": 60.0,          # s for one MoveCamera goal
     "threads": 2,
     "max_image_pixels": 4096 * 3072,
@@ -163,9 +164,35 @@ class MonozoneViewAlignmentNode(Node):
 
     def capture(self, need_instances: bool) -> tuple[float, np.ndarray, CameraIntrinsics, np.ndarray, np.ndarray,
                                                         np.ndarray | None]:
-        """One capture: stamp, depth (m), intrinsics, camera position and quaternion in world, instances (or None)."""
-        timeout = float(self.v["capture_timeout"])
+        """One capture: stamp, depth (m), intrinsics, camera position and quaternion in world, instances (or None).
+        Images travel best-effort: a capture whose messages are not all in after ``recapture_after`` s is taken
+        again, up to ``capture_timeout`` s in all."""
+        deadline = time.monotonic() + float(self.v["capture_timeout"])
         keys = ("depth", "pose") + (("instances",) if need_instances else ())
+        while True:
+            stamp = self._take()
+            wait = min(float(self.v["recapture_after"]), max(deadline - time.monotonic(), 0.1))
+            if self._wait(lambda: all(stamp in self._stores[k] for k in keys), wait):
+                break
+            if time.monotonic() >= deadline:
+                missing = [k for k in keys if stamp not in self._stores[k]]
+                raise _Failed(f"capture {stamp:.3f} incomplete after {self.v['capture_timeout']:.0f} s (missing "
+                              f"{missing})")
+            self.get_logger().warn(f"capture {stamp:.3f} incomplete after {wait:.0f} s: capturing again")
+        with self._lock:
+            depth_msg, pose = self._stores["depth"][stamp], self._stores["pose"][stamp]
+            labels_msg = self._stores["instances"].get(stamp) if need_instances else None
+        try:
+            metres, intr = depth_frame(depth_msg, self._info, int(self.v["max_image_pixels"]))
+        except InputError as exc:
+            raise _Failed(f"depth frame: {exc}") from None
+        position, quaternion = pose_arrays(pose.pose)
+        labels = None if labels_msg is None else np.array(image_array(labels_msg)).astype(np.int32)
+        return stamp, metres, intr, position, quaternion, labels
+
+    def _take(self) -> float:
+        """Trigger a capture (or wait for the camera's next depth image); its header stamp."""
+        timeout = float(self.v["capture_timeout"])
         if self.v["trigger_capture"]:
             if not self.capture_client.wait_for_service(timeout_sec=5.0):
                 raise _Failed(f"{contract.CAPTURE} is not available")
@@ -178,27 +205,13 @@ class MonozoneViewAlignmentNode(Node):
                 with self._lock:
                     return next((k for k in self._stores["depth"] if abs(k - printed) <= 2e-6), None)
 
-            self._wait(lambda: exact() is not None, timeout)
-            stamp = exact() or round(printed, 9)
-        else:
-            with self._lock:
-                before = max(self._stores["depth"], default=-math.inf)
-            if not self._wait(lambda: max(self._stores["depth"], default=-math.inf) > before, timeout):
-                raise _Failed("no new depth image")
-            stamp = max(self._stores["depth"])
-        if not self._wait(lambda: all(stamp in self._stores[k] for k in keys), timeout):
-            missing = [k for k in keys if stamp not in self._stores[k]]
-            raise _Failed(f"capture {stamp:.3f} incomplete after {timeout:.0f} s (missing {missing})")
+            self._wait(lambda: exact() is not None, min(timeout, float(self.v["recapture_after"])))
+            return exact() or round(printed, 9)
         with self._lock:
-            depth_msg, pose = self._stores["depth"][stamp], self._stores["pose"][stamp]
-            labels_msg = self._stores["instances"].get(stamp) if need_instances else None
-        try:
-            metres, intr = depth_frame(depth_msg, self._info, int(self.v["max_image_pixels"]))
-        except InputError as exc:
-            raise _Failed(f"depth frame: {exc}") from None
-        position, quaternion = pose_arrays(pose.pose)
-        labels = None if labels_msg is None else np.array(image_array(labels_msg)).astype(np.int32)
-        return stamp, metres, intr, position, quaternion, labels
+            before = max(self._stores["depth"], default=-math.inf)
+        if not self._wait(lambda: max(self._stores["depth"], default=-math.inf) > before, timeout):
+            raise _Failed("no new depth image")
+        return max(self._stores["depth"])
 
     def move_camera(self, position: np.ndarray, quaternion: np.ndarray) -> None:
         if not self.move_client.wait_for_server(timeout_sec=5.0):

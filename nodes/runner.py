@@ -7,6 +7,7 @@ import time
 from typing import Any, Callable
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -31,10 +32,18 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
     except (ValueError, FileNotFoundError) as exc:
         print(f"{name}: cannot start: {exc}", file=sys.stderr)
         return 2
+    except RCLError:
+        # Ctrl-C / SIGTERM during start-up: rclpy's signal handler shut the context down while the node or its
+        # executor was being built, so creating the next entity fails. That is a requested stop, not a crash.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             if cleanup is not None:
-                cleanup(node)
+                try:
+                    cleanup(node)
+                except Exception as exc:  # a failing clean-up must not hide how the node ended
+                    print(f"{name}: clean-up failed: {exc}", file=sys.stderr)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
