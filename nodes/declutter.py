@@ -28,6 +28,7 @@ from typing import Any, Callable
 import numpy as np
 import rclpy
 from rcl_interfaces.srv import GetParameters
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -686,7 +687,10 @@ def main(argv: list[str] | None = None) -> int:
         code = node.run()
         if not node.v["exit_when_done"]:
             rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except (KeyboardInterrupt, ExternalShutdownException, RCLError) as exc:
+        # Ctrl-C / SIGTERM: rclpy's handler shuts the context down, and whatever the loop did next fails
+        if isinstance(exc, RCLError) and rclpy.ok():
+            raise
         if node is not None and (node.attempts or node.episodes):
             node.write()  # keep what was measured
     except (ValueError, FileNotFoundError) as exc:
