@@ -107,7 +107,8 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
     assert episode.stop_reason == STOP_TABLE_CLEAR, (episode.message, [a.to_dict() for a in outcome.attempts])
     assert episode.objects_removed == 3
     assert outcome.metrics["dr"] == 1.0
-    assert outcome.metrics["successes"] == 3 and len(outcome.attempts) >= 3
+    assert outcome.metrics["successes"] >= 3 and len(outcome.attempts) >= outcome.metrics["successes"]  # an object
+    # dropped on the way to the bin is picked again: a 4th success is possible, a 4th object is not
     summary = json.loads((outcome.run_dir / "summary.json").read_text())
     assert summary["episodes"][0]["methods"]["grasp_detection.method"] == "mask_geometry"
     first = outcome.attempts[0]
