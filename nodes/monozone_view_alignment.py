@@ -473,7 +473,12 @@ class MonozoneViewAlignmentNode(Node):
             response.success, response.message = False, f"{exc} ({'; '.join(log)})"
         except Exception as exc:  # a request must never take the node down
             response.success, response.message = False, f"{type(exc).__name__}: {exc}"
-        (self.get_logger().info if response.success else self.get_logger().error)(response.message)
+        # two call sites: rclpy refuses one call site logging at two severities ("Logger severity cannot be changed
+        # between calls"), which would leave this request without a response
+        if response.success:
+            self.get_logger().info(response.message)
+        else:
+            self.get_logger().error(response.message)
         return response
 
 
