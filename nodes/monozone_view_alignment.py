@@ -222,12 +222,14 @@ class MonozoneViewAlignmentNode(Node):
         for _ in range(5):  # the arm takes one motion at a time: a goal sent as the last one ends may be refused
             send = self.move_client.send_goal_async(goal)
             if not self._wait(send.done, 10.0):
-                raise _Failed("the arm did not answer the camera move")
+                self.get_logger().warn("camera move: the arm did not answer the goal; going on from here")
+                return
             if send.result().accepted:
                 break
             time.sleep(0.3)
         else:
-            raise _Failed("the arm did not accept the camera move")
+            self.get_logger().warn("camera move: the arm refused the goal 5 times; going on from here")
+            return
         result = send.result().get_result_async()
         if not self._wait(result.done, float(self.v["move_timeout"])):
             raise _Failed("camera move timed out")

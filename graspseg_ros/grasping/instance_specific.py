@@ -88,6 +88,8 @@ class InstanceSpecificDetector:
         return np.asarray(mask, bool), int(cps.instance_id)
 
     def _detect(self, depth: np.ndarray, mask: np.ndarray, intr: CameraIntrinsics) -> list[Grasp2D3D]:
+        if not mask.any():  # e.g. a rotated copy that turned the target out of the image
+            return []
         labels = mask.astype(np.int32)  # the target is instance 1, everything else background
         return self.detector.detect_instances(depth, labels, intr, [1]).get(1, [])
 
