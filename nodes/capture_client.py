@@ -17,7 +17,8 @@ from std_srvs.srv import Trigger
 
 from graspseg_interfaces.msg import SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.conversions import depth_image_metres, image_array, intrinsics_from_camera_info, time_seconds
+from graspseg_nodes.conversions import (depth_image_metres, image_array, intrinsics_from_camera_info, printed_stamp,
+                                       time_seconds)
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 
@@ -136,5 +137,5 @@ class SimClient:
         response = self.call(self.capture_client, Trigger.Request(), timeout)
         if not response.success:
             raise RuntimeError(f"capture failed: {response.message}")
-        stamp = float(response.message.rsplit(" ", 1)[-1])
+        stamp = printed_stamp(response.message)
         return self.wait_for_capture(timeout, after=stamp - 1e-6)

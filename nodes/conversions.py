@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -183,6 +183,21 @@ def grasp_candidate(msg: Any) -> GraspCandidate:
 
     rect = GraspRectangle(msg.center_u, msg.center_v, msg.angle, msg.rect_width, msg.rect_height, msg.quality)
     return GraspCandidate(msg, rect, float(msg.quality), int(msg.instance_id))
+
+
+# Services answer with the stamp of the capture they made as text ("... stamp 12.345678"): fewer digits than the
+# header's nanoseconds, so the stamp is found again among the received headers within this tolerance (s).
+PRINTED_STAMP_TOLERANCE = 2e-6
+
+
+def printed_stamp(message: str) -> float:
+    """The stamp (s) a service's response message ends with ('... stamp <s>'); ValueError if it does not."""
+    return float(message.rsplit(" ", 1)[-1])
+
+
+def match_stamp(stamps: Iterable[float], printed: float) -> float | None:
+    """The first of ``stamps`` (header stamps, s) within PRINTED_STAMP_TOLERANCE of a printed one, or None."""
+    return next((s for s in stamps if abs(s - printed) <= PRINTED_STAMP_TOLERANCE), None)
 
 
 def remember(store: "OrderedDict[float, Any]", msg: Any, keep: int = 4) -> float:

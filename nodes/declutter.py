@@ -40,10 +40,11 @@ from std_srvs.srv import Trigger
 from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray, SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.conversions import depth_image_metres, image_array, pose_arrays, pose_msg, remember
+from graspseg_nodes.conversions import (depth_image_metres, image_array, match_stamp, pose_arrays, pose_msg,
+                                       printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters
 from graspseg_ros import contract
-from graspseg_ros.declutter import (STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
+from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
                                     EpisodeTracker, Scenario, WorldBox, avoid_failed, census, footprint_width,
                                     perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
@@ -83,10 +84,10 @@ PARAMETERS: dict[str, Any] = {
     "reset_timeout": 300.0,       # s for a scene reset (a 100-object pile settles slowly)
     "use_ground_truth": True,
     "graspable_width": 0.06,      # m: objects left with a narrower footprint count as graspable (DR of graspable)
-    "table_region.lower": [0.08, -0.62, -0.03],
-    "table_region.upper": [0.92, 0.62, 0.6],
-    "bin_region.lower": [-0.23, 0.38, -0.25],
-    "bin_region.upper": [0.11, 0.72, 0.0],
+    "table_region.lower": list(DEFAULT_TABLE_REGION.lower),
+    "table_region.upper": list(DEFAULT_TABLE_REGION.upper),
+    "bin_region.lower": list(DEFAULT_BIN_REGION.lower),
+    "bin_region.upper": list(DEFAULT_BIN_REGION.upper),
     "output_dir": "runs",
     "run_name": "",               # '' = declutter-<UTC time>
     "save_images": True,
@@ -301,7 +302,7 @@ class DeclutterNode(Node):
             response = self.call(self.capture_client, Trigger.Request(), timeout)
             if not response.success:
                 raise NodeFailure(f"capture failed: {response.message}")
-            return self.exact_stamp(float(response.message.rsplit(" ", 1)[-1]))
+            return self.exact_stamp(printed_stamp(response.message))
         newest = self.stores["depth"].newest_after(-math.inf)
         after = -math.inf if newest is None else newest
         time.sleep(float(self.v["settle_time"]))
@@ -317,18 +318,15 @@ class DeclutterNode(Node):
             raise self._failure(f"no depth image on {contract.DEPTH_IMAGE} within {timeout:.0f} s")
         return found[0]
 
-    def exact_stamp(self, printed: float, tolerance: float = 2e-6) -> float:
-        """The header stamp of the depth image whose stamp a service printed (with fewer digits than the header's
-        nanoseconds): the first depth message within ``tolerance`` s of it; ``printed`` if none arrives in time
-        (the frame was lost; the perception wait then captures again)."""
-        found: list[float] = []
-
-        def arrived() -> bool:
-            found.extend(k for k in self.stores["depth"].messages if abs(k - printed) <= tolerance)
-            return bool(found)
-
-        self.spin_until(arrived, min(float(self.v["recapture_after"]), 5.0))
-        return found[0] if found else round(printed, 9)
+    def exact_stamp(self, printed: float, key: str = "depth", timeout: float | None = None) -> float:
+        """The header stamp of the ``key`` message whose stamp a service printed (`conversions.match_stamp`);
+        ``printed`` if none arrives within ``timeout`` (default: ``recapture_after``, at most 5 s: the frame was
+        lost, and the perception wait then captures again)."""
+        store = self.stores[key].messages
+        wait = min(float(self.v["recapture_after"]), 5.0) if timeout is None else timeout
+        self.spin_until(lambda: match_stamp(store, printed) is not None, wait)
+        found = match_stamp(store, printed)
+        return round(printed, 9) if found is None else found
 
     def wait_for(self, key: str, stamp: float, timeout: float) -> Any | None:
         store = self.stores[key]
@@ -442,15 +440,8 @@ class DeclutterNode(Node):
         # move from a low aligned view to the pre-grasp pose can sweep the fingers through the pile); the grasp
         # stays valid, it is in the camera frame at the aligned capture's stamp
         self.call(self.home_client, Trigger.Request(), float(self.v["service_timeout"]))
-        printed = float(response.message.rsplit(" ", 1)[-1])
-        found: list[float] = []
-
-        def arrived() -> bool:
-            found.extend(k for k in self.stores["per_object"].messages if abs(k - printed) <= 2e-6)
-            return bool(found)
-
-        self.spin_until(arrived, float(self.v["selection_timeout"]) + 3.0)
-        stamp = found[0] if found else round(printed, 9)
+        stamp = self.exact_stamp(printed_stamp(response.message), "per_object",
+                                 float(self.v["selection_timeout"]) + 3.0)
         if stamp not in self.stores["per_object"].messages:
             raise self._failure(f"no /grasps/per_object for the aligned capture at {stamp:.3f}")
         return stamp, *self.perceive(stamp)
@@ -462,11 +453,10 @@ class DeclutterNode(Node):
             selected = self.wait_for("selected", stamp, float(self.v["selection_timeout"]))
         return per_object, selected
 
-    def execute(self, grasp: Grasp) -> tuple[Any, float]:
-        """Send the grasp; returns the ExecuteGrasp result and the wall time it took."""
+    def execute(self, grasp: Grasp) -> Any:
+        """Send the grasp; returns the ExecuteGrasp result."""
         if not self.execute_client.wait_for_server(timeout_sec=10.0):
             raise self._failure(f"action {contract.EXECUTE_GRASP} is not available")
-        started = time.monotonic()
         goal = ExecuteGrasp.Goal(grasp=grasp, place_back=bool(self.v["place_back"]))
         send = self.execute_client.send_goal_async(goal)
         timeout = float(self.v["execution_timeout"])
@@ -491,7 +481,7 @@ class DeclutterNode(Node):
             handle.cancel_goal_async()
             what = "the arm action server went away" if gone_since else f"no result within {timeout:.0f} s"
             raise self._failure(f"ExecuteGrasp: {what}")
-        return result.result().result, time.monotonic() - started
+        return result.result().result
 
     # ------------------------------------------------------------------------------------------------ loop
     def stage_times(self, stamp: float, requested: float, done: float) -> dict[str, float]:
@@ -611,7 +601,7 @@ class DeclutterNode(Node):
             images={})
         failure: NodeFailure | None = None
         try:
-            result, _ = self.execute(grasp)
+            result = self.execute(grasp)
             record.success, record.failure_reason, record.message = bool(result.success), result.failure_reason, \
                 result.message
             record.os_score = float(result.os_score) if result.os_score >= 0 else math.nan

@@ -44,8 +44,8 @@ from std_srvs.srv import Trigger
 
 from graspseg_interfaces.action import MoveCamera
 from graspseg_interfaces.msg import Grasp, ObjectGrasps, ObjectGraspsArray
-from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, pose_arrays,
-                                        pose_msg, remember)
+from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, match_stamp,
+                                        pose_arrays, pose_msg, printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_ros import contract, monozone
 from graspseg_ros.camera_model import CameraIntrinsics, backproject, transform_points
@@ -199,11 +199,11 @@ class MonozoneViewAlignmentNode(Node):
             future = self.capture_client.call_async(Trigger.Request())
             if not self._wait(future.done, timeout) or not future.result().success:
                 raise _Failed("capture failed or timed out")
-            printed = float(future.result().message.rsplit(" ", 1)[-1])
+            printed = printed_stamp(future.result().message)
 
-            def exact() -> float | None:  # the header stamp (ns) of what the service printed with fewer digits
+            def exact() -> float | None:
                 with self._lock:
-                    return next((k for k in self._stores["depth"] if abs(k - printed) <= 2e-6), None)
+                    return match_stamp(list(self._stores["depth"]), printed)
 
             self._wait(lambda: exact() is not None, min(timeout, float(self.v["recapture_after"])))
             return exact() or round(printed, 9)

@@ -79,3 +79,14 @@ def test_depth_frame_refuses_unusable_frames(case, words):
         msg = image_msg(np.zeros((48, 64, 3), np.uint8), "rgb8", header("cam", 1.0))
     with pytest.raises(InputError, match=words):
         depth_frame(msg, cam, limit)
+
+
+def test_printed_stamps_are_found_again_among_the_headers():
+    from graspseg_nodes.conversions import match_stamp, printed_stamp
+
+    printed = printed_stamp("capture published with stamp 58.866667")
+    headers = [58.8625, round(58 + 0.8666666666, 9), 58.870833333]  # 1/240 s physics steps, ns headers
+    assert match_stamp(headers, printed) == headers[1]
+    assert match_stamp(headers, 58.9) is None
+    with pytest.raises(ValueError):
+        printed_stamp("capture failed")
