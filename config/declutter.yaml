@@ -9,6 +9,8 @@
     objects_dir: ""              # folder of URDFs with object_source dir
     robot: panda                 # recorded with the results (the sim bridge's and the arm's robot decide)
     seed: 0                      # episode i uses seed + i
+    max_rest_width: 0.0          # m; > 0 = only objects whose narrower side lying flat is at most this wide (what a
+                                 #   top-down grasp can hold); 0 = every object of the split
     episodes: 1
     reset_scene: true            # /sim/reset_scene before each episode (sim only)
     trigger_capture: true        # /sim/capture; false = wait for the camera driver's next depth image

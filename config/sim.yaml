@@ -40,3 +40,4 @@
       objects_dir: ""            # folder searched for *.urdf when source = dir
       random_urdf_scale: 0.6
       settle_time: 2.0           # s of sim time to let a pile come to rest
+      max_rest_width: 0.0        # m; > 0 = only objects whose narrower side lying flat is at most this (0 = all)

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from graspseg_ros.declutter import SCENARIOS, Scenario, scenario_from
+from graspseg_ros.declutter import GRASPABLE_REST_WIDTH, SCENARIOS, Scenario, scenario_from
 from graspseg_ros.declutter_report import episode_metrics, load_run_folder, write_benchmark_report
 
 SEEDINGS = ("adaptive", "distance", "random")
@@ -112,6 +112,7 @@ def graph_overrides(scenario: Scenario, methods: Methods, episodes: int, out_dir
                       "num_objects": scenario.num_objects, "split": scenario.split,
                       "object_source": scenario.object_source, "objects_dir": scenario.objects_dir,
                       "robot": scenario.robot, "seed": scenario.seed, "episodes": int(episodes),
+                      "max_rest_width": float(scenario.max_rest_width),
                       "place_back": bool(place_back), "max_attempts": int(max_attempts),
                       "output_dir": str(out_dir), "run_name": run_name, "save_images": bool(save_images)},
     }
@@ -204,6 +205,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--objects-dir", default="", help="folder of object URDFs instead of a built-in split")
     parser.add_argument("--scene-type", default="", help="override the scenarios' layout: pile | packed")
     parser.add_argument("--num-objects", type=int, default=0, help="override the scenarios' object count")
+    parser.add_argument("--max-rest-width", type=float, default=0.0,
+                        help="m; > 0 = draw only objects whose narrower side lying on their largest face is at most "
+                             "this wide (0 = every object of the split)")
+    parser.add_argument("--graspable-only", action="store_true",
+                        help=f"= --max-rest-width {GRASPABLE_REST_WIDTH}: only objects the hand can grip from above "
+                             "when they lie flat")
     parser.add_argument("--methods", action="append", default=None,
                         help="KEY=VALUE,... (repeatable; one run set per value; default: the default methods)")
     parser.add_argument("--rounds", type=int, default=1, help="episodes per run (seeds seed..seed+rounds-1)")
@@ -230,7 +237,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 scenarios.append(scenario_from(
                     name, robot=robot, split=args.split, seed=args.seed,
                     object_source="dir" if args.objects_dir else None, objects_dir=args.objects_dir or None,
-                    scene_type=args.scene_type or None, num_objects=args.num_objects or None))
+                    scene_type=args.scene_type or None, num_objects=args.num_objects or None,
+                    max_rest_width=GRASPABLE_REST_WIDTH if args.graspable_only else args.max_rest_width))
         if args.rounds < 1:
             raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
     except ValueError as exc:

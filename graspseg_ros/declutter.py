@@ -34,11 +34,22 @@ SPLITS = ("train", "val", "test", "all")
 SOURCES = ("mixed", "random_urdfs", "primitives", "dir")
 ROBOTS = ("panda", "ur5")
 
+# m: the widest object side the Panda hand grips from above (8 cm opening less the 2 cm it opens beyond the object).
+# Objects left with a narrower footprint count as graspable (DR of graspable objects); the benchmark's
+# --graspable-only draws only objects that rest at most this wide.
+GRASPABLE_WIDTH = 0.06
+# m: the benchmark's --graspable-only draws objects whose narrower side lying flat is at most this: the primitives'
+# own graspable-side bound (sim_bridge.objects._NARROW_RANGE). pybullet's random_urdfs at scale 0.6 measure 6.0-6.2 cm
+# there by their bounding box (their blobs are narrower) and are kept; primitive boxes and cylinders wider than this
+# in both directions when flat are left out.
+GRASPABLE_REST_WIDTH = 0.065
+
 
 @dataclass(frozen=True)
 class Scenario:
     """What one episode is run on: scene layout, object count, object set, robot and the seed of the first episode
-    (episode i uses ``seed + i``)."""
+    (episode i uses ``seed + i``). ``max_rest_width`` > 0 draws only objects a top-down grasp can hold lying on
+    their largest face (m; the sim's ResetScene field of that name), 0 = every object of the split."""
 
     name: str
     scene_type: str = "pile"
@@ -48,6 +59,7 @@ class Scenario:
     objects_dir: str = ""
     robot: str = "panda"
     seed: int = 0
+    max_rest_width: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scene_type not in SCENE_TYPES:
@@ -64,6 +76,8 @@ class Scenario:
             raise ValueError(f"robot must be one of {ROBOTS}, got {self.robot!r}")
         if int(self.seed) != self.seed or self.seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {self.seed}")
+        if not (np.isfinite(self.max_rest_width) and self.max_rest_width >= 0):
+            raise ValueError(f"max_rest_width must be >= 0 m (0 = every object), got {self.max_rest_width}")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -44,7 +44,8 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
                                        printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters
 from graspseg_ros import contract
-from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
+from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, STOP_ERROR,
+                                    STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
                                     EpisodeTracker, Scenario, WorldBox, avoid_failed, census, footprint_width,
                                     perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
@@ -59,6 +60,7 @@ PARAMETERS: dict[str, Any] = {
     "objects_dir": "",
     "robot": "panda",             # recorded with the results; the sim bridge's and arm's own parameter decide
     "seed": 0,                    # episode i uses seed + i
+    "max_rest_width": 0.0,        # m; > 0 = only objects whose narrower side lying flat is at most this wide
     "episodes": 1,
     "reset_scene": True,          # call /sim/reset_scene before each episode (sim only)
     "trigger_capture": True,      # call /sim/capture; false = wait for the camera driver's next depth image
@@ -83,7 +85,7 @@ PARAMETERS: dict[str, Any] = {
     "service_timeout": 30.0,      # s for go-home and capture
     "reset_timeout": 300.0,       # s for a scene reset (a 100-object pile settles slowly)
     "use_ground_truth": True,
-    "graspable_width": 0.06,      # m: objects left with a narrower footprint count as graspable (DR of graspable)
+    "graspable_width": GRASPABLE_WIDTH,      # m: objects left with a narrower footprint count as graspable (DR of graspable)
     "table_region.lower": list(DEFAULT_TABLE_REGION.lower),
     "table_region.upper": list(DEFAULT_TABLE_REGION.upper),
     "bin_region.lower": list(DEFAULT_BIN_REGION.lower),
@@ -140,7 +142,7 @@ class DeclutterNode(Node):
         self.scenario: Scenario = scenario_from(
             v["scenario"], scene_type=v["scene_type"] or None, num_objects=v["num_objects"] or None,
             split=v["split"] or None, object_source=v["object_source"] or None, objects_dir=v["objects_dir"] or None,
-            robot=v["robot"], seed=int(v["seed"]))
+            robot=v["robot"], seed=int(v["seed"]), max_rest_width=float(v["max_rest_width"]))
         if int(v["episodes"]) < 1:
             raise ValueError(f"episodes must be >= 1, got {v['episodes']}")
         self.limits = EpisodeLimits(int(v["max_consecutive_failures"]), int(v["max_attempts"]),
@@ -537,7 +539,7 @@ class DeclutterNode(Node):
             if self.v["reset_scene"]:
                 request = ResetScene.Request(scene_type=sc.scene_type, num_objects=sc.num_objects, seed=seed,
                                              object_source=sc.object_source, objects_dir=sc.objects_dir,
-                                             split=sc.split)
+                                             split=sc.split, max_rest_width=float(sc.max_rest_width))
                 response = self.call(self.reset_client, request, float(self.v["reset_timeout"]))
                 if not response.success:
                     raise RuntimeError(f"scene reset refused: {response.message}")

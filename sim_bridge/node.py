@@ -68,6 +68,7 @@ PARAMETERS: dict[str, Any] = {
     "scene.objects_dir": "",
     "scene.random_urdf_scale": 0.6,
     "scene.settle_time": 2.0,
+    "scene.max_rest_width": 0.0,
 }
 
 MAX_CATCH_UP_S = 0.25  # wall-clock lag after which the pacing re-anchors instead of bursting physics
@@ -102,7 +103,8 @@ def sim_config_from_params(v: dict[str, Any]) -> SimConfig:
     scene = SceneConfig(scene_type=v["scene.type"], num_objects=int(v["scene.num_objects"]), seed=int(v["scene.seed"]),
                         source=v["scene.source"], split=v["scene.split"], objects_dir=v["scene.objects_dir"] or None,
                         random_urdf_scale=float(v["scene.random_urdf_scale"]),
-                        settle_time=float(v["scene.settle_time"]))
+                        settle_time=float(v["scene.settle_time"]),
+                        max_rest_width=float(v["scene.max_rest_width"]))
     return SimConfig(robot=v["robot"], gui=bool(v["gui"]), eye_in_hand=eye, overhead=overhead,
                      noise=DepthNoiseParams() if v["noise.enabled"] else None, noise_seed=int(v["noise.seed"]),
                      table=TableConfig(size_x=float(v["table.size_x"]), size_y=float(v["table.size_y"])),
@@ -291,7 +293,8 @@ class SimBridgeNode(Node):
         try:
             scene = scene_config_with(self.sim.scene_config, {
                 "scene_type": request.scene_type, "num_objects": int(request.num_objects), "seed": int(request.seed),
-                "source": request.object_source, "split": request.split, "objects_dir": request.objects_dir})
+                "source": request.object_source, "split": request.split, "objects_dir": request.objects_dir,
+                "max_rest_width": float(request.max_rest_width)})
             started = time.monotonic()
             self.sim.reset(scene)
         except (ValueError, FileNotFoundError, NotADirectoryError) as exc:

@@ -11,6 +11,7 @@ median narrow side about 5 cm). Primitives are generated at graspable sizes dire
 from __future__ import annotations
 
 import colorsys
+import functools
 import hashlib
 import os
 import struct
@@ -243,6 +244,17 @@ class ObjectCatalog:
     def __len__(self) -> int:
         return len(self.specs)
 
+    def resting_within(self, max_width: float) -> "ObjectCatalog":
+        """The specs whose :func:`rest_width` is at most ``max_width`` (m): objects a parallel-jaw hand can grip
+        from above when they lie on their largest face (VGN likewise keeps its objects within the gripper's reach).
+        Raises ValueError when none is left."""
+        if not (np.isfinite(max_width) and max_width > 0):
+            raise ValueError(f"max_width must be > 0 m, got {max_width}")
+        kept = tuple(s for s in self.specs if rest_width(s) <= max_width)
+        if not kept:
+            raise ValueError(f"no object of the catalogue rests narrower than {max_width:.3f} m")
+        return ObjectCatalog(kept)
+
     def sample(self, rng: np.random.Generator, n: int) -> list[ObjectSpec]:
         """n specs drawn without replacement when n <= len(self); otherwise every spec once plus random repeats."""
         if int(n) != n or n < 0:
@@ -320,3 +332,27 @@ def body_aabb(client: int, body_id: int) -> tuple[np.ndarray, np.ndarray]:
         lows.append(lo)
         highs.append(hi)
     return np.min(np.asarray(lows), axis=0), np.max(np.asarray(highs), axis=0)
+
+
+def rest_width(spec: ObjectSpec) -> float:
+    """The middle side (m) of the object's bounding box in its own frame, at its scale: how wide the narrower
+    horizontal side is when the object lies on its largest face, its most stable pose. URDFs are measured once
+    in a private DIRECT client (an upper bound for meshes not aligned with their frame)."""
+    if spec.primitive is not None:
+        return float(sorted(spec.primitive.full_size())[1] * spec.scale)
+    if spec.urdf_path is None:
+        raise ValueError(f"object spec {spec.key} has neither a URDF nor a primitive")
+    return _urdf_rest_width(str(spec.urdf_path), float(spec.scale))
+
+
+@functools.lru_cache(maxsize=None)
+def _urdf_rest_width(urdf_path: str, scale: float) -> float:
+    client = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(urdf_path, globalScaling=scale, physicsClientId=client)
+        if body < 0:
+            raise RuntimeError(f"pybullet could not load {urdf_path}")
+        low, high = body_aabb(client, body)
+        return float(np.sort(high - low)[1])
+    finally:
+        p.disconnect(client)

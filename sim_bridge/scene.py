@@ -102,7 +102,8 @@ class SceneConfig:
     and placement; source / split / objects_dir select the catalogue (see ObjectCatalog.from_source);
     spawn_center_xy / spawn_half_extents: the spawn area on the table (m); drop_height: height of the lowest point of
     a dropped object above the table (m); settle_time: maximum simulated settling time (s); random_urdf_scale: scale
-    of pybullet's random_urdfs.
+    of pybullet's random_urdfs; max_rest_width: when > 0, only objects whose width lying on their largest face is
+    at most this (m) are drawn (see ObjectCatalog.resting_within), 0 = every object of the split.
     """
 
     scene_type: str = "pile"
@@ -116,6 +117,7 @@ class SceneConfig:
     drop_height: float = 0.15
     settle_time: float = 2.0
     random_urdf_scale: float = 0.6
+    max_rest_width: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scene_type not in SCENE_TYPES:
@@ -131,6 +133,8 @@ class SceneConfig:
         if not self.drop_height > 0 or self.settle_time < 0:
             raise ValueError(f"drop_height must be > 0 and settle_time >= 0, got {self.drop_height}, "
                              f"{self.settle_time}")
+        if not (np.isfinite(self.max_rest_width) and self.max_rest_width >= 0):
+            raise ValueError(f"max_rest_width must be >= 0 m (0 = no limit), got {self.max_rest_width}")
 
 
 @dataclass
@@ -550,13 +554,19 @@ def _populate_packed(client: int, config: SceneConfig, table: TableConfig, specs
 
 
 # ------------------------------------------------------------------------------------------------- public API
+def catalog_for(config: SceneConfig) -> ObjectCatalog:
+    """The objects a scene draws from: its source and split, narrowed by ``max_rest_width`` when that is set."""
+    catalog = ObjectCatalog.from_source(config.source, config.split, config.objects_dir,
+                                        random_urdf_scale=config.random_urdf_scale)
+    return catalog.resting_within(config.max_rest_width) if config.max_rest_width > 0 else catalog
+
+
 def populate_scene_detailed(client: int, config: SceneConfig, table: TableConfig = TableConfig(),
                             catalog: ObjectCatalog | None = None, step_hook: StepHook | None = None
                             ) -> PopulateResult:
     """Like :func:`populate_scene`, but also returns the specs that were removed."""
     if catalog is None:
-        catalog = ObjectCatalog.from_source(config.source, config.split, config.objects_dir,
-                                            random_urdf_scale=config.random_urdf_scale)
+        catalog = catalog_for(config)
     rng = np.random.default_rng(config.seed)
     specs = catalog.sample(rng, config.num_objects)
     dropped: list[ObjectSpec] = []

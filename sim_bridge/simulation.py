@@ -19,11 +19,11 @@ import pybullet as p
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.depth_noise import DepthNoiseParams, noisy_depth
-from sim_bridge.objects import ObjectCatalog, body_aabb
+from sim_bridge.objects import body_aabb
 from sim_bridge.rendering import Capture, render
 from sim_bridge.robots import RobotDescription, SimRobot, build_robot_description, joint_limits
 from sim_bridge.scene import (BinConfig, PlacedObject, SceneConfig, StaticWorld, TableConfig, build_static_world,
-                              object_poses, populate_scene)
+                              catalog_for, object_poses, populate_scene)
 from sim_bridge.trajectory import JointTrajectorySpec, TrajectoryFollower, validate_trajectory
 
 LOG = logging.getLogger(__name__)
@@ -165,8 +165,7 @@ class Simulation:
         request leaves the running scene untouched.
         """
         validate_scene_config(scene)
-        catalog = ObjectCatalog.from_source(scene.source, split=scene.split, objects_dir=scene.objects_dir,
-                                            random_urdf_scale=scene.random_urdf_scale)
+        catalog = catalog_for(scene)
         if not catalog.specs:
             raise ValueError(f"no objects in source {scene.source!r} split {scene.split!r}")
         c = self.client

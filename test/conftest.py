@@ -3,14 +3,20 @@ from __future__ import annotations
 
 import itertools
 import os
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Iterator
 
 import pytest
 
-# Never domain 0 (other software on these machines uses it); spread by pid so parallel runs do not meet.
-_DOMAINS = itertools.count(120 + (os.getpid() % 20) * 5)
+# Never domain 0 (other software on these machines uses it). Ids are taken in turn from a pid-dependent start in
+# FIRST_DOMAIN..LAST_DOMAIN, wrapping around, and an id some other process already has nodes in is skipped: a CI
+# machine may run other ROS graphs at the same time, and their messages on our topic names would be taken for ours.
+FIRST_DOMAIN, LAST_DOMAIN = 100, 232
+PROBE_S = 1.0
+_DOMAINS = itertools.count((os.getpid() % 27) * 5)
+_TAKEN: set[int] = set()
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -24,10 +30,51 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(config_dir() / "fastdds_shm.xml"))
 
 
-def next_domain_id() -> int:
-    domain = next(_DOMAINS)
-    assert 1 <= domain <= 232, domain
-    return domain
+def foreign_nodes(domain: int, wait_s: float = PROBE_S) -> list[str]:
+    """Names of the nodes some other process runs in ``domain``, watched for ``wait_s`` (empty when it is free)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("graspseg_domain_probe", context=context)
+        try:
+            deadline = time.monotonic() + wait_s
+            while True:
+                names = [name for name in node.get_node_names() if name != "graspseg_domain_probe"]
+                if names or time.monotonic() >= deadline:
+                    return names
+                time.sleep(0.05)
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def next_domain_id(offsets: Iterator[int] | None = None) -> int:
+    """A domain id this run has not used and no other process on the machine has nodes in. ``offsets`` (from
+    FIRST_DOMAIN, wrapping) replaces the run's own sequence; tests of the picker use it."""
+    span = LAST_DOMAIN - FIRST_DOMAIN + 1
+    offsets = _DOMAINS if offsets is None else offsets
+    for _ in range(span):
+        domain = FIRST_DOMAIN + next(offsets) % span
+        if domain in _TAKEN:
+            continue
+        _TAKEN.add(domain)
+        busy = foreign_nodes(domain)
+        if not busy:
+            return domain
+        print(f"[conftest] ROS domain {domain} skipped: other nodes already in it ({', '.join(busy[:5])})")
+    raise RuntimeError(f"no free ROS domain left in {FIRST_DOMAIN}..{LAST_DOMAIN}")
+
+
+@pytest.fixture(scope="session")
+def domain_picker() -> Any:
+    """The picker itself (next_domain_id, foreign_nodes, FIRST_DOMAIN, taken ids), for its own tests."""
+    import types
+
+    return types.SimpleNamespace(next_domain_id=next_domain_id, foreign_nodes=foreign_nodes,
+                                 first=FIRST_DOMAIN, taken=_TAKEN)
 
 
 @pytest.fixture

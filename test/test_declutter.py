@@ -17,6 +17,7 @@ from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, ST
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
                                     EpisodeTracker, Scenario, WorldBox, census, perception_stop_reason,
                                     scenario_from)
+from sim_bridge.objects import ObjectCatalog
 
 
 def test_tracker_stops_after_consecutive_failures_not_after_interleaved_ones() -> None:
@@ -73,6 +74,8 @@ def test_scenarios_and_their_checks() -> None:
         Scenario("x", num_objects=101)
     with pytest.raises(ValueError):
         Scenario("x", object_source="dir")  # needs objects_dir
+    with pytest.raises(ValueError, match="max_rest_width"):
+        Scenario("x", max_rest_width=-0.05)
 
 
 def test_methods_parse_and_map_to_node_parameters(tmp_path: Path) -> None:
@@ -90,6 +93,9 @@ def test_methods_parse_and_map_to_node_parameters(tmp_path: Path) -> None:
     d = o["declutter"]
     assert (d["num_objects"], d["episodes"], d["place_back"], d["max_attempts"], d["run_name"]) == (50, 3, True, 4,
                                                                                                     "run1")
+    assert d["max_rest_width"] == 0.0
+    narrow = graph_overrides(scenario_from("mid", max_rest_width=0.065), Methods(), 1, tmp_path, "run2")
+    assert narrow["declutter"]["max_rest_width"] == 0.065
 
 
 # ------------------------------------------------------------------------------------------------ launched graph
@@ -98,7 +104,8 @@ FAST = {"declutter": {"perception_timeout": 20.0, "max_consecutive_failures": 3}
 
 
 def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -> None:
-    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3)
+    # objects at most 4.5 cm across lying flat: max_rest_width goes through ResetScene to the sim
+    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3, max_rest_width=0.045)
     outcome = run_declutter(scenario, Methods(), 1, tmp_path, "three", domain_id=domain_id, timeout_s=420,
                             extra=FAST)
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
@@ -111,6 +118,9 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
     # dropped on the way to the bin is picked again: a 4th success is possible, a 4th object is not
     summary = json.loads((outcome.run_dir / "summary.json").read_text())
     assert summary["episodes"][0]["methods"]["grasp_detection.method"] == "mask_geometry"
+    assert summary["episodes"][0]["scenario"]["max_rest_width"] == 0.045
+    narrow = {s.key for s in ObjectCatalog.from_source("primitives", "train").resting_within(0.045).specs}
+    assert {a.object_name for a in outcome.attempts} <= narrow
     first = outcome.attempts[0]
     assert first.object_name and math.isfinite(first.grasp_quality) and first.wall_time_s > 0
     assert {"capture", "segmentation", "detection", "matching", "execution"} <= set(first.stage_times_s)
@@ -144,7 +154,8 @@ def _log_tail(run_dir: Path, lines: int = 40) -> str:
 
 
 def test_episode_with_monozone_view_alignment_goes_through_the_alignment_node(tmp_path: Path, domain_id: int) -> None:
-    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3)
+    # objects at most 4.5 cm across lying flat: max_rest_width goes through ResetScene to the sim
+    scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3, max_rest_width=0.045)
     outcome = run_declutter(scenario, Methods(view_alignment="depth"), 1, tmp_path, "mva", domain_id=domain_id,
                             timeout_s=420, extra=FAST)
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))

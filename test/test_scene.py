@@ -9,8 +9,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim_bridge.objects import (ObjectCatalog, body_aabb, primitive_params, split_of, spawn_object)
-from sim_bridge.scene import (SceneConfig, TableConfig, object_poses, populate_scene, populate_scene_detailed,
+from sim_bridge.objects import (ObjectCatalog, ObjectSpec, PrimitiveParams, body_aabb, primitive_params,
+                                rest_width, split_of, spawn_object)
+from sim_bridge.scene import (SceneConfig, catalog_for, TableConfig, object_poses, populate_scene, populate_scene_detailed,
                               remove_objects, reset_world)
 
 BOX_URDF = """<?xml version="1.0"?>
@@ -191,7 +192,41 @@ def test_remove_objects_and_step_hook(client: int) -> None:
 
 
 @pytest.mark.parametrize("bad", [dict(num_objects=0), dict(num_objects=101), dict(scene_type="heap"),
-                                 dict(source="ycb"), dict(split="everything"), dict(settle_time=-1.0)])
+                                 dict(source="ycb"), dict(split="everything"), dict(settle_time=-1.0),
+                                 dict(max_rest_width=-0.01), dict(max_rest_width=float("nan"))])
 def test_scene_config_validation(bad: dict) -> None:
     with pytest.raises(ValueError):
         SceneConfig(**bad)
+
+
+def test_rest_width_is_the_middle_side_for_primitives_and_urdfs(tmp_path: Path) -> None:
+    box = ObjectSpec("primitives/x", "primitives", "test", None,
+                     PrimitiveParams("box", (0.05, 0.015, 0.03), 0.1, (1, 0, 0, 1)), 1.0)
+    assert rest_width(box) == pytest.approx(0.06)  # 10 x 3 x 6 cm lies on its 10 x 6 face: 6 cm across
+    cylinder = ObjectSpec("primitives/y", "primitives", "test", None,
+                          PrimitiveParams("cylinder", (0.02, 0.12), 0.1, (1, 0, 0, 1)), 0.5)
+    assert rest_width(cylinder) == pytest.approx(0.02)  # lying on its side: the diameter, at half scale
+    path = tmp_path / "cube.urdf"
+    path.write_text(BOX_URDF.format(name="cube", s=0.05))
+    urdf = ObjectSpec("dir/cube.urdf", "dir", "test", path, None, 2.0)
+    assert rest_width(urdf) == pytest.approx(0.10, abs=2e-3)
+
+
+def test_catalogue_narrowed_to_objects_that_rest_narrow_enough() -> None:
+    full = ObjectCatalog.from_source("primitives", "test")
+    narrow = full.resting_within(0.05)
+    assert 0 < len(narrow) < len(full)
+    assert all(rest_width(s) <= 0.05 for s in narrow.specs)
+    assert set(narrow.specs) <= set(full.specs)
+    with pytest.raises(ValueError, match="no object"):
+        full.resting_within(0.001)
+    with pytest.raises(ValueError):
+        full.resting_within(0.0)
+    assert catalog_for(SceneConfig(source="primitives", split="test", max_rest_width=0.05)).specs == narrow.specs
+    assert catalog_for(SceneConfig(source="primitives", split="test")).specs == full.specs
+
+
+def test_scene_with_a_rest_width_limit_draws_only_narrow_objects(client: int) -> None:
+    objects = populate_scene(client, SceneConfig(num_objects=8, settle_time=0.3, source="primitives", split="test",
+                                                 max_rest_width=0.04))
+    assert len(objects) == 8 and all(rest_width(o.spec) <= 0.04 for o in objects)
