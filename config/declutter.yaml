@@ -24,6 +24,8 @@
     settle_time: 0.5             # s after going home before using a free-running camera's image
     place_back: false            # put each object back after the lift (OS / OE mode)
     max_consecutive_failures: 2  # 2 as in VGN, 3 as in the Fast UOIS experiment
+    planning_failures_end_episode: false  # true: no_ik / unreachable (the hand never reached the object) count
+                                 #   towards max_consecutive_failures; they always count as attempts
     retry_exclusion_radius: 0.03 # m: a grasp this close to one that already failed in the episode is not tried again
     max_attempts: 0              # 0 = 2 x objects + 5
     max_episode_time: 1800.0     # s of wall time

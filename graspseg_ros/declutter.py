@@ -29,6 +29,11 @@ STOP_NODE_FAILURE = "node_failure"
 STOP_TIMEOUT = "timeout"
 STOP_ERROR = "error"
 
+# Failure reasons of the arm (graspseg_ros.pick_planning) that mean no way to the grasp was found: the hand never
+# reached the object, so the pile is as it was. Such a grasp is not tried again from the same view, and by default
+# it does not count towards the consecutive-failure stop (it still counts as an attempt, and against GSR).
+PLANNING_FAILURES = ("no_ik", "unreachable")
+
 SCENE_TYPES = ("pile", "packed")
 SPLITS = ("train", "val", "test", "all")
 SOURCES = ("mixed", "random_urdfs", "primitives", "dir")
@@ -156,6 +161,7 @@ class EpisodeLimits:
     max_consecutive_failures: int = 2
     max_attempts: int = 0  # 0 = 2 x objects + 5
     max_episode_s: float = 1800.0
+    planning_failures_end_episode: bool = False  # True: PLANNING_FAILURES count towards max_consecutive_failures
 
     def __post_init__(self) -> None:
         if self.max_consecutive_failures < 1:
@@ -180,13 +186,15 @@ class EpisodeTracker:
     consecutive_failures: int = 0
     outcomes: list[bool] = field(default_factory=list)
 
-    def record(self, success: bool) -> None:
+    def record(self, success: bool, failure_reason: str = "") -> None:
+        """One attempt's outcome. A planning failure (PLANNING_FAILURES) leaves the consecutive-failure count as it
+        was unless ``limits.planning_failures_end_episode``."""
         self.attempts += 1
         self.outcomes.append(bool(success))
         if success:
             self.successes += 1
             self.consecutive_failures = 0
-        else:
+        elif failure_reason not in PLANNING_FAILURES or self.limits.planning_failures_end_episode:
             self.consecutive_failures += 1
 
     def stop_reason(self, elapsed_s: float) -> str:
@@ -210,22 +218,26 @@ def perception_stop_reason(num_objects_seen: int, num_objects_with_grasps: int) 
 
 
 def avoid_failed(selected: object, selected_position: Sequence[float],
-                 alternatives: Sequence[tuple[object, Sequence[float], float]], failed_positions: Sequence[Sequence[float]], radius_m: float) -> tuple[object, bool]:
+                 alternatives: Sequence[tuple[object, Sequence[float], float]],
+                 failed_positions: Sequence[Sequence[float]], radius_m: float,
+                 unreachable_positions: Sequence[Sequence[float]] = ()) -> tuple[object | None, bool]:
     """The grasp to try: ``selected`` unless its position (camera frame, m) lies within ``radius_m`` of a grasp that
     already failed in this episode (the camera comes back to the same observation pose, so the same pile gives the
     same selection); then the best-quality alternative ``(grasp, position, quality)`` clear of every failed one.
-    Returns (grasp, switched). With nothing clear, ``selected`` again (the pile may have moved)."""
+    Returns (grasp, switched). With nothing clear, ``selected`` again (the pile may have moved), unless it lies near
+    one of ``unreachable_positions`` (grasps the arm found no way to, a subset of the failed ones): trying that
+    again changes nothing, so (None, False)."""
 
-    def clear(position: Sequence[float]) -> bool:
+    def near(position: Sequence[float], others: Sequence[Sequence[float]]) -> bool:
         p = np.asarray(position, float)
-        return all(np.linalg.norm(p - np.asarray(f, float)) > radius_m for f in failed_positions)
+        return any(np.linalg.norm(p - np.asarray(f, float)) <= radius_m for f in others)
 
-    if radius_m <= 0 or clear(selected_position):
+    if radius_m <= 0 or not near(selected_position, failed_positions):
         return selected, False
-    pool = [(q, i) for i, (_, pos, q) in enumerate(alternatives) if clear(pos)]
-    if not pool:
-        return selected, False
-    return alternatives[max(pool)[1]][0], True
+    pool = [(q, i) for i, (_, pos, q) in enumerate(alternatives) if not near(pos, failed_positions)]
+    if pool:
+        return alternatives[max(pool)[1]][0], True
+    return (None, False) if near(selected_position, unreachable_positions) else (selected, False)
 
 
 def footprint_width(local_min: Sequence[float], local_max: Sequence[float], position: Sequence[float],

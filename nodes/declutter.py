@@ -44,8 +44,8 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
                                        printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters
 from graspseg_ros import contract
-from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, STOP_ERROR,
-                                    STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
+from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, PLANNING_FAILURES,
+                                    STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
                                     EpisodeTracker, Scenario, WorldBox, avoid_failed, census, footprint_width,
                                     perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
@@ -74,6 +74,7 @@ PARAMETERS: dict[str, Any] = {
     "settle_time": 0.5,           # s to wait after going home before a capture without trigger
     "place_back": False,          # put each object back after the lift (OS / OE measurement mode)
     "max_consecutive_failures": 2,
+    "planning_failures_end_episode": False,  # true: no_ik / unreachable count towards max_consecutive_failures
     "retry_exclusion_radius": 0.03,  # m: a grasp this close to one that failed in the episode is not tried again
     "max_attempts": 0,            # 0 = 2 x objects + 5
     "max_episode_time": 1800.0,   # s of wall time
@@ -146,7 +147,7 @@ class DeclutterNode(Node):
         if int(v["episodes"]) < 1:
             raise ValueError(f"episodes must be >= 1, got {v['episodes']}")
         self.limits = EpisodeLimits(int(v["max_consecutive_failures"]), int(v["max_attempts"]),
-                                    float(v["max_episode_time"]))
+                                    float(v["max_episode_time"]), bool(v["planning_failures_end_episode"]))
         self.table = WorldBox(tuple(v["table_region.lower"]), tuple(v["table_region.upper"]))
         self.bin = WorldBox(tuple(v["bin_region.lower"]), tuple(v["bin_region.upper"]))
         name = v["run_name"] or datetime.now(timezone.utc).strftime("declutter-%Y%m%d-%H%M%S")
@@ -196,7 +197,8 @@ class DeclutterNode(Node):
         self.execute_client = ActionClient(self, ExecuteGrasp, contract.EXECUTE_GRASP)
         self.episodes: list[EpisodeRecord] = []
         self.attempts: list[AttemptRecord] = []
-        self.failed_positions: list[tuple[int, tuple[float, float, float]]] = []  # (view, camera frame), episode
+        # grasps that failed this episode: (view, position in that view's camera frame, no way found to it)
+        self.failed_positions: list[tuple[int, tuple[float, float, float], bool]] = []
         self.get_logger().info(f"declutter ready: scenario {self.scenario.name} ({self.scenario.num_objects} "
                                f"{self.scenario.scene_type}, {self.scenario.split} split), {v['episodes']} "
                                f"episode(s), run folder {self.run_dir}")
@@ -335,10 +337,11 @@ class DeclutterNode(Node):
         self.spin_until(lambda: stamp in store.messages, timeout)
         return store.messages.get(stamp)
 
-    def observe(self, episode: int) -> tuple[float, ObjectGraspsArray, Grasp | None, int, str]:
+    def observe(self, episode: int, attempt: int) -> tuple[float, ObjectGraspsArray, Grasp | None, int, str]:
         """Look for a grasp from the observation pose, then from each extra view in turn: (stamp, objects, grasp,
         view index, '') for the first view with a grasp, else a stop reason: 'no_grasp' if any view showed an
-        object, 'table_clear' if none did."""
+        object, 'table_clear' if none did. The images of a view that shows objects but no grasp are kept under
+        the number ``attempt`` would have had (keys ``nograsp_view<i>_*``): they show why the episode stopped."""
         seen_any = False
         for view in range(len(self.extra_views) + 1):
             if view > 0 and not self.go_to_view(view):
@@ -347,11 +350,21 @@ class DeclutterNode(Node):
                 stamp, per_object, grasp = self.align_and_perceive()
             else:
                 stamp, per_object, grasp = self.capture_and_perceive()
+            if grasp is not None:
+                grasp, switched = self.avoid_repeats(grasp, per_object, view)
+                if switched:
+                    self.get_logger().info(f"episode {episode}: the selected grasp failed before; trying instance "
+                                           f"{grasp.instance_id} instead")
+                elif grasp is None:
+                    self.get_logger().info(f"episode {episode}: the only grasps from view {view} are ones the arm "
+                                           "found no way to before")
             with_grasps = sum(1 for o in per_object.objects if len(o.grasps))
             reason = perception_stop_reason(len(per_object.objects), with_grasps if grasp is not None else 0)
             seen_any |= len(per_object.objects) > 0
             if not reason:
                 return stamp, per_object, grasp, view, ""
+            if per_object.objects and stamp >= 0:
+                self.save_images(episode, attempt, stamp, None, prefix=f"nograsp_view{view}_")
             where = "the observation pose" if view == 0 else f"view {view}"
             self.get_logger().info(f"episode {episode}: {len(per_object.objects)} object(s) seen from {where}, "
                                    f"{with_grasps} with grasps")
@@ -503,7 +516,9 @@ class DeclutterNode(Node):
         times["execution"] = max(done - previous, 0.0)
         return times
 
-    def save_images(self, episode: int, attempt: int, stamp: float, grasp: Grasp | None) -> dict[str, str]:
+    def save_images(self, episode: int, attempt: int, stamp: float, grasp: Grasp | None,
+                    prefix: str = "") -> dict[str, str]:
+        """Depth, overlays and the chosen grasp of the capture at ``stamp`` as PNGs (keys prefixed by ``prefix``)."""
         if not self.v["save_images"]:
             return {}
         images: dict[str, np.ndarray] = {}
@@ -520,7 +535,7 @@ class DeclutterNode(Node):
                 if base is not None and base.ndim == 3:
                     images["chosen_grasp"] = draw_grasp(base, grasp.center_u, grasp.center_v, grasp.angle,
                                                         grasp.rect_width, grasp.rect_height)
-            return save_attempt_images(self.run_dir, episode, attempt, images)
+            return save_attempt_images(self.run_dir, episode, attempt, {prefix + k: v for k, v in images.items()})
         except Exception as exc:  # images are a by-product: never lose the attempt over them
             self.get_logger().warn(f"attempt images not saved: {type(exc).__name__}: {exc}")
             return {}
@@ -586,13 +601,9 @@ class DeclutterNode(Node):
         self.call(self.home_client, Trigger.Request(), float(self.v["service_timeout"]))
         before = self.fresh_census(t_start)
         requested = time.monotonic()
-        stamp, per_object, grasp, view, reason = self.observe(episode)
-        if reason:
-            return reason
-        grasp, switched = self.avoid_repeats(grasp, per_object, view)
-        if switched:
-            self.get_logger().info(f"episode {episode}: the selected grasp failed before; trying instance "
-                                   f"{grasp.instance_id} instead")
+        stamp, per_object, grasp, view, reason = self.observe(episode, number)
+        if reason or grasp is None:
+            return reason or STOP_NO_GRASP
         name = self.object_name(stamp, grasp.center_u, grasp.center_v)
         record = AttemptRecord(
             episode=episode, attempt=number, instance_id=int(grasp.instance_id), object_name=name,
@@ -620,9 +631,9 @@ class DeclutterNode(Node):
             after = self.fresh_census(done)
             record.objects_on_table_after = -1 if after is None else len(after.on_table)
         record.images = self.save_images(episode, number, stamp, grasp)
-        tracker.record(record.success)
+        tracker.record(record.success, record.failure_reason)
         if not record.success:
-            self.failed_positions.append((view, _position(grasp)))
+            self.failed_positions.append((view, _position(grasp), record.failure_reason in PLANNING_FAILURES))
         self.attempts.append(record)
         outcome = "success" if record.success else f"failed ({record.failure_reason or 'unknown'})"
         self.get_logger().info(
@@ -633,14 +644,16 @@ class DeclutterNode(Node):
             raise failure
         return ""
 
-    def avoid_repeats(self, grasp: Grasp, per_object: ObjectGraspsArray, view: int) -> tuple[Grasp, bool]:
+    def avoid_repeats(self, grasp: Grasp, per_object: ObjectGraspsArray, view: int) -> tuple[Grasp | None, bool]:
         """Grasps are compared in the camera frame of the same (fixed) view; with view alignment the camera pose
         differs from one attempt to the next, and the alignment node keeps its own memory of failed targets."""
         if self.v["view_alignment"]:
             return grasp, False
         alternatives = [(g, _position(g), float(g.quality)) for o in per_object.objects for g in o.grasps]
-        failed = [p for v, p in self.failed_positions if v == view]
-        return avoid_failed(grasp, _position(grasp), alternatives, failed, float(self.v["retry_exclusion_radius"]))
+        failed = [p for v, p, _ in self.failed_positions if v == view]
+        unreachable = [p for v, p, planning in self.failed_positions if v == view and planning]
+        return avoid_failed(grasp, _position(grasp), alternatives, failed, float(self.v["retry_exclusion_radius"]),
+                            unreachable)
 
     def write(self) -> dict:
         title = f"declutter {self.scenario.name}: {self.scenario.num_objects} objects, {self.scenario.split} split"

@@ -15,8 +15,8 @@ import pytest
 from graspseg_ros.bench_declutter import Methods, graph_overrides, parse_methods, run_declutter
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
-                                    EpisodeTracker, Scenario, WorldBox, census, perception_stop_reason,
-                                    scenario_from)
+                                    PLANNING_FAILURES, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
+                                    perception_stop_reason, scenario_from)
 from sim_bridge.objects import ObjectCatalog
 
 
@@ -28,6 +28,44 @@ def test_tracker_stops_after_consecutive_failures_not_after_interleaved_ones() -
     tracker.record(False)
     assert tracker.stop_reason(0.0) == STOP_CONSECUTIVE_FAILURES
     assert (tracker.attempts, tracker.successes) == (6, 2)
+
+
+def test_planning_failures_count_as_attempts_but_do_not_end_the_episode_by_default() -> None:
+    tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=2), num_objects=10)
+    for reason in ("no_ik", "unreachable", "no_ik"):
+        tracker.record(False, reason)
+    assert tracker.stop_reason(0.0) == "" and (tracker.attempts, tracker.successes) == (3, 0)
+    tracker.record(False, "collision_on_approach")
+    tracker.record(False, "no_ik")  # neither breaks nor extends a run of physical failures
+    assert tracker.stop_reason(0.0) == ""
+    tracker.record(False, "empty_grasp")
+    assert tracker.stop_reason(0.0) == STOP_CONSECUTIVE_FAILURES
+    strict = EpisodeTracker(EpisodeLimits(max_consecutive_failures=2, planning_failures_end_episode=True), 10)
+    strict.record(False, "no_ik")
+    strict.record(False, "no_ik")
+    assert strict.stop_reason(0.0) == STOP_CONSECUTIVE_FAILURES
+
+
+def test_planning_failure_names_match_the_arm() -> None:
+    from graspseg_ros import pick_planning
+
+    assert set(PLANNING_FAILURES) == {pick_planning.REASON_NO_IK, pick_planning.REASON_UNREACHABLE}
+
+
+def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_is_never_repeated() -> None:
+    failed_here = (0.0, 0.0, 0.5)
+    other = ("other", (0.10, 0.0, 0.5), 0.4)
+    # far from every failure: kept
+    assert avoid_failed("a", (0.2, 0.0, 0.5), [other], [failed_here], 0.03) == ("a", False)
+    # near a failure: the best clear alternative
+    assert avoid_failed("a", (0.01, 0.0, 0.5), [("a", (0.01, 0.0, 0.5), 0.9), other], [failed_here], 0.03) == \
+        ("other", True)
+    # near a failure with nothing clear: tried again (the pile may have moved) ...
+    assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.03) == ("a", False)
+    # ... unless the arm found no way to it: nothing to try from this view
+    assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.03, [failed_here]) == (None, False)
+    assert avoid_failed("a", (0.01, 0.0, 0.5), [other], [failed_here], 0.03, [failed_here]) == ("other", True)
+    assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.0, [failed_here]) == ("a", False)  # off
 
 
 def test_tracker_attempt_budget_and_time_limit() -> None:
@@ -177,3 +215,31 @@ def test_footprint_width_of_boxes_in_any_pose() -> None:
     assert footprint_width(lo, hi, (0.5, 0, 0.015), yawed) == pytest.approx(0.04, abs=1e-4)
     on_end = (math.sin(math.pi / 4), 0, 0, math.cos(math.pi / 4))  # stood on its 4 x 3 cm end (90 deg about x)
     assert footprint_width(lo, hi, (0.5, 0, 0.06), on_end) == pytest.approx(0.03, abs=1e-4)
+
+
+WIDE_BOX_URDF = """<?xml version="1.0"?>
+<robot name="slab">
+  <link name="base">
+    <inertial><mass value="0.3"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>
+    <visual><geometry><box size="0.16 0.14 0.04"/></geometry></visual>
+    <collision><geometry><box size="0.16 0.14 0.04"/></geometry></collision>
+  </link>
+</robot>
+"""
+
+
+def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_images(tmp_path: Path,
+                                                                                         domain_id: int) -> None:
+    objects = tmp_path / "objects"
+    objects.mkdir()
+    (objects / "slab.urdf").write_text(WIDE_BOX_URDF)
+    scenario = Scenario("pile", "packed", 1, split="all", object_source="dir", objects_dir=str(objects))
+    outcome = run_declutter(scenario, Methods(), 1, tmp_path, "slab", domain_id=domain_id, timeout_s=300,
+                            extra={**FAST, "declutter": {**FAST["declutter"], "extra_views": []}})
+    assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
+    (episode,) = outcome.episodes
+    assert episode.stop_reason == STOP_NO_GRASP, episode.message
+    assert episode.attempts == 0 and episode.objects_present == 1 and episode.objects_removed == 0
+    assert episode.objects_left_graspable == 0  # 14 cm is past what the hand spans
+    kept = sorted(p.name for p in (outcome.run_dir / "attempts").glob("ep00_att01_nograsp_view0_*.png"))
+    assert "ep00_att01_nograsp_view0_depth.png" in kept and "ep00_att01_nograsp_view0_seg_overlay.png" in kept
