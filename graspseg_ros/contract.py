@@ -110,7 +110,7 @@ SIM_ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(GRIPPER_COMMAND, "graspseg_interfaces/msg/GripperCommand", Direction.SUBSCRIBE, "sim_bridge",
              "target opening (m) and force limit (N)"),
     Endpoint(RESET_SCENE, "graspseg_interfaces/srv/ResetScene", Direction.SERVICE, "sim_bridge",
-             "rebuild the scene: type, object count, seed, object source, split"),
+             "rebuild the scene: type, object count, seed, object source, split, rest-width limit"),
     Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.SERVICE, "sim_bridge",
              "render and publish one capture now"),
 )

@@ -86,7 +86,7 @@ PARAMETERS: dict[str, Any] = {
     "service_timeout": 30.0,      # s for go-home and capture
     "reset_timeout": 300.0,       # s for a scene reset (a 100-object pile settles slowly)
     "use_ground_truth": True,
-    "graspable_width": GRASPABLE_WIDTH,      # m: objects left with a narrower footprint count as graspable (DR of graspable)
+    "graspable_width": GRASPABLE_WIDTH,  # m: objects left with a narrower footprint count as graspable
     "table_region.lower": list(DEFAULT_TABLE_REGION.lower),
     "table_region.upper": list(DEFAULT_TABLE_REGION.upper),
     "bin_region.lower": list(DEFAULT_BIN_REGION.lower),

@@ -356,3 +356,17 @@ def _urdf_rest_width(urdf_path: str, scale: float) -> float:
         return float(np.sort(high - low)[1])
     finally:
         p.disconnect(client)
+
+
+def box_urdf(size: Sequence[float], mass: float = 0.1, name: str = "box") -> str:
+    """The text of a one-link URDF of a solid box: full sizes (x, y, z) in m, mass in kg, its inertia that of a
+    uniform box. For `dir` object folders (``--objects-dir``) and tests."""
+    x, y, z = (float(v) for v in size)
+    if min(x, y, z) <= 0 or not mass > 0:
+        raise ValueError(f"a box needs positive sizes and mass, got {tuple(size)} and {mass}")
+    ixx, iyy, izz = (mass * (a * a + b * b) / 12.0 for a, b in ((y, z), (x, z), (x, y)))
+    geometry = f'<geometry><box size="{x:g} {y:g} {z:g}"/></geometry>'
+    return (f'<?xml version="1.0"?>\n<robot name="{name}">\n  <link name="base">\n'
+            f'    <inertial><mass value="{mass:g}"/>'
+            f'<inertia ixx="{ixx:.6g}" ixy="0" ixz="0" iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>\n'
+            f'    <visual>{geometry}</visual>\n    <collision>{geometry}</collision>\n  </link>\n</robot>\n')

@@ -17,7 +17,7 @@ from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, ST
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
                                     PLANNING_FAILURES, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
                                     perception_stop_reason, scenario_from)
-from sim_bridge.objects import ObjectCatalog
+from sim_bridge.objects import ObjectCatalog, box_urdf
 
 
 def test_tracker_stops_after_consecutive_failures_not_after_interleaved_ones() -> None:
@@ -217,22 +217,13 @@ def test_footprint_width_of_boxes_in_any_pose() -> None:
     assert footprint_width(lo, hi, (0.5, 0, 0.06), on_end) == pytest.approx(0.03, abs=1e-4)
 
 
-WIDE_BOX_URDF = """<?xml version="1.0"?>
-<robot name="slab">
-  <link name="base">
-    <inertial><mass value="0.3"/><inertia ixx="1e-3" ixy="0" ixz="0" iyy="1e-3" iyz="0" izz="1e-3"/></inertial>
-    <visual><geometry><box size="0.16 0.14 0.04"/></geometry></visual>
-    <collision><geometry><box size="0.16 0.14 0.04"/></geometry></collision>
-  </link>
-</robot>
-"""
 
 
 def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_images(tmp_path: Path,
                                                                                          domain_id: int) -> None:
     objects = tmp_path / "objects"
     objects.mkdir()
-    (objects / "slab.urdf").write_text(WIDE_BOX_URDF)
+    (objects / "slab.urdf").write_text(box_urdf((0.16, 0.14, 0.04), 0.3, "slab"))
     scenario = Scenario("pile", "packed", 1, split="all", object_source="dir", objects_dir=str(objects))
     outcome = run_declutter(scenario, Methods(), 1, tmp_path, "slab", domain_id=domain_id, timeout_s=300,
                             extra={**FAST, "declutter": {**FAST["declutter"], "extra_views": []}})

@@ -17,19 +17,11 @@ from graspseg_ros.segmentation_data import list_shards
 from sim_bridge.floating_gripper import OUTCOMES, FloatingGripper, GraspTester
 from sim_bridge.grasp_labels import (CandidateParams, GenerationParams, GraspSceneRandomization, generate, main,
                                      raise_above_table)
+from sim_bridge.objects import box_urdf
 from sim_bridge.scene import reset_world
 
 BOX_HALF = (0.02, 0.04, 0.025)  # m: 4 cm along the box's x (its short axis), 8 cm along y, 5 cm tall
-BOX_URDF = """<?xml version="1.0"?>
-<robot name="box_4x8x5">
-  <link name="box">
-    <inertial><origin xyz="0 0 0"/><mass value="0.2"/>
-      <inertia ixx="1.5e-4" ixy="0" ixz="0" iyy="6.9e-5" iyz="0" izz="1.3e-4"/></inertial>
-    <visual><geometry><box size="0.04 0.08 0.05"/></geometry></visual>
-    <collision><geometry><box size="0.04 0.08 0.05"/></geometry></collision>
-  </link>
-</robot>
-"""
+BOX_URDF = box_urdf([2 * h for h in BOX_HALF], 0.2, "box_4x8x5")
 
 
 def _down_grasp(yaw: float) -> np.ndarray:

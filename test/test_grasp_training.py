@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import math
-import textwrap
 
 import numpy as np
 import torch
@@ -15,13 +14,9 @@ from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.grasping.train import main as train_main
 from graspseg_ros.grasping.train import symmetry, to_crop
 from sim_bridge.grasp_labels import CandidateParams, GraspSceneRandomization, generate
+from sim_bridge.objects import box_urdf
 
-BOX_URDF = textwrap.dedent("""\
-    <robot name="box"><link name="box">
-      <inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-      <visual><geometry><box size="0.04 0.08 0.05"/></geometry></visual>
-      <collision><geometry><box size="0.04 0.08 0.05"/></geometry></collision>
-    </link></robot>""")
+BOX_URDF = box_urdf((0.04, 0.08, 0.05))
 
 
 def test_to_crop_inverts_the_window_mapping():

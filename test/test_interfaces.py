@@ -71,7 +71,7 @@ EXPECTED_FIELDS: dict[str, dict[str, str]] = {
     },
     "srv.ResetScene.Request": {
         "scene_type": "string", "num_objects": "uint32", "seed": "int64",
-        "object_source": "string", "objects_dir": "string", "split": "string",
+        "object_source": "string", "objects_dir": "string", "split": "string", "max_rest_width": "double",
     },
     "srv.ResetScene.Response": {
         "success": "boolean", "message": "string",

@@ -9,20 +9,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from sim_bridge.objects import (ObjectCatalog, ObjectSpec, PrimitiveParams, body_aabb, primitive_params,
-                                rest_width, split_of, spawn_object)
-from sim_bridge.scene import (SceneConfig, catalog_for, TableConfig, object_poses, populate_scene, populate_scene_detailed,
-                              remove_objects, reset_world)
-
-BOX_URDF = """<?xml version="1.0"?>
-<robot name="{name}">
-  <link name="base">
-    <inertial><mass value="0.1"/><inertia ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"/></inertial>
-    <visual><geometry><box size="{s} {s} {s}"/></geometry></visual>
-    <collision><geometry><box size="{s} {s} {s}"/></geometry></collision>
-  </link>
-</robot>
-"""
+from sim_bridge.objects import (ObjectCatalog, ObjectSpec, PrimitiveParams, body_aabb, box_urdf,
+                                primitive_params, rest_width, split_of, spawn_object)
+from sim_bridge.scene import (SceneConfig, TableConfig, catalog_for, object_poses, populate_scene,
+                              populate_scene_detailed, remove_objects, reset_world)
 
 
 @pytest.fixture()
@@ -120,8 +110,8 @@ def test_primitive_params_are_graspable_and_deterministic() -> None:
 
 def test_dir_source_finds_urdfs(tmp_path: Path, client: int) -> None:
     (tmp_path / "sub").mkdir()
-    (tmp_path / "a_box.urdf").write_text(BOX_URDF.format(name="a", s=0.04))
-    (tmp_path / "sub" / "b_box.urdf").write_text(BOX_URDF.format(name="b", s=0.05))
+    (tmp_path / "a_box.urdf").write_text(box_urdf((0.04,) * 3, name="a"))
+    (tmp_path / "sub" / "b_box.urdf").write_text(box_urdf((0.05,) * 3, name="b"))
     (tmp_path / "notes.txt").write_text("not a urdf")
     catalog = ObjectCatalog.from_source("dir", "all", objects_dir=tmp_path)
     assert [s.key for s in catalog.specs] == ["dir/a_box.urdf", "dir/sub/b_box.urdf"]
@@ -199,6 +189,20 @@ def test_scene_config_validation(bad: dict) -> None:
         SceneConfig(**bad)
 
 
+def test_box_urdf_is_a_box_of_that_size_and_mass(tmp_path: Path, client: int) -> None:
+    path = tmp_path / "b.urdf"
+    path.write_text(box_urdf((0.04, 0.08, 0.05), 0.2, "b"))
+    body = p.loadURDF(str(path), physicsClientId=client)
+    low, high = body_aabb(client, body)
+    assert np.allclose(high - low, (0.04, 0.08, 0.05), atol=2e-3)
+    mass, _, inertia = p.getDynamicsInfo(body, -1, physicsClientId=client)[:3]
+    assert mass == pytest.approx(0.2)
+    assert np.allclose(inertia, (0.2 * (0.08 ** 2 + 0.05 ** 2) / 12, 0.2 * (0.04 ** 2 + 0.05 ** 2) / 12,
+                                 0.2 * (0.04 ** 2 + 0.08 ** 2) / 12), rtol=1e-3)
+    with pytest.raises(ValueError):
+        box_urdf((0.04, 0.0, 0.05))
+
+
 def test_rest_width_is_the_middle_side_for_primitives_and_urdfs(tmp_path: Path) -> None:
     box = ObjectSpec("primitives/x", "primitives", "test", None,
                      PrimitiveParams("box", (0.05, 0.015, 0.03), 0.1, (1, 0, 0, 1)), 1.0)
@@ -207,7 +211,7 @@ def test_rest_width_is_the_middle_side_for_primitives_and_urdfs(tmp_path: Path) 
                           PrimitiveParams("cylinder", (0.02, 0.12), 0.1, (1, 0, 0, 1)), 0.5)
     assert rest_width(cylinder) == pytest.approx(0.02)  # lying on its side: the diameter, at half scale
     path = tmp_path / "cube.urdf"
-    path.write_text(BOX_URDF.format(name="cube", s=0.05))
+    path.write_text(box_urdf((0.05,) * 3, name="cube"))
     urdf = ObjectSpec("dir/cube.urdf", "dir", "test", path, None, 2.0)
     assert rest_width(urdf) == pytest.approx(0.10, abs=2e-3)
 
