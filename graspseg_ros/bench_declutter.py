@@ -263,7 +263,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                 place_back=args.place_back_attempts > 0, max_attempts=args.place_back_attempts,
                                 save_images=not args.no_images, echo=None if args.quiet else say, extra=extra)
         m = outcome.metrics
-        say(f"{label}: GSR {100 * m['gsr']:.1f} % ({m['successes']}/{m['attempts']}), DR {100 * m['dr']:.1f} % "
+        say(f"{label}: GSR {100 * m['gsr']:.1f} % ({m['successes']}/{m['attempts']}; "
+            f"{100 * m['gsr_executed']:.1f} % of executed grasps), DR {100 * m['dr']:.1f} % "
             f"(of graspable objects {100 * m['dr_graspable']:.1f} %), {outcome.wall_time_s:.0f} s"
             + (f"; ERROR: {outcome.error}" if outcome.error else ""))
         if outcome.returncode != 0:

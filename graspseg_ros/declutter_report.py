@@ -36,6 +36,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import cv2
 import numpy as np
 
+from graspseg_ros.declutter import PLANNING_FAILURES
 from graspseg_ros.grasping.rectangles import GraspRectangle
 
 STOP_REASONS = ("table_clear", "no_grasp", "consecutive_failures", "max_attempts", "node_failure", "timeout",
@@ -277,6 +278,9 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
 
     * ``episodes``, ``attempts``, ``successes`` (int)
     * ``gsr`` = successes / attempts (NaN without attempts)
+    * ``planning_failures``: attempts the arm found no way to (``PLANNING_FAILURES``: the hand never moved to the
+      object); ``gsr_executed`` = successes / (attempts - planning_failures), the rate over grasps the arm carried
+      out, as robot papers count them
     * ``objects_present``, ``objects_removed`` (int, summed over the episodes); ``dr`` = removed / present pooled
       (NaN when nothing was present); ``dr_mean_per_episode`` = mean of the per-episode rates (episodes with
       objects only)
@@ -290,6 +294,7 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
     """
     n_att = len(attempts)
     successes = sum(1 for a in attempts if a.success)
+    unplanned = sum(1 for a in attempts if not a.success and a.failure_reason in PLANNING_FAILURES)
     present = sum(e.objects_present for e in episodes)
     removed = sum(e.objects_removed for e in episodes)
     os_values = _finite(a.os_score for a in attempts if a.os_score >= 0)
@@ -303,6 +308,8 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
         "attempts": n_att,
         "successes": successes,
         "gsr": _ratio(successes, n_att),
+        "planning_failures": unplanned,
+        "gsr_executed": _ratio(successes, n_att - unplanned),
         "objects_present": present,
         "objects_removed": removed,
         "dr": _ratio(removed, present),
@@ -375,6 +382,8 @@ def metrics_markdown(metrics: Mapping[str, Any]) -> str:
         ("attempts", metrics.get("attempts", 0)),
         ("successes", metrics.get("successes", 0)),
         ("GSR %", _pct(metrics.get("gsr"))),
+        ("GSR % of executed grasps (planning failures)",
+         f"{_pct(metrics.get('gsr_executed'))} ({metrics.get('planning_failures', 0)})"),
         ("objects present / removed", f"{metrics.get('objects_present', 0)} / {metrics.get('objects_removed', 0)}"),
         ("DR % (pooled)", _pct(metrics.get("dr"))),
         ("DR % (mean per episode)", _pct(metrics.get("dr_mean_per_episode"))),
@@ -409,13 +418,14 @@ def attempts_markdown(attempts: Sequence[AttemptRecord]) -> str:
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
     """The benchmark table: one Markdown row per benchmark row ({'label', 'scenario', 'robot', 'methods',
     'metrics'}); percentages with one decimal, 'n/a' for NaN / missing values."""
-    header = ("label", "scenario", "robot", "episodes", "attempts", "GSR %", "DR %", "DR % graspable", "OS", "OE",
-              "planning s", "wall s per attempt", "top failure reasons")
+    header = ("label", "scenario", "robot", "episodes", "attempts", "GSR %", "GSR % executed", "DR %",
+              "DR % graspable", "OS", "OE", "planning s", "wall s per attempt", "top failure reasons")
     body = []
     for row in rows:
         m = row.get("metrics") or {}
         body.append((row.get("label", ""), row.get("scenario", ""), row.get("robot", ""), m.get("episodes", 0),
-                     m.get("attempts", 0), _pct(m.get("gsr")), _pct(m.get("dr")), _pct(m.get("dr_graspable")),
+                     m.get("attempts", 0), _pct(m.get("gsr")), _pct(m.get("gsr_executed")), _pct(m.get("dr")),
+                     _pct(m.get("dr_graspable")),
                      _fmt(m.get("os_mean"), 3),
                      _fmt(m.get("oe_mean"), 3), _fmt((m.get("planning_time_s") or {}).get("mean")),
                      _fmt((m.get("wall_time_per_attempt_s") or {}).get("mean"), 1), top_failure_reasons(m)))
@@ -776,7 +786,8 @@ def _methods_text(methods: Any) -> str:
 
 def write_benchmark_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """One CSV row per benchmark row: identity columns, counts, rates (fractions, not %), scores and times."""
-    header = ["label", "scenario", "robot", "methods", "episodes", "attempts", "successes", "gsr", "objects_present",
+    header = ["label", "scenario", "robot", "methods", "episodes", "attempts", "successes", "gsr", "gsr_executed",
+              "planning_failures", "objects_present",
               "objects_removed", "dr", "dr_mean_per_episode", "os_mean", "os_count", "oe_mean", "oe_count",
               "planning_time_mean_s", "planning_time_median_s", "wall_time_per_attempt_mean_s",
               "wall_time_per_attempt_median_s", "wall_time_per_attempt_p90_s", "top_failure_reasons"]
@@ -789,7 +800,8 @@ def write_benchmark_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> 
             wall = m.get("wall_time_per_attempt_s") or {}
             values = [row.get("label", ""), row.get("scenario", ""), row.get("robot", ""),
                       _methods_text(row.get("methods")), m.get("episodes", 0), m.get("attempts", 0),
-                      m.get("successes", 0), _num(m.get("gsr")), m.get("objects_present", 0),
+                      m.get("successes", 0), _num(m.get("gsr")), _num(m.get("gsr_executed")),
+                      m.get("planning_failures", 0), m.get("objects_present", 0),
                       m.get("objects_removed", 0), _num(m.get("dr")), _num(m.get("dr_mean_per_episode")),
                       _num(m.get("os_mean")), m.get("os_count", 0), _num(m.get("oe_mean")), m.get("oe_count", 0),
                       _num(plan.get("mean")), _num(plan.get("median")), _num(wall.get("mean")),

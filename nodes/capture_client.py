@@ -17,8 +17,8 @@ from std_srvs.srv import Trigger
 
 from graspseg_interfaces.msg import SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.conversions import (depth_image_metres, image_array, intrinsics_from_camera_info, printed_stamp,
-                                       time_seconds)
+from graspseg_nodes.conversions import (PRINTED_STAMP_TOLERANCE, depth_image_metres, image_array,
+                                       intrinsics_from_camera_info, printed_stamp, time_seconds)
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 
@@ -76,11 +76,12 @@ def spin_until(node: Node, done: Callable[[], bool], timeout: float, executor: A
 class SimClient:
     """Subscribes to every capture topic of the sim bridge and calls its services."""
 
-    def __init__(self, node: Node, executor: Any = None, keep: int = 8) -> None:
+    def __init__(self, node: Node, executor: Any = None, keep: int = 32) -> None:
         self.node = node
         self.executor = executor  # spin through this executor when the node lives in a non-default context
         self._keep = keep
         self._by_stamp: dict[float, dict[str, Any]] = {}
+        self._wanted: float | None = None  # the stamp capture() waits for: never dropped to make room
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
         for key, (topic, msg_type) in _TOPICS.items():
             node.create_subscription(msg_type, topic, self._callback(key), qos)
@@ -91,7 +92,10 @@ class SimClient:
         def store(msg: Any) -> None:
             stamp = round(time_seconds(msg.header.stamp), 9)
             self._by_stamp.setdefault(stamp, {})[key] = msg
-            for old in sorted(self._by_stamp)[:-self._keep]:
+            wanted = self._wanted
+            spare = [s for s in sorted(self._by_stamp)
+                     if wanted is None or abs(s - wanted) > PRINTED_STAMP_TOLERANCE]
+            for old in spare[:max(len(self._by_stamp) - self._keep, 0)]:
                 del self._by_stamp[old]
         return store
 
@@ -101,6 +105,13 @@ class SimClient:
             msgs = self._by_stamp[stamp]
             if stamp > after and len(msgs) == len(_TOPICS):
                 return CaptureMessages(stamp, dict(msgs))
+        return None
+
+    def of_stamp(self, stamp: float) -> CaptureMessages | None:
+        """The capture printed as ``stamp`` (matched within PRINTED_STAMP_TOLERANCE) once every topic is in."""
+        for have, msgs in self._by_stamp.items():
+            if abs(have - stamp) <= PRINTED_STAMP_TOLERANCE and len(msgs) == len(_TOPICS):
+                return CaptureMessages(have, dict(msgs))
         return None
 
     def wait_for_capture(self, timeout: float = 20.0, after: float = -1.0) -> CaptureMessages:
@@ -137,5 +148,22 @@ class SimClient:
         response = self.call(self.capture_client, Trigger.Request(), timeout)
         if not response.success:
             raise RuntimeError(f"capture failed: {response.message}")
+        # Wait for that very capture, not merely a newer one: messages of another graph (seen on a shared CI
+        # machine despite separate ROS domains) must neither be taken for it nor crowd it out of the store.
         stamp = printed_stamp(response.message)
-        return self.wait_for_capture(timeout, after=stamp - 1e-6)
+        self._wanted = stamp
+        try:
+            found: list[CaptureMessages] = []
+
+            def done() -> bool:
+                cap = self.of_stamp(stamp)
+                if cap is not None:
+                    found.append(cap)
+                return bool(found)
+
+            if not spin_until(self.node, done, timeout, self.executor):
+                raise TimeoutError(f"capture {stamp:.6f} not complete within {timeout:.0f} s (have stamps "
+                                   f"{sorted(self._by_stamp)[:12]})")
+            return found[0]
+        finally:
+            self._wanted = None

@@ -93,6 +93,7 @@ def test_metrics_arithmetic(log) -> None:
     m = episode_metrics(episodes, attempts)
     assert m["episodes"] == 2 and m["attempts"] == 7 and m["successes"] == 5
     assert m["gsr"] == pytest.approx(5 / 7)
+    assert m["planning_failures"] == 1 and m["gsr_executed"] == pytest.approx(5 / 6)  # the no_ik never moved
     assert m["objects_present"] == 8 and m["objects_removed"] == 5
     assert m["dr"] == pytest.approx(5 / 8)  # pooled
     assert m["dr_mean_per_episode"] == pytest.approx((4 / 5 + 1 / 3) / 2)
@@ -124,7 +125,7 @@ def test_failure_reasons_sorted_by_count() -> None:
 def test_empty_log_gives_nan() -> None:
     m = episode_metrics([], [])
     assert m["attempts"] == 0 and m["episodes"] == 0
-    for key in ("gsr", "dr", "dr_mean_per_episode", "os_mean", "oe_mean"):
+    for key in ("gsr", "gsr_executed", "dr", "dr_mean_per_episode", "os_mean", "oe_mean"):
         assert math.isnan(m[key]), key
     assert math.isnan(m["wall_time_per_attempt_s"]["p90"]) and m["failure_reasons"] == {}
 
@@ -221,15 +222,16 @@ def test_write_benchmark_report(tmp_path, log) -> None:
     assert md == "# Declutter benchmark\n\n" + markdown_table(rows) + md.split(markdown_table(rows))[1]
     lines = [ln for ln in markdown_table(rows).splitlines() if ln.startswith("| ggcnn")]
     cells = [c.strip() for c in lines[0].strip("|").split("|")]
-    assert cells[:7] == ["ggcnn", "pile", "panda", "2", "7", "71.4", "62.5"]
-    assert cells[7] == "n/a"  # no episode of this log knows which graspable objects were left
-    assert cells[8] == "0.800" and cells[-1] == "empty_grasp (1), no_ik (1)"
-    assert "| empty | pile | ur5 | 0 | 0 | n/a | n/a |" in md
+    assert cells[:8] == ["ggcnn", "pile", "panda", "2", "7", "71.4", "83.3", "62.5"]
+    assert cells[8] == "n/a"  # no episode of this log knows which graspable objects were left
+    assert cells[9] == "0.800" and cells[-1] == "empty_grasp (1), no_ik (1)"
+    assert "| empty | pile | ur5 | 0 | 0 | n/a | n/a | n/a |" in md
     data = json.loads((tmp_path / "benchmark.json").read_text())
     assert data["rows"][1]["metrics"]["gsr"] is None
     with open(tmp_path / "benchmark.csv", newline="") as fh:
         csv_rows = list(csv.DictReader(fh))
     assert len(csv_rows) == 2 and float(csv_rows[0]["gsr"]) == pytest.approx(5 / 7)
+    assert float(csv_rows[0]["gsr_executed"]) == pytest.approx(5 / 6) and csv_rows[0]["planning_failures"] == "1"
     assert csv_rows[0]["methods"] == "grasping=ggcnn"
     with pytest.raises(ValueError, match="label"):
         write_benchmark_report(tmp_path, [{"metrics": {}}])
