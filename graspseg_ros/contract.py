@@ -79,6 +79,7 @@ GRASP_SELECTED_POSE = "/grasps/selected_pose"
 MONOZONE_ALIGN = "/monozone/align_and_detect"
 MONOZONE_DEBUG = "/monozone/debug"
 MONOZONE_RESET = "/monozone/reset_memory"
+MONOZONE_AVOID_LAST = "/monozone/avoid_last_target"
 
 # Arm execution.
 EXECUTE_GRASP = "/arm/execute_grasp"
@@ -182,6 +183,8 @@ MONOZONE_ENDPOINTS: tuple[Endpoint, ...] = (
              "align the camera on the next target and detect its grasps; the message ends with the final stamp"),
     Endpoint(MONOZONE_RESET, "std_srvs/srv/Trigger", Direction.SERVICE, "monozone_view_alignment",
              "forget the targets handed out (a new scene)"),
+    Endpoint(MONOZONE_AVOID_LAST, "std_srvs/srv/Trigger", Direction.SERVICE, "monozone_view_alignment",
+             "the last target handed out cannot be reached: avoid it until reset_memory"),
     Endpoint(GRASPS_PER_OBJECT, "graspseg_interfaces/msg/ObjectGraspsArray", Direction.PUBLISH,
              "monozone_view_alignment", "the target with its grasps (empty: nothing on the table)"),
     Endpoint(GRASP_SELECTED, "graspseg_interfaces/msg/Grasp", Direction.PUBLISH, "monozone_view_alignment",
@@ -231,6 +234,8 @@ DECLUTTER_ENDPOINTS: tuple[Endpoint, ...] = (
              "the camera pose at the observation pose (extra views are offsets from it)"),
     Endpoint(MONOZONE_RESET, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
              "with view_alignment: a new episode's scene"),
+    Endpoint(MONOZONE_AVOID_LAST, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
+             "with view_alignment: after a planning failure (no_ik, unreachable)"),
     Endpoint(MONOZONE_DEBUG, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter",
              "with view_alignment: attempt images"),
     Endpoint(GT_OBJECTS, "graspseg_interfaces/msg/SimObjectArray", Direction.SUBSCRIBE, "declutter",

@@ -43,8 +43,8 @@ screen for theta > 0, as the paper rotates its images.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
-from typing import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Sequence
 
 import cv2
 import numpy as np
@@ -744,3 +744,55 @@ def refine_width(rect: GraspRectangle, mask: np.ndarray, margin_px: float) -> Gr
     s_min, s_max = float(along[inside].min()), float(along[inside].max())
     centre = rect.center + rect.axis() * (s_min + s_max) / 2.0
     return replace(rect, u=float(centre[0]), v=float(centre[1]), width=s_max - s_min + 1.0 + 2.0 * margin_px)
+
+
+@dataclass
+class TargetMemory:
+    """Where the alignment has sent the arm before, in the world frame, so a target whose grasp keeps failing is
+    given up. A target handed out more than ``max_retries`` times before (within ``radius`` m, horizontally) is
+    avoided; one reported unreachable (the arm found no way to its grasp) is avoided at once. Until :meth:`reset`,
+    i.e. the next scene."""
+
+    radius: float = 0.03
+    max_retries: int = 1
+    entries: list[list[Any]] = field(default_factory=list)  # [(x, y, z, r), times handed out]
+    last: np.ndarray | None = None
+
+    def _entry(self, centroid: np.ndarray) -> list[Any] | None:
+        return next((e for e in self.entries if np.hypot(*(e[0][:2] - centroid[:2])) <= self.radius), None)
+
+    def hand_out(self, centroid: Sequence[float]) -> int:
+        """Count a target handed out; returns how often it was handed out before at this place."""
+        point = np.asarray(centroid, float)
+        self.last = point
+        entry = self._entry(point)
+        if entry is None:
+            self.entries.append([point, 1])
+            return 0
+        entry[1] += 1
+        return entry[1] - 1
+
+    def given_up(self, times_before: int) -> bool:
+        """Whether a target handed out ``times_before`` times already is to be avoided."""
+        return times_before > self.max_retries
+
+    def avoid_last(self) -> bool:
+        """The last target handed out is to be avoided from now on; False when there is none."""
+        if self.last is None:
+            return False
+        entry = self._entry(self.last)
+        if entry is None:
+            self.entries.append([self.last, self.max_retries + 1])
+        else:
+            entry[1] = max(entry[1], self.max_retries + 1)
+        return True
+
+    def avoided(self) -> list[np.ndarray]:
+        """The (x, y, z, r) of every place to keep away from."""
+        return [e[0] for e in self.entries if e[1] > self.max_retries]
+
+    def reset(self) -> int:
+        """Forget everything; returns how many places were remembered."""
+        count = len(self.entries)
+        self.entries, self.last = [], None
+        return count

@@ -186,6 +186,7 @@ class DeclutterNode(Node):
         self.home_client = self.create_client(Trigger, contract.GO_HOME)
         self.align_client = self.create_client(Trigger, contract.MONOZONE_ALIGN)
         self.align_reset_client = self.create_client(Trigger, contract.MONOZONE_RESET)
+        self.align_avoid_client = self.create_client(Trigger, contract.MONOZONE_AVOID_LAST)
         self.move_client = ActionClient(self, MoveCamera, contract.MOVE_CAMERA)
         self.camera_poses = _Stamped(keep=12)
         self.create_subscription(PoseStamped, contract.CAMERA_POSE, self.camera_poses.add, reliable)
@@ -642,6 +643,9 @@ class DeclutterNode(Node):
             f"{record.wall_time_s:.1f} s")
         if failure is not None:
             raise failure
+        if self.v["view_alignment"] and record.failure_reason in PLANNING_FAILURES:
+            # the alignment node would hand the same target out again: tell it the arm cannot reach it
+            self.call(self.align_avoid_client, Trigger.Request(), float(self.v["service_timeout"]))
         return ""
 
     def avoid_repeats(self, grasp: Grasp, per_object: ObjectGraspsArray, view: int) -> tuple[Grasp | None, bool]:

@@ -142,7 +142,8 @@ class MonozoneViewAlignmentNode(Node):
         self.pub_debug = self.create_publisher(Image, DEBUG_IMAGE, 2)
         self.create_service(Trigger, ALIGN_SERVICE, self._serve, callback_group=group)
         self.create_service(Trigger, RESET_SERVICE, self._reset_memory, callback_group=group)
-        self.memory: list[list[Any]] = []  # [(x, y, z, radius) world, times returned] of the targets handed out
+        self.create_service(Trigger, contract.MONOZONE_AVOID_LAST, self._avoid_last, callback_group=group)
+        self.memory = monozone.TargetMemory(float(v["target_radius"]), int(v["max_retries"]))
         self.get_logger().info(f"monozone_view_alignment ready: {v['alignment']} alignment, cps {v['cps']}, gco "
                                f"{v['gco']}, {v['method']} grasps")
 
@@ -348,20 +349,14 @@ class MonozoneViewAlignmentNode(Node):
         extent = float(np.hypot(world[:, 0] - centre[0], world[:, 1] - centre[1]).max())
         return np.array([*centre, max(extent + 0.01, float(self.v["target_radius"]))])
 
-    def remember_target(self, centroid: np.ndarray) -> int:
-        """Count a target handed out; returns how often it was handed out before at this place."""
-        radius = float(self.v["target_radius"])
-        for entry in self.memory:
-            if np.hypot(*(entry[0][:2] - centroid[:2])) <= radius:
-                entry[1] += 1
-                return entry[1] - 1
-        self.memory.append([centroid, 1])
-        return 0
-
     def _reset_memory(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        count = len(self.memory)
-        self.memory = []
-        response.success, response.message = True, f"forgot {count} target(s)"
+        response.success, response.message = True, f"forgot {self.memory.reset()} target(s)"
+        return response
+
+    def _avoid_last(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        response.success = self.memory.avoid_last()
+        response.message = ("the last target is avoided until reset_memory" if response.success
+                            else "no target handed out since the last reset")
         return response
 
     # ------------------------------------------------------------------------------------------------ output
@@ -431,7 +426,7 @@ class MonozoneViewAlignmentNode(Node):
         started = time.monotonic()
         log: list[str] = []
         try:
-            avoid = [entry[0] for entry in self.memory if entry[1] > int(self.v["max_retries"])]
+            avoid = self.memory.avoided()
             seen = None  # the last target without a grasp: reported as an object without grasps ('no grasp')
             for attempt in range(max(int(self.v["max_targets"]), 1)):
                 stamp, depth, intr, labels, target, views, position, quaternion = self.align(log, avoid)
@@ -454,8 +449,8 @@ class MonozoneViewAlignmentNode(Node):
                     avoid.append(centroid)  # nothing to grasp on it: look for the next target
                     seen = (stamp, depth, intr, labels, views, result)
                     continue
-                before = self.remember_target(centroid)
-                if before > int(self.v["max_retries"]):
+                before = self.memory.hand_out(centroid)
+                if self.memory.given_up(before):
                     log.append(f"target at {np.round(centroid[:3], 3).tolist()} handed out {before} times already: "
                                f"avoiding it")
                     avoid.append(centroid)

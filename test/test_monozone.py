@@ -392,3 +392,17 @@ def test_refine_width_shrinks_and_recentres():
     assert out.u == pytest.approx(320.0, abs=1e-6)
     miss = GraspRectangle(100.0, 100.0, 0.0, 30.0, 10.0)
     assert mz.refine_width(miss, mask, 5.0) == miss
+
+
+def test_target_memory_retries_a_failed_target_once_and_gives_up_an_unreachable_one_at_once() -> None:
+    memory = mz.TargetMemory(radius=0.03, max_retries=1)
+    a, a_moved, b = (0.5, 0.0, 0.02, 0.04), (0.51, 0.01, 0.02, 0.04), (0.7, 0.2, 0.03, 0.04)
+    assert memory.hand_out(a) == 0 and memory.avoided() == []
+    assert memory.hand_out(a_moved) == 1  # the same place: handed out again, its grasp failed
+    assert not memory.given_up(1)
+    assert [tuple(p) for p in memory.avoided()] == [a]  # retried once: now avoided
+    assert memory.given_up(2)
+    assert memory.hand_out(b) == 0
+    assert memory.avoid_last()  # the arm found no way to b
+    assert len(memory.avoided()) == 2
+    assert memory.reset() == 2 and memory.avoided() == [] and not memory.avoid_last()
