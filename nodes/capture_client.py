@@ -114,18 +114,22 @@ class SimClient:
                 return CaptureMessages(have, dict(msgs))
         return None
 
-    def wait_for_capture(self, timeout: float = 20.0, after: float = -1.0) -> CaptureMessages:
-        result: list[CaptureMessages] = []
+    def _wait(self, find: Callable[[], CaptureMessages | None], timeout: float, what: str) -> CaptureMessages:
+        found: list[CaptureMessages] = []
 
         def done() -> bool:
-            cap = self.complete(after)
+            cap = find()
             if cap is not None:
-                result.append(cap)
-            return bool(result)
+                found.append(cap)
+            return bool(found)
 
         if not spin_until(self.node, done, timeout, self.executor):
-            raise TimeoutError(f"no complete capture within {timeout:.0f} s (have stamps {sorted(self._by_stamp)})")
-        return result[0]
+            raise TimeoutError(f"{what} within {timeout:.0f} s (have stamps {sorted(self._by_stamp)[:12]})")
+        return found[0]
+
+    def wait_for_capture(self, timeout: float = 20.0, after: float = -1.0) -> CaptureMessages:
+        """The newest complete capture later than ``after`` (s), waiting up to ``timeout`` s for one."""
+        return self._wait(lambda: self.complete(after), timeout, "no complete capture")
 
     def call(self, client: Any, request: Any, timeout: float) -> Any:
         if not client.wait_for_service(timeout_sec=timeout):
@@ -153,17 +157,6 @@ class SimClient:
         stamp = printed_stamp(response.message)
         self._wanted = stamp
         try:
-            found: list[CaptureMessages] = []
-
-            def done() -> bool:
-                cap = self.of_stamp(stamp)
-                if cap is not None:
-                    found.append(cap)
-                return bool(found)
-
-            if not spin_until(self.node, done, timeout, self.executor):
-                raise TimeoutError(f"capture {stamp:.6f} not complete within {timeout:.0f} s (have stamps "
-                                   f"{sorted(self._by_stamp)[:12]})")
-            return found[0]
+            return self._wait(lambda: self.of_stamp(stamp), timeout, f"capture {stamp:.6f} not complete")
         finally:
             self._wanted = None
