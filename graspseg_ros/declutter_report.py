@@ -31,7 +31,7 @@ import warnings
 from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence, TypeVar
 
 import cv2
 import numpy as np
@@ -128,8 +128,26 @@ def _sorted_counts(items: Iterable[str]) -> dict[str, int]:
 
 
 # ================================================================================================ records
+_R = TypeVar("_R", bound="_Record")
+
+
+class _Record:
+    """JSON round trip of the record dataclasses below."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-safe dict (NaN as None)."""
+        return _json_safe(asdict(self))  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls: type[_R], data: Mapping[str, Any]) -> _R:
+        """Inverse of :meth:`to_dict` (None floats back to NaN through the record's checks); ValueError on unknown
+        keys."""
+        _check_keys(cls, data)
+        return cls(**dict(data))
+
+
 @dataclass
-class AttemptRecord:
+class AttemptRecord(_Record):
     """One pick attempt of a declutter episode.
 
     ``attempt`` is 1-based within the episode. ``failure_reason`` is '' on success, otherwise an arm reason
@@ -189,19 +207,10 @@ class AttemptRecord:
         """'success', or the failure reason ('unknown' when a failure has no reason)."""
         return "success" if self.success else (self.failure_reason or UNKNOWN_REASON)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-safe dict (NaN as None)."""
-        return _json_safe(asdict(self))
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "AttemptRecord":
-        """Inverse of :meth:`to_dict` (None floats back to NaN); ValueError on unknown keys."""
-        _check_keys(cls, data)
-        return cls(**dict(data))
 
 
 @dataclass
-class EpisodeRecord:
+class EpisodeRecord(_Record):
     """One declutter episode.
 
     ``scenario`` describes the scene (name, scene_type, num_objects, seed, split, robot, objects_dir, ...);
@@ -246,15 +255,6 @@ class EpisodeRecord:
         """objects_removed / objects_present of this episode (NaN with no objects)."""
         return _ratio(self.objects_removed, self.objects_present)
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-safe dict (NaN as None)."""
-        return _json_safe(asdict(self))
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "EpisodeRecord":
-        """Inverse of :meth:`to_dict`; ValueError on unknown keys."""
-        _check_keys(cls, data)
-        return cls(**dict(data))
 
 
 # ================================================================================================ metrics

@@ -17,8 +17,8 @@ from std_srvs.srv import Trigger
 
 from graspseg_interfaces.msg import SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.conversions import (PRINTED_STAMP_TOLERANCE, depth_image_metres, image_array,
-                                       intrinsics_from_camera_info, printed_stamp, time_seconds)
+from graspseg_nodes.conversions import (depth_image_metres, image_array, intrinsics_from_camera_info, match_stamp,
+                                       printed_stamp, time_seconds)
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 
@@ -92,9 +92,8 @@ class SimClient:
         def store(msg: Any) -> None:
             stamp = round(time_seconds(msg.header.stamp), 9)
             self._by_stamp.setdefault(stamp, {})[key] = msg
-            wanted = self._wanted
-            spare = [s for s in sorted(self._by_stamp)
-                     if wanted is None or abs(s - wanted) > PRINTED_STAMP_TOLERANCE]
+            kept = None if self._wanted is None else match_stamp(self._by_stamp, self._wanted)
+            spare = [s for s in sorted(self._by_stamp) if s != kept]
             for old in spare[:max(len(self._by_stamp) - self._keep, 0)]:
                 del self._by_stamp[old]
         return store
@@ -108,11 +107,11 @@ class SimClient:
         return None
 
     def of_stamp(self, stamp: float) -> CaptureMessages | None:
-        """The capture printed as ``stamp`` (matched within PRINTED_STAMP_TOLERANCE) once every topic is in."""
-        for have, msgs in self._by_stamp.items():
-            if abs(have - stamp) <= PRINTED_STAMP_TOLERANCE and len(msgs) == len(_TOPICS):
-                return CaptureMessages(have, dict(msgs))
-        return None
+        """The capture printed as ``stamp`` (conversions.match_stamp) once every topic is in."""
+        have = match_stamp(self._by_stamp, stamp)
+        if have is None or len(self._by_stamp[have]) != len(_TOPICS):
+            return None
+        return CaptureMessages(have, dict(self._by_stamp[have]))
 
     def _wait(self, find: Callable[[], CaptureMessages | None], timeout: float, what: str) -> CaptureMessages:
         found: list[CaptureMessages] = []
