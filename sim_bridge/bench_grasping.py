@@ -4,10 +4,19 @@
    runs on each object's instance-masked depth (ground-truth instances, so this isolates the grasp stage); top-1 /
    top-5 = the best / any of the 5 best predictions matches a physically validated successful rectangle of that
    object (IoU > 0.25, angle difference < 30 degrees), object-wise.
-2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net per
-   instance -> mask matching -> isolated-first selection) picks one grasp per scene, which the floating Panda hand
+2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net on
+   at most ``--max-instances`` instances in policy order, as the grasp_detection node -> mask matching ->
+   isolated-first selection) picks one grasp per scene, which the floating Panda hand
    then tries in that scene (approach, close, lift, shake).
-3. Latency per stage (median, p90) at 640x480: segmentation, grasp detection, matching + selection.
+3. Physical top-1: per object of fresh held-out scenes (ground-truth instance), the top-1 grasp is tried with the
+   floating hand; success = that object held through lift and shake. Unlike the rectangle metric this does not
+   depend on which grasps the labelling happened to try.
+4. Latency per stage (median, p90) at 640x480: segmentation, grasp detection, matching + selection; and the grasp
+   net alone on one crop.
+
+Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
+(`evaluation.MaskEdgeAngles`), and for scale the model-free ``mask_geometry`` detector (with ``--physical-methods``
+also on the same scenes).
 """
 from __future__ import annotations
 
@@ -27,33 +36,7 @@ def stats(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90)), "n": len(values)}
 
 
-def rectangle_accuracy(detector, root: Path) -> dict:
-    from graspseg_ros.grasping.grasp_maps import load_grasp_view
-    from graspseg_ros.grasping.rectangles import rectangle_match, rectangles_from_array
-    from graspseg_ros.segmentation_data import list_shards
-
-    top1, top5, objects = 0, 0, 0
-    for shard, count in list_shards(root):
-        for index in range(count):
-            stored = load_grasp_view(shard, index)
-            view, labels = stored.view, stored.labels
-            instances = view.instances.astype(np.int32)
-            for label in np.unique(labels.labels[labels.success]):
-                truths = rectangles_from_array(labels.rectangles[labels.success & (labels.labels == label)])
-                if not truths or not np.any(instances == label):
-                    continue
-                try:
-                    predictions = detector.detect_instance(view.depth, instances, int(label), view.intrinsics)
-                except ValueError:
-                    predictions = []
-                objects += 1
-                hits = [rectangle_match(g.rectangle, truths) for g in predictions[:5]]
-                top1 += bool(hits and hits[0])
-                top5 += any(hits)
-    return {"objects": objects, "top1": top1 / max(objects, 1), "top5": top5 / max(objects, 1)}
-
-
-def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str) -> dict:
+def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
     from graspseg_ros.camera_model import backproject
     from graspseg_ros.grasping.matching import match_by_mask, summarise_objects
     from graspseg_ros.grasping.selection import select_grasp
@@ -61,6 +44,7 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str) ->
     from sim_bridge.floating_gripper import GraspTester
     from sim_bridge.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
+    order = "isolated_first" if policy == "best_quality" else policy  # instance order (the node's instance_order)
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
                                             shard_size=1))
     outcomes: dict[str, int] = {}
@@ -76,7 +60,8 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str) ->
             t0 = time.perf_counter()
             labels = segmenter.segment(backproject(cap.depth, intr)).labels.astype(np.int32)
             t1 = time.perf_counter()
-            per_instance = detector.detect_instances(cap.depth, labels, intr) if labels.max() > 0 else {}
+            ids = detector.choose_instances(labels, cap.depth, order)[:max_instances] if labels.max() > 0 else []
+            per_instance = detector.detect_instances(cap.depth, labels, intr, ids) if ids else {}
             grasps = [g for gs in per_instance.values() for g in gs]
             t2 = time.perf_counter()
             assignment = match_by_mask(grasps, labels) if grasps else []
@@ -104,20 +89,81 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str) ->
             "latency_ms": {k: stats(v) for k, v in timings.items()}}
 
 
+def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int = 2) -> dict:
+    """Per object, the top-1 grasp of each detector (ground-truth instance, as the rectangle metric) tried with the
+    floating hand in fresh held-out scenes of test-split objects; success = that object lifted and held through the
+    shake. {method: {objects, success_rate, outcomes}}."""
+    from graspseg_ros.kinematics import Pose
+    from sim_bridge.floating_gripper import GraspTester
+    from sim_bridge.grasp_labels import GenerationParams, GraspLabeler, scene_rng
+
+    labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=views_per_scene, seed=seed,
+                                            split="test", shard_size=views_per_scene))
+    tally = {name: {"objects": 0, "successes": 0, "outcomes": {}} for name in detectors}
+    try:
+        for scene in range(scenes):
+            rng = scene_rng(seed, scene)
+            world, objects, _ = labeler._build_scene(rng)
+            views = labeler._render_views(rng, world, objects)
+            body_of = {o.label: o.body_id for o in objects}
+            tester = GraspTester(labeler.client)
+            try:
+                for view in views:
+                    cap, instances = view["capture"], view["instances"].astype(np.int32)
+                    camera = Pose(cap.position, cap.quaternion_xyzw)
+                    for label in np.flatnonzero(view["counts"] >= labeler._min_pixels()):
+                        if label == 0 or label not in body_of:
+                            continue
+                        for name, det in detectors.items():
+                            t = tally[name]
+                            t["objects"] += 1
+                            try:
+                                grasps = det.detect_instance(cap.depth, instances, int(label), labeler.intrinsics)
+                            except ValueError:
+                                grasps = []
+                            if not grasps:
+                                t["outcomes"]["no_grasp"] = t["outcomes"].get("no_grasp", 0) + 1
+                                continue
+                            g = grasps[0]
+                            pose = camera @ Pose(g.position, g.quaternion)
+                            result = tester.test(pose.position, pose.quaternion, min(g.width_m + 0.02, 0.08),
+                                                 target_body=body_of[int(label)])
+                            t["outcomes"][result.outcome] = t["outcomes"].get(result.outcome, 0) + 1
+                            t["successes"] += bool(result.success)
+            finally:
+                tester.close()
+    finally:
+        labeler.close()
+    return {name: {"objects": t["objects"], "success_rate": t["successes"] / max(t["objects"], 1),
+                   "outcomes": t["outcomes"]} for name, t in tally.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net.pt)")
     parser.add_argument("--segmentation-weights", default="", help="default: weights/fast_uois.pt")
-    parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"), help="labelled held-out views")
-    parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials")
+    parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"),
+                        help="labelled held-out views (test-split objects, docs/grasp_labels.md)")
+    parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials (0: none)")
+    parser.add_argument("--physical-methods", nargs="+", default=["net"], choices=["net", "mask_geometry"],
+                        help="grasp detection methods whose selected grasps are tried (same scenes for each)")
     parser.add_argument("--seed", type=int, default=500)
+    parser.add_argument("--top1-scenes", type=int, default=10,
+                        help="scenes (2 views each) whose objects get their top-1 grasp tried physically (0: none)")
+    parser.add_argument("--top1-seed", type=int, default=700)
     parser.add_argument("--policy", default="isolated_first")
+    parser.add_argument("--max-instances", type=int, default=12,
+                        help="instances per view the grasp net runs on, in policy order (the node's max_instances)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+    import torch
+
     from graspseg_ros.grasping.detector import GraspDetector
+    from graspseg_ros.grasping.evaluation import MaskEdgeAngles, label_consistency, rectangle_accuracy
+    from graspseg_ros.grasping.methods import make_instance_detector
     from graspseg_ros.paths import weights_file
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
@@ -126,17 +172,48 @@ def main(argv: list[str] | None = None) -> int:
                                   threads=args.threads, warmup_runs=3)
     results: dict = {"labels": str(args.labels), "policy": args.policy}
     t0 = time.perf_counter()
-    results["rectangle"] = rectangle_accuracy(detector, args.labels)
+    results["rectangle"] = rectangle_accuracy(detector, args.labels).to_dict()
     r = results["rectangle"]
     print(f"rectangle metric on {r['objects']} held-out objects: top-1 {100 * r['top1']:.1f} %, top-5 "
           f"{100 * r['top5']:.1f} % ({time.perf_counter() - t0:.0f} s)", flush=True)
-    results["physical"] = physical_trials(segmenter, detector, args.scenes, args.seed, args.policy)
-    ph = results["physical"]
-    lat = ph["latency_ms"]
-    print(f"physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
-          f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")
-    print("latency at 640x480 (median / p90 ms): " + ", ".join(
-        f"{k} {v['median']:.1f} / {v['p90']:.1f}" for k, v in lat.items()))
+    c = results["label_consistency"] = label_consistency(args.labels).to_dict()
+    print(f"  the labels themselves: a random real successful grasp of an object matches another of its successes "
+          f"{100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of {c['objects']} objects "
+          f"have one success only)", flush=True)
+    r = results["rectangle_gco"] = rectangle_accuracy(MaskEdgeAngles(detector), args.labels).to_dict()
+    print(f"  net + MCIGP's angle optimisation against the mask edges: top-1 {100 * r['top1']:.1f} %, top-5 "
+          f"{100 * r['top5']:.1f} %", flush=True)
+    # the model-free detector on the same objects, for scale
+    r = results["rectangle_mask_geometry"] = rectangle_accuracy(make_instance_detector("mask_geometry"),
+                                                                args.labels).to_dict()
+    print(f"  mask_geometry (model-free) on the same objects: top-1 {100 * r['top1']:.1f} %, top-5 "
+          f"{100 * r['top5']:.1f} %", flush=True)
+    crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
+    times = []
+    for _ in range(30):
+        t = time.perf_counter()
+        detector.run_network(crop)
+        times.append(1e3 * (time.perf_counter() - t))
+    results["net_ms_per_crop"] = stats(times)
+    print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {results['net_ms_per_crop']['median']:.1f} "
+          f"ms median ({results['net_ms_per_crop']['p90']:.1f} p90)", flush=True)
+    if args.top1_scenes > 0:
+        chosen = {"net": detector, "net_gco": MaskEdgeAngles(detector),
+                  "mask_geometry": make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)}
+        top1 = results["physical_top1"] = physical_top1(chosen, args.top1_scenes, args.top1_seed)
+        for name, t in top1.items():
+            print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
+                  f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
+    for method in args.physical_methods if args.scenes > 0 else []:
+        chosen = detector if method == "net" else make_instance_detector(method, threads=args.threads,
+                                                                         warmup_runs=0)
+        ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
+            segmenter, chosen, args.scenes, args.seed, args.policy, args.max_instances)
+        lat = ph["latency_ms"]
+        print(f"[{method}] physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
+              f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")
+        print(f"[{method}] latency at 640x480 (median / p90 ms): " + ", ".join(
+            f"{k} {v['median']:.1f} / {v['p90']:.1f}" for k, v in lat.items()), flush=True)
     write_figures(args.json, results)
     return 0
 

@@ -33,7 +33,6 @@ import argparse
 import json
 import logging
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -49,6 +48,7 @@ from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels
 from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, grasp_to_rectangle, transform_grasp
 from sim_bridge.floating_gripper import OUTCOMES, GripperConfig, TrialConfig
 from sim_bridge.uois_data import SOURCE_CHOICES, SPLIT_CHOICES, check_dataset_params, parse_size
+from sim_bridge.worker_pool import exit_on_sigterm, spawn_pool
 
 LOG = logging.getLogger(__name__)
 
@@ -873,8 +873,7 @@ def _run_shards(params: GenerationParams, out_dir: Path, todo: list[int], worker
         finally:
             labeler.close()
         return
-    ctx = mp.get_context("spawn")  # fresh interpreters: no inherited pybullet / torch / OpenMP state
-    with ctx.Pool(processes=min(workers, len(todo)), initializer=_worker_init, initargs=(params,)) as pool:
+    with spawn_pool(min(workers, len(todo)), _worker_init, (params,)) as pool:
         yield from pool.imap_unordered(_worker_shard, [(k, str(out_dir), deadline) for k in todo], chunksize=1)
 
 
@@ -978,6 +977,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    exit_on_sigterm()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         rnd = GraspSceneRandomization(num_objects=(args.min_objects, args.max_objects))

@@ -19,7 +19,6 @@ import colorsys
 import json
 import logging
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
@@ -31,6 +30,7 @@ import numpy as np
 
 from graspseg_ros import segmentation_data as sd
 from graspseg_ros.camera_model import CameraIntrinsics, matrix_to_quaternion
+from sim_bridge.worker_pool import exit_on_sigterm, spawn_pool
 
 LOG = logging.getLogger(__name__)
 
@@ -476,8 +476,7 @@ def _run_shards(params: GenerationParams, out_dir: Path, todo: list[int], worker
         finally:
             renderer.close()
         return
-    ctx = mp.get_context("spawn")  # fresh interpreters: no inherited pybullet / torch / OpenMP state
-    with ctx.Pool(processes=min(workers, len(todo)), initializer=_worker_init, initargs=(params,)) as pool:
+    with spawn_pool(min(workers, len(todo)), _worker_init, (params,)) as pool:
         yield from pool.imap_unordered(_worker_shard, [(k, str(out_dir)) for k in todo], chunksize=1)
 
 
@@ -563,6 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    exit_on_sigterm()
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         rnd = SceneRandomization(num_objects=(args.min_objects, args.max_objects))

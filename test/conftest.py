@@ -125,3 +125,27 @@ def launch_graph():
     """``with launch_graph(name, domain_id, overrides, log_dir) as session:`` starts a graph file of config/ through
     the launcher and gives a client node in the same private domain; everything is stopped on exit."""
     return _launched
+
+
+@pytest.fixture
+def one_box_grasp_labels(tmp_path: Any) -> Any:
+    """Factory: ``make(out, scenes=2, width=160, height=120, seed=1, antipodal=6, perturbed=2, random=2)`` labels
+    scenes of one box (4 x 7 x 5 cm) lying alone on the table with the floating hand, one view each, and returns
+    ``out`` (a grasp label set, docs/grasp_labels.md)."""
+    from sim_bridge.grasp_labels import CandidateParams, GraspSceneRandomization, generate
+    from sim_bridge.objects import box_urdf
+
+    objects = tmp_path / "one_box_objects"
+    objects.mkdir(exist_ok=True)
+    (objects / "box.urdf").write_text(box_urdf((0.04, 0.07, 0.05)))
+
+    def make(out: Any, scenes: int = 2, width: int = 160, height: int = 120, seed: int = 1, antipodal: int = 6,
+             perturbed: int = 2, random: int = 2) -> Any:
+        generate(out, num_scenes=scenes, views_per_scene=1, width=width, height=height, seed=seed, shard_size=1,
+                 split="all", source="dir", objects_dir=str(objects), workers=1, progress=False,
+                 randomization=GraspSceneRandomization(num_objects=(1, 1), pile_probability=0.0,
+                                                       object_scale=(1.0, 1.0), settle_time=0.5),
+                 candidates=CandidateParams(antipodal_per_object=antipodal, perturbed_per_object=perturbed,
+                                            random_per_object=random))
+        return out
+    return make

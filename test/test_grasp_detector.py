@@ -248,3 +248,20 @@ def test_detector_from_checkpoint(tmp_path):
     maps = det.run_network(torch.zeros(2, 1, 32, 32))
     assert len(maps) == 2 and maps[0].quality.shape == (32, 32) and maps[0].max_width_px == 100.0
     assert 0.0 <= maps[0].quality.min() <= maps[0].quality.max() <= 1.0
+
+
+@pytest.mark.parametrize("bf16", [False, True])
+def test_angle_class_net_grasps_take_the_winning_class_angle(bf16):
+    net = GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1, angle_bins=12))
+    with torch.no_grad():
+        net.heads.bias[0] = 4.0  # quality
+        net.heads.bias[1:-1] = -6.0
+        net.heads.bias[1 + 3] = 4.0  # class 3 wins everywhere: centre -90 + 3.5 * 15 = -37.5 degrees
+        net.heads.bias[-1] = 0.2  # width 0.2 * 150 px
+    depth, labels = scene([(140, 100, 40, 40, BOX_TOP_Z)])
+    det = GraspDetector(net, threads=1, warmup_runs=1, bf16=bf16, top_k=3)
+    grasps = det.detect_instance(depth, labels, 1, INTR)
+    assert grasps and all(g.instance_id == 1 for g in grasps)
+    for g in grasps:
+        assert math.degrees(g.rectangle.angle) == pytest.approx(-37.5, abs=1.0)
+        assert g.rectangle.quality == pytest.approx(1 / (1 + math.exp(-4.0)), abs=0.02)

@@ -137,3 +137,21 @@ def test_grasp_labels_selection_and_storage(tmp_path: Path) -> None:
                        "poses": np.zeros((2, 7), np.float32)})
     with pytest.raises(KeyError):
         grasp_view_from_npz(members, 0)
+
+
+def test_angle_classes_keep_every_direction_that_worked():
+    from graspseg_ros.grasping.grasp_maps import angle_bin_of, encode_angle_classes
+
+    across = GraspRectangle(30.0, 30.0, 0.0, 30.0, 10.0)
+    along = GraspRectangle(30.0, 30.0, np.pi / 2 - 0.05, 30.0, 10.0)  # the same centre, turned by ~90 degrees
+    classes = encode_angle_classes([across, along], (64, 64), bins=12)
+    assert classes.shape == (12, 64, 64) and classes.dtype == np.float32
+    k_across, k_along = int(angle_bin_of(across.angle, 12)), int(angle_bin_of(along.angle, 12))
+    assert k_across != k_along
+    assert classes[k_across, 30, 30] == 1.0 and classes[k_along, 30, 30] == 1.0  # both kept at the shared centre
+    assert classes.sum(axis=0).max() == 2.0 and set(np.unique(classes)) == {0.0, 1.0}
+    # the positive region of each class is the rectangle's centre third, as the quality map draws it
+    quality = encode_grasp_maps([across], (64, 64)).quality
+    assert np.array_equal(classes[k_across] > 0, quality > 0)
+    with pytest.raises(ValueError, match="bins"):
+        encode_angle_classes([across], (64, 64), bins=1)

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from graspseg_ros.grasping.model import (CheckpointError, GraspNetOutput, GraspNet, GraspNetConfig, grasp_loss,
-                                         inference_copy, load_model, normalise_depth, prepare_depth_input,
-                                         quality_logits, save_model)
+from graspseg_ros.grasping.grasp_maps import angle_bin_centres, angle_bin_of
+from graspseg_ros.grasping.model import (BinnedGraspNetOutput, CheckpointError, GraspNetOutput, GraspNet,
+                                         GraspNetConfig, binned_output, grasp_loss, inference_copy, load_model,
+                                         normalise_depth, prepare_depth_input, quality_logits, save_model)
 
 SMALL = GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)
 
@@ -173,3 +174,88 @@ def test_inference_copy_matches_original():
         out = bf(x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last))
         assert out.quality.dtype == torch.float32
         torch.testing.assert_close(out.quality, net(x).quality, atol=0.1, rtol=0.05)
+
+
+def test_bce_quality_loss_is_cross_entropy_with_weighted_grasp_pixels():
+    target = _targets()
+    positives = target.quality > 0
+    assert positives.any() and (~positives).any()
+    logits = torch.full_like(target.quality, -2.0)  # "no grasp anywhere", as an untrained net starts
+    pred = GraspNetOutput(logits, target.cos2, target.sin2, target.width)
+    p = torch.sigmoid(logits)
+    per_pixel = -(target.quality * torch.log(p) + (1 - target.quality) * torch.log(1 - p))
+    plain = grasp_loss(pred, target, quality_loss="bce")
+    assert float(plain.quality) == pytest.approx(float(per_pixel.mean()), rel=1e-5)
+    weighted = grasp_loss(pred, target, quality_loss="bce", positive_weight=4.0)
+    w = 1.0 + 3.0 * positives.float()
+    assert float(weighted.quality) == pytest.approx(float((w * per_pixel).mean()), rel=1e-5)
+    # a sure, wrong "no grasp" is punished far harder than by the smooth L1 on probabilities, which saturates at 0.5
+    sure = GraspNetOutput(torch.full_like(logits, -12.0), *pred[1:])
+    assert float(grasp_loss(sure, target, quality_loss="bce").quality) > 10 * float(grasp_loss(sure, target).quality)
+    # and a confident, right prediction of binary labels costs almost nothing
+    binary = GraspNetOutput(positives.float(), *target[1:])
+    right = GraspNetOutput(torch.where(positives, 12.0, -12.0), *pred[1:])
+    assert float(grasp_loss(right, binary, quality_loss="bce").quality) < 1e-4
+    with pytest.raises(ValueError, match="quality_loss"):
+        grasp_loss(pred, target, quality_loss="mse")
+    with pytest.raises(ValueError, match="positive_weight"):
+        grasp_loss(pred, target, quality_loss="bce", positive_weight=0.0)
+
+
+BINNED = GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1, angle_bins=6)
+
+
+def test_angle_class_net_reports_the_most_likely_class_angle():
+    net = GraspNet(BINNED).eval()
+    with torch.no_grad():
+        out = net(torch.randn(2, 1, 20, 28))
+    assert isinstance(out, BinnedGraspNetOutput) and out.angle_logits.shape == (2, 6, 20, 28)
+    assert all(t.shape == (2, 1, 20, 28) for t in out[:4])
+    centres = torch.from_numpy(angle_bin_centres(6))
+    assert torch.allclose(out.angle(), centres[out.angle_logits.argmax(dim=1, keepdim=True)], atol=1e-5)
+    # hand-made logits: class 4 wins at every pixel; quality is its own map
+    logits = torch.full((1, 6, 3, 3), -5.0)
+    logits[:, 4] = 2.0
+    made = binned_output(torch.full((1, 1, 3, 3), 1.5), logits, torch.zeros(1, 1, 3, 3))
+    assert torch.allclose(made.quality_prob(), torch.sigmoid(torch.tensor(1.5)).expand(1, 1, 3, 3))
+    assert torch.allclose(made.angle(), torch.full((1, 1, 3, 3), float(centres[4])), atol=1e-6)
+    for bad in (1, 3, -2):
+        with pytest.raises(ValueError, match="angle_bins"):
+            GraspNetConfig(angle_bins=bad)
+
+
+def test_angle_class_loss_is_cross_entropy_against_the_class_shares():
+    net = GraspNet(BINNED)
+    target = _targets(shape=(2, 1, 16, 16))
+    grasp = target.quality > 0
+    classes = torch.zeros(2, 6, 16, 16)
+    classes[:, 2] = grasp[:, 0].float()  # grasps succeeded in classes 2 and 5 everywhere they succeeded
+    classes[:, 5] = grasp[:, 0].float()
+    terms = grasp_loss(net(torch.randn(2, 1, 16, 16)), (*target, classes), quality_loss="bce")
+    assert float(terms.cos2) == 0.0 and float(terms.sin2) == 0.0 and float(terms.angle) > 0
+    terms.total.backward()
+    assert all(p.grad is not None for p in net.parameters())
+    # the best the softmax can do is half on each of the two classes: the loss is then log 2, whatever the
+    # logits off the grasp pixels
+    logits = torch.full((2, 6, 16, 16), -20.0)
+    logits[:, 2] = torch.where(grasp[:, 0], 5.0, -30.0)
+    logits[:, 5] = torch.where(grasp[:, 0], 5.0, 30.0)
+    split = binned_output(quality_logits(target.quality), logits, target.width)
+    assert float(grasp_loss(split, (*target, classes)).angle) == pytest.approx(np.log(2.0), abs=1e-4)
+    one_sided = binned_output(quality_logits(target.quality), torch.where(torch.arange(6)[None, :, None, None] == 2,
+                                                                          10.0, -10.0).expand(2, 6, 16, 16),
+                              target.width)
+    assert float(grasp_loss(one_sided, (*target, classes)).angle) > 5.0  # class 5 left out: -0.5 log(tiny)
+    with pytest.raises(ValueError, match="5 targets"):
+        grasp_loss(split, target)
+    with pytest.raises(ValueError, match="angle-class target"):
+        grasp_loss(split, (*target, classes[:, :3]))
+
+
+def test_angle_bins_cover_the_half_circle():
+    centres = angle_bin_centres(12)
+    assert centres[0] == pytest.approx(-np.pi / 2 + np.pi / 24) and np.all(np.diff(centres) > 0)
+    assert np.array_equal(angle_bin_of(centres, 12), np.arange(12))
+    # modulo pi: theta and theta + pi are the same grasp
+    assert np.array_equal(angle_bin_of(centres + np.pi, 12), np.arange(12))
+    assert int(angle_bin_of(np.pi / 2, 12)) == 0  # pi/2 is -pi/2

@@ -2,21 +2,17 @@
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
+import pytest
 import torch
 
 from graspseg_ros.grasping.detector import CropWindow
-from graspseg_ros.grasping.grasp_maps import encode_grasp_maps
+from graspseg_ros.grasping.grasp_maps import angle_bin_of, rectangle_mask
 from graspseg_ros.grasping.model import load_model
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.grasping.train import main as train_main
-from graspseg_ros.grasping.train import symmetry, to_crop
-from sim_bridge.grasp_labels import CandidateParams, GraspSceneRandomization, generate
-from sim_bridge.objects import box_urdf
-
-BOX_URDF = box_urdf((0.04, 0.08, 0.05))
+from graspseg_ros.grasping.train import Sample, make_batch, symmetry, to_crop
 
 
 def test_to_crop_inverts_the_window_mapping():
@@ -28,38 +24,51 @@ def test_to_crop_inverts_the_window_mapping():
     assert np.allclose(crop[0, 3:], [30.0, 10.0]) and crop[0, 2] == np.float32(0.3)
 
 
-def test_symmetries_transform_the_angle_maps_consistently():
+def test_symmetries_move_rectangles_with_the_image():
     rect = GraspRectangle(40.0, 20.0, 0.4, 30.0, 10.0)
-    maps = encode_grasp_maps([rect], (64, 64)).stack()
-    depth = np.zeros((64, 64), np.float32)
+    drawn = rectangle_mask(rect, (64, 64)).astype(np.float32)  # the rectangle painted into the "depth" image
     for k in range(8):
-        _, m = symmetry(depth, maps, k)
-        # the re-encoded rectangle of the transformed image must give the same maps
-        u, v, a = rect.u, rect.v, rect.angle
-        if k & 1:
-            u, v, a = v, u, math.pi / 2 - a
-        if k & 2:
-            u, a = 63 - u, math.pi - a
-        if k & 4:
-            v, a = 63 - v, -a
-        expected = encode_grasp_maps([GraspRectangle(u, v, a, 30.0, 10.0)], (64, 64)).stack()
-        assert np.abs(m - expected).max() < 1e-5, k
+        image, rects = symmetry(drawn, rect.as_array()[None], k)
+        moved = GraspRectangle(*rects[0])
+        # the transformed rectangle covers exactly the transformed painting (position and angle)
+        assert np.array_equal(rectangle_mask(moved, (64, 64)), image > 0.5), k
+        assert (moved.width, moved.height) == (30.0, 10.0)
+    with pytest.raises(ValueError, match="square"):
+        symmetry(np.zeros((4, 6), np.float32), rect.as_array()[None], 1)
 
 
-def test_training_smoke_run_writes_a_loadable_checkpoint(tmp_path, capsys):
-    objects = tmp_path / "objects"
-    objects.mkdir()
-    (objects / "box.urdf").write_text(BOX_URDF)
-    generate(tmp_path / "train", num_scenes=2, views_per_scene=1, width=160, height=120, seed=1, shard_size=1,
-             split="all", source="dir", objects_dir=str(objects), workers=1, progress=False,
-             randomization=GraspSceneRandomization(num_objects=(1, 1), pile_probability=0.0, object_scale=(1.0, 1.0),
-                                                   settle_time=0.5),
-             candidates=CandidateParams(antipodal_per_object=6, perturbed_per_object=2, random_per_object=2))
+def test_batches_carry_angle_classes_that_agree_with_the_maps():
+    rects = np.array([[32.0, 30.0, 0.3, 24.0, 8.0], [20.0, 40.0, -1.2, 18.0, 8.0]], np.float32)
+    samples = [Sample(np.zeros((64, 64), np.float16), rects)]
+    x, targets = make_batch(samples, np.array([0, 0, 0]), 64, 150.0, np.random.default_rng(0), angle_bins=12)
+    assert x.shape == (3, 1, 64, 64) and len(targets) == 5 and targets[4].shape == (3, 12, 64, 64)
+    quality, cos2, sin2, _, classes = (t.numpy() for t in targets)
+    # every grasp pixel is positive in one class at least, nothing else is
+    assert np.array_equal(classes.max(axis=1) > 0, quality[:, 0] > 0)
+    # the class of a pixel holds the angle of its cos 2θ / sin 2θ (the pixels of the rectangle drawn last)
+    b, r, c = np.argwhere(quality[:, 0] > 0)[0]
+    angle = 0.5 * np.arctan2(sin2[b, 0, r, c], cos2[b, 0, r, c])
+    assert classes[b, angle_bin_of(angle, 12), r, c] == 1.0
+    _, plain = make_batch(samples, np.array([0]), 64, 150.0, np.random.default_rng(0))
+    assert len(plain) == 4
+
+
+def test_training_smoke_run_writes_a_loadable_checkpoint(tmp_path, capsys, one_box_grasp_labels):
+    one_box_grasp_labels(tmp_path / "train")
     out = tmp_path / "g.pt"
-    assert train_main(["--train", str(tmp_path / "train"), "--out", str(out), "--steps", "2", "--batch", "2",
-                       "--crop-size", "64", "--threads", "1", "--no-progress"]) == 0
+    common = ["--train", str(tmp_path / "train"), "--val", str(tmp_path / "train"), "--out", str(out), "--batch", "2",
+              "--crop-size", "64", "--threads", "1", "--no-progress", "--eval-every", "2"]
+    assert train_main(common + ["--steps", "2"]) == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert summary["steps"] == 2 and summary["samples"] >= 1
+    assert summary["steps"] == 2 and summary["samples"] >= 1 and 0.0 <= summary["best_val_top1"] <= 1.0
     assert set(torch.load(out, weights_only=True)) == {"state_dict", "config", "metadata"}
     model, meta = load_model(out)
-    assert meta["steps"] == 2 and meta["crop_size"] == 64
+    assert meta["steps"] == 2 and meta["crop_size"] == 64 and model.config.angle_bins == 12
+    assert meta["history"][0]["step"] == 2 and "top1" in meta["val"]
+    # resume continues the run from <out>.last.pt; --angle-bins 0 trains the GR-ConvNet form
+    assert train_main(common + ["--steps", "3", "--resume"]) == 0
+    assert load_model(out.with_suffix(".last.pt"))[1]["steps"] == 3
+    plain = tmp_path / "plain.pt"
+    assert train_main(common[:4] + ["--out", str(plain)] + common[6:] + ["--steps", "1", "--angle-bins", "0",
+                                                                          "--quality-loss", "smooth_l1"]) == 0
+    assert load_model(plain)[0].config.angle_bins == 0

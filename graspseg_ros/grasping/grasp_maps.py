@@ -107,6 +107,33 @@ def encode_grasp_maps(rectangles: Sequence[GraspRectangle], shape: Sequence[int]
     return GraspMaps(quality, cos2, sin2, width, float(max_width_px))
 
 
+def angle_bin_centres(bins: int) -> np.ndarray:
+    """Centres (rad, float32) of ``bins`` equal angle classes covering [-pi/2, pi/2): -pi/2 + (i + 0.5) pi / bins."""
+    if int(bins) != bins or bins < 1:
+        raise ValueError(f"bins must be an int >= 1, got {bins}")
+    return (-math.pi / 2 + (np.arange(int(bins), dtype=np.float64) + 0.5) * (math.pi / bins)).astype(np.float32)
+
+
+def angle_bin_of(angle: np.ndarray | float, bins: int) -> np.ndarray:
+    """Class index (int64) of angles (rad, any value, taken modulo pi) among ``bins`` classes (`angle_bin_centres`)."""
+    a = (np.asarray(angle, dtype=np.float64) + math.pi / 2) % math.pi
+    return np.minimum((a / (math.pi / bins)).astype(np.int64), int(bins) - 1)
+
+
+def encode_angle_classes(rectangles: Sequence[GraspRectangle], shape: Sequence[int], bins: int,
+                         centre_fraction: float = CENTRE_FRACTION) -> np.ndarray:
+    """(bins, H, W) float32 training target of an angle-class net: channel k is 1 on the centre part of every
+    successful rectangle whose angle falls in class k (the same region as `encode_grasp_maps`' quality), so a pixel
+    that grasps succeeded at in several directions is positive in several classes."""
+    h, w = _check_shape(shape)
+    if int(bins) != bins or bins < 2:
+        raise ValueError(f"bins must be an int >= 2, got {bins}")
+    out = np.zeros((int(bins), h, w), np.float32)
+    for rect in rectangles:
+        out[int(angle_bin_of(rect.angle, bins)), rectangle_mask(rect, (h, w), width_scale=centre_fraction)] = 1.0
+    return out
+
+
 def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
     img = np.ascontiguousarray(image, dtype=np.float32)
     if sigma <= 0:

@@ -16,6 +16,10 @@ Output, all at the input resolution (`GraspNetOutput`):
 * ``width``: opening width along the closing axis divided by the config's ``max_width_px`` (0..1 in the labels,
   linear head; clamp before use).
 
+With ``angle_bins`` = k > 0 the net has k angle-class logits per pixel instead of the cos / sin heads and returns a
+`BinnedGraspNetOutput`: the same four maps first (cos 2θ / sin 2θ of the centre of the most likely class, so a
+consumer of the four maps needs no change) and the class logits ``angle_logits`` ``[B, k, H, W]``.
+
 Architecture (GR-ConvNet, Kumra et al., made smaller for a 2-core CPU): 3x3 conv + BatchNorm + ReLU stem at full
 resolution; three stride-2 conv-BN-ReLU downsamplings; ``num_residual`` residual blocks (two 3x3 conv-BN, identity
 shortcut) at 1/8 resolution; three 4x4 stride-2 transposed conv-BN-ReLU upsamplings back to full resolution, each
@@ -27,7 +31,9 @@ float32 also under bf16 autocast. H and W need not be multiples of 8: the input 
 Loss (`grasp_loss`): GR-ConvNet's smooth L1 on the four maps, summed. The quality term covers every pixel; the cos 2θ,
 sin 2θ and width terms by default (``geometry_where_quality=True``) only cover the pixels whose target quality is > 0,
 because elsewhere the labels carry no angle or width (GG-CNN's zero targets there would shrink the predictions next to
-the grasp). With ``geometry_where_quality=False`` all four terms cover every pixel, exactly as GR-ConvNet.
+the grasp). With ``geometry_where_quality=False`` all four terms cover every pixel, exactly as GR-ConvNet. The
+quality term may instead be a (positive-weighted) binary cross-entropy on the logits (``quality_loss='bce'``, what
+`graspseg-train-grasps` uses by default).
 
 Checkpoints (`save_model` / `load_model`): ``{'state_dict', 'config', 'metadata'}`` readable with
 ``torch.load(weights_only=True)``, as the segmentation model's. Conventional metadata keys (optional):
@@ -39,7 +45,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 import torch
@@ -47,12 +53,13 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from graspseg_ros.checkpoints import CHECKPOINT_KEYS, CheckpointError, load_checkpoint, save_checkpoint
+from graspseg_ros.grasping.grasp_maps import angle_bin_centres
 from graspseg_ros.segmentation.model import count_parameters
 
 __all__ = [
     "CHECKPOINT_KEYS", "CheckpointError", "GraspNet", "GraspNetConfig", "GraspNetOutput", "LossTerms",
     "count_parameters", "grasp_loss", "inference_copy", "load_model", "normalise_depth", "prepare_depth_input",
-    "quality_logits", "save_model",
+    "quality_logits", "save_model", "QUALITY_LOSSES", "binned_output", "BinnedGraspNetOutput",
 ]
 
 HEAD_NAMES = ("quality", "cos2", "sin2", "width")
@@ -67,6 +74,8 @@ class GraspNetConfig:
     num_residual: residual blocks at 1/8 resolution (GR-ConvNet: 5).
     skips: additive encoder -> decoder skip connections at 1/4, 1/2 and full resolution.
     max_width_px: the width head predicts opening width / max_width_px (px of the network input).
+    angle_bins: 0 = GR-ConvNet's cos 2θ / sin 2θ regression; k (even) = the angle as k classes of pi / k each (the
+        keypoint paper's form): a softmax over k logits per pixel instead of the cos / sin heads.
     """
 
     in_channels: int = 1
@@ -74,6 +83,7 @@ class GraspNetConfig:
     num_residual: int = 5
     skips: bool = True
     max_width_px: float = 150.0
+    angle_bins: int = 0
 
     def __post_init__(self) -> None:
         if self.in_channels not in (1, 4):
@@ -88,6 +98,10 @@ class GraspNetConfig:
         if not (isinstance(self.max_width_px, (int, float)) and math.isfinite(self.max_width_px)
                 and self.max_width_px > 0):
             raise ValueError(f"max_width_px must be a positive number of pixels, got {self.max_width_px!r}")
+        if (not isinstance(self.angle_bins, int) or isinstance(self.angle_bins, bool) or self.angle_bins < 0
+                or self.angle_bins == 1 or self.angle_bins % 2):
+            raise ValueError(f"angle_bins must be 0 (cos / sin regression) or an even number >= 2, got "
+                             f"{self.angle_bins!r}")
 
     multiple = 8  # H and W are padded to a multiple of 2 ** 3
 
@@ -124,6 +138,24 @@ class GraspNetOutput(NamedTuple):
 
     def angle(self) -> Tensor:
         """Angle of the closing axis (rad, in (-pi/2, pi/2]) from cos 2θ and sin 2θ."""
+        return 0.5 * torch.atan2(self.sin2, self.cos2)
+
+
+class BinnedGraspNetOutput(NamedTuple):
+    """Output of an angle-class net (``angle_bins`` = k > 0): the four maps of `GraspNetOutput` in the same places
+    (cos 2θ / sin 2θ of the centre angle of the most likely class) and the angle-class logits ``[B, k, H, W]``
+    (a softmax over k: which closing direction worked at the pixel)."""
+
+    quality: Tensor
+    cos2: Tensor
+    sin2: Tensor
+    width: Tensor
+    angle_logits: Tensor
+
+    def quality_prob(self) -> Tensor:
+        return torch.sigmoid(self.quality)
+
+    def angle(self) -> Tensor:
         return 0.5 * torch.atan2(self.sin2, self.cos2)
 
 
@@ -167,7 +199,9 @@ class GraspNet(nn.Module):
         self.up2 = _up_bn_relu(c2, c1)
         self.up1 = _up_bn_relu(c1, c0)
         self.refine = _conv_bn_relu(c0, c0)
-        self.heads = nn.Conv2d(c0, len(HEAD_NAMES), kernel_size=1)  # one 1x1 conv = four 1-channel heads
+        # one 1x1 conv = all heads: quality, cos 2θ, sin 2θ, width; or quality, k angle-class logits, width
+        outputs = len(HEAD_NAMES) if config.angle_bins == 0 else config.angle_bins + 2
+        self.heads = nn.Conv2d(c0, outputs, kernel_size=1)
         self._init_heads()
 
     def _init_heads(self) -> None:
@@ -176,7 +210,7 @@ class GraspNet(nn.Module):
         with torch.no_grad():
             self.heads.bias[0] = -2.0  # untrained quality ~ sigmoid(-2) = 0.12: mostly "no grasp", like the labels
 
-    def forward(self, x: Tensor) -> GraspNetOutput:
+    def forward(self, x: Tensor) -> GraspNetOutput | BinnedGraspNetOutput:
         if x.dim() != 4 or x.shape[1] != self.config.in_channels:
             raise ValueError(f"expected input [B, {self.config.in_channels}, H, W], got {tuple(x.shape)}")
         height, width = x.shape[-2:]
@@ -202,8 +236,19 @@ class GraspNet(nn.Module):
             out = self.heads(y.float())
         if pad_h or pad_w:
             out = out[..., :height, :width]
+        if self.config.angle_bins:
+            return binned_output(out[:, :1], out[:, 1:-1], out[:, -1:])
         q, c, s, w = out.split(1, dim=1)
         return GraspNetOutput(q, c, s, w)
+
+
+def binned_output(quality: Tensor, angle_logits: Tensor, width: Tensor) -> BinnedGraspNetOutput:
+    """The four maps of an angle-class net from its quality logits ``[B, 1, H, W]``, angle-class logits
+    ``[B, k, H, W]`` and width: cos 2θ / sin 2θ of the most likely class's centre."""
+    index = angle_logits.argmax(dim=1, keepdim=True)
+    centres = torch.from_numpy(angle_bin_centres(angle_logits.shape[1])).to(angle_logits.device)
+    theta = centres[index]
+    return BinnedGraspNetOutput(quality, torch.cos(2 * theta), torch.sin(2 * theta), width, angle_logits)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -252,13 +297,14 @@ def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None) -> T
 
 
 class LossTerms(NamedTuple):
-    """Total loss and its four smooth-L1 terms (scalars)."""
+    """Total loss and its terms (scalars); ``angle`` is the angle-class cross-entropy (None for a cos / sin net)."""
 
     total: Tensor
     quality: Tensor
     cos2: Tensor
     sin2: Tensor
     width: Tensor
+    angle: Tensor | None = None
 
 
 def _as_target(t: Tensor, like: Tensor, name: str) -> Tensor:
@@ -270,32 +316,75 @@ def _as_target(t: Tensor, like: Tensor, name: str) -> Tensor:
     return t.to(like.dtype)
 
 
-def grasp_loss(pred: GraspNetOutput, target: GraspNetOutput | tuple[Tensor, Tensor, Tensor, Tensor], *,
+QUALITY_LOSSES = ("smooth_l1", "bce")
+
+
+def grasp_loss(pred: GraspNetOutput | BinnedGraspNetOutput, target: GraspNetOutput | Sequence[Tensor], *,
                geometry_where_quality: bool = True, beta: float = 1.0,
-               weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)) -> LossTerms:
-    """Smooth L1 (GR-ConvNet) of ``pred`` against ``target`` = (quality 0..1, cos 2θ, sin 2θ, width / max_width_px).
+               weights: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0), quality_loss: str = "smooth_l1",
+               positive_weight: float = 1.0, angle_weight: float = 1.0) -> LossTerms:
+    """Loss of ``pred`` against ``target`` = (quality 0..1, cos 2θ, sin 2θ, width / max_width_px[, angle classes]).
 
-    The quality term compares ``sigmoid(pred.quality)`` with the target on every pixel. With
-    ``geometry_where_quality`` the other three terms are means over the pixels whose target quality is > 0 (0 when
-    there are none); otherwise means over every pixel. Targets may be ``[B, H, W]`` or ``[B, 1, H, W]``. ``weights``
-    multiply the four terms in the total.
+    Quality term, on every pixel: ``'smooth_l1'`` (GR-ConvNet) compares ``sigmoid(pred.quality)`` with the target;
+    ``'bce'`` is the binary cross-entropy of the logits, with the pixels of target quality > 0 weighted by
+    ``positive_weight`` (the gradient of a smooth L1 on a probability vanishes where the net is sure, so a net that
+    starts at "no grasp anywhere" learns the few grasp pixels slowly; cross-entropy does not have that plateau).
+    The cos 2θ, sin 2θ and width terms are smooth L1 (``beta``); with ``geometry_where_quality`` they are means over
+    the pixels whose target quality is > 0 (0 when there are none), otherwise means over every pixel. Targets may be
+    ``[B, H, W]`` or ``[B, 1, H, W]``. ``weights`` multiply the four terms in the total.
+
+    An angle-class net (``pred`` a `BinnedGraspNetOutput`) needs a fifth target, ``[B, k, H, W]``: 1 where a
+    successful grasp of that angle class covers the pixel (several classes may be 1 at one pixel). Its cos 2θ /
+    sin 2θ terms are 0; instead ``angle`` (weighted by ``angle_weight`` in the total) is the cross-entropy of the
+    softmax over the classes against the classes' shares at the pixel, averaged over the grasp pixels.
     """
-    tq, tc, ts, tw = (_as_target(t, p, n) for t, p, n in zip(target, pred, HEAD_NAMES))
-    pq = torch.sigmoid(pred.quality.float())
-    quality = F.smooth_l1_loss(pq, tq, beta=beta)
-    if geometry_where_quality:
-        mask = (tq > 0).to(pq.dtype)
-        count = mask.sum()
+    if quality_loss not in QUALITY_LOSSES:
+        raise ValueError(f"quality_loss must be one of {QUALITY_LOSSES}, got {quality_loss!r}")
+    if not (math.isfinite(positive_weight) and positive_weight > 0):
+        raise ValueError(f"positive_weight must be > 0, got {positive_weight}")
+    target = tuple(target)
+    if len(target) == 5 and target[4] is None:
+        target = target[:4]
+    binned = isinstance(pred, BinnedGraspNetOutput)
+    if len(target) != (5 if binned else 4):
+        raise ValueError(f"expected {'5 targets (with angle classes)' if binned else '4 targets'}, got {len(target)}")
+    tq, tc, ts, tw = (_as_target(t, p, n) for t, p, n in zip(target[:4], pred[:4], HEAD_NAMES))
 
-        def masked(p: Tensor, t: Tensor) -> Tensor:
-            per_pixel = F.smooth_l1_loss(p.float(), t, beta=beta, reduction="none")
-            return (per_pixel * mask).sum() / count.clamp(min=1.0)
-    else:
-        def masked(p: Tensor, t: Tensor) -> Tensor:
+    def quality_term(logits: Tensor, wanted: Tensor) -> Tensor:
+        logits = logits.float()
+        if quality_loss == "bce":
+            pixel_weight = 1.0 + (positive_weight - 1.0) * (wanted > 0).to(logits.dtype)
+            return F.binary_cross_entropy_with_logits(logits, wanted, weight=pixel_weight)
+        return F.smooth_l1_loss(torch.sigmoid(logits), wanted, beta=beta)
+
+    quality = quality_term(pred.quality, tq)
+    mask = (tq > 0).to(torch.float32)
+    count = mask.sum()
+    angle = None
+    if binned:
+        classes = target[4].to(torch.float32)
+        if classes.shape != pred.angle_logits.shape:
+            raise ValueError(f"angle-class target has shape {tuple(classes.shape)}, expected "
+                             f"{tuple(pred.angle_logits.shape)}")
+        # cross-entropy against the share of each class among the grasps that worked at the pixel
+        share = classes / classes.sum(dim=1, keepdim=True).clamp(min=1e-6)
+        per_pixel = -(share * F.log_softmax(pred.angle_logits.float(), dim=1)).sum(dim=1, keepdim=True)
+        labelled = mask * (classes.sum(dim=1, keepdim=True) > 0)
+        angle = (per_pixel * labelled).sum() / labelled.sum().clamp(min=1.0)
+
+    def geometry_term(p: Tensor, t: Tensor) -> Tensor:
+        if not geometry_where_quality:
             return F.smooth_l1_loss(p.float(), t, beta=beta)
-    cos2, sin2, width = masked(pred.cos2, tc), masked(pred.sin2, ts), masked(pred.width, tw)
+        per_pixel = F.smooth_l1_loss(p.float(), t, beta=beta, reduction="none")
+        return (per_pixel * mask).sum() / count.clamp(min=1.0)
+
+    zero = torch.zeros((), dtype=torch.float32, device=tq.device)
+    cos2, sin2 = (zero, zero) if binned else (geometry_term(pred.cos2, tc), geometry_term(pred.sin2, ts))
+    width = geometry_term(pred.width, tw)
     total = weights[0] * quality + weights[1] * cos2 + weights[2] * sin2 + weights[3] * width
-    return LossTerms(total, quality, cos2, sin2, width)
+    if angle is not None:
+        total = total + angle_weight * angle
+    return LossTerms(total, quality, cos2, sin2, width, angle)
 
 
 def quality_logits(probability: Tensor, eps: float = 1e-4) -> Tensor:

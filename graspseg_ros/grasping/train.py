@@ -3,11 +3,17 @@
 Every sample is what the detector's instance mode feeds the network (GraspDetector.masked_instance_depth: the depth
 of one object, everything else replaced by the fitted table, in a crop_size square window around it) with the GG-CNN
 maps of that object's *successful* trials in the crop's coordinates. Samples are augmented with the 8 symmetries of
-the square (the map angles transform with them). Checkpoints are state_dict-only (``weights_only=True``).
+the square (the map angles transform with them). The quality head learns with a binary cross-entropy by default
+(``--quality-loss``; GR-ConvNet's smooth L1 is the other choice, see `model.grasp_loss`), the angle and width heads
+with smooth L1 on the grasp pixels. Every ``--eval-every`` steps the detector (instance mode, bf16, as deployed) is
+scored with the rectangle metric on the labelled validation views (``--val``, val-split objects) and the checkpoint
+with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` continue a run (`graspseg_ros.training_loop`).
+Checkpoints are state_dict-only (``weights_only=True``).
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -15,15 +21,22 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 import torch
 
 from graspseg_ros.grasping.detector import CropWindow, GraspDetector
-from graspseg_ros.grasping.grasp_maps import encode_grasp_maps, load_grasp_view
-from graspseg_ros.grasping.model import GraspNet, GraspNetConfig, grasp_loss, normalise_depth, save_model
+from graspseg_ros.grasping.evaluation import rectangle_accuracy
+from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_maps, load_grasp_view
+from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, load_model,
+                                         normalise_depth, save_model)
 from graspseg_ros.grasping.rectangles import rectangles_from_array
 from graspseg_ros.segmentation_data import list_shards
+from graspseg_ros.signals import exit_on_sigterm
+from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
+
+BEST_KEY = "best_val_top1"  # metadata key of the best validation top-1 rectangle accuracy
 
 
 @dataclass
@@ -66,105 +79,146 @@ def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int 
     return samples
 
 
-def symmetry(depth: np.ndarray, maps: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Apply symmetry k (0..7) of the square to a depth crop and its (quality, cos2, sin2, width) maps.
+def symmetry(depth: np.ndarray, rects: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Apply symmetry k (0..7) of the square to a (S, S) depth crop and its (G, 5) rectangles (u, v, angle, w, h).
 
-    Transpose swaps u and v: theta -> pi/2 - theta, so cos 2theta -> -cos 2theta, sin 2theta unchanged. A flip of
-    the columns or of the rows maps theta -> pi - theta or -theta: sin 2theta changes sign.
+    Bit 0 transposes (u <-> v, theta -> pi/2 - theta), bit 1 flips the columns (u -> S - 1 - u, theta -> pi - theta),
+    bit 2 the rows (v -> S - 1 - v, theta -> -theta), in that order. Widths and heights do not change.
     """
-    d, m = depth, maps.copy()
+    size = depth.shape[0]
+    if depth.shape != (size, size):
+        raise ValueError(f"symmetry needs a square crop, got {depth.shape}")
+    d, r = depth, np.array(rects, dtype=np.float32, copy=True).reshape(-1, 5)
     if k & 1:
-        d, m = d.T, m.transpose(0, 2, 1).copy()
-        m[1] = -m[1]
+        d = d.T
+        r[:, [0, 1]] = r[:, [1, 0]]
+        r[:, 2] = np.pi / 2 - r[:, 2]
     if k & 2:
-        d, m = d[:, ::-1], m[:, :, ::-1].copy()
-        m[2] = -m[2]
+        d = d[:, ::-1]
+        r[:, 0] = size - 1 - r[:, 0]
+        r[:, 2] = np.pi - r[:, 2]
     if k & 4:
-        d, m = d[::-1, :], m[:, ::-1, :].copy()
-        m[2] = -m[2]
-    return np.ascontiguousarray(d), np.ascontiguousarray(m)
+        d = d[::-1, :]
+        r[:, 1] = size - 1 - r[:, 1]
+        r[:, 2] = -r[:, 2]
+    return np.ascontiguousarray(d), r
 
 
 def make_batch(samples: list[Sample], indices: np.ndarray, crop_size: int, max_width_px: float,
-               rng: np.random.Generator) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
-    xs, ys = [], []
+               rng: np.random.Generator, angle_bins: int = 0) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+    """Network input [B, 1, S, S] and targets (quality, cos 2θ, sin 2θ, width: [B, 1, S, S] each; with
+    ``angle_bins`` also the angle classes [B, k, S, S]) of randomly transformed samples."""
+    xs, ys, classes = [], [], []
     for i in indices:
         sample = samples[int(i)]
-        maps = encode_grasp_maps(rectangles_from_array(sample.rectangles), (crop_size, crop_size), max_width_px)
-        depth, stacked = symmetry(sample.depth.astype(np.float32), maps.stack(), int(rng.integers(8)))
+        depth, rects = symmetry(sample.depth.astype(np.float32), sample.rectangles, int(rng.integers(8)))
+        truths = rectangles_from_array(rects)
         xs.append(normalise_depth(depth))
-        ys.append(stacked)
+        ys.append(encode_grasp_maps(truths, (crop_size, crop_size), max_width_px).stack())
+        if angle_bins:
+            classes.append(encode_angle_classes(truths, (crop_size, crop_size), angle_bins))
     x = torch.from_numpy(np.stack(xs)[:, None].astype(np.float32))
     y = torch.from_numpy(np.stack(ys).astype(np.float32))
-    return x, (y[:, 0:1], y[:, 1:2], y[:, 2:3], y[:, 3:4])
+    targets = (y[:, 0:1], y[:, 1:2], y[:, 2:3], y[:, 3:4])
+    if angle_bins:
+        targets += (torch.from_numpy(np.stack(classes)),)
+    return x, targets
+
+
+def load_training_samples(roots: Sequence[Path], crop_size: int, limit: int | None = None) -> list[Sample]:
+    """`load_samples` of every folder in ``roots`` (at most ``limit`` samples in all)."""
+    samples: list[Sample] = []
+    for root in roots:
+        left = None if limit is None else limit - len(samples)
+        if left is not None and left <= 0:
+            break
+        samples.extend(load_samples(root, crop_size, limit=left))
+    return samples
+
+
+def evaluate_detector(model: GraspNet, root: Path, crop_size: int, max_views: int | None = None) -> dict[str, float]:
+    """Rectangle accuracy (top-1 / top-5) of a copy of ``model`` in the detector's instance mode (bf16 inference, as
+    deployed) on the labelled views under ``root``."""
+    detector = GraspDetector(copy.deepcopy(model), crop_size=crop_size, threads=None, warmup_runs=0)
+    result = rectangle_accuracy(detector, root, max_views=max_views)
+    return {"top1": result.top1, "top5": result.top5, "objects": float(result.objects)}
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--train", type=Path, default=Path("data/grasps/train"))
+    parser.add_argument("--train", type=Path, nargs="+", default=[Path("data/grasps/train")],
+                        help="one or more labelled sets (graspseg-gen-grasps output)")
+    parser.add_argument("--val", type=Path, default=Path("data/grasps/val"),
+                        help="labelled validation views (val-split objects); scored every --eval-every steps and the "
+                             "best top-1 checkpoint kept; skipped when the folder does not exist")
     parser.add_argument("--out", type=Path, default=Path("weights/grasp_net.pt"))
     parser.add_argument("--steps", type=int, default=1500)
-    parser.add_argument("--minutes", type=float, default=0.0)
+    parser.add_argument("--minutes", type=float, default=0.0, help="stop after this wall time (0 = no limit)")
     parser.add_argument("--batch", type=int, default=16)
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--crop-size", type=int, default=224)
+    parser.add_argument("--angle-bins", type=int, default=12,
+                        help="angle classes of 180 / k degrees, an even k (0: GR-ConvNet's cos 2θ / sin 2θ regression)")
+    parser.add_argument("--quality-loss", choices=QUALITY_LOSSES, default="bce")
+    parser.add_argument("--positive-weight", type=float, default=1.0,
+                        help="weight of the grasp pixels in the bce quality loss")
+    parser.add_argument("--eval-every", type=int, default=250)
+    parser.add_argument("--eval-views", type=int, default=None, help="validation views to score (default: all)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=int, default=None, help="use at most this many samples")
+    parser.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    exit_on_sigterm()
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
 
     started = time.monotonic()
-    samples = load_samples(args.train, args.crop_size, limit=args.limit)
+    samples = load_training_samples(args.train, args.crop_size, limit=args.limit)
     if not samples:
-        print(f"no training samples with successful grasps under {args.train}", file=sys.stderr)
+        print(f"no training samples with successful grasps under {[str(r) for r in args.train]}", file=sys.stderr)
         return 1
     print(f"{len(samples)} object crops with {sum(len(s.rectangles) for s in samples)} successful grasps, loaded in "
           f"{time.monotonic() - started:.0f} s", flush=True)
-    config = GraspNetConfig()
-    model = GraspNet(config).train()
+    validate = args.val.is_dir()
+    if not validate:
+        print(f"no validation set at {args.val}: the last checkpoint is kept", file=sys.stderr)
+    config = GraspNetConfig(angle_bins=args.angle_bins)
+    model = GraspNet(config)
+    state = TrainingState()
+    last_path = last_checkpoint_path(args.out)
+    if args.resume and last_path.exists():
+        model, meta = load_model(last_path)
+        config = model.config
+        state = TrainingState.from_metadata(meta, BEST_KEY)
+        print(f"resumed from {last_path} at step {state.step}")
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
-    progress = None
-    if not args.no_progress:
-        from tqdm import tqdm
-        progress = tqdm(total=args.steps, unit="step", dynamic_ncols=True)
-    running: dict[str, float] = {}
-    train_started = time.monotonic()
-    step = 0
-    while step < args.steps:
-        if args.minutes and time.monotonic() - train_started > 60 * args.minutes:
-            print(f"time limit reached at step {step}")
-            break
-        for group in optimizer.param_groups:
-            group["lr"] = args.lr * 0.5 * (1 + math.cos(math.pi * step / args.steps))
+
+    def batch_loss() -> tuple[torch.Tensor, dict[str, float]]:
         x, target = make_batch(samples, rng.integers(0, len(samples), args.batch), args.crop_size,
-                               config.max_width_px, rng)
-        terms = grasp_loss(model(x), target)
-        optimizer.zero_grad(set_to_none=True)
-        terms.total.backward()
-        optimizer.step()
-        step += 1
-        for name, value in terms._asdict().items():
-            value = float(value.detach()) if torch.is_tensor(value) else float(value)
-            running[name] = 0.98 * running.get(name, value) + 0.02 * value
-        if progress is not None:
-            progress.update(1)
-            progress.set_postfix({k: f"{v:.4f}" for k, v in running.items()})
-        elif step % 100 == 0:
-            print(f"step {step}: " + ", ".join(f"{k} {v:.4f}" for k, v in running.items()), flush=True)
-    if progress is not None:
-        progress.close()
-    minutes = (time.monotonic() - train_started) / 60
-    metadata = {"steps": step, "batch": args.batch, "lr": args.lr, "crop_size": args.crop_size,
-                "samples": len(samples), "train_data": str(args.train), "train_minutes": minutes,
-                "final_loss": {k: float(v) for k, v in running.items()}, "seed": args.seed,
+                               config.max_width_px, rng, config.angle_bins)
+        terms = grasp_loss(model(x), target, quality_loss=args.quality_loss, positive_weight=args.positive_weight)
+        return terms.total, {name: float(value.detach()) for name, value in terms._asdict().items()
+                             if value is not None and not (config.angle_bins and name in ("cos2", "sin2"))}
+
+    def metadata() -> dict:
+        return {"batch": args.batch, "lr": args.lr, "crop_size": args.crop_size, "samples": len(samples),
+                "train_data": [str(root) for root in args.train], "val_data": str(args.val) if validate else None,
+                "quality_loss": args.quality_loss, "positive_weight": args.positive_weight, "seed": args.seed,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}
-    save_model(args.out, model.eval(), metadata)
-    print(json.dumps({"steps": step, "minutes": minutes, "samples": len(samples), "out": str(args.out)}))
+
+    settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="top1", best_key=BEST_KEY,
+                            eval_every=args.eval_every, minutes=args.minutes, progress=not args.no_progress)
+    evaluate = (lambda: evaluate_detector(model, args.val, args.crop_size, args.eval_views)) if validate else None
+    train_started = time.monotonic()
+    state = run_training(model, optimizer, batch_loss, lambda path, meta: save_model(path, model, meta),
+                         settings, state, evaluate=evaluate, metadata=metadata)
+    minutes = (state.seconds_before + time.monotonic() - train_started) / 60
+    print(json.dumps({"steps": state.step, "minutes": minutes, "samples": len(samples), "out": str(args.out),
+                      "best_val_top1": state.best if math.isfinite(state.best) else None}))
     return 0
 
 

@@ -27,6 +27,10 @@ from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, count_parameters, load_model, save_model
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 from graspseg_ros.segmentation_data import UOISDataset
+from graspseg_ros.signals import exit_on_sigterm
+from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
+
+BEST_KEY = "best_val_f"  # metadata key of the best validation overlap F
 
 
 def random_crop(batch: dict[str, torch.Tensor], size: tuple[int, int], rng: np.random.Generator) -> dict:
@@ -89,6 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    exit_on_sigterm()
 
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     torch.set_num_threads(args.threads)
@@ -102,78 +107,46 @@ def main(argv: list[str] | None = None) -> int:
     crop = (full_w, full_h) if args.crop == "full" else tuple(int(v) for v in args.crop.lower().split("x"))
     config = UNetConfig(base_channels=args.base_channels, depth=args.depth)
     model = SegmentationUNet(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
-    last_path = args.out.with_suffix(".last.pt")
-    step, best_f, history, elapsed_before = 0, -1.0, [], 0.0
+    last_path = last_checkpoint_path(args.out)
+    state = TrainingState()
     if args.resume and last_path.exists():
         model, meta = load_model(last_path)
-        model.train()
-        optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
-        step, best_f = int(meta["steps"]), float(meta.get("best_val_f", -1.0))
-        history, elapsed_before = list(meta.get("history", [])), float(meta.get("train_seconds", 0.0))
-        print(f"resumed from {last_path} at step {step}")
-    model.train()
-    schedule = lambda s: 0.5 * (1 + math.cos(math.pi * min(s, args.steps) / args.steps))  # cosine to 0
+        state = TrainingState.from_metadata(meta, BEST_KEY)
+        print(f"resumed from {last_path} at step {state.step}")
+    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
     print(f"model: {count_parameters(model) / 1e6:.2f} M parameters, train {len(train_set)} views, val "
           f"{len(val_set)}, crop {crop[0]}x{crop[1]}, batch {args.batch}, {args.steps} steps", flush=True)
 
-    def metadata(extra: dict) -> dict:
-        return {"steps": step, "batch": args.batch, "crop": list(crop), "lr": args.lr, "loss_weights": list(weights),
+    def metadata() -> dict:
+        return {"batch": args.batch, "crop": list(crop), "lr": args.lr, "loss_weights": list(weights),
                 "input_size": [full_w, full_h], "train_views": len(train_set), "val_views": len(val_set),
-                "train_data": [str(root) for root in args.train], "seed": args.seed, "history": history,
-                "train_seconds": elapsed_before + (time.monotonic() - started), "best_val_f": best_f,
-                "command": "graspseg-train-uois " + " ".join(argv if argv is not None else sys.argv[1:]), **extra}
+                "train_data": [str(root) for root in args.train], "seed": args.seed,
+                "command": "graspseg-train-uois " + " ".join(argv if argv is not None else sys.argv[1:])}
 
-    started = time.monotonic()
-    progress = None
-    if not args.no_progress:
-        from tqdm import tqdm
-        progress = tqdm(total=args.steps, initial=step, unit="step", dynamic_ncols=True)
-    running: dict[str, float] = {}
     order = rng.permutation(len(train_set))
     cursor = 0
-    while step < args.steps:
-        if args.minutes and (time.monotonic() - started) > args.minutes * 60:
-            print(f"time limit of {args.minutes:g} min reached at step {step}")
-            break
+
+    def batch_loss() -> tuple[torch.Tensor, dict[str, float]]:
+        nonlocal order, cursor
         if cursor + args.batch > len(order):
             order, cursor = rng.permutation(len(train_set)), 0
         batch = collate([train_set[int(i)] for i in order[cursor:cursor + args.batch]])
         cursor += args.batch
         batch = random_crop(batch, crop, rng)
-        for group in optimizer.param_groups:
-            group["lr"] = args.lr * schedule(step)
-        outputs = model(batch["xyz"])
         targets = {"xyz": batch["xyz"], "semantic": batch["semantic"], "instance": batch["instances"],
                    "offsets": batch["offsets"], "valid": batch["valid"]}
-        loss, parts = total_loss(outputs, targets, config=loss_config)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
-        optimizer.step()
-        step += 1
-        for key, value in parts.items():
-            running[key] = 0.98 * running.get(key, value) + 0.02 * value
-        if progress is not None:
-            progress.update(1)
-            progress.set_postfix({k: f"{v:.3f}" for k, v in running.items()})
-        if step % args.eval_every == 0 or step == args.steps:
-            scores = evaluate_segmenter(model, val_set, args.eval_views, (full_w, full_h))
-            history.append({"step": step, "loss": dict(running), "val": scores,
-                            "minutes": (elapsed_before + time.monotonic() - started) / 60})
-            line = (f"step {step}: loss {running['total']:.3f}, val overlap F {scores['overlap_F']:.3f}, "
-                    f"boundary F {scores['boundary_F']:.3f}")
-            (progress.write if progress is not None else print)(line)
-            if scores["overlap_F"] > best_f:
-                best_f = scores["overlap_F"]
-                save_model(args.out, model, metadata={**metadata({}), "val": scores})
-            save_model(last_path, model, metadata=metadata({}))
-    if progress is not None:
-        progress.close()
-    save_model(last_path, model, metadata=metadata({}))
-    if not args.out.exists():
-        save_model(args.out, model, metadata=metadata({}))
-    summary = {"steps": step, "minutes": (elapsed_before + time.monotonic() - started) / 60, "best_val_f": best_f}
+        return total_loss(model(batch["xyz"]), targets, config=loss_config)
+
+    settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="overlap_F", best_key=BEST_KEY,
+                            eval_every=args.eval_every, minutes=args.minutes, clip_grad_norm=5.0,
+                            progress=not args.no_progress)
+    started = time.monotonic()
+    state = run_training(model, optimizer, batch_loss, lambda path, meta: save_model(path, model, metadata=meta),
+                         settings, state,
+                         evaluate=lambda: evaluate_segmenter(model, val_set, args.eval_views, (full_w, full_h)),
+                         metadata=metadata)
+    summary = {"steps": state.step, "minutes": (state.seconds_before + time.monotonic() - started) / 60,
+               "best_val_f": state.best if math.isfinite(state.best) else None}
     print(json.dumps(summary))
     return 0
 

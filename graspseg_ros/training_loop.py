@@ -1,0 +1,169 @@
+"""The optimisation loop both trainers share (`graspseg-train-uois`, `graspseg-train-grasps`).
+
+What a trainer supplies: the model and its optimiser, a ``batch_loss()`` that draws one batch and returns the loss
+tensor and its named parts, an optional ``evaluate()`` that scores the model on validation data (a dict of figures),
+and a ``save(path, metadata)`` that writes a checkpoint. What the loop does:
+
+* a cosine learning rate from ``lr`` at step 0 to 0 at ``steps`` (set before every step; after a resume the schedule
+  goes on where it was);
+* zero_grad / backward / optional gradient-norm clipping / step;
+* smoothed loss parts (exponential average, factor 0.98) for the progress bar and the history;
+* every ``eval_every`` steps and at the last step: ``evaluate()``, an entry in the history, the checkpoint kept at
+  ``out`` when ``score_key`` improved, and ``<out>.last.pt`` (to resume from) either way;
+* a wall-time limit (``minutes``; 0 = none), after which ``<out>.last.pt`` is written and the loop returns;
+* on Ctrl-C (or SIGTERM with `graspseg_ros.signals.exit_on_sigterm`) ``<out>.last.pt`` is written before the
+  interruption goes on.
+
+Without ``evaluate`` the checkpoint at ``out`` is the last one. `TrainingState` is what a resume needs; it lives in
+the checkpoint metadata under the keys ``steps``, ``history``, ``train_seconds`` and the trainer's ``best_key``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import torch
+from torch import nn
+
+EMA_FACTOR = 0.98
+
+
+def last_checkpoint_path(out: Path) -> Path:
+    """Where the resumable checkpoint of a run writing ``out`` goes: ``<out stem>.last.pt``."""
+    return Path(out).with_suffix(".last.pt")
+
+
+def cosine_factor(step: int, total: int) -> float:
+    """Learning-rate factor of a cosine decay from 1 at step 0 to 0 at ``total`` (0 after it)."""
+    if total <= 0:
+        raise ValueError(f"total steps must be > 0, got {total}")
+    return 0.5 * (1.0 + math.cos(math.pi * min(max(step, 0), total) / total))
+
+
+@dataclass
+class LoopSettings:
+    """steps: total optimiser steps (a resume counts the earlier ones); lr: peak learning rate; out: kept
+    checkpoint; score_key: the ``evaluate()`` figure to maximise; best_key: its metadata key; eval_every: steps
+    between validations; minutes: wall-time limit of this call (0 = none); clip_grad_norm: None = no clipping."""
+
+    steps: int
+    lr: float
+    out: Path
+    score_key: str = "score"
+    best_key: str = "best_val"
+    eval_every: int = 500
+    minutes: float = 0.0
+    clip_grad_norm: float | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.eval_every < 1:
+            raise ValueError(f"steps and eval_every must be >= 1, got {self.steps}, {self.eval_every}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.minutes < 0:
+            raise ValueError(f"minutes must be >= 0, got {self.minutes}")
+        self.out = Path(self.out)
+
+
+@dataclass
+class TrainingState:
+    """Progress of a run: steps done, best validation score (-inf before any), validation history, seconds of
+    training before this call."""
+
+    step: int = 0
+    best: float = -math.inf
+    history: list[dict[str, Any]] = field(default_factory=list)
+    seconds_before: float = 0.0
+
+    @classmethod
+    def from_metadata(cls, metadata: Mapping[str, Any], best_key: str) -> "TrainingState":
+        best = metadata.get(best_key)
+        return cls(int(metadata.get("steps", 0)), -math.inf if best is None else float(best),
+                   list(metadata.get("history", [])), float(metadata.get("train_seconds", 0.0)))
+
+    def to_metadata(self, best_key: str, seconds: float) -> dict[str, Any]:
+        return {"steps": self.step, best_key: None if math.isinf(self.best) else self.best, "history": self.history,
+                "train_seconds": self.seconds_before + seconds}
+
+
+BatchLoss = Callable[[], "tuple[torch.Tensor, Mapping[str, float]]"]
+Evaluate = Callable[[], "dict[str, float]"]
+Save = Callable[[Path, "dict[str, Any]"], None]
+
+
+def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss: BatchLoss, save: Save,
+                 settings: LoopSettings, state: TrainingState | None = None, evaluate: Evaluate | None = None,
+                 metadata: Callable[[], dict[str, Any]] = dict, log: Callable[[str], None] = print) -> TrainingState:
+    """Train until ``settings.steps`` or the time limit (module docstring); returns the final state.
+
+    ``metadata()`` gives the trainer's fixed metadata (command, data, sizes); the loop adds the state, the smoothed
+    losses (``final_loss``) and, for the kept checkpoint, the validation figures (``val``). ``evaluate`` and ``save``
+    may switch the model to eval mode; the loop puts it in train mode before every step.
+    """
+    state = state or TrainingState()
+    started = time.monotonic()
+    running: dict[str, float] = {}
+    last_path = last_checkpoint_path(settings.out)
+
+    def meta(extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        return {**metadata(), **state.to_metadata(settings.best_key, time.monotonic() - started),
+                "final_loss": dict(running), **(extra or {})}
+
+    progress = None
+    if settings.progress:
+        from tqdm import tqdm
+        progress = tqdm(total=settings.steps, initial=state.step, unit="step", dynamic_ncols=True)
+        log = progress.write
+    model.train()
+    evaluated_at = -1
+    try:
+        while state.step < settings.steps:
+            if settings.minutes and time.monotonic() - started > 60.0 * settings.minutes:
+                log(f"time limit of {settings.minutes:g} min reached at step {state.step}")
+                break
+            model.train()
+            for group in optimizer.param_groups:
+                group["lr"] = settings.lr * cosine_factor(state.step, settings.steps)
+            loss, parts = batch_loss()
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss is {float(loss.detach())} at step {state.step} ({dict(parts)})")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if settings.clip_grad_norm is not None:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), settings.clip_grad_norm)
+            optimizer.step()
+            state.step += 1
+            for key, value in parts.items():
+                running[key] = EMA_FACTOR * running.get(key, float(value)) + (1.0 - EMA_FACTOR) * float(value)
+            if progress is not None:
+                progress.update(1)
+                progress.set_postfix({k: f"{v:.4f}" for k, v in running.items()})
+            elif state.step % 100 == 0:
+                log(f"step {state.step}: " + ", ".join(f"{k} {v:.4f}" for k, v in running.items()))
+            if evaluate is not None and (state.step % settings.eval_every == 0 or state.step == settings.steps):
+                scores = evaluate()
+                evaluated_at = state.step
+                minutes = (state.seconds_before + time.monotonic() - started) / 60.0
+                state.history.append({"step": state.step, "minutes": minutes, "loss": dict(running), "val": scores})
+                log(f"step {state.step} ({minutes:.1f} min): " + ", ".join(f"val {k} {v:.3f}" for k, v in
+                                                                           scores.items()))
+                if float(scores[settings.score_key]) > state.best:
+                    state.best = float(scores[settings.score_key])
+                    save(settings.out, meta({"val": scores}))
+                save(last_path, meta())
+    except (KeyboardInterrupt, SystemExit):
+        save(last_path, meta())
+        log(f"interrupted at step {state.step}: {last_path} written (--resume continues from it)")
+        raise
+    finally:
+        if progress is not None:
+            progress.close()
+    if evaluated_at != state.step:
+        save(last_path, meta())
+    if evaluate is None or not settings.out.exists():
+        save(settings.out, meta())
+    return state

@@ -1,0 +1,20 @@
+"""`graspseg-bench-grasping` runs end to end on a tiny labelled set and writes its figures (the real run is recorded
+in docs/benchmarks.md)."""
+from __future__ import annotations
+
+import json
+
+from sim_bridge.bench_grasping import main as bench_main
+
+
+def test_rectangle_figures_for_the_net_and_the_model_free_baseline(tmp_path, one_box_grasp_labels):
+    one_box_grasp_labels(tmp_path / "labels", scenes=1, width=320, height=240, seed=4, antipodal=8, perturbed=0,
+                         random=0)
+    out = tmp_path / "figures.json"
+    assert bench_main(["--labels", str(tmp_path / "labels"), "--scenes", "0", "--top1-scenes", "0", "--threads", "1",
+                       "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    for key in ("rectangle", "rectangle_gco", "rectangle_mask_geometry"):
+        assert figures[key]["objects"] == 1 and 0.0 <= figures[key]["top1"] <= figures[key]["top5"] <= 1.0
+    assert figures["net_ms_per_crop"]["n"] == 30 and figures["net_ms_per_crop"]["median"] > 0
+    assert "physical" not in figures  # --scenes 0: no trials
