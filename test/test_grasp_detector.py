@@ -265,3 +265,24 @@ def test_angle_class_net_grasps_take_the_winning_class_angle(bf16):
     for g in grasps:
         assert math.degrees(g.rectangle.angle) == pytest.approx(-37.5, abs=1.0)
         assert g.rectangle.quality == pytest.approx(1 / (1 + math.exp(-4.0)), abs=0.02)
+
+
+def test_label_open_margin_turns_the_predicted_opening_into_the_contact_width(tmp_path):
+    from graspseg_ros.grasping.model import save_model
+
+    depth, _ = scene([(60, 40, 200, 160, BOX_TOP_Z)])
+    peaks = [(112, 112, 0.95, 0.0, 40.0)]
+    plain, narrowed = detector(), detector(label_open_margin_m=0.02)
+    for det in (plain, narrowed):
+        patch_network(det, lambda i: hand_made_maps(224, peaks))
+    (a,), (b,) = plain.detect_scene(depth, INTR)[:1], narrowed.detect_scene(depth, INTR)[:1]
+    assert a.width_m - b.width_m == pytest.approx(0.02, abs=1e-6)  # exactly the margin, in metres
+    tcp = float(a.grasp.position[2])
+    assert a.rectangle.width - b.rectangle.width == pytest.approx(0.02 * INTR.fx / tcp, rel=1e-4)
+    # the default comes from the checkpoint: weights trained on openings say so in their metadata
+    path = tmp_path / "g.pt"
+    save_model(path, GraspNet(TINY), metadata={"label_open_margin_m": 0.02})
+    assert GraspDetector(path, threads=1, warmup_runs=0).label_open_margin_m == 0.02
+    assert detector().label_open_margin_m == 0.0
+    with pytest.raises(ValueError, match="label_open_margin_m"):
+        detector(label_open_margin_m=-0.01)

@@ -242,7 +242,11 @@ class GraspDetector:
     (quality logits, cos 2θ, sin 2θ, width / max_width_px; then ``max_width_px`` must be given). crop_size: net input
     side (px). threads: torch intra-op threads to set (None: leave). bf16: bf16 inference. quality_threshold,
     top_k, nms_distance_px, smoothing_sigma: peak detection on the smoothed quality map (crop pixels).
-    max_width_m: cap on the 3D opening. Further keywords: see the module docstring.
+    max_width_m: cap on the 3D opening. label_open_margin_m: how much wider than the contact width the jaw openings
+    of the net's labels were (None: the checkpoint metadata's ``label_open_margin_m``, else 0); subtracted, at the
+    TCP depth, from the predicted width so that ``Grasp.width`` is the contact width, as `mask_geometry` gives it
+    and the pick planner (which adds its own open margin) and the mask matching expect. Further keywords: see the
+    module docstring.
     """
 
     def __init__(self, model_or_path: str | Path | nn.Module, crop_size: int = 224, threads: int | None = 2,
@@ -252,7 +256,7 @@ class GraspDetector:
                  instance_margin: float = 0.25, background: str = "plane", background_margin_m: float = 0.02,
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
                  max_width_px: float | None = None, warmup_runs: int = 1,
-                 clearance: GripperClearance | None = None) -> None:
+                 clearance: GripperClearance | None = None, label_open_margin_m: float | None = None) -> None:
         self.metadata: dict = {}
         self.clearance = clearance
         if isinstance(model_or_path, (str, Path)):
@@ -295,6 +299,11 @@ class GraspDetector:
         self.background_margin_m = float(background_margin_m)
         self.table_clearance_m = float(table_clearance_m)
         self.isolation_px = int(isolation_px)
+        if label_open_margin_m is None:  # a property of the weights: what their labels' widths meant
+            label_open_margin_m = float(self.metadata.get("label_open_margin_m", 0.0))
+        if not (math.isfinite(label_open_margin_m) and label_open_margin_m >= 0):
+            raise ValueError(f"label_open_margin_m must be >= 0 m, got {label_open_margin_m}")
+        self.label_open_margin_m = float(label_open_margin_m)
         self.last_timings: dict[str, float] = {}
         for _ in range(max(int(warmup_runs), 0)):
             self.run_network(torch.zeros(1, self.in_channels, self.crop_size, self.crop_size))
@@ -478,7 +487,10 @@ class GraspDetector:
             if math.isfinite(table_depth):
                 tcp_depth = max(min(tcp_depth, table_depth - self.table_clearance_m), surface)
         quality = float(rect_crop.quality)
-        height_px = self.jaw_size_m * math.sqrt(intrinsics.fx * intrinsics.fy) / tcp_depth
+        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        if self.label_open_margin_m > 0:  # the net predicts the jaw opening of its labels: report the contact width
+            width_px = max(width_px - self.label_open_margin_m * focal / tcp_depth, 1.0)
+        height_px = self.jaw_size_m * focal / tcp_depth
         rect = GraspRectangle(u, v, rect_crop.angle, width_px, height_px, quality).normalized()
         grasp = rectangle_to_grasp(rect, tcp_depth, intrinsics)
         if grasp.width > self.max_width_m:

@@ -136,6 +136,16 @@ def load_training_samples(roots: Sequence[Path], crop_size: int, limit: int | No
     return samples
 
 
+def label_open_margin(root: Path) -> float:
+    """The margin (m) by which a labelled set's antipodal trials opened the jaws past the contact width (its
+    manifest's ``params.candidates.open_margin``; 0 when unknown)."""
+    try:
+        info = json.loads((Path(root) / "manifest.json").read_text())
+        return float(info["params"]["candidates"]["open_margin"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
+
+
 def evaluate_detector(model: GraspNet, root: Path, crop_size: int, max_views: int | None = None) -> dict[str, float]:
     """Rectangle accuracy (top-1 / top-5) of a copy of ``model`` in the detector's instance mode (bf16 inference, as
     deployed) on the labelled views under ``root``."""
@@ -204,8 +214,12 @@ def main(argv: list[str] | None = None) -> int:
         return terms.total, {name: float(value.detach()) for name, value in terms._asdict().items()
                              if value is not None and not (config.angle_bins and name in ("cos2", "sin2"))}
 
+    margins = {label_open_margin(root) for root in args.train}
+    if len(margins) > 1:
+        print(f"warning: the training sets were labelled with different jaw margins {sorted(margins)}", file=sys.stderr)
+
     def metadata() -> dict:
-        return {"batch": args.batch, "lr": args.lr, "crop_size": args.crop_size, "samples": len(samples),
+        return {"label_open_margin_m": max(margins), "batch": args.batch, "lr": args.lr, "crop_size": args.crop_size, "samples": len(samples),
                 "train_data": [str(root) for root in args.train], "val_data": str(args.val) if validate else None,
                 "quality_loss": args.quality_loss, "positive_weight": args.positive_weight, "seed": args.seed,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}
