@@ -208,7 +208,6 @@ class AttemptRecord(_Record):
         return "success" if self.success else (self.failure_reason or UNKNOWN_REASON)
 
 
-
 @dataclass
 class EpisodeRecord(_Record):
     """One declutter episode.
@@ -254,7 +253,6 @@ class EpisodeRecord(_Record):
     def declutter_rate(self) -> float:
         """objects_removed / objects_present of this episode (NaN with no objects)."""
         return _ratio(self.objects_removed, self.objects_present)
-
 
 
 # ================================================================================================ metrics

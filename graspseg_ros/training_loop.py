@@ -72,12 +72,16 @@ class LoopSettings:
 @dataclass
 class TrainingState:
     """Progress of a run: steps done, best validation score (-inf before any), validation history, seconds of
-    training before this call."""
+    training (`run_training` adds those of its call when it returns)."""
 
     step: int = 0
     best: float = -math.inf
     history: list[dict[str, Any]] = field(default_factory=list)
-    seconds_before: float = 0.0
+    seconds: float = 0.0
+
+    def best_or_none(self) -> float | None:
+        """The best validation score, None before any (for JSON)."""
+        return None if math.isinf(self.best) else self.best
 
     @classmethod
     def from_metadata(cls, metadata: Mapping[str, Any], best_key: str) -> "TrainingState":
@@ -85,9 +89,10 @@ class TrainingState:
         return cls(int(metadata.get("steps", 0)), -math.inf if best is None else float(best),
                    list(metadata.get("history", [])), float(metadata.get("train_seconds", 0.0)))
 
-    def to_metadata(self, best_key: str, seconds: float) -> dict[str, Any]:
-        return {"steps": self.step, best_key: None if math.isinf(self.best) else self.best, "history": self.history,
-                "train_seconds": self.seconds_before + seconds}
+    def to_metadata(self, best_key: str, seconds_since: float) -> dict[str, Any]:
+        """The metadata keys of the state, ``seconds_since`` of this call's training added to the seconds."""
+        return {"steps": self.step, best_key: self.best_or_none(), "history": self.history,
+                "train_seconds": self.seconds + seconds_since}
 
 
 BatchLoss = Callable[[], "tuple[torch.Tensor, Mapping[str, float]]"]
@@ -98,7 +103,8 @@ Save = Callable[[Path, "dict[str, Any]"], None]
 def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss: BatchLoss, save: Save,
                  settings: LoopSettings, state: TrainingState | None = None, evaluate: Evaluate | None = None,
                  metadata: Callable[[], dict[str, Any]] = dict, log: Callable[[str], None] = print) -> TrainingState:
-    """Train until ``settings.steps`` or the time limit (module docstring); returns the final state.
+    """Train until ``settings.steps`` or the time limit (module docstring); returns the final state (its
+    ``seconds`` include this call's).
 
     ``metadata()`` gives the trainer's fixed metadata (command, data, sizes); the loop adds the state, the smoothed
     losses (``final_loss``) and, for the kept checkpoint, the validation figures (``val``). ``evaluate`` and ``save``
@@ -118,7 +124,6 @@ def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss:
         from tqdm import tqdm
         progress = tqdm(total=settings.steps, initial=state.step, unit="step", dynamic_ncols=True)
         log = progress.write
-    model.train()
     evaluated_at = -1
     try:
         while state.step < settings.steps:
@@ -147,7 +152,7 @@ def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss:
             if evaluate is not None and (state.step % settings.eval_every == 0 or state.step == settings.steps):
                 scores = evaluate()
                 evaluated_at = state.step
-                minutes = (state.seconds_before + time.monotonic() - started) / 60.0
+                minutes = (state.seconds + time.monotonic() - started) / 60.0
                 state.history.append({"step": state.step, "minutes": minutes, "loss": dict(running), "val": scores})
                 log(f"step {state.step} ({minutes:.1f} min): " + ", ".join(f"val {k} {v:.3f}" for k, v in
                                                                            scores.items()))
@@ -166,4 +171,5 @@ def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss:
         save(last_path, meta())
     if evaluate is None or not settings.out.exists():
         save(settings.out, meta())
+    state.seconds += time.monotonic() - started
     return state

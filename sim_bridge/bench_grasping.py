@@ -36,6 +36,12 @@ def stats(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90)), "n": len(values)}
 
 
+def trial_opening(grasp) -> float:
+    """The pre-grasp opening (m) a trial of ``grasp`` uses: its width + the pick planner's 2 cm margin, at most the
+    hand's 8 cm."""
+    return min(grasp.width_m + 0.02, 0.08)
+
+
 def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
     from graspseg_ros.camera_model import backproject
     from graspseg_ros.grasping.matching import match_by_mask, summarise_objects
@@ -78,7 +84,7 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
             world_pose = Pose(cap.position, cap.quaternion_xyzw) @ Pose(g.position, g.quaternion)
             tester = GraspTester(labeler.client)
             try:
-                result = tester.test(world_pose.position, world_pose.quaternion, min(g.width_m + 0.02, 0.08))
+                result = tester.test(world_pose.position, world_pose.quaternion, trial_opening(g))
             finally:
                 tester.close()
             outcomes[result.outcome] = outcomes.get(result.outcome, 0) + 1
@@ -126,7 +132,7 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
                                 continue
                             g = grasps[0]
                             pose = camera @ Pose(g.position, g.quaternion)
-                            result = tester.test(pose.position, pose.quaternion, min(g.width_m + 0.02, 0.08),
+                            result = tester.test(pose.position, pose.quaternion, trial_opening(g),
                                                  target_body=body_of[int(label)])
                             t["outcomes"][result.outcome] = t["outcomes"].get(result.outcome, 0) + 1
                             t["successes"] += bool(result.success)
@@ -180,12 +186,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  the labels themselves: a random real successful grasp of an object matches another of its successes "
           f"{100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of {c['objects']} objects "
           f"have one success only)", flush=True)
-    r = results["rectangle_gco"] = rectangle_accuracy(MaskEdgeAngles(detector), args.labels).to_dict()
+    with_gco = MaskEdgeAngles(detector)
+    geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
+    r = results["rectangle_gco"] = rectangle_accuracy(with_gco, args.labels).to_dict()
     print(f"  net + MCIGP's angle optimisation against the mask edges: top-1 {100 * r['top1']:.1f} %, top-5 "
           f"{100 * r['top5']:.1f} %", flush=True)
     # the model-free detector on the same objects, for scale
-    r = results["rectangle_mask_geometry"] = rectangle_accuracy(make_instance_detector("mask_geometry"),
-                                                                args.labels).to_dict()
+    r = results["rectangle_mask_geometry"] = rectangle_accuracy(geometry, args.labels).to_dict()
     print(f"  mask_geometry (model-free) on the same objects: top-1 {100 * r['top1']:.1f} %, top-5 "
           f"{100 * r['top5']:.1f} %", flush=True)
     crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
@@ -194,19 +201,17 @@ def main(argv: list[str] | None = None) -> int:
         t = time.perf_counter()
         detector.run_network(crop)
         times.append(1e3 * (time.perf_counter() - t))
-    results["net_ms_per_crop"] = stats(times)
-    print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {results['net_ms_per_crop']['median']:.1f} "
-          f"ms median ({results['net_ms_per_crop']['p90']:.1f} p90)", flush=True)
+    per_crop = results["net_ms_per_crop"] = stats(times)
+    print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {per_crop['median']:.1f} ms median "
+          f"({per_crop['p90']:.1f} p90)", flush=True)
     if args.top1_scenes > 0:
-        chosen = {"net": detector, "net_gco": MaskEdgeAngles(detector),
-                  "mask_geometry": make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)}
+        chosen = {"net": detector, "net_gco": with_gco, "mask_geometry": geometry}
         top1 = results["physical_top1"] = physical_top1(chosen, args.top1_scenes, args.top1_seed)
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
     for method in args.physical_methods if args.scenes > 0 else []:
-        chosen = detector if method == "net" else make_instance_detector(method, threads=args.threads,
-                                                                         warmup_runs=0)
+        chosen = detector if method == "net" else geometry
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
             segmenter, chosen, args.scenes, args.seed, args.policy, args.max_instances)
         lat = ph["latency_ms"]

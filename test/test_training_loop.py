@@ -94,7 +94,7 @@ def test_a_non_finite_loss_stops_the_run(tmp_path):
 
 def test_resume_continues_the_schedule(tmp_path):
     fit = _Fit()
-    state = TrainingState(step=3, best=0.1, history=[{"step": 3}], seconds_before=5.0)
+    state = TrainingState(step=3, best=0.1, history=[{"step": 3}], seconds=5.0)
     run_training(fit.model, fit.optimizer, fit.batch_loss, fit.save,
                  LoopSettings(steps=6, lr=0.1, out=tmp_path / "m.pt", progress=False), state,
                  log=lambda line: None)

@@ -11,7 +11,8 @@ from graspseg_ros.grasping.rectangles import (Grasp3D, GraspRectangle, angle_dif
 
 __all__ = [
     "CANDIDATE_KINDS", "Grasp3D", "GraspLabels", "GraspMaps", "GraspRectangle", "GraspView", "angle_bin_centres",
-    "angle_bin_of", "angle_difference", "best_match", "detect_grasps", "encode_angle_classes", "encode_grasp_maps", "find_peaks", "grasp_to_rectangle", "grasp_view_from_npz",
+    "angle_bin_of", "angle_difference", "best_match", "detect_grasps", "encode_angle_classes", "encode_grasp_maps",
+    "find_peaks", "grasp_to_rectangle", "grasp_view_from_npz",
     "load_grasp_view", "rectangle_iou", "rectangle_mask", "rectangle_match", "rectangle_to_grasp",
     "rectangles_from_array", "rectangles_to_array", "refine_peak", "smooth_maps", "transform_grasp", "view_grasp_maps",
     "wrap_angle",

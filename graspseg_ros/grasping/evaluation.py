@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Protocol, Sequence
+from typing import Any, Iterator, Protocol, Sequence
 
 import numpy as np
 
@@ -65,30 +65,39 @@ def object_hits(predictions: Sequence[GraspRectangle], truths: Sequence[GraspRec
     return [rectangle_match(rect, truths) for rect in predictions[:k]]
 
 
-def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | None = None) -> RectangleAccuracy:
-    """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
-    when given)."""
-    top1 = top5 = objects = views = 0
+def labelled_objects(root: Path, max_views: int | None = None
+                     ) -> Iterator[tuple[Any, np.ndarray, int, list[GraspRectangle]]]:
+    """(view, its instance image as int32, object label, the object's successful rectangles) of every object of the
+    labelled views under ``root`` (the first ``max_views`` views when given) that has a successful trial and is
+    visible: the objects both scores use."""
+    views = 0
     for shard, count in list_shards(Path(root)):
         for index in range(count):
             if max_views is not None and views >= max_views:
-                break
+                return
             views += 1
             stored = load_grasp_view(shard, index)
             view, labels = stored.view, stored.labels
             instances = view.instances.astype(np.int32)
             for label in np.unique(labels.labels[labels.success]):
                 truths = rectangles_from_array(labels.rectangles[labels.success & (labels.labels == label)])
-                if not truths or not np.any(instances == label):
-                    continue
-                try:
-                    predictions = detector.detect_instance(view.depth, instances, int(label), view.intrinsics)
-                except ValueError:
-                    predictions = []
-                objects += 1
-                hits = object_hits([g.rectangle for g in predictions], truths)
-                top1 += bool(hits and hits[0])
-                top5 += any(hits)
+                if truths and np.any(instances == label):
+                    yield view, instances, int(label), truths
+
+
+def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | None = None) -> RectangleAccuracy:
+    """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
+    when given)."""
+    top1 = top5 = objects = 0
+    for view, instances, label, truths in labelled_objects(root, max_views):
+        try:
+            predictions = detector.detect_instance(view.depth, instances, label, view.intrinsics)
+        except ValueError:
+            predictions = []
+        objects += 1
+        hits = object_hits([g.rectangle for g in predictions], truths)
+        top1 += bool(hits and hits[0])
+        top5 += any(hits)
     return RectangleAccuracy(objects, top1 / max(objects, 1), top5 / max(objects, 1))
 
 
@@ -121,17 +130,10 @@ def label_consistency(root: Path) -> LabelConsistency:
     shares: list[float] = []
     bests: list[float] = []
     single = 0
-    for shard, count in list_shards(Path(root)):
-        for index in range(count):
-            stored = load_grasp_view(shard, index)
-            labels, instances = stored.labels, stored.view.instances
-            for label in np.unique(labels.labels[labels.success]):
-                if not np.any(instances == label):
-                    continue
-                truths = rectangles_from_array(labels.rectangles[labels.success & (labels.labels == label)])
-                share, any_hit = success_agreement(truths)
-                single += len(truths) == 1
-                shares.append(share)
-                bests.append(float(any_hit))
+    for _, _, _, truths in labelled_objects(root):
+        share, any_hit = success_agreement(truths)
+        single += len(truths) == 1
+        shares.append(share)
+        bests.append(float(any_hit))
     n = len(shares)
     return LabelConsistency(n, single, float(np.mean(shares)) if n else 0.0, float(np.mean(bests)) if n else 0.0)

@@ -3,19 +3,18 @@
 Every sample is what the detector's instance mode feeds the network (GraspDetector.masked_instance_depth: the depth
 of one object, everything else replaced by the fitted table, in a crop_size square window around it) with the GG-CNN
 maps of that object's *successful* trials in the crop's coordinates. Samples are augmented with the 8 symmetries of
-the square (the map angles transform with them). The quality head learns with a binary cross-entropy by default
-(``--quality-loss``; GR-ConvNet's smooth L1 is the other choice, see `model.grasp_loss`), the angle and width heads
-with smooth L1 on the grasp pixels. Every ``--eval-every`` steps the detector (instance mode, bf16, as deployed) is
-scored with the rectangle metric on the labelled validation views (``--val``, val-split objects) and the checkpoint
-with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` continue a run (`graspseg_ros.training_loop`).
-Checkpoints are state_dict-only (``weights_only=True``).
+the square (the rectangles transform with them). The quality head learns with a binary cross-entropy by default
+(``--quality-loss``; GR-ConvNet's smooth L1 is the other choice, see `model.grasp_loss`), the angle classes
+(``--angle-bins``) with a cross-entropy on the grasp pixels (or, with ``--angle-bins 0``, the cos 2θ / sin 2θ heads
+with smooth L1) and the width with smooth L1 there. Every ``--eval-every`` steps the detector (instance mode, bf16,
+as deployed) is scored with the rectangle metric on the labelled validation views (``--val``, val-split objects) and
+the checkpoint with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` continue a run
+(`graspseg_ros.training_loop`). Checkpoints are state_dict-only (``weights_only=True``).
 """
 from __future__ import annotations
 
 import argparse
-import copy
 import json
-import math
 import os
 import sys
 import time
@@ -32,7 +31,7 @@ from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_
 from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, load_model,
                                          normalise_depth, save_model)
 from graspseg_ros.grasping.rectangles import rectangles_from_array
-from graspseg_ros.segmentation_data import list_shards
+from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
 from graspseg_ros.signals import exit_on_sigterm
 from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
 
@@ -140,16 +139,16 @@ def label_open_margin(root: Path) -> float:
     """The margin (m) by which a labelled set's antipodal trials opened the jaws past the contact width (its
     manifest's ``params.candidates.open_margin``; 0 when unknown)."""
     try:
-        info = json.loads((Path(root) / "manifest.json").read_text())
+        info = json.loads((Path(root) / MANIFEST_NAME).read_text())
         return float(info["params"]["candidates"]["open_margin"])
     except (OSError, ValueError, KeyError, TypeError):
         return 0.0
 
 
 def evaluate_detector(model: GraspNet, root: Path, crop_size: int, max_views: int | None = None) -> dict[str, float]:
-    """Rectangle accuracy (top-1 / top-5) of a copy of ``model`` in the detector's instance mode (bf16 inference, as
-    deployed) on the labelled views under ``root``."""
-    detector = GraspDetector(copy.deepcopy(model), crop_size=crop_size, threads=None, warmup_runs=0)
+    """Rectangle accuracy (top-1 / top-5) of ``model`` in the detector's instance mode (an inference copy in bf16,
+    as deployed) on the labelled views under ``root``. Leaves ``model`` in eval mode."""
+    detector = GraspDetector(model, crop_size=crop_size, threads=None, warmup_runs=0)
     result = rectangle_accuracy(detector, root, max_views=max_views)
     return {"top1": result.top1, "top5": result.top5, "objects": float(result.objects)}
 
@@ -168,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--crop-size", type=int, default=224)
     parser.add_argument("--angle-bins", type=int, default=12,
-                        help="angle classes of 180 / k degrees, an even k (0: GR-ConvNet's cos 2θ / sin 2θ regression)")
+                        help="angle classes of 180 / k degrees, k even (0: GR-ConvNet's cos 2θ / sin 2θ regression)")
     parser.add_argument("--quality-loss", choices=QUALITY_LOSSES, default="bce")
     parser.add_argument("--positive-weight", type=float, default=1.0,
                         help="weight of the grasp pixels in the bce quality loss")
@@ -219,20 +218,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"warning: the training sets were labelled with different jaw margins {sorted(margins)}", file=sys.stderr)
 
     def metadata() -> dict:
-        return {"label_open_margin_m": max(margins), "batch": args.batch, "lr": args.lr, "crop_size": args.crop_size, "samples": len(samples),
-                "train_data": [str(root) for root in args.train], "val_data": str(args.val) if validate else None,
+        return {"label_open_margin_m": max(margins), "batch": args.batch, "lr": args.lr, "crop_size": args.crop_size,
+                "samples": len(samples), "train_data": [str(root) for root in args.train],
+                "val_data": str(args.val) if validate else None,
                 "quality_loss": args.quality_loss, "positive_weight": args.positive_weight, "seed": args.seed,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}
 
     settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="top1", best_key=BEST_KEY,
                             eval_every=args.eval_every, minutes=args.minutes, progress=not args.no_progress)
     evaluate = (lambda: evaluate_detector(model, args.val, args.crop_size, args.eval_views)) if validate else None
-    train_started = time.monotonic()
     state = run_training(model, optimizer, batch_loss, lambda path, meta: save_model(path, model, meta),
                          settings, state, evaluate=evaluate, metadata=metadata)
-    minutes = (state.seconds_before + time.monotonic() - train_started) / 60
-    print(json.dumps({"steps": state.step, "minutes": minutes, "samples": len(samples), "out": str(args.out),
-                      "best_val_top1": state.best if math.isfinite(state.best) else None}))
+    print(json.dumps({"steps": state.step, "minutes": state.seconds / 60, "samples": len(samples),
+                      "out": str(args.out), "best_val_top1": state.best_or_none()}))
     return 0
 
 

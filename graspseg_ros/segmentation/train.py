@@ -12,10 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -140,13 +138,11 @@ def main(argv: list[str] | None = None) -> int:
     settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="overlap_F", best_key=BEST_KEY,
                             eval_every=args.eval_every, minutes=args.minutes, clip_grad_norm=5.0,
                             progress=not args.no_progress)
-    started = time.monotonic()
     state = run_training(model, optimizer, batch_loss, lambda path, meta: save_model(path, model, metadata=meta),
                          settings, state,
                          evaluate=lambda: evaluate_segmenter(model, val_set, args.eval_views, (full_w, full_h)),
                          metadata=metadata)
-    summary = {"steps": state.step, "minutes": (state.seconds_before + time.monotonic() - started) / 60,
-               "best_val_f": state.best if math.isfinite(state.best) else None}
+    summary = {"steps": state.step, "minutes": state.seconds / 60, "best_val_f": state.best_or_none()}
     print(json.dumps(summary))
     return 0
 
