@@ -5,11 +5,18 @@
     inference_width: 320         # the network runs at this size; labels are upsampled to the input size
     inference_height: 240
     kernel_size: 13              # k of the adaptive seeding's k x k max-pooling (pixels at the inference size)
-    sigma: 0.02                  # m, Gaussian mean-shift bandwidth
+    sigma: 0.015                 # m, Gaussian mean-shift bandwidth (the paper: 0.02; tuned on validation views,
+                                 #   docs/segmentation.md)
+    merge_radius: 0.04           # m: modes closer than this are one instance (the paper: 0.05)
     seeding: adaptive            # adaptive (Fast UOIS) | distance (UOIS-Net-3D, 300 seeds) | random
-    seed_spacing: 0.02           # m: seeds closer than this in vote space are dropped before mean shift (they climb
+    seed_spacing: 0.015          # m: seeds closer than this in vote space are dropped before mean shift (they climb
                                  #   to the same mode); 0 = every seed, as in the paper (docs/segmentation.md)
+    density_spread: 0.005        # m: a vote farther than this from a 4-neighbour's vote is unsteady (object borders,
+                                 #   thin parts) and leaves the mean-shift density; 0 = every vote, as in the paper
+    unsteady_weight: 0.0         # weight of unsteady votes in the density (0 = left out, 1 = as steady ones)
     min_cluster_fraction: 0.0016276041666666667  # 500 px at 640x480, scaled with the resolution
+    label_upsampling: depth      # labels to the input size: depth (near label borders each pixel takes the label of
+                                 #   the nearest working pixel in 3D; our addition) | nearest
     threads: 2                   # torch threads
     bf16: true                   # bfloat16 autocast for the network
     max_image_pixels: 12582912   # larger images are refused with a warning

@@ -23,7 +23,7 @@ from graspseg_nodes.conversions import InputError, depth_frame, image_array, ima
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
 from graspseg_ros.paths import weights_file
-from graspseg_ros.segmentation.clustering import ClusteringConfig
+from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING, ClusteringConfig
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
@@ -34,10 +34,15 @@ PARAMETERS: dict[str, Any] = {
     "inference_width": 320,
     "inference_height": 240,
     "kernel_size": 13,  # k of the adaptive seeding's max-pooling
-    "sigma": 0.02,  # m, mean-shift bandwidth
+    # clustering: TUNED_CLUSTERING (chosen on validation views; the paper's values in docs/segmentation.md)
+    "sigma": TUNED_CLUSTERING.sigma,  # m, mean-shift bandwidth (the paper: 0.02)
+    "merge_radius": TUNED_CLUSTERING.merge_radius,  # m: modes closer than this are one instance (the paper: 0.05)
     "seeding": "adaptive",  # adaptive | distance | random (the baselines)
-    "seed_spacing": 0.02,  # m: seeds closer than this in vote space are dropped before mean shift (0 = the paper)
+    "seed_spacing": TUNED_CLUSTERING.seed_spacing,  # m: seeds closer than this in vote space are dropped (paper: 0)
+    "density_spread": TUNED_CLUSTERING.density_spread,  # m: unsteady votes leave the density (the paper: 0)
+    "unsteady_weight": TUNED_CLUSTERING.unsteady_weight,  # weight of unsteady votes in the density (0 = left out)
     "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
+    "label_upsampling": "depth",  # depth (near label borders: the nearest working pixel in 3D) | nearest
     "threads": 2,
     "bf16": True,
     "max_image_pixels": 4096 * 3072,
@@ -51,12 +56,15 @@ class SegmentationNode(Node):
         v = declare_parameters(self, PARAMETERS)
         path = v["weights"] or str(weights_file(DEFAULT_WEIGHTS))
         clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]),
-                                      seed_spacing=float(v["seed_spacing"]))
+                                      merge_radius=float(v["merge_radius"]), seed_spacing=float(v["seed_spacing"]),
+                                      density_spread=float(v["density_spread"]),
+                                      unsteady_weight=float(v["unsteady_weight"]))
         started = time.monotonic()
         self.segmenter = FastUOISSegmenter(path, inference_size=(int(v["inference_width"]),
                                                                  int(v["inference_height"])),
                                            clustering=clustering, threads=int(v["threads"]), bf16=bool(v["bf16"]),
-                                           min_cluster_fraction=float(v["min_cluster_fraction"]))
+                                           min_cluster_fraction=float(v["min_cluster_fraction"]),
+                                           label_upsampling=str(v["label_upsampling"]))
         self.max_pixels = int(v["max_image_pixels"])
         self.publish_overlay = bool(v["publish_overlay"])
         self._info: CameraInfo | None = None

@@ -5,6 +5,10 @@ randomisation as the training data, runs the segmenter with adaptive seeding and
 (UOIS-Net-3D's distance seeding with 300 seeds, random seeds) on the same network output, and reports overlap and
 boundary P/R/F (UOIS definitions), instances found vs present and the latency per stage (median, p90) at 640x480
 and 320x240 input (the network always runs at the model's inference size).
+
+Modes: the paper's configuration (``adaptive``, ``distance_300``, ``random_300``), with seed spacing (``_spaced``),
+with the node's clustering (``_tuned``: `clustering.TUNED_CLUSTERING`), and ``node_default``: the node's clustering
+and its depth-guided label upsampling. All other modes upsample the labels by nearest neighbour.
 """
 from __future__ import annotations
 
@@ -47,16 +51,15 @@ def render_views(num_scenes: int, size: tuple[int, int], seed: int, split: str, 
     return views
 
 
-def bench_size(segmenter, views, seedings: dict) -> dict:
-    """Scores and timings of every seeding mode on the same network outputs."""
+def bench_size(segmenter, views, seedings: dict, upsampling: dict | None = None) -> dict:
+    """Scores and timings of every clustering mode on the same network outputs; ``upsampling`` {mode: 'nearest' |
+    'depth'} picks each mode's label upsampling to the input size (default nearest)."""
     from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
-    from graspseg_ros.segmentation.postprocess import resize_labels
 
     per_mode: dict[str, dict[str, list]] = {m: {"scores": [], "clustering": [], "postprocess": [], "found": []}
                                             for m in seedings}
     network, preprocess, present = [], [], []
     for xyz, gt in views:
-        height, width = gt.shape
         t0 = time.perf_counter()
         small = segmenter.preprocess(xyz)
         t1 = time.perf_counter()
@@ -68,7 +71,7 @@ def bench_size(segmenter, views, seedings: dict) -> dict:
         for mode, config in seedings.items():
             labels, info = segmenter.instances_from_output(output, clustering=config)
             t3 = time.perf_counter()
-            full = resize_labels(labels.astype(np.uint16), (width, height))
+            full = segmenter.upsample_labels(labels, small, xyz, (upsampling or {}).get(mode, "nearest"))
             t4 = time.perf_counter()
             rec = per_mode[mode]
             rec["clustering"].append(info["clustering_ms"])
@@ -100,6 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     from graspseg_ros.paths import weights_file
+    from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
     weights = args.weights or str(weights_file("fast_uois.pt"))
@@ -113,11 +117,17 @@ def main(argv: list[str] | None = None) -> int:
                     "adaptive_spaced": replace(base, seed_spacing=base.sigma),
                     "distance_300": replace(base, seeding="distance", num_seeds=300, seed_spacing=0.0),
                     "distance_300_spaced": replace(base, seeding="distance", num_seeds=300, seed_spacing=base.sigma),
-                    "random_300": replace(base, seeding="random", num_seeds=300, seed_spacing=0.0)}
+                    "random_300": replace(base, seeding="random", num_seeds=300, seed_spacing=0.0),
+                    "adaptive_tuned": replace(TUNED_CLUSTERING, kernel_size=args.kernel_size,
+                                              min_cluster_pixels=base.min_cluster_pixels),
+                    "distance_300_tuned": replace(TUNED_CLUSTERING, seeding="distance", num_seeds=300,
+                                                  min_cluster_pixels=base.min_cluster_pixels)}
+        seedings["node_default"] = seedings["adaptive_tuned"]  # + depth-guided label upsampling
+        upsampling = {"node_default": "depth"}
         started = time.perf_counter()
         views = render_views(args.scenes, size, args.seed, args.split, args.objects_dir)
         print(f"{size_text}: rendered {len(views)} scenes in {time.perf_counter() - started:.0f} s", flush=True)
-        r = bench_size(segmenter, views, seedings)
+        r = bench_size(segmenter, views, seedings, upsampling)
         results["sizes"][size_text] = r
         print(f"{size_text}: network median {r['network_ms']['median']:.1f} ms (p90 {r['network_ms']['p90']:.1f}), "
               f"{r['instances_present']:.1f} objects visible per view")
@@ -129,11 +139,12 @@ def main(argv: list[str] | None = None) -> int:
                   f"found {m['instances_found']:.1f}  clustering {m['clustering_ms']['median']:.1f} ms (p90 "
                   f"{m['clustering_ms']['p90']:.1f})  post {m['postprocess_ms']['median']:.1f} ms  total "
                   f"{m['total_ms']['median']:.1f} ms (p90 {m['total_ms']['p90']:.1f})", flush=True)
-        baseline = r["modes"]["distance_300"]["clustering_ms"]["median"]
-        for mode in ("adaptive", "adaptive_spaced"):
+        for mode, against in (("adaptive", "distance_300"), ("adaptive_spaced", "distance_300"),
+                              ("adaptive_tuned", "distance_300"), ("adaptive_tuned", "distance_300_tuned")):
+            baseline = r["modes"][against]["clustering_ms"]["median"]
             speedup = baseline / max(r["modes"][mode]["clustering_ms"]["median"], 1e-6)
-            r[f"clustering_speedup_{mode}_vs_distance_300"] = speedup
-            print(f"  {mode} clustering is {speedup:.1f}x faster than the 300-seed distance baseline")
+            r[f"clustering_speedup_{mode}_vs_{against}"] = speedup
+            print(f"  {mode} clustering is {speedup:.1f}x faster than {against}")
     write_figures(args.json, results)
     return 0
 

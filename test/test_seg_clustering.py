@@ -1,6 +1,8 @@
 """Adaptive clustering, the seeding baselines, Gaussian mean shift and the label clean-up."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -223,3 +225,94 @@ def test_seed_spacing_thins_seeds_in_vote_space_and_keeps_the_objects(scene):
     assert instance.max() <= info_spaced.num_seeds < info_full.num_seeds / 2
     with pytest.raises(ValueError):
         ClusteringConfig(seed_spacing=-0.01)
+
+
+def test_vote_spread_hand_example():
+    from graspseg_ros.segmentation.clustering import vote_spread
+
+    votes = np.zeros((2, 3, 3), dtype=np.float32)
+    votes[0, 1] = [0.03, 0, 0]  # 3 cm from its left, right and lower neighbours
+    votes[1, 2] = [0, 0.004, 0]  # 4 mm from its left neighbour; its upper neighbour is not foreground
+    fg = np.ones((2, 3), bool)
+    fg[0, 2] = False
+    np.testing.assert_allclose(vote_spread(votes, fg), [[0.03, 0.03, 0.0], [0.0, 0.03, 0.004]], atol=1e-7)
+    with pytest.raises(ValueError, match="votes"):
+        vote_spread(votes[..., :2], fg)
+
+
+def test_weighted_mean_shift_ignores_zero_weight_votes():
+    rng = np.random.default_rng(3)
+    votes = np.concatenate([rng.normal(0, 0.004, (50, 3)), rng.normal(0.03, 0.004, (50, 3))]).astype(np.float32)
+    seeds = np.array([[0.015, 0.015, 0.015]], np.float32)
+    weights = np.r_[np.ones(50), np.zeros(50)].astype(np.float32)
+    np.testing.assert_allclose(mean_shift(votes, seeds, 0.02, 10, weights=weights),
+                               mean_shift(votes[:50], seeds, 0.02, 10), atol=1e-6)
+    with pytest.raises(ValueError, match="weights"):
+        mean_shift(votes, seeds, 0.02, 10, weights=weights[:10])
+
+
+def bridged_pair(width: int = 60, height: int = 40, band: int = 8, separation: float = 0.06, seed: int = 0):
+    """Two touching objects, A (left half) and B (right half), whose votes are exact (A at the origin, B
+    ``separation`` away in x), except for a band of ``band`` pixels on each side of their border where every pixel votes
+    for a random point between the centres, as a network unsure of the border does. Returns (xyz, foreground,
+    offsets, truth)."""
+    u, v = np.meshgrid(np.arange(width), np.arange(height))
+    xyz = np.stack([u * 0.002, v * 0.002, np.full(u.shape, 0.6)], axis=-1).astype(np.float32)
+    truth = np.where(u < width // 2, 1, 2)
+    centre_a, centre_b = np.array([0.0, 0.0, 0.6]), np.array([separation, 0.0, 0.6])
+    votes = np.where((truth == 1)[..., None], centre_a, centre_b)
+    border = np.abs(u - width // 2 + 0.5) < band
+    votes[border] = centre_a + np.random.default_rng(seed).uniform(0, 1, (border.sum(), 1)) * (centre_b - centre_a)
+    return xyz, np.ones(u.shape, bool), (votes - xyz).astype(np.float32), truth
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_density_spread_cuts_the_bridge_of_border_votes_between_two_objects(seed):
+    xyz, fg, offsets, truth = bridged_pair(seed=seed)
+    paper = ClusteringConfig(min_cluster_pixels=20)  # sigma 2 cm, merge radius 5 cm
+    merged = cluster(xyz, fg, offsets, paper)
+    assert merged.max() == 1  # the border votes fill the gap between the two modes, which then merge
+    split = cluster(xyz, fg, offsets, replace(paper, density_spread=0.005))
+    assert split.max() == 2
+    assert evaluate(split, truth)["overlap_F"] > 0.8 > evaluate(merged, truth)["overlap_F"] + 0.2
+    assert (split > 0).all()  # the unsteady votes leave the density, not the labels
+    assert cluster(xyz, fg, offsets, replace(paper, density_spread=0.005, unsteady_weight=0.05)).max() == 2
+
+
+def test_density_spread_keeps_every_vote_when_none_is_steady(scene):
+    xyz, instance, offsets = scene  # 4 mm of noise on every vote: no two neighbouring votes within 0.1 mm
+    base = ClusteringConfig(min_cluster_pixels=20)
+    np.testing.assert_array_equal(cluster(xyz, instance > 0, offsets, replace(base, density_spread=1e-4)),
+                                  cluster(xyz, instance > 0, offsets, base))
+    assert_recovers(cluster(xyz, instance > 0, offsets, replace(base, density_spread=0.02)), instance)
+
+
+def test_density_options_are_validated():
+    for bad in (dict(density_spread=-0.001), dict(unsteady_weight=1.5), dict(density_spread=float("nan"))):
+        with pytest.raises(ValueError):
+            ClusteringConfig(**bad)
+
+
+def test_depth_guided_upsampling_puts_the_label_border_on_the_depth_edge():
+    from graspseg_ros.segmentation.postprocess import upsample_labels_by_depth
+
+    # full resolution 8 x 8: an object (z = 0.5) on columns 0..2, table (z = 0.6) from column 3; the working
+    # resolution (4 x 4, every second pixel) cannot place the border between columns 2 and 3
+    xyz = np.zeros((8, 8, 3), np.float32)
+    xyz[..., 0] = np.arange(8) * 0.004
+    xyz[..., 2] = np.where(np.arange(8) < 3, 0.5, 0.6)
+    small = xyz[::2, ::2].copy()
+    labels = np.where(small[..., 2] < 0.55, 3, 0).astype(np.uint16)  # working columns 0, 1 -> full 0..3
+    nearest = resize_labels(labels, (8, 8))
+    assert (nearest[:, 3] == 3).all()  # nearest upsampling puts a table column into the object
+    up = upsample_labels_by_depth(labels, small, xyz)
+    np.testing.assert_array_equal(up, np.where(np.arange(8) < 3, 3, 0)[None, :].repeat(8, 0))
+    assert up.dtype == np.uint16
+    # an invalid full-resolution point keeps the nearest label; the same size is a copy
+    xyz[0, 3] = np.nan
+    assert upsample_labels_by_depth(labels, small, xyz)[0, 3] == 3
+    np.testing.assert_array_equal(upsample_labels_by_depth(labels, small, small), labels)
+    with pytest.raises(ValueError, match="xyz_small"):
+        upsample_labels_by_depth(labels, small[:2], xyz)
+    with pytest.raises(ValueError, match="radius"):
+        upsample_labels_by_depth(labels, small, xyz, radius=0)

@@ -75,6 +75,12 @@ class ClusteringConfig:
         before them (greedy, in seed order); 0 = every seed (the paper). Seeds closer than the kernel's sigma start
         inside one another's kernel and climb to the same mode; the adaptive seeds of an object are mostly rim
         maxima whose votes all point at its centre, so spacing them by sigma removes most of the GMS work.
+    density_spread: > 0 (metres): a vote whose largest distance to the votes of its 4-connected foreground neighbours
+        (`vote_spread`) exceeds this is "unsteady" and counts with weight ``unsteady_weight`` in the density the GMS
+        climbs (it is still assigned to a cluster); 0 = every vote counts fully (the paper). Our addition: votes on
+        object boundaries and on thin parts jump between neighbouring pixels and form bridges between objects.
+    unsteady_weight: the weight of an unsteady vote in the density (0 = left out; in [0, 1]). When no vote is steady
+        all of them count fully.
     random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
     torch_threads: torch intra-op threads while clustering (restored afterwards); None = leave the global setting.
         Default 1: the GMS matrices are small and memory-bound, and with other processes on the cores a 2-thread run
@@ -92,6 +98,8 @@ class ClusteringConfig:
     vote_stride: int = 1
     tolerance: float = 0.0
     seed_spacing: float = 0.0
+    density_spread: float = 0.0
+    unsteady_weight: float = 0.0
     random_state: int | None = 0
     torch_threads: int | None = 1
 
@@ -117,6 +125,10 @@ class ClusteringConfig:
             raise ValueError(f"merge_radius must be >= 0 metres, got {self.merge_radius}")
         if not (np.isfinite(self.seed_spacing) and self.seed_spacing >= 0):
             raise ValueError(f"seed_spacing must be >= 0 metres, got {self.seed_spacing}")
+        if not (np.isfinite(self.density_spread) and self.density_spread >= 0):
+            raise ValueError(f"density_spread must be >= 0 metres, got {self.density_spread}")
+        if not (np.isfinite(self.unsteady_weight) and 0.0 <= self.unsteady_weight <= 1.0):
+            raise ValueError(f"unsteady_weight must be in [0, 1], got {self.unsteady_weight}")
 
 
 @dataclass
@@ -259,6 +271,26 @@ def space_seeds(seed_votes: np.ndarray, spacing: float) -> np.ndarray:
     return np.asarray(kept, dtype=np.int64)
 
 
+def vote_spread(votes: np.ndarray, foreground: np.ndarray) -> np.ndarray:
+    """``[H, W]`` float32: for every foreground pixel the largest distance (metres) from its vote ``votes [H, W, 3]``
+    to the votes of its 4-connected foreground neighbours; 0 off the foreground and for isolated pixels."""
+    u = _to_numpy(votes)
+    fg = _to_numpy(foreground, dtype=bool)
+    if u.ndim != 3 or u.shape[2] != 3 or fg.shape != u.shape[:2]:
+        raise ValueError(f"votes must be [H, W, 3] and foreground [H, W], got {u.shape} and {fg.shape}")
+    spread = np.zeros(fg.shape, dtype=np.float32)
+    for axis in (0, 1):
+        a = [slice(None)] * 2
+        b = [slice(None)] * 2
+        a[axis], b[axis] = slice(1, None), slice(None, -1)
+        a_, b_ = tuple(a), tuple(b)
+        pair = fg[a_] & fg[b_]
+        dist = np.where(pair, np.linalg.norm(u[a_] - u[b_], axis=2), 0.0).astype(np.float32)
+        np.maximum(spread[a_], dist, out=spread[a_])
+        np.maximum(spread[b_], dist, out=spread[b_])
+    return spread
+
+
 def _augmented_data(data: Tensor) -> tuple[Tensor, Tensor]:
     """``[N, 5] = [d, |d|^2, 1]`` (for the exponent matmul) and ``[N, 4] = [d, 1]`` (for the weighted sums)."""
     ones = torch.ones(data.shape[0], 1, dtype=data.dtype)
@@ -290,8 +322,11 @@ def _shift(points: Tensor, data_aug: Tensor, data_one: Tensor, sigma: float) -> 
 
 
 def mean_shift(votes: Tensor | np.ndarray, seeds: Tensor | np.ndarray, sigma: float, iterations: int,
-               return_history: bool = False, tolerance: float = 0.0) -> Any:
+               return_history: bool = False, tolerance: float = 0.0,
+               weights: Tensor | np.ndarray | None = None) -> Any:
     """Gaussian mean shift of ``seeds [S, 3]`` over the data ``votes [N, 3]`` for ``iterations`` steps.
+
+    ``weights [N]`` (>= 0, optional) weight the votes: each step moves a seed to ``sum w K u / sum w K``.
 
     Differentiable with respect to both inputs when they are tensors that require grad (the clustering loss unrolls
     it). ``tolerance > 0`` (metres) stops early once no seed moved farther than that in a step. Returns the modes
@@ -309,6 +344,11 @@ def mean_shift(votes: Tensor | np.ndarray, seeds: Tensor | np.ndarray, sigma: fl
     x = x.to(z.dtype)
     if z.shape[0] > 0 and x.shape[0] > 0:
         data_aug, data_one = _augmented_data(z)
+        if weights is not None:
+            w = torch.as_tensor(_to_numpy(weights)) if not isinstance(weights, Tensor) else weights
+            if w.shape != (z.shape[0],):
+                raise ValueError(f"weights must be [N] = [{z.shape[0]}], got {tuple(w.shape)}")
+            data_one = data_one * w.to(z.dtype).unsqueeze(1)
         for _ in range(int(iterations)):
             moved = _shift(x, data_aug, data_one, sigma)
             if return_history:
@@ -379,6 +419,23 @@ def select_seeds(votes: np.ndarray, pixel_index: np.ndarray, offsets: np.ndarray
     return random_seeds(len(votes), config.num_seeds, rng)
 
 
+def _density(votes: np.ndarray, pixel_index: np.ndarray, offsets: np.ndarray, xyz: np.ndarray, fg: np.ndarray,
+             config: ClusteringConfig) -> tuple[np.ndarray, Tensor | None]:
+    """The votes the GMS climbs and their weights (None = all 1): every ``vote_stride``-th vote, unsteady ones
+    weighted by ``unsteady_weight`` (left out at 0) when ``density_spread`` > 0."""
+    if config.density_spread <= 0:
+        return votes[:: config.vote_stride], None
+    image = np.zeros(fg.shape + (3,), dtype=np.float32)
+    image.reshape(-1, 3)[pixel_index] = xyz.reshape(-1, 3)[pixel_index] + offsets.reshape(-1, 3)[pixel_index]
+    steady = vote_spread(image, fg).reshape(-1)[pixel_index] <= config.density_spread
+    if not steady.any():
+        return votes[:: config.vote_stride], None
+    if config.unsteady_weight <= 0:
+        return votes[steady][:: config.vote_stride], None
+    weights = np.where(steady, 1.0, config.unsteady_weight).astype(np.float32)
+    return votes[:: config.vote_stride], torch.from_numpy(weights[:: config.vote_stride])
+
+
 def cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray,
                       config: ClusteringConfig = ClusteringConfig(),
                       rng: np.random.Generator | None = None) -> tuple[np.ndarray, ClusterInfo]:
@@ -415,10 +472,10 @@ def _cluster_with_info(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndar
     seed_idx = seed_idx[space_seeds(votes[seed_idx], config.seed_spacing)]
     info.num_seeds = len(seed_idx)
     t1 = time.perf_counter()
-    density = votes[:: config.vote_stride]
+    density, density_weights = _density(votes, pixel_index, offsets, xyz, fg, config)
     with torch.no_grad():
         modes = mean_shift(torch.from_numpy(density), torch.from_numpy(votes[seed_idx]), config.sigma,
-                           config.iterations, tolerance=config.tolerance)
+                           config.iterations, tolerance=config.tolerance, weights=density_weights)
     t2 = time.perf_counter()
     centres, _ = merge_modes(modes, config.merge_radius)
     info.num_modes = len(centres)
@@ -444,3 +501,9 @@ def cluster(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray,
     ``config.random_state``).
     """
     return cluster_with_info(xyz, foreground, offsets, config, rng)[0]
+
+
+TUNED_CLUSTERING = ClusteringConfig(sigma=0.015, merge_radius=0.04, seed_spacing=0.015, density_spread=0.005)
+"""The segmentation node's configuration: the paper's adaptive seeding with a narrower kernel and merge radius, seed
+spacing and unsteady votes left out of the density, chosen on the validation views (docs/segmentation.md). The
+defaults of `ClusteringConfig` stay the paper's."""

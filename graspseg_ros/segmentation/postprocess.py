@@ -133,3 +133,56 @@ def resize_labels(labels: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     rows = (np.arange(height) * labels.shape[0] // height).clip(0, labels.shape[0] - 1)
     cols = (np.arange(width) * labels.shape[1] // width).clip(0, labels.shape[1] - 1)
     return labels[np.ix_(rows, cols)]
+
+
+def upsample_labels_by_depth(labels: np.ndarray, xyz_small: np.ndarray, xyz: np.ndarray, radius: int = 1
+                             ) -> np.ndarray:
+    """Depth-guided upsampling of a working-resolution label map ``[h, w]`` to the input cloud ``xyz [H, W, 3]``
+    (our addition; the paper segments at the input resolution).
+
+    Nearest-neighbour upsampling (`resize_labels`), except where the label map changes within ``radius`` working
+    pixels: there, each input pixel with a finite point takes the label of the working pixel, among the
+    (2 radius + 1)^2 around its own, whose point of ``xyz_small [h, w, 3]`` (the cloud the labels were computed on)
+    lies nearest to its own point in 3D. Object borders are depth edges in most scenes, so the label boundary moves
+    onto the border the full-resolution depth shows instead of following the working grid. Keeps the dtype.
+    """
+    lab = np.asarray(labels)
+    if lab.ndim != 2:
+        raise ValueError(f"labels must be [h, w], got shape {lab.shape}")
+    small = np.asarray(xyz_small, dtype=np.float32)
+    full = np.asarray(xyz, dtype=np.float32)
+    if small.shape != lab.shape + (3,) or full.ndim != 3 or full.shape[2] != 3:
+        raise ValueError(f"xyz_small must be [h, w, 3] = {lab.shape + (3,)} and xyz [H, W, 3], got {small.shape} "
+                         f"and {full.shape}")
+    if int(radius) != radius or radius < 1:
+        raise ValueError(f"radius must be an int >= 1, got {radius!r}")
+    h, w = lab.shape
+    height, width = full.shape[:2]
+    up = resize_labels(lab, (width, height)).copy()
+    if (h, w) == (height, width) or lab.size == 0:
+        return up
+    as_float = lab.astype(np.float32)
+    kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
+    mixed = cv2.dilate(as_float, kernel) != cv2.erode(as_float, kernel)
+    rows, cols = np.nonzero(resize_labels(mixed.astype(np.uint8), (width, height)))
+    points = full[rows, cols]
+    measured = np.isfinite(points).all(axis=1)
+    rows, cols, points = rows[measured], cols[measured], points[measured]
+    if rows.size == 0:
+        return up
+    iy = (rows * h // height).clip(0, h - 1)
+    ix = (cols * w // width).clip(0, w - 1)
+    candidates = np.nan_to_num(small, nan=1e3, posinf=1e3, neginf=-1e3)
+    best = ((points - candidates[iy, ix]) ** 2).sum(axis=1)  # the pixel's own working pixel wins ties
+    chosen = lab[iy, ix]
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            if dy == 0 and dx == 0:
+                continue
+            yy, xx = (iy + dy).clip(0, h - 1), (ix + dx).clip(0, w - 1)
+            d = ((points - candidates[yy, xx]) ** 2).sum(axis=1)
+            better = d < best
+            best[better] = d[better]
+            chosen[better] = lab[yy[better], xx[better]]
+    up[rows, cols] = chosen
+    return up

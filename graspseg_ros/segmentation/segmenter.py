@@ -7,8 +7,10 @@
 2. network: the U-Net under ``torch.inference_mode``, bf16 autocast and channels_last (float32 when ``bf16=False``);
    semantic = argmax of the logits, foreground = object class on valid pixels;
 3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
-4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then nearest upsampling of
-   labels and semantics to the input size.
+4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
+   and semantics to the input size: nearest (``label_upsampling='nearest'``, the default) or, for the labels,
+   depth-guided (``'depth'``, `postprocess.upsample_labels_by_depth`: near label borders each input pixel takes the
+   label of the nearest working pixel in 3D; the segmentation node's default).
 
 The minimum cluster size follows the resolution: ``min_cluster_fraction`` (default 500 / (640 * 480), the paper's
 grasping setting) times the working image's pixel count, overriding ``clustering.min_cluster_pixels`` unless it is
@@ -35,10 +37,11 @@ from torch import nn
 
 from .clustering import ClusteringConfig, cluster_with_info
 from .model import OBJECT, RESIZE_MODES, SegmentationUNet, load_model, prepare_input, resize_cloud, valid_mask
-from .postprocess import PostprocessConfig, postprocess, resize_labels
+from .postprocess import PostprocessConfig, postprocess, resize_labels, upsample_labels_by_depth
 
 DEFAULT_INFERENCE_SIZE = (320, 240)
 DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
+LABEL_UPSAMPLING = ("nearest", "depth")
 
 
 @dataclass
@@ -57,6 +60,17 @@ class SegmentationResult:
 @runtime_checkable
 class Segmenter(Protocol):
     """Anything that turns an organised cloud [H, W, 3] (metres, NaN invalid) into a `SegmentationResult`."""
+
+    def upsample_labels(self, labels_small: np.ndarray, xyz_small: np.ndarray, xyz: np.ndarray,
+                        mode: str | None = None) -> np.ndarray:
+        """Working-resolution labels -> the input cloud's size (uint16) by ``mode`` (None: ``label_upsampling``)."""
+        mode = self.label_upsampling if mode is None else mode
+        if mode not in LABEL_UPSAMPLING:
+            raise ValueError(f"label upsampling must be one of {LABEL_UPSAMPLING}, got {mode!r}")
+        labels_small = labels_small.astype(np.uint16)
+        if mode == "depth":
+            return upsample_labels_by_depth(labels_small, xyz_small, xyz)
+        return resize_labels(labels_small, (xyz.shape[1], xyz.shape[0]))
 
     def segment(self, xyz: np.ndarray) -> SegmentationResult:
         ...
@@ -90,14 +104,15 @@ class FastUOISSegmenter:
     the checkpoint metadata's 'input_size' if present, else 320 x 240. clustering / postprocessing: configs.
     threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net.
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
-    passes at construction (the first oneDNN calls are slow).
+    passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
+    docstring).
     """
 
     def __init__(self, model: str | Path | nn.Module, inference_size: tuple[int, int] | None = None,
                  clustering: ClusteringConfig = ClusteringConfig(),
                  postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
                  bf16: bool = True, min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
-                 resize_mode: str = "nearest", warmup_runs: int = 1) -> None:
+                 resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest") -> None:
         metadata: dict = {}
         if isinstance(model, (str, Path)):
             model, metadata = load_model(model)
@@ -105,6 +120,8 @@ class FastUOISSegmenter:
             raise ValueError(f"model must be a checkpoint path or a SegmentationUNet, got {type(model).__name__}")
         if resize_mode not in RESIZE_MODES:
             raise ValueError(f"resize_mode must be one of {RESIZE_MODES}, got {resize_mode!r}")
+        if label_upsampling not in LABEL_UPSAMPLING:
+            raise ValueError(f"label_upsampling must be one of {LABEL_UPSAMPLING}, got {label_upsampling!r}")
         if inference_size is None:
             inference_size = tuple(metadata.get("input_size", DEFAULT_INFERENCE_SIZE))  # type: ignore[assignment]
         if len(inference_size) != 2 or min(inference_size) < 1:
@@ -119,6 +136,7 @@ class FastUOISSegmenter:
         self.metadata = metadata
         self.bf16 = bool(bf16)
         self.resize_mode = resize_mode
+        self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
         if min_cluster_fraction is not None:
             pixels = self.inference_size[0] * self.inference_size[1]
@@ -161,6 +179,17 @@ class FastUOISSegmenter:
         return labels, {"num_votes": info.num_votes, "num_seeds": info.num_seeds, "num_modes": info.num_modes,
                         "clustering_ms": (t1 - t0) * 1e3, "postprocess_ms": (t2 - t1) * 1e3}
 
+    def upsample_labels(self, labels_small: np.ndarray, xyz_small: np.ndarray, xyz: np.ndarray,
+                        mode: str | None = None) -> np.ndarray:
+        """Working-resolution labels -> the input cloud's size (uint16) by ``mode`` (None: ``label_upsampling``)."""
+        mode = self.label_upsampling if mode is None else mode
+        if mode not in LABEL_UPSAMPLING:
+            raise ValueError(f"label upsampling must be one of {LABEL_UPSAMPLING}, got {mode!r}")
+        labels_small = labels_small.astype(np.uint16)
+        if mode == "depth":
+            return upsample_labels_by_depth(labels_small, xyz_small, xyz)
+        return resize_labels(labels_small, (xyz.shape[1], xyz.shape[0]))
+
     def segment(self, xyz: np.ndarray) -> SegmentationResult:
         """Segment one organised cloud ``[H, W, 3]`` (metres, camera optical frame, NaN invalid)."""
         t0 = time.perf_counter()
@@ -172,7 +201,7 @@ class FastUOISSegmenter:
         t2 = time.perf_counter()
         labels_small, info = self.instances_from_output(output)
         t3 = time.perf_counter()
-        labels = resize_labels(labels_small.astype(np.uint16), (width, height))
+        labels = self.upsample_labels(labels_small, small, xyz)
         semantic = resize_labels(output.semantic, (width, height))
         t4 = time.perf_counter()
         num = int(labels_small.max()) if labels_small.size else 0

@@ -1,0 +1,26 @@
+"""`graspseg-bench-segmentation` runs end to end on two rendered scenes and writes its figures for every clustering
+mode (the real run is recorded in docs/benchmarks.md)."""
+from __future__ import annotations
+
+import json
+
+from sim_bridge.bench_segmentation import main as bench_main
+
+MODES = ("adaptive", "adaptive_spaced", "adaptive_tuned", "node_default", "distance_300", "distance_300_spaced", "distance_300_tuned",
+         "random_300")
+
+
+def test_every_clustering_mode_is_scored_on_the_same_views(tmp_path):
+    out = tmp_path / "segmentation.json"
+    assert bench_main(["--scenes", "2", "--sizes", "320x240", "--threads", "1", "--json", str(out)]) == 0
+    size = json.loads(out.read_text())["sizes"]["320x240"]
+    assert set(size["modes"]) == set(MODES)
+    assert size["instances_present"] >= 1
+    for mode in MODES:
+        metrics = size["modes"][mode]["metrics"]
+        assert metrics["num_images"] == 2
+        assert 0.0 <= metrics["overlap_F"] <= 1.0 and 0.0 <= metrics["boundary_F"] <= 1.0
+    # the trained net on held-out objects: the node's configuration finds most of each object
+    assert size["modes"]["adaptive_tuned"]["metrics"]["overlap_F"] > 0.5
+    for key in ("adaptive_vs_distance_300", "adaptive_tuned_vs_distance_300_tuned"):
+        assert size[f"clustering_speedup_{key}"] > 0
