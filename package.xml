@@ -24,6 +24,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- PyPI-only dependencies (no rosdep keys): torch==2.13.0, pybullet, pin (Pinocchio), example-robot-data.
        Exact versions are pinned in requirements.lock. -->

@@ -171,11 +171,12 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles, label_consistency, rectangle_accuracy
     from graspseg_ros.grasping.methods import make_instance_detector
     from graspseg_ros.paths import weights_file
+    from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
     detector = GraspDetector(args.weights or str(weights_file("grasp_net.pt")), threads=args.threads, warmup_runs=3)
     segmenter = FastUOISSegmenter(args.segmentation_weights or str(weights_file("fast_uois.pt")),
-                                  threads=args.threads, warmup_runs=3)
+                                  clustering=TUNED_CLUSTERING, threads=args.threads, warmup_runs=3)  # as the node
     results: dict = {"labels": str(args.labels), "policy": args.policy}
     t0 = time.perf_counter()
     results["rectangle"] = rectangle_accuracy(detector, args.labels).to_dict()

@@ -148,6 +148,39 @@ def test_isolation_distance():
         is_isolated(labels, 9)
 
 
+def test_instance_stats_match_the_whole_image_definition():
+    """The per-box computation of `instance_stats` against the definitions written out over the whole image, on a
+    random label image with touching, nested, split and edge instances, NaN depth and an absent id."""
+    import cv2
+
+    rng = np.random.default_rng(5)
+    labels = np.zeros((60, 80), np.int32)
+    for i in (1, 2, 3, 4, 6, 7):  # 5 never appears
+        y, x = rng.integers(0, 50), rng.integers(0, 70)
+        labels[y:y + rng.integers(3, 15), x:x + rng.integers(3, 15)] = i
+    labels[0:4, 76:80] = 7  # instance 7 in two pieces, one at the image corner
+    depth = rng.uniform(0.4, 0.8, labels.shape).astype(np.float32)
+    depth[rng.random(labels.shape) < 0.2] = np.nan
+    for r in (0, 3, 8):
+        stats = instance_stats(labels, depth, isolation_px=r, near_percentile=20.0)
+        present = sorted(int(i) for i in np.unique(labels) if i > 0)
+        assert sorted(stats) == present
+        for i in present:
+            mask = labels == i
+            grown = cv2.dilate(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+            values = depth[mask & np.isfinite(depth)]
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            s = stats[i]
+            assert s.pixel_count == int(mask.sum())
+            assert s.isolated == (not (grown & (labels > 0) & ~mask).any())
+            assert s.bbox == (cols[0], rows[0], cols[-1] - cols[0] + 1, rows[-1] - rows[0] + 1)
+            assert (math.isnan(s.near_depth_m) if values.size == 0
+                    else s.near_depth_m == pytest.approx(np.percentile(values, 20.0)))
+    assert instance_stats(np.zeros((4, 4), np.int32), np.ones((4, 4))) == {}
+    with pytest.raises(ValueError, match="isolation_px"):
+        instance_stats(labels, depth, isolation_px=-1)
+
+
 def test_order_and_selection_policies():
     labels = two_boxes(gap=2)
     labels[90:100, 120:130] = 3  # isolated, the lowest object

@@ -67,7 +67,7 @@ from .clearance import GripperClearance, fit_by_rotation, gripper_fits
 from .grasp_maps import GraspMaps, detect_grasps
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
-from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_stats, order_instances
+from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, order_instances
 
 SCENE_MODES = ("centre", "tiles")
 BACKGROUND_MODES = ("plane", "median")
@@ -401,19 +401,35 @@ class GraspDetector:
     def instance_window(self, labels: np.ndarray, instance_id: int) -> CropWindow:
         """The window of `detect_instance`: centred on the instance's box, side max(crop_size, (1 + 2 margin) *
         longest box side)."""
+        return self._window_around(self._instance_box(labels, instance_id, None))
+
+    @staticmethod
+    def _instance_box(labels: np.ndarray, instance_id: int,
+                      boxes: dict[int, tuple[slice, slice]] | None) -> tuple[int, int, int, int]:
+        """(x, y, w, h) of the instance's pixels, from ``boxes`` (`selection.instance_boxes`) when given."""
+        if boxes is not None:
+            if instance_id not in boxes:
+                raise ValueError(f"instance {instance_id} is not in the label image")
+            rows, cols = boxes[instance_id]
+            return cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start
         mask = np.asarray(labels) == instance_id
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if rows.size == 0:
+        rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if rows_on.size == 0:
             raise ValueError(f"instance {instance_id} is not in the label image")
-        x, y, w, h = int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+        return (int(cols_on[0]), int(rows_on[0]), int(cols_on[-1] - cols_on[0] + 1),
+                int(rows_on[-1] - rows_on[0] + 1))
+
+    def _window_around(self, box: tuple[int, int, int, int]) -> CropWindow:
+        x, y, w, h = box
         side = max(self.crop_size, int(math.ceil((1.0 + 2.0 * self.instance_margin) * max(w, h))))
         cx, cy = x + (w - 1) / 2.0, y + (h - 1) / 2.0
         return CropWindow(int(round(cx - (side - 1) / 2.0)), int(round(cy - (side - 1) / 2.0)), side, self.crop_size)
 
     def _instance_crop(self, depth: np.ndarray, labels: np.ndarray, rgb: np.ndarray | None,
-                       instance_id: int) -> _Crop | None:
-        """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp)."""
-        window = self.instance_window(labels, instance_id)
+                       instance_id: int, boxes: dict[int, tuple[slice, slice]] | None = None) -> _Crop | None:
+        """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp).
+        ``boxes``: `selection.instance_boxes` of ``labels``, when the caller has them."""
+        window = self._window_around(self._instance_box(labels, instance_id, boxes))
         d = _window_slice(depth, window, np.nan)
         lab = _window_slice(labels, window, -1)
         mask = lab == instance_id
@@ -578,7 +594,8 @@ class GraspDetector:
         colour = self._check_rgb(rgb, depth.shape)
         ids = self.choose_instances(lab, depth) if instance_ids is None else [int(i) for i in instance_ids]
         result: dict[int, list[Grasp2D3D]] = {i: [] for i in ids}
-        crops = [c for c in (self._instance_crop(depth, lab, colour, i) for i in ids) if c is not None]
+        boxes = instance_boxes(lab)
+        crops = [c for c in (self._instance_crop(depth, lab, colour, i, boxes) for i in ids) if c is not None]
         if not crops:
             now = time.perf_counter()
             self._record(t0, now, now, now)

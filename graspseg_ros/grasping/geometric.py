@@ -105,7 +105,15 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
         raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
     h, w = m.shape
     cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
-    half = int(math.ceil(math.hypot(w, h) / 2.0)) + 1  # the turned grid covers the whole image
+    rows_on, cols_on = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if rows_on.size == 0:
+        zeros = np.zeros((h, w), np.float32)
+        return zeros, zeros.copy(), zeros.copy(), zeros.copy()
+    # the turned grid covers every mask pixel (the farthest corner of the mask's box from the grid centre) with a
+    # margin of 2 samples; samples beyond would all be off the mask
+    reach = math.hypot(max(abs(cols_on[0] - cu), abs(cols_on[-1] - cu)), max(abs(rows_on[0] - cv_),
+                                                                             abs(rows_on[-1] - cv_)))
+    half = int(math.ceil(reach)) + 2
     c, s = math.cos(angle), math.sin(angle)
     b, a = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float32)  # a along the axis (columns), b across (rows)
     map_u = (cu + a * c - b * s).astype(np.float32)
@@ -116,7 +124,7 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
     cross_len, cross_tent = (x.T for x in _row_runs(samples.T))
     # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
     # only) takes the largest value of the 3 x 3 samples around it
-    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    vv, uu = np.nonzero(m)
     du, dv = uu - cu, vv - cv_
     cols = np.clip(np.rint(du * c + dv * s).astype(np.int64) + half, 0, 2 * half)
     rows = np.clip(np.rint(-du * s + dv * c).astype(np.int64) + half, 0, 2 * half)
@@ -124,7 +132,9 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
     out = []
     for grid in (along_len, along_tent, cross_len, cross_tent):
         filled = np.where(samples, grid, cv2.dilate(np.ascontiguousarray(grid), kernel))
-        out.append(np.where(m, filled[rows, cols], 0.0).astype(np.float32))
+        image = np.zeros((h, w), np.float32)
+        image[vv, uu] = filled[rows, cols]
+        out.append(image)
     return out[0], out[1], out[2], out[3]
 
 

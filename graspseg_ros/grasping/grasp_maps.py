@@ -145,9 +145,9 @@ def smooth_maps(maps: GraspMaps, quality_sigma: float = 2.0, angle_sigma: float 
                 ) -> GraspMaps:
     """Smoothed maps: Gaussian quality / cos2 / sin2, and the width averaged over nearby pixels where it is > 0."""
     width = np.nan_to_num(np.asarray(maps.width, dtype=np.float32))
-    support = (width > 0).astype(np.float32)
-    width_s = _blur(width, width_sigma) / np.maximum(_blur(support, width_sigma), 1e-6)
-    width_s[_blur(support, width_sigma) < 1e-6] = 0.0
+    support = _blur((width > 0).astype(np.float32), width_sigma)
+    width_s = _blur(width, width_sigma) / np.maximum(support, 1e-6)
+    width_s[support < 1e-6] = 0.0
     return GraspMaps(_blur(np.nan_to_num(maps.quality), quality_sigma), _blur(np.nan_to_num(maps.cos2), angle_sigma),
                      _blur(np.nan_to_num(maps.sin2), angle_sigma), width_s.astype(np.float32), maps.max_width_px)
 

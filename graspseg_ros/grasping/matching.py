@@ -37,7 +37,7 @@ import numpy as np
 from graspseg_ros.camera_model import CameraIntrinsics, pixel_rays
 
 from .rectangles import GraspRectangle, rectangle_iou
-from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_stats
+from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats
 
 DEFAULT_IOU_THRESHOLD = 0.4
 Box = tuple[int, int, int, int]
@@ -132,16 +132,16 @@ class _DilatedMasks:
         self.r = int(radius_px)
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.r + 1, 2 * self.r + 1))
         self._cache: dict[int, tuple[int, int, np.ndarray]] = {}
-        ids = np.unique(labels)
-        self.ids = [int(i) for i in ids if i > 0]
+        self.boxes = instance_boxes(labels)
+        self.ids = sorted(self.boxes)
 
     def mask(self, instance_id: int) -> tuple[int, int, np.ndarray]:
         if instance_id not in self._cache:
-            m = self.labels == instance_id
-            rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-            r0, r1 = max(rows[0] - self.r, 0), min(rows[-1] + self.r + 1, m.shape[0])
-            c0, c1 = max(cols[0] - self.r, 0), min(cols[-1] + self.r + 1, m.shape[1])
-            local = m[r0:r1, c0:c1].astype(np.uint8)
+            rows, cols = self.boxes[instance_id]
+            h, w = self.labels.shape
+            r0, r1 = max(rows.start - self.r, 0), min(rows.stop + self.r, h)
+            c0, c1 = max(cols.start - self.r, 0), min(cols.stop + self.r, w)
+            local = (self.labels[r0:r1, c0:c1] == instance_id).astype(np.uint8)
             grown = cv2.dilate(local, self.kernel) > 0 if self.r > 0 else local > 0
             self._cache[instance_id] = (r0, c0, grown)
         return self._cache[instance_id]
@@ -163,8 +163,9 @@ def _centre_candidates(labels: np.ndarray, masks: _DilatedMasks, centre: np.ndar
     others = [i for i in masks.ids if i != own and masks.contains(i, pixel)]
     if len(others) > 1:
         def distance(i: int) -> float:
-            rows, cols = np.nonzero(labels == i)
-            return float(np.min((rows - pixel[0]) ** 2 + (cols - pixel[1]) ** 2))
+            box_rows, box_cols = masks.boxes[i]
+            rows, cols = np.nonzero(labels[box_rows, box_cols] == i)
+            return float(np.min((rows + box_rows.start - pixel[0]) ** 2 + (cols + box_cols.start - pixel[1]) ** 2))
         others.sort(key=distance)
     return ([own] if own > 0 else []) + others
 
@@ -220,13 +221,8 @@ def match_by_keypoint_rule(grasps: Sequence[Any], boxes: Mapping[int, Box],
 
 def boxes_from_labels(labels: np.ndarray) -> dict[int, Box]:
     """{id: (x, y, w, h)} pixel bounding boxes of every instance."""
-    lab = check_labels(labels)
-    boxes = {}
-    for i in (int(i) for i in np.unique(lab) if i > 0):
-        m = lab == i
-        rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-        boxes[i] = (int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1))
-    return boxes
+    return {i: (int(cols.start), int(rows.start), int(cols.stop - cols.start), int(rows.stop - rows.start))
+            for i, (rows, cols) in instance_boxes(labels).items()}
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -281,8 +277,9 @@ def summarise_objects(labels: np.ndarray, depth_m: np.ndarray, intrinsics: Camer
             per_id[int(instance_id)].append(_with_instance(grasp, int(instance_id)))
     summaries = []
     for i, s in stats.items():
-        mask = lab == i
-        rows, cols = np.nonzero(mask)
+        x, y, w, h = s.bbox
+        rows, cols = np.nonzero(lab[y:y + h, x:x + w] == i)
+        rows, cols = rows + y, cols + x
         z = depth[rows, cols].astype(np.float64)
         ok = np.isfinite(z) & (z > 0)
         centroid_m = ((rays[rows[ok], cols[ok]] * z[ok, None]).mean(axis=0) if ok.any()

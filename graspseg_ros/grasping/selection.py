@@ -26,6 +26,7 @@ from typing import Any, Protocol, Sequence
 
 import cv2
 import numpy as np
+from scipy.ndimage import find_objects
 
 POLICIES = ("isolated_first", "closest_to_camera", "best_quality")
 DEFAULT_ISOLATION_PX = 5
@@ -73,22 +74,39 @@ def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
     return int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
 
 
+def instance_boxes(labels: np.ndarray) -> dict[int, tuple[slice, slice]]:
+    """The tight (rows, columns) slices of every instance id > 0 present in ``labels``, keyed by id (one pass over
+    the image, `scipy.ndimage.find_objects`)."""
+    lab = check_labels(labels)
+    if not lab.size:
+        return {}
+    return {i: box for i, box in enumerate(find_objects(lab), start=1) if box is not None}
+
+
+def _isolated_in_box(lab: np.ndarray, instance_id: int, box: tuple[slice, slice], isolation_px: int) -> bool:
+    """`is_isolated` for an instance whose tight box is ``box`` (only the box grown by ``isolation_px`` is read)."""
+    r = int(isolation_px)
+    rows, cols = box
+    y0, y1 = max(rows.start - r, 0), min(rows.stop + r, lab.shape[0])
+    x0, x1 = max(cols.start - r, 0), min(cols.stop + r, lab.shape[1])
+    local = lab[y0:y1, x0:x1]
+    others = (local > 0) & (local != instance_id)
+    if not others.any():
+        return True
+    grown = cv2.dilate((local == instance_id).astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
+    return not bool((grown & others).any())
+
+
 def is_isolated(labels: np.ndarray, instance_id: int, isolation_px: int = DEFAULT_ISOLATION_PX) -> bool:
     """True when no other instance lies within ``isolation_px`` px (Chebyshev distance) of the instance's mask."""
     lab = check_labels(labels)
+    if isolation_px < 0:
+        raise ValueError(f"isolation_px must be >= 0, got {isolation_px}")
     mask = lab == instance_id
     if not mask.any():
         raise ValueError(f"instance {instance_id} is not in the label image")
-    if isolation_px < 0:
-        raise ValueError(f"isolation_px must be >= 0, got {isolation_px}")
     x, y, w, h = _bbox(mask)
-    r = int(isolation_px)
-    y0, y1 = max(y - r, 0), min(y + h + r, lab.shape[0])
-    x0, x1 = max(x - r, 0), min(x + w + r, lab.shape[1])
-    local = lab[y0:y1, x0:x1]
-    grown = cv2.dilate((local == instance_id).astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)) > 0
-    others = (local > 0) & (local != instance_id)
-    return not bool((grown & others).any())
+    return _isolated_in_box(lab, instance_id, (slice(y, y + h), slice(x, x + w)), isolation_px)
 
 
 def _valid_depth(depth_m: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -110,11 +128,15 @@ def instance_stats(labels: np.ndarray, depth_m: np.ndarray, isolation_px: int = 
     """`InstanceStats` of every instance in ``labels``, keyed by id."""
     lab = check_labels(labels)
     depth = _valid_depth(depth_m, lab.shape)
+    if isolation_px < 0:
+        raise ValueError(f"isolation_px must be >= 0, got {isolation_px}")
     stats = {}
-    for i in instance_ids(lab):
-        mask = lab == i
-        stats[i] = InstanceStats(i, int(mask.sum()), is_isolated(lab, i, isolation_px),
-                                 near_depth(depth, mask, near_percentile), _bbox(mask))
+    for i, box in instance_boxes(lab).items():
+        mask = lab[box] == i
+        rows, cols = box
+        stats[i] = InstanceStats(i, int(mask.sum()), _isolated_in_box(lab, i, box, isolation_px),
+                                 near_depth(depth[box], mask, near_percentile),
+                                 (cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start))
     return stats
 
 
