@@ -146,6 +146,12 @@ def test_segmenter_pipeline_with_random_weights(tmp_path, small_model):
         seg.segment(xyz[..., :2])
     seg_bf = FastUOISSegmenter(small_model, inference_size=(40, 30), bf16=True, threads=None, warmup_runs=0)
     assert seg_bf.segment(xyz).labels.shape == (60, 80)
+    seg_depth = FastUOISSegmenter(small_model, inference_size=(40, 30), threads=None, warmup_runs=0,
+                                  label_upsampling="depth")
+    depth_labels = seg_depth.segment(xyz).labels
+    assert depth_labels.shape == (60, 80) and depth_labels.dtype == np.uint16
+    with pytest.raises(ValueError, match="label_upsampling"):
+        FastUOISSegmenter(small_model, threads=None, warmup_runs=0, label_upsampling="bilinear")
 
 
 @pytest.mark.parametrize("seeding", ["adaptive", "distance"])
