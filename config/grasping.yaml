@@ -21,7 +21,7 @@ grasp_detection:
     open_margin: 0.02            # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
     finger_length: 0.045         # m from the TCP up to the palm's underside (Panda hand)
     threads: 2
-    bf16: true
+    precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
     max_image_pixels: 12582912
     publish_overlay: true
 object_grasp_matching:

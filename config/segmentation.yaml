@@ -18,6 +18,6 @@
     label_upsampling: depth      # labels to the input size: depth (near label borders each pixel takes the label of
                                  #   the nearest working pixel in 3D; our addition) | nearest
     threads: 2                   # torch threads
-    bf16: true                   # bfloat16 autocast for the network
+    precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
     max_image_pixels: 12582912   # larger images are refused with a warning
     publish_overlay: true

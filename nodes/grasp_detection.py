@@ -29,6 +29,7 @@ from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_nod
 from graspseg_ros import contract
 from graspseg_ros.grasping.clearance import GripperClearance
 from graspseg_ros.grasping.methods import make_instance_detector
+from graspseg_ros.precision import precision_name
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {
@@ -48,7 +49,7 @@ PARAMETERS: dict[str, Any] = {
     "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
     "finger_length": 0.045,  # m from the TCP up to the palm's underside
     "threads": 2,
-    "bf16": True,
+    "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
     "max_image_pixels": 4096 * 3072,
     "publish_overlay": True,
 }
@@ -66,7 +67,7 @@ class GraspDetectionNode(Node):
                                     "'scene': using mode 'instances' (set method:=net for scene detection)")
             self.mode = "instances"
         self.detector = make_instance_detector(v["method"], v["weights"] or None, crop_size=int(v["crop_size"]),
-                                               threads=int(v["threads"]), bf16=bool(v["bf16"]),
+                                               threads=int(v["threads"]), bf16=str(v["precision"]),
                                                quality_threshold=float(v["quality_threshold"]),
                                                top_k=int(v["top_k"]), nms_distance_px=int(v["nms_distance_px"]),
                                                grasp_depth_offset_m=float(v["grasp_depth_offset"]),
@@ -92,7 +93,8 @@ class GraspDetectionNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
         self.pub_markers = self.create_publisher(MarkerArray, contract.GRASP_MARKERS, 5)
         self.pub_overlay = self.create_publisher(Image, contract.GRASP_OVERLAY, 5)
-        source = f" ({v['weights'] or 'shipped grasp_net.pt'})" if v["method"] == "net" else ""
+        source = (f" ({v['weights'] or 'shipped grasp_net.pt'}, {precision_name(self.detector.bf16)})"
+                  if v["method"] == "net" else "")
         self.get_logger().info(f"grasp_detection ready: method {v['method']}{source}, {self.mode} mode")
 
     # --------------------------------------------------------------------------------------------- input

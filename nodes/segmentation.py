@@ -23,6 +23,7 @@ from graspseg_nodes.conversions import InputError, depth_frame, image_array, ima
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
 from graspseg_ros.paths import weights_file
+from graspseg_ros.precision import precision_name
 from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING, ClusteringConfig
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult
 from graspseg_ros.visualization import colourise_depth, instance_overlay
@@ -44,7 +45,7 @@ PARAMETERS: dict[str, Any] = {
     "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
     "label_upsampling": "depth",  # depth (near label borders: the nearest working pixel in 3D) | nearest
     "threads": 2,
-    "bf16": True,
+    "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
     "max_image_pixels": 4096 * 3072,
     "publish_overlay": True,
 }
@@ -62,7 +63,8 @@ class SegmentationNode(Node):
         started = time.monotonic()
         self.segmenter = FastUOISSegmenter(path, inference_size=(int(v["inference_width"]),
                                                                  int(v["inference_height"])),
-                                           clustering=clustering, threads=int(v["threads"]), bf16=bool(v["bf16"]),
+                                           clustering=clustering, threads=int(v["threads"]),
+                                           bf16=str(v["precision"]),
                                            min_cluster_fraction=float(v["min_cluster_fraction"]),
                                            label_upsampling=str(v["label_upsampling"]))
         self.max_pixels = int(v["max_image_pixels"])
@@ -79,7 +81,8 @@ class SegmentationNode(Node):
         self.pub_overlay = self.create_publisher(Image, contract.SEG_OVERLAY, 5)
         self.create_service(SegmentDepth, contract.SEGMENT_SERVICE, self._on_request)
         self.get_logger().info(f"segmentation ready: {path} at {self.segmenter.inference_size[0]}x"
-                               f"{self.segmenter.inference_size[1]}, {v['seeding']} seeding, k={v['kernel_size']} "
+                               f"{self.segmenter.inference_size[1]} in {precision_name(self.segmenter.bf16)}, "
+                               f"{v['seeding']} seeding, k={v['kernel_size']} "
                                f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:

@@ -144,6 +144,29 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
                    "outcomes": t["outcomes"]} for name, t in tally.items()}
 
 
+def rectangle_figures(results: dict, labels: Path, detector, with_gco, geometry) -> None:
+    """The rectangle metric of the three detectors and the labels' own consistency on ``labels``, into
+    ``results`` (and printed)."""
+    from graspseg_ros.grasping.evaluation import label_consistency, rectangle_accuracy
+
+    t0 = time.perf_counter()
+    results["rectangle"] = rectangle_accuracy(detector, labels).to_dict()
+    r = results["rectangle"]
+    print(f"rectangle metric on {r['objects']} held-out objects: top-1 {100 * r['top1']:.1f} %, top-5 "
+          f"{100 * r['top5']:.1f} % ({time.perf_counter() - t0:.0f} s)", flush=True)
+    c = results["label_consistency"] = label_consistency(labels).to_dict()
+    print(f"  the labels themselves: a random real successful grasp of an object matches another of its successes "
+          f"{100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of {c['objects']} objects "
+          f"have one success only)", flush=True)
+    r = results["rectangle_gco"] = rectangle_accuracy(with_gco, labels).to_dict()
+    print(f"  net + MCIGP's angle optimisation against the mask edges: top-1 {100 * r['top1']:.1f} %, top-5 "
+          f"{100 * r['top5']:.1f} %", flush=True)
+    # the model-free detector on the same objects, for scale
+    r = results["rectangle_mask_geometry"] = rectangle_accuracy(geometry, labels).to_dict()
+    print(f"  mask_geometry (model-free) on the same objects: top-1 {100 * r['top1']:.1f} %, top-5 "
+          f"{100 * r['top5']:.1f} %", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net.pt)")
@@ -161,6 +184,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-instances", type=int, default=12,
                         help="instances per view the grasp net runs on, in policy order (the node's max_instances)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"],
+                        help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
+    parser.add_argument("--no-rectangle", action="store_true",
+                        help="skip the rectangle metric and the label consistency (no labelled set needed)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -168,34 +195,27 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from graspseg_ros.grasping.detector import GraspDetector
-    from graspseg_ros.grasping.evaluation import MaskEdgeAngles, label_consistency, rectangle_accuracy
+    from graspseg_ros.grasping.evaluation import MaskEdgeAngles
     from graspseg_ros.grasping.methods import make_instance_detector
     from graspseg_ros.paths import weights_file
+    from graspseg_ros.precision import cpu_summary, precision_name
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
-    detector = GraspDetector(args.weights or str(weights_file("grasp_net.pt")), threads=args.threads, warmup_runs=3)
+    detector = GraspDetector(args.weights or str(weights_file("grasp_net.pt")), threads=args.threads, warmup_runs=3,
+                             bf16=args.precision)
     segmenter = FastUOISSegmenter(args.segmentation_weights or str(weights_file("fast_uois.pt")),
-                                  clustering=TUNED_CLUSTERING, threads=args.threads, warmup_runs=3)  # as the node
-    results: dict = {"labels": str(args.labels), "policy": args.policy}
-    t0 = time.perf_counter()
-    results["rectangle"] = rectangle_accuracy(detector, args.labels).to_dict()
-    r = results["rectangle"]
-    print(f"rectangle metric on {r['objects']} held-out objects: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} % ({time.perf_counter() - t0:.0f} s)", flush=True)
-    c = results["label_consistency"] = label_consistency(args.labels).to_dict()
-    print(f"  the labels themselves: a random real successful grasp of an object matches another of its successes "
-          f"{100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of {c['objects']} objects "
-          f"have one success only)", flush=True)
+                                  clustering=TUNED_CLUSTERING, label_upsampling="depth", threads=args.threads,
+                                  warmup_runs=3, bf16=args.precision)  # as the node
+    results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
+                     "precision": {"segmentation": precision_name(segmenter.bf16),
+                                   "grasp_net": precision_name(detector.bf16)},
+                     "cpu": cpu_summary(), "threads": args.threads}
+    print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads", flush=True)
     with_gco = MaskEdgeAngles(detector)
     geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
-    r = results["rectangle_gco"] = rectangle_accuracy(with_gco, args.labels).to_dict()
-    print(f"  net + MCIGP's angle optimisation against the mask edges: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} %", flush=True)
-    # the model-free detector on the same objects, for scale
-    r = results["rectangle_mask_geometry"] = rectangle_accuracy(geometry, args.labels).to_dict()
-    print(f"  mask_geometry (model-free) on the same objects: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} %", flush=True)
+    if not args.no_rectangle:
+        rectangle_figures(results, args.labels, detector, with_gco, geometry)
     crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
     times = []
     for _ in range(30):

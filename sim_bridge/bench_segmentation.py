@@ -98,20 +98,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="640x480,320x240")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--kernel-size", type=int, default=13)
+    parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"],
+                        help="the network's (auto: bf16 where the CPU has native bf16, else fp32; as the node)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     from graspseg_ros.paths import weights_file
+    from graspseg_ros.precision import cpu_summary, precision_name, use_bf16
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
     weights = args.weights or str(weights_file("fast_uois.pt"))
     results: dict = {"weights": weights, "scenes": args.scenes, "seed": args.seed,
-                     "objects": args.objects_dir or f"{args.split} split", "threads": args.threads, "sizes": {}}
+                     "objects": args.objects_dir or f"{args.split} split", "threads": args.threads,
+                     "precision": precision_name(use_bf16(args.precision)), "cpu": cpu_summary(), "sizes": {}}
+    print(f"network in {results['precision']} on {results['cpu']}, {args.threads} threads", flush=True)
     for size_text in args.sizes.split(","):
         size = tuple(int(v) for v in size_text.lower().split("x"))
-        segmenter = FastUOISSegmenter(weights, threads=args.threads, warmup_runs=3)
+        segmenter = FastUOISSegmenter(weights, threads=args.threads, warmup_runs=3, bf16=args.precision)
         base = replace(segmenter.clustering, kernel_size=args.kernel_size)
         seedings = {"adaptive": replace(base, seed_spacing=0.0),
                     "adaptive_spaced": replace(base, seed_spacing=base.sigma),

@@ -22,9 +22,9 @@ Pipeline of one call:
      depth; with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the instance get
      the instance's median depth. The window is centred on the instance's bounding box and has the side
      ``max(crop_size, (1 + 2 instance_margin) * longest box side)``.
-2. network: `predict_maps`, by default `run_network` (bf16 weights with BatchNorm folded and channels-last when
-   ``bf16``; see `model.inference_copy`), quality = sigmoid of the quality logits. `geometric.MaskGeometryDetector`
-   replaces it by maps computed from the instance masks.
+2. network: `predict_maps`, by default `run_network` (BatchNorm folded, channels-last, bf16 weights where the CPU has
+   native bf16, `graspseg_ros.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits.
+   `geometric.MaskGeometryDetector` replaces it by maps computed from the instance masks.
 3. postprocess: `grasp_maps.detect_grasps` on each crop's maps (Gaussian smoothing ``smoothing_sigma`` of quality and
    angle, peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only
    on the instance's mask); rectangles mapped back to full-image pixels (centre and width scaled by the window's
@@ -62,6 +62,7 @@ import torch
 from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.precision import use_bf16
 
 from .clearance import GripperClearance, fit_by_rotation, gripper_fits
 from .grasp_maps import GraspMaps, detect_grasps
@@ -240,7 +241,8 @@ class GraspDetector:
 
     model_or_path: a `GraspNet`, a checkpoint path (`model.load_model`) or any module returning the four maps
     (quality logits, cos 2θ, sin 2θ, width / max_width_px; then ``max_width_px`` must be given). crop_size: net input
-    side (px). threads: torch intra-op threads to set (None: leave). bf16: bf16 inference. quality_threshold,
+    side (px). threads: torch intra-op threads to set (None: leave). bf16: bf16 inference: True / 'bf16', False /
+    'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.precision`). quality_threshold,
     top_k, nms_distance_px, smoothing_sigma: peak detection on the smoothed quality map (crop pixels).
     max_width_m: cap on the 3D opening. label_open_margin_m: how much wider than the contact width the jaw openings
     of the net's labels were (None: the checkpoint metadata's ``label_open_margin_m``, else 0); subtracted, at the
@@ -250,7 +252,8 @@ class GraspDetector:
     """
 
     def __init__(self, model_or_path: str | Path | nn.Module, crop_size: int = 224, threads: int | None = 2,
-                 bf16: bool = True, quality_threshold: float = 0.3, top_k: int = 5, nms_distance_px: int = 10,
+                 bf16: bool | str | None = "auto", quality_threshold: float = 0.3, top_k: int = 5,
+                 nms_distance_px: int = 10,
                  smoothing_sigma: float = 2.0, max_width_m: float = 0.08, *, grasp_depth_offset_m: float = 0.015,
                  jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, scene_mode: str = "centre",
                  instance_margin: float = 0.25, background: str = "plane", background_margin_m: float = 0.02,
@@ -271,7 +274,7 @@ class GraspDetector:
                 raise ValueError(f"threads must be >= 1, got {threads}")
             torch.set_num_threads(int(threads))
         self.model = model_or_path.eval()
-        self.bf16 = bool(bf16)
+        self.bf16 = use_bf16(bf16)
         if isinstance(self.model, GraspNet):
             self.in_channels = self.model.config.in_channels
             self.max_width_px = float(self.model.config.max_width_px if max_width_px is None else max_width_px)

@@ -4,7 +4,8 @@
 
 1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest by
    default), NaN -> 0;
-2. network: the U-Net under ``torch.inference_mode``, bf16 autocast and channels_last (float32 when ``bf16=False``);
+2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native bf16
+   (`graspseg_ros.precision`), else in float32;
    semantic = argmax of the logits, foreground = object class on valid pixels;
 3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
 4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
@@ -34,6 +35,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import torch
 from torch import nn
+
+from graspseg_ros.precision import use_bf16
 
 from .clustering import ClusteringConfig, cluster_with_info
 from .model import OBJECT, RESIZE_MODES, SegmentationUNet, load_model, prepare_input, resize_cloud, valid_mask
@@ -102,7 +105,8 @@ class FastUOISSegmenter:
     model: a checkpoint path (`load_model`) or a `SegmentationUNet` (put in eval mode and channels_last memory format
     in place; call ``.train()`` on it to resume training). inference_size: working (width, height); None ->
     the checkpoint metadata's 'input_size' if present, else 320 x 240. clustering / postprocessing: configs.
-    threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net.
+    threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net:
+    True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.precision`).
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
     passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
     docstring).
@@ -111,7 +115,7 @@ class FastUOISSegmenter:
     def __init__(self, model: str | Path | nn.Module, inference_size: tuple[int, int] | None = None,
                  clustering: ClusteringConfig = ClusteringConfig(),
                  postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
-                 bf16: bool = True, min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
+                 bf16: bool | str | None = "auto", min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
                  resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest") -> None:
         metadata: dict = {}
         if isinstance(model, (str, Path)):
@@ -134,7 +138,7 @@ class FastUOISSegmenter:
             torch.set_num_threads(int(threads))
         self.inference_size = (int(inference_size[0]), int(inference_size[1]))
         self.metadata = metadata
-        self.bf16 = bool(bf16)
+        self.bf16 = use_bf16(bf16)
         self.resize_mode = resize_mode
         self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
