@@ -18,3 +18,13 @@ def test_rectangle_figures_for_the_net_and_the_model_free_baseline(tmp_path, one
         assert figures[key]["objects"] == 1 and 0.0 <= figures[key]["top1"] <= figures[key]["top5"] <= 1.0
     assert figures["net_ms_per_crop"]["n"] == 30 and figures["net_ms_per_crop"]["median"] > 0
     assert "physical" not in figures  # --scenes 0: no trials
+
+
+def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
+    out = tmp_path / "figures.json"
+    assert bench_main(["--labels", str(tmp_path / "missing"), "--no-rectangle", "--scenes", "0", "--top1-scenes", "0",
+                       "--threads", "1", "--precision", "fp32", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    assert "rectangle" not in figures and figures["labels"] is None
+    assert figures["precision"] == {"segmentation": "fp32", "grasp_net": "fp32"} and "bf16" in figures["cpu"]
+    assert figures["net_ms_per_crop"]["n"] == 30
