@@ -29,6 +29,7 @@ from typing import Any, Callable, Sequence
 
 from graspseg_ros.declutter import GRASPABLE_REST_WIDTH, SCENARIOS, Scenario, scenario_from
 from graspseg_ros.declutter_report import episode_metrics, load_run_folder, write_benchmark_report
+from graspseg_ros.signals import exit_on_sigterm
 
 SEEDINGS = ("adaptive", "distance", "random")
 DETECTORS = ("mask_geometry", "net")
@@ -229,6 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    exit_on_sigterm()  # `kill` unwinds through run_declutter's clean-up: the launched graph is stopped, not orphaned
     try:
         methods_list = [parse_methods(m) for m in (args.methods or ["default"])]
         scenarios = []

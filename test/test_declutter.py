@@ -234,3 +234,30 @@ def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_
     assert episode.objects_left_graspable == 0  # 14 cm is past what the hand spans
     kept = sorted(p.name for p in (outcome.run_dir / "attempts").glob("ep00_att01_nograsp_view0_*.png"))
     assert "ep00_att01_nograsp_view0_depth.png" in kept and "ep00_att01_nograsp_view0_seg_overlay.png" in kept
+
+
+def test_benchmark_unwinds_on_sigterm(tmp_path, monkeypatch):
+    """`kill` of the benchmark must reach run_declutter's clean-up (which stops the launched graph) instead of
+    ending the process with the graph's nodes left running."""
+    import time
+
+    from graspseg_ros import bench_declutter
+
+    cleaned: list[bool] = []
+
+    def fake_run(*args, **kwargs):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5.0)  # the handler interrupts this
+            raise AssertionError("SIGTERM did not interrupt the run")
+        finally:
+            cleaned.append(True)
+
+    previous = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(bench_declutter, "run_declutter", fake_run)
+    try:
+        with pytest.raises(SystemExit) as exc:
+            bench_declutter.main(["--scenarios", "mid", "--out", str(tmp_path), "--no-progress", "--quiet"])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert exc.value.code == 128 + signal.SIGTERM and cleaned == [True]

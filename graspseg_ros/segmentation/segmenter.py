@@ -64,17 +64,6 @@ class SegmentationResult:
 class Segmenter(Protocol):
     """Anything that turns an organised cloud [H, W, 3] (metres, NaN invalid) into a `SegmentationResult`."""
 
-    def upsample_labels(self, labels_small: np.ndarray, xyz_small: np.ndarray, xyz: np.ndarray,
-                        mode: str | None = None) -> np.ndarray:
-        """Working-resolution labels -> the input cloud's size (uint16) by ``mode`` (None: ``label_upsampling``)."""
-        mode = self.label_upsampling if mode is None else mode
-        if mode not in LABEL_UPSAMPLING:
-            raise ValueError(f"label upsampling must be one of {LABEL_UPSAMPLING}, got {mode!r}")
-        labels_small = labels_small.astype(np.uint16)
-        if mode == "depth":
-            return upsample_labels_by_depth(labels_small, xyz_small, xyz)
-        return resize_labels(labels_small, (xyz.shape[1], xyz.shape[0]))
-
     def segment(self, xyz: np.ndarray) -> SegmentationResult:
         ...
 
