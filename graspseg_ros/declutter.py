@@ -33,6 +33,10 @@ STOP_ERROR = "error"
 # reached the object, so the pile is as it was. Such a grasp is not tried again from the same view, and by default
 # it does not count towards the consecutive-failure stop (it still counts as an attempt, and against GSR).
 PLANNING_FAILURES = ("no_ik", "unreachable")
+# Failures after which the same grasp is not tried again from the same view: the planning failures, and a finger or
+# the palm touching something on the way down (the arm stops on contact and backs off, so the pile is as it was and
+# the same approach meets the same obstacle). After the others (empty_grasp, slips) the pile has changed.
+NO_RETRY_FAILURES = PLANNING_FAILURES + ("collision_on_approach",)
 
 SCENE_TYPES = ("pile", "packed")
 SPLITS = ("train", "val", "test", "all")
@@ -220,13 +224,13 @@ def perception_stop_reason(num_objects_seen: int, num_objects_with_grasps: int) 
 def avoid_failed(selected: object, selected_position: Sequence[float],
                  alternatives: Sequence[tuple[object, Sequence[float], float]],
                  failed_positions: Sequence[Sequence[float]], radius_m: float,
-                 unreachable_positions: Sequence[Sequence[float]] = ()) -> tuple[object | None, bool]:
+                 no_retry_positions: Sequence[Sequence[float]] = ()) -> tuple[object | None, bool]:
     """The grasp to try: ``selected`` unless its position (camera frame, m) lies within ``radius_m`` of a grasp that
     already failed in this episode (the camera comes back to the same observation pose, so the same pile gives the
     same selection); then the best-quality alternative ``(grasp, position, quality)`` clear of every failed one.
     Returns (grasp, switched). With nothing clear, ``selected`` again (the pile may have moved), unless it lies near
-    one of ``unreachable_positions`` (grasps the arm found no way to, a subset of the failed ones): trying that
-    again changes nothing, so (None, False)."""
+    one of ``no_retry_positions`` (grasps that failed with one of `NO_RETRY_FAILURES`, a subset of the failed ones):
+    trying that again changes nothing, so (None, False)."""
 
     def near(position: Sequence[float], others: Sequence[Sequence[float]]) -> bool:
         p = np.asarray(position, float)
@@ -237,7 +241,7 @@ def avoid_failed(selected: object, selected_position: Sequence[float],
     pool = [(q, i) for i, (_, pos, q) in enumerate(alternatives) if not near(pos, failed_positions)]
     if pool:
         return alternatives[max(pool)[1]][0], True
-    return (None, False) if near(selected_position, unreachable_positions) else (selected, False)
+    return (None, False) if near(selected_position, no_retry_positions) else (selected, False)
 
 
 def footprint_width(local_min: Sequence[float], local_max: Sequence[float], position: Sequence[float],

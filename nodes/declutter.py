@@ -44,10 +44,10 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
                                        printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters
 from graspseg_ros import contract
-from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, PLANNING_FAILURES,
-                                    STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR, EpisodeLimits,
-                                    EpisodeTracker, Scenario, WorldBox, avoid_failed, census, footprint_width,
-                                    perception_stop_reason, scenario_from)
+from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
+                                    PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
+                                    EpisodeLimits, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
+                                    footprint_width, perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
                                            save_attempt_images, write_run_folder)
 
@@ -198,7 +198,8 @@ class DeclutterNode(Node):
         self.execute_client = ActionClient(self, ExecuteGrasp, contract.EXECUTE_GRASP)
         self.episodes: list[EpisodeRecord] = []
         self.attempts: list[AttemptRecord] = []
-        # grasps that failed this episode: (view, position in that view's camera frame, no way found to it)
+        # grasps that failed this episode: (view, position in that view's camera frame, failed with a NO_RETRY_FAILURES
+        # reason: not to be tried again)
         self.failed_positions: list[tuple[int, tuple[float, float, float], bool]] = []
         self.get_logger().info(f"declutter ready: scenario {self.scenario.name} ({self.scenario.num_objects} "
                                f"{self.scenario.scene_type}, {self.scenario.split} split), {v['episodes']} "
@@ -634,7 +635,7 @@ class DeclutterNode(Node):
         record.images = self.save_images(episode, number, stamp, grasp)
         tracker.record(record.success, record.failure_reason)
         if not record.success:
-            self.failed_positions.append((view, _position(grasp), record.failure_reason in PLANNING_FAILURES))
+            self.failed_positions.append((view, _position(grasp), record.failure_reason in NO_RETRY_FAILURES))
         self.attempts.append(record)
         outcome = "success" if record.success else f"failed ({record.failure_reason or 'unknown'})"
         self.get_logger().info(
@@ -655,9 +656,9 @@ class DeclutterNode(Node):
             return grasp, False
         alternatives = [(g, _position(g), float(g.quality)) for o in per_object.objects for g in o.grasps]
         failed = [p for v, p, _ in self.failed_positions if v == view]
-        unreachable = [p for v, p, planning in self.failed_positions if v == view and planning]
+        no_retry = [p for v, p, hopeless in self.failed_positions if v == view and hopeless]
         return avoid_failed(grasp, _position(grasp), alternatives, failed, float(self.v["retry_exclusion_radius"]),
-                            unreachable)
+                            no_retry)
 
     def write(self) -> dict:
         title = f"declutter {self.scenario.name}: {self.scenario.num_objects} objects, {self.scenario.split} split"

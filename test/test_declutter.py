@@ -15,8 +15,8 @@ import pytest
 from graspseg_ros.bench_declutter import Methods, graph_overrides, parse_methods, run_declutter
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
-                                    PLANNING_FAILURES, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
-                                    perception_stop_reason, scenario_from)
+                                    NO_RETRY_FAILURES, PLANNING_FAILURES, EpisodeTracker, Scenario, WorldBox,
+                                    avoid_failed, census, perception_stop_reason, scenario_from)
 from sim_bridge.objects import ObjectCatalog, box_urdf
 
 
@@ -50,6 +50,16 @@ def test_planning_failure_names_match_the_arm() -> None:
     from graspseg_ros import pick_planning
 
     assert set(PLANNING_FAILURES) == {pick_planning.REASON_NO_IK, pick_planning.REASON_UNREACHABLE}
+
+
+def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() -> None:
+    from graspseg_ros.declutter_report import ARM_FAILURE_REASONS
+
+    assert set(NO_RETRY_FAILURES) == set(PLANNING_FAILURES) | {"collision_on_approach"}
+    assert set(NO_RETRY_FAILURES) <= set(ARM_FAILURE_REASONS)
+    # after these the pile has changed: the same grasp may work now
+    for reason in ("empty_grasp", "slip_while_carrying"):
+        assert reason in ARM_FAILURE_REASONS and reason not in NO_RETRY_FAILURES
 
 
 def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_is_never_repeated() -> None:
