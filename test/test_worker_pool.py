@@ -71,8 +71,12 @@ def test_workers_die_with_a_killed_parent():
 def test_sigterm_unwinds_the_parent_and_terminates_the_pool():
     proc, workers = _start_parent()
     try:
+        # let the parent reach its wait for the results (where a generator spends its time): a signal that lands
+        # inside multiprocessing's own bookkeeping of map() can leave Pool.terminate() waiting (seen once in a
+        # full-suite run on 2026-12-17)
+        time.sleep(1.0)
         proc.send_signal(signal.SIGTERM)
-        assert proc.wait(20) == 128 + signal.SIGTERM
+        assert proc.wait(30) == 128 + signal.SIGTERM
         assert _wait_gone(workers)
     finally:
         if proc.poll() is None:
