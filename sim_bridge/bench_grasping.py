@@ -168,6 +168,8 @@ def rectangle_figures(results: dict, labels: Path, detector, with_gco, geometry)
 
 
 def main(argv: list[str] | None = None) -> int:
+    from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net.pt)")
     parser.add_argument("--segmentation-weights", default="", help="default: weights/fast_uois.pt")
@@ -184,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-instances", type=int, default=12,
                         help="instances per view the grasp net runs on, in policy order (the node's max_instances)")
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"],
+    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
                         help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
     parser.add_argument("--no-rectangle", action="store_true",
                         help="skip the rectangle metric and the label consistency (no labelled set needed)")
@@ -198,7 +200,6 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles
     from graspseg_ros.grasping.methods import make_instance_detector
     from graspseg_ros.paths import weights_file
-    from graspseg_ros.precision import cpu_summary, precision_name
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 

@@ -89,6 +89,8 @@ def bench_size(segmenter, views, seedings: dict, upsampling: dict | None = None)
 
 
 def main(argv: list[str] | None = None) -> int:
+    from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name, use_bf16
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="checkpoint (default: the shipped weights/fast_uois.pt)")
     parser.add_argument("--scenes", type=int, default=50)
@@ -98,14 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default="640x480,320x240")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--kernel-size", type=int, default=13)
-    parser.add_argument("--precision", default="auto", choices=["auto", "bf16", "fp32"],
+    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
                         help="the network's (auto: bf16 where the CPU has native bf16, else fp32; as the node)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     from graspseg_ros.paths import weights_file
-    from graspseg_ros.precision import cpu_summary, precision_name, use_bf16
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
