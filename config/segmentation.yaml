@@ -1,7 +1,8 @@
 # Parameters of the segmentation node (nodes/segmentation.py declares each with the same default).
 /**:
   ros__parameters:
-    weights: ""                  # '' = the shipped weights/fast_uois.pt (see weights/README.md)
+    weights: ""                  # '' = the shipped weights/fast_uois.pt; a bare shipped name (fast_uois_lite.pt: 4x
+                                 #   lighter, ~4 points lower F) or a path to a checkpoint (see weights/README.md)
     inference_width: 320         # the network runs at this size; labels are upsampled to the input size
     inference_height: 240
     kernel_size: 13              # k of the adaptive seeding's k x k max-pooling (pixels at the inference size)

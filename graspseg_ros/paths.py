@@ -64,3 +64,19 @@ def weights_file(name: str) -> Path:
         if candidate.is_file():
             return candidate
     raise FileNotFoundError(f"weights {name!r} not found in {[str(c) for c in candidates]}")
+
+
+def resolve_weights(value: str | os.PathLike[str], default: str) -> Path:
+    """The model file a ``weights`` parameter names: '' -> the shipped ``default`` (`weights_file`); an existing path
+    -> itself; a bare file name that is not a file here (``fast_uois.pt``) -> that shipped file. FileNotFoundError
+    otherwise, naming what was asked for."""
+    text = str(value).strip()
+    if not text:
+        return weights_file(default)
+    path = Path(text).expanduser()
+    if path.is_file():
+        return path
+    if path.name == text:
+        return weights_file(text)
+    raise FileNotFoundError(f"weights file {text!r} does not exist")
+

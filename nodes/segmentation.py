@@ -22,7 +22,7 @@ from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_nod
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
-from graspseg_ros.paths import weights_file
+from graspseg_ros.paths import resolve_weights
 from graspseg_ros.precision import precision_name
 from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING, ClusteringConfig
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult
@@ -31,7 +31,7 @@ from graspseg_ros.visualization import colourise_depth, instance_overlay
 DEFAULT_WEIGHTS = "fast_uois.pt"
 
 PARAMETERS: dict[str, Any] = {
-    "weights": "",  # '' = the shipped weights/fast_uois.pt
+    "weights": "",  # '' = the shipped weights/fast_uois.pt; a bare shipped name (fast_uois_lite.pt) or a path
     "inference_width": 320,
     "inference_height": 240,
     "kernel_size": 13,  # k of the adaptive seeding's max-pooling
@@ -55,7 +55,7 @@ class SegmentationNode(Node):
     def __init__(self) -> None:
         super().__init__("segmentation")
         v = declare_parameters(self, PARAMETERS)
-        path = v["weights"] or str(weights_file(DEFAULT_WEIGHTS))
+        path = str(resolve_weights(v["weights"], DEFAULT_WEIGHTS))
         clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]),
                                       merge_radius=float(v["merge_radius"]), seed_spacing=float(v["seed_spacing"]),
                                       density_spread=float(v["density_spread"]),

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from graspseg_ros.paths import weights_file
+from graspseg_ros.paths import resolve_weights
 
 from .detector import GraspDetector
 from .geometric import MaskGeometryDetector
@@ -25,11 +25,12 @@ GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m"})
 
 def make_instance_detector(method: str, weights: str | Path | None = None, **kwargs: Any) -> GraspDetector:
     """The detector of ``method`` (one of `DETECTION_METHODS`). ``weights``: the net's checkpoint for ``'net'``
-    (None or '': the shipped ``grasp_net.pt``, `graspseg_ros.paths.weights_file`); ignored by ``'mask_geometry'``.
+    (None or '': the shipped ``grasp_net.pt``; a bare file name: that shipped file; see
+    `graspseg_ros.paths.resolve_weights`); ignored by ``'mask_geometry'``.
     ``kwargs``: detector settings (see the module docstring). ValueError for an unknown method."""
     if method not in DETECTION_METHODS:
         raise ValueError(f"unknown grasp detection method {method!r}; expected one of {DETECTION_METHODS}")
     if method == "net":
-        path = Path(weights) if weights else weights_file(DEFAULT_WEIGHTS)
+        path = resolve_weights(weights or "", DEFAULT_WEIGHTS)
         return GraspDetector(path, **{k: v for k, v in kwargs.items() if k not in GEOMETRY_ONLY_KEYWORDS})
     return MaskGeometryDetector(**{k: v for k, v in kwargs.items() if k not in NET_ONLY_KEYWORDS})

@@ -172,17 +172,16 @@ def upsample_labels_by_depth(labels: np.ndarray, xyz_small: np.ndarray, xyz: np.
         return up
     iy = (rows * h // height).clip(0, h - 1)
     ix = (cols * w // width).clip(0, w - 1)
-    candidates = np.nan_to_num(small, nan=1e3, posinf=1e3, neginf=-1e3)
-    best = ((points - candidates[iy, ix]) ** 2).sum(axis=1)  # the pixel's own working pixel wins ties
-    chosen = lab[iy, ix]
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            if dy == 0 and dx == 0:
-                continue
-            yy, xx = (iy + dy).clip(0, h - 1), (ix + dx).clip(0, w - 1)
-            d = ((points - candidates[yy, xx]) ** 2).sum(axis=1)
-            better = d < best
-            best[better] = d[better]
-            chosen[better] = lab[yy[better], xx[better]]
+    candidates = np.nan_to_num(small, nan=1e3, posinf=1e3, neginf=-1e3).reshape(-1, 3)
+    # the pixel's own working pixel first, so it wins ties (argmin takes the first minimum)
+    steps = [(0, 0)] + [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
+                        if (dy, dx) != (0, 0)]
+    dy = np.array([s[0] for s in steps])
+    dx = np.array([s[1] for s in steps])
+    flat = (iy[:, None] + dy).clip(0, h - 1) * w + (ix[:, None] + dx).clip(0, w - 1)  # [N, neighbours]
+    diff = candidates[flat] - points[:, None, :]
+    distance = np.einsum("nkc,nkc->nk", diff, diff)
+    best = distance.argmin(axis=1)
+    chosen = lab.reshape(-1)[flat[np.arange(flat.shape[0]), best]]
     up[rows, cols] = chosen
     return up

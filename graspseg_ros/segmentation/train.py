@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch.utils.data import ConcatDataset
 
+from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
 from graspseg_ros.segmentation.losses import LossConfig, total_loss
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, count_parameters, load_model, save_model
@@ -84,6 +85,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--loss-weights", default="3,5,1,1", help="semantic, offset, clustering, separation")
     parser.add_argument("--base-channels", type=int, default=16)
     parser.add_argument("--depth", type=int, default=4)
+    parser.add_argument("--max-channels", type=int, default=128)
+    parser.add_argument("--groups", type=int, default=4, help="GroupNorm groups")
+    parser.add_argument("--teacher", type=Path, default=None,
+                        help="trained segmentation weights: a fresh run starts from their strongest channels "
+                             "(segmentation/distill.py) and, with --distill-weight > 0, learns their outputs too")
+    parser.add_argument("--distill-weight", type=float, default=1.0,
+                        help="weight of the distillation loss next to the four losses (needs --teacher)")
     parser.add_argument("--eval-every", type=int, default=500)
     parser.add_argument("--eval-views", type=int, default=40)
     parser.add_argument("--threads", type=int, default=2)
@@ -103,8 +111,19 @@ def main(argv: list[str] | None = None) -> int:
     val_set = UOISDataset(args.val, train=False, cache_size=10_000)
     full_h, full_w = train_set[0]["semantic"].shape
     crop = (full_w, full_h) if args.crop == "full" else tuple(int(v) for v in args.crop.lower().split("x"))
-    config = UNetConfig(base_channels=args.base_channels, depth=args.depth)
-    model = SegmentationUNet(config)
+    config = UNetConfig(base_channels=args.base_channels, depth=args.depth, groups=args.groups,
+                        max_channels=args.max_channels)
+    if args.distill_weight < 0:
+        parser.error("--distill-weight must be >= 0")
+    teacher = None
+    if args.teacher is not None:
+        teacher, _ = load_model(args.teacher)
+        for p in teacher.parameters():
+            p.requires_grad_(False)
+        teacher = teacher.to(memory_format=torch.channels_last)  # inference only: the faster layout on a CPU
+    model = SegmentationUNet(config) if teacher is None else shrink_unet(teacher, config)
+    if teacher is not None and args.distill_weight == 0:
+        teacher = None  # used for the start only
     last_path = last_checkpoint_path(args.out)
     state = TrainingState()
     if args.resume and last_path.exists():
@@ -119,6 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         return {"batch": args.batch, "crop": list(crop), "lr": args.lr, "loss_weights": list(weights),
                 "input_size": [full_w, full_h], "train_views": len(train_set), "val_views": len(val_set),
                 "train_data": [str(root) for root in args.train], "seed": args.seed,
+                "teacher": None if args.teacher is None else str(args.teacher),
+                "distill_weight": args.distill_weight if args.teacher is not None else 0.0,
                 "command": "graspseg-train-uois " + " ".join(argv if argv is not None else sys.argv[1:])}
 
     order = rng.permutation(len(train_set))
@@ -133,7 +154,16 @@ def main(argv: list[str] | None = None) -> int:
         batch = random_crop(batch, crop, rng)
         targets = {"xyz": batch["xyz"], "semantic": batch["semantic"], "instance": batch["instances"],
                    "offsets": batch["offsets"], "valid": batch["valid"]}
-        return total_loss(model(batch["xyz"]), targets, config=loss_config)
+        outputs = model(batch["xyz"])
+        loss, report = total_loss(outputs, targets, config=loss_config)
+        if teacher is not None:
+            with torch.no_grad():
+                teacher_outputs = teacher(batch["xyz"].contiguous(memory_format=torch.channels_last))
+            extra, extra_report = distillation_loss(outputs, teacher_outputs, batch["valid"], batch["semantic"])
+            loss = loss + args.distill_weight * extra
+            report.update(extra_report)
+            report["total"] = float(loss.detach())
+        return loss, report
 
     settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="overlap_F", best_key=BEST_KEY,
                             eval_every=args.eval_every, minutes=args.minutes, clip_grad_norm=5.0,

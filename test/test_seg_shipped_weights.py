@@ -1,0 +1,40 @@
+"""Both shipped segmentation checkpoints load with weights_only=True, say how they were made, and segment held-out
+sim scenes (test-split objects) well above chance. The benchmark (docs/benchmarks.md) is the real measure; this
+guards against a broken or swapped file."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from graspseg_ros.paths import weights_file
+from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
+from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
+from graspseg_ros.segmentation.model import load_model
+from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
+from sim_bridge.bench_segmentation import render_views
+
+# name -> (channels per level, floor on the mean overlap F over the 3 scenes below). Both nets score 0.85-0.92 on
+# average over 100 held-out scenes with the node's clustering; three scenes of 1-25 objects vary more, so the floors
+# sit well below that and still far above what a broken net gives (near 0).
+SHIPPED = {"fast_uois.pt": ((16, 32, 64, 128, 128), 0.75), "fast_uois_lite.pt": ((8, 16, 32, 64, 64), 0.70)}
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return render_views(3, (320, 240), 4242, "test", None)
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_segmentation_weights(name, scenes):
+    channels, floor = SHIPPED[name]
+    path = weights_file(name)
+    checkpoint = torch.load(path, weights_only=True)
+    assert set(checkpoint) == {"state_dict", "config", "metadata"}
+    model, meta = load_model(path)
+    assert model.config.channels() == channels
+    assert meta["input_size"] == [320, 240] and "command" in meta and meta["steps"] > 0
+    segmenter = FastUOISSegmenter(model, clustering=TUNED_CLUSTERING, threads=1, bf16="fp32",
+                                  label_upsampling="depth")
+    scores = [evaluate(segmenter.segment(xyz).labels.astype(np.int64), truth) for xyz, truth in scenes]
+    assert mean_metrics(scores)["overlap_F"] >= floor, [s["overlap_F"] for s in scores]
