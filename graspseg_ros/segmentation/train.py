@@ -6,6 +6,10 @@ pixel scale of objects stays that of the inference resolution, the net being ful
 kept decompressed in memory after the first pass. Every ``--eval-every`` steps the whole segmenter (network +
 adaptive clustering + clean-up) is scored on validation views (overlap / boundary F); the best checkpoint is kept.
 
+``--teacher PATH`` trains a narrower net (``--base-channels`` / ``--max-channels``) from a trained one: it starts from
+the teacher's strongest channels and, with ``--distill-weight`` > 0, also learns the teacher's outputs
+(`graspseg_ros.segmentation.distill`; how weights/fast_uois_lite.pt was made).
+
 Checkpoints are state_dict-only (loadable with ``weights_only=True``) with a metadata dict that says how they were made.
 """
 from __future__ import annotations
