@@ -79,4 +79,3 @@ def resolve_weights(value: str | os.PathLike[str], default: str) -> Path:
     if path.name == text:
         return weights_file(text)
     raise FileNotFoundError(f"weights file {text!r} does not exist")
-

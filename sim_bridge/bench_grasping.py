@@ -199,13 +199,13 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles
     from graspseg_ros.grasping.methods import make_instance_detector
-    from graspseg_ros.paths import weights_file
+    from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
-    detector = GraspDetector(args.weights or str(weights_file("grasp_net.pt")), threads=args.threads, warmup_runs=3,
+    detector = GraspDetector(str(resolve_weights(args.weights, "grasp_net.pt")), threads=args.threads, warmup_runs=3,
                              bf16=args.precision)
-    segmenter = FastUOISSegmenter(args.segmentation_weights or str(weights_file("fast_uois.pt")),
+    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights, "fast_uois.pt")),
                                   clustering=TUNED_CLUSTERING, label_upsampling="depth", threads=args.threads,
                                   warmup_runs=3, bf16=args.precision)  # as the node
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,

@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name, use_bf16
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", default="", help="checkpoint (default: the shipped weights/fast_uois.pt)")
+    parser.add_argument("--weights", default="",
+                        help="checkpoint path or shipped file name (default: the shipped weights/fast_uois.pt)")
     parser.add_argument("--scenes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000, help="scene seed (the training data used 0, val 1)")
     parser.add_argument("--split", default="test", choices=["test", "val", "train"])
@@ -106,11 +107,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-    from graspseg_ros.paths import weights_file
+    from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
-    weights = args.weights or str(weights_file("fast_uois.pt"))
+    weights = str(resolve_weights(args.weights, "fast_uois.pt"))
     results: dict = {"weights": weights, "scenes": args.scenes, "seed": args.seed,
                      "objects": args.objects_dir or f"{args.split} split", "threads": args.threads,
                      "precision": precision_name(use_bf16(args.precision)), "cpu": cpu_summary(), "sizes": {}}

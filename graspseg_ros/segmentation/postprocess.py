@@ -176,8 +176,7 @@ def upsample_labels_by_depth(labels: np.ndarray, xyz_small: np.ndarray, xyz: np.
     # the pixel's own working pixel first, so it wins ties (argmin takes the first minimum)
     steps = [(0, 0)] + [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
                         if (dy, dx) != (0, 0)]
-    dy = np.array([s[0] for s in steps])
-    dx = np.array([s[1] for s in steps])
+    dy, dx = np.array(steps).T
     flat = (iy[:, None] + dy).clip(0, h - 1) * w + (ix[:, None] + dx).clip(0, w - 1)  # [N, neighbours]
     diff = candidates[flat] - points[:, None, :]
     distance = np.einsum("nkc,nkc->nk", diff, diff)
