@@ -1,10 +1,10 @@
 # Parameters of the segmentation node (nodes/segmentation.py declares each with the same default).
 /**:
   ros__parameters:
-    weights: ""                  # '' = the shipped weights/fast_uois.pt; a bare shipped name (fast_uois_lite.pt: 4x
-                                 #   lighter, ~4 points lower F) or a path to a checkpoint (see weights/README.md)
-    inference_width: 320         # the network runs at this size; labels are upsampled to the input size
-    inference_height: 240
+    weights: ""                  # '' = the shipped weights/fast_uois_lowres.pt (run at 224x160); a bare shipped name
+                                 #   (fast_uois.pt: 320x240, ~2x slower; fast_uois_lite.pt) or a path (weights/README.md)
+    inference_width: 0           # px: the network runs at this size, labels are upsampled to the input size;
+    inference_height: 0          #   0 x 0 = the weights' own size (metadata inference_size, else input_size)
     kernel_size: 13              # k of the adaptive seeding's k x k max-pooling (pixels at the inference size)
     sigma: 0.015                 # m, Gaussian mean-shift bandwidth (the paper: 0.02; tuned on validation views,
                                  #   docs/segmentation.md)
@@ -18,6 +18,10 @@
     min_cluster_fraction: 0.0016276041666666667  # 500 px at 640x480, scaled with the resolution
     label_upsampling: depth      # labels to the input size: depth (near label borders each pixel takes the label of
                                  #   the nearest working pixel in 3D; our addition) | nearest
+    table_margin_m: 0.005        # m: object pixels this close to the table plane (RANSAC on the net's table pixels)
+                                 #   become background (our addition, docs/segmentation.md); 0 = off, as the paper
+    table_inlier_m: 0.004        # m, RANSAC inlier threshold of the plane fit
+    table_ransac_iterations: 64  # RANSAC hypotheses
     threads: 2                   # torch threads
     precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
     max_image_pixels: 12582912   # larger images are refused with a warning

@@ -25,15 +25,15 @@ from graspseg_ros.camera_model import backproject
 from graspseg_ros.paths import resolve_weights
 from graspseg_ros.precision import precision_name
 from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING, ClusteringConfig
-from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult
+from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, SegmentationResult
+from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
-DEFAULT_WEIGHTS = "fast_uois.pt"
 
 PARAMETERS: dict[str, Any] = {
-    "weights": "",  # '' = the shipped weights/fast_uois.pt; a bare shipped name (fast_uois_lite.pt) or a path
-    "inference_width": 320,
-    "inference_height": 240,
+    "weights": "",  # '' = the shipped weights/fast_uois_lowres.pt; a bare shipped name (fast_uois.pt) or a path
+    "inference_width": 0,  # px; 0 = the checkpoint's size (metadata inference_size, else input_size)
+    "inference_height": 0,
     "kernel_size": 13,  # k of the adaptive seeding's max-pooling
     # clustering: TUNED_CLUSTERING (chosen on validation views; the paper's values in docs/segmentation.md)
     "sigma": TUNED_CLUSTERING.sigma,  # m, mean-shift bandwidth (the paper: 0.02)
@@ -44,6 +44,10 @@ PARAMETERS: dict[str, Any] = {
     "unsteady_weight": TUNED_CLUSTERING.unsteady_weight,  # weight of unsteady votes in the density (0 = left out)
     "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
     "label_upsampling": "depth",  # depth (near label borders: the nearest working pixel in 3D) | nearest
+    # object pixels within table_margin_m of the table plane (RANSAC on the net's table pixels) become background
+    "table_margin_m": TablePlaneConfig.margin_m,  # m; 0 = off (the paper has no such step)
+    "table_inlier_m": TablePlaneConfig.inlier_m,  # m, RANSAC inlier threshold
+    "table_ransac_iterations": TablePlaneConfig.iterations,
     "threads": 2,
     "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
     "max_image_pixels": 4096 * 3072,
@@ -61,12 +65,24 @@ class SegmentationNode(Node):
                                       density_spread=float(v["density_spread"]),
                                       unsteady_weight=float(v["unsteady_weight"]))
         started = time.monotonic()
-        self.segmenter = FastUOISSegmenter(path, inference_size=(int(v["inference_width"]),
-                                                                 int(v["inference_height"])),
+        size = (int(v["inference_width"]), int(v["inference_height"]))
+        if (size[0] > 0) != (size[1] > 0) or min(size) < 0:
+            raise ValueError(f"inference_width and inference_height must both be > 0 or both 0 (the checkpoint's "
+                             f"size), got {size[0]} x {size[1]}")
+        self.segmenter = FastUOISSegmenter(path, inference_size=size if size[0] > 0 else None,
                                            clustering=clustering, threads=int(v["threads"]),
                                            bf16=str(v["precision"]),
                                            min_cluster_fraction=float(v["min_cluster_fraction"]),
-                                           label_upsampling=str(v["label_upsampling"]))
+                                           label_upsampling=str(v["label_upsampling"]),
+                                           table_plane=TablePlaneConfig(
+                                               margin_m=float(v["table_margin_m"]),
+                                               inlier_m=float(v["table_inlier_m"]),
+                                               iterations=int(v["table_ransac_iterations"])))
+        if self.segmenter.padded:
+            width, height = self.segmenter.inference_size
+            self.get_logger().warning(
+                f"inference size {width}x{height} is not a multiple of {self.segmenter.model.config.multiple}: the "
+                f"network pads it, which costs accuracy at the border (docs/segmentation.md)")
         self.max_pixels = int(v["max_image_pixels"])
         self.publish_overlay = bool(v["publish_overlay"])
         self._info: CameraInfo | None = None
@@ -82,7 +98,8 @@ class SegmentationNode(Node):
         self.create_service(SegmentDepth, contract.SEGMENT_SERVICE, self._on_request)
         self.get_logger().info(f"segmentation ready: {path} at {self.segmenter.inference_size[0]}x"
                                f"{self.segmenter.inference_size[1]} in {precision_name(self.segmenter.bf16)}, "
-                               f"{v['seeding']} seeding, k={v['kernel_size']} "
+                               f"{v['seeding']} seeding, k={v['kernel_size']}, table margin "
+                               f"{1e3 * float(v['table_margin_m']):.1f} mm "
                                f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:

@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net.pt)")
-    parser.add_argument("--segmentation-weights", default="", help="default: weights/fast_uois.pt")
+    parser.add_argument("--segmentation-weights", default="", help="default: the segmentation node's, weights/fast_uois_lowres.pt")
     parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"),
                         help="labelled held-out views (test-split objects, docs/grasp_labels.md)")
     parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials (0: none)")
@@ -201,13 +201,14 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.grasping.methods import make_instance_detector
     from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-    from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
+    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
+    from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 
     detector = GraspDetector(str(resolve_weights(args.weights, "grasp_net.pt")), threads=args.threads, warmup_runs=3,
                              bf16=args.precision)
-    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights, "fast_uois.pt")),
+    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights, DEFAULT_WEIGHTS)),
                                   clustering=TUNED_CLUSTERING, label_upsampling="depth", threads=args.threads,
-                                  warmup_runs=3, bf16=args.precision)  # as the node
+                                  warmup_runs=3, bf16=args.precision, table_plane=TablePlaneConfig())  # as the node
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},

@@ -6,8 +6,8 @@ import json
 
 from sim_bridge.bench_segmentation import main as bench_main
 
-MODES = ("adaptive", "adaptive_spaced", "adaptive_tuned", "node_default", "distance_300", "distance_300_spaced", "distance_300_tuned",
-         "random_300")
+MODES = ("adaptive", "adaptive_spaced", "adaptive_tuned", "tuned_depth", "node_default", "distance_300",
+         "distance_300_spaced", "distance_300_tuned", "random_300")
 
 
 def test_every_clustering_mode_is_scored_on_the_same_views(tmp_path):
@@ -24,3 +24,18 @@ def test_every_clustering_mode_is_scored_on_the_same_views(tmp_path):
     assert size["modes"]["adaptive_tuned"]["metrics"]["overlap_F"] > 0.5
     for key in ("adaptive_vs_distance_300", "adaptive_tuned_vs_distance_300_tuned"):
         assert size[f"clustering_speedup_{key}"] > 0
+    assert json.loads(out.read_text())["inference_size"] == [224, 160]  # the default weights recommend it
+
+
+def test_inference_size_overrides_the_weights_size(tmp_path, capsys):
+    out = tmp_path / "small.json"
+    assert bench_main(["--scenes", "1", "--sizes", "320x240", "--threads", "1", "--inference-size", "160x128",
+                       "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["inference_size"] == [160, 128]
+    assert "network at 160x128" in capsys.readouterr().out
+    try:
+        bench_main(["--inference-size", "160"])
+    except SystemExit as error:
+        assert error.code == 2
+    else:
+        raise AssertionError("a size without a height was accepted")

@@ -152,6 +152,9 @@ def test_segmenter_pipeline_with_random_weights(tmp_path, small_model):
     assert depth_labels.shape == (60, 80) and depth_labels.dtype == np.uint16
     with pytest.raises(ValueError, match="label_upsampling"):
         FastUOISSegmenter(small_model, threads=None, warmup_runs=0, label_upsampling="bilinear")
+    # 2 ** depth = 8: a working size off that multiple is padded by the net (the node warns about it)
+    assert seg.padded and not FastUOISSegmenter(small_model, inference_size=(40, 32), threads=None,
+                                                warmup_runs=0).padded
 
 
 @pytest.mark.parametrize("seeding", ["adaptive", "distance"])

@@ -54,9 +54,11 @@ def _padded_boxes(labels: np.ndarray, pad: int) -> list[tuple[int, tuple[slice, 
 def relabel_sequential(labels: np.ndarray) -> np.ndarray:
     """Renumber the labels present to 1..K keeping their order (0 stays 0); int32."""
     labels = _check_labels(labels)
-    values = np.unique(labels)
-    values = values[values != 0]
-    lut = np.zeros(int(labels.max()) + 1 if labels.size else 1, dtype=np.int32)
+    if labels.size == 0:
+        return labels.astype(np.int32)
+    counts = np.bincount(labels.ravel())  # one pass, no sort (np.unique sorts the whole image)
+    values = np.flatnonzero(counts[1:]) + 1
+    lut = np.zeros(len(counts), dtype=np.int32)
     lut[values] = np.arange(1, len(values) + 1, dtype=np.int32)
     return lut[labels]
 
@@ -164,23 +166,26 @@ def upsample_labels_by_depth(labels: np.ndarray, xyz_small: np.ndarray, xyz: np.
     as_float = lab.astype(np.float32)
     kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
     mixed = cv2.dilate(as_float, kernel) != cv2.erode(as_float, kernel)
-    rows, cols = np.nonzero(resize_labels(mixed.astype(np.uint8), (width, height)))
-    points = full[rows, cols]
-    measured = np.isfinite(points).all(axis=1)
-    rows, cols, points = rows[measured], cols[measured], points[measured]
-    if rows.size == 0:
+    pixels = np.flatnonzero(resize_labels(mixed.view(np.uint8), (width, height)))  # flat input-pixel indices
+    # one contiguous plane per coordinate: 1-D takes are much cheaper than gathering [N, 3] rows
+    px, py, pz = (full[..., c].ravel().take(pixels) for c in range(3))
+    measured = np.isfinite(px) & np.isfinite(py) & np.isfinite(pz)
+    if not measured.all():
+        pixels, px, py, pz = pixels[measured], px[measured], py[measured], pz[measured]
+    if pixels.size == 0:
         return up
+    rows, cols = np.divmod(pixels, width)
     iy = (rows * h // height).clip(0, h - 1)
     ix = (cols * w // width).clip(0, w - 1)
-    candidates = np.nan_to_num(small, nan=1e3, posinf=1e3, neginf=-1e3).reshape(-1, 3)
+    candidates = np.nan_to_num(small, nan=1e3, posinf=1e3, neginf=-1e3)
     # the pixel's own working pixel first, so it wins ties (argmin takes the first minimum)
     steps = [(0, 0)] + [(dy, dx) for dy in range(-radius, radius + 1) for dx in range(-radius, radius + 1)
                         if (dy, dx) != (0, 0)]
     dy, dx = np.array(steps).T
     flat = (iy[:, None] + dy).clip(0, h - 1) * w + (ix[:, None] + dx).clip(0, w - 1)  # [N, neighbours]
-    diff = candidates[flat] - points[:, None, :]
-    distance = np.einsum("nkc,nkc->nk", diff, diff)
-    best = distance.argmin(axis=1)
-    chosen = lab.reshape(-1)[flat[np.arange(flat.shape[0]), best]]
-    up[rows, cols] = chosen
+    distance = np.square(candidates[..., 0].ravel().take(flat) - px[:, None])
+    distance += np.square(candidates[..., 1].ravel().take(flat) - py[:, None])
+    distance += np.square(candidates[..., 2].ravel().take(flat) - pz[:, None])
+    best = np.take_along_axis(flat, distance.argmin(axis=1)[:, None], axis=1)[:, 0]
+    up.ravel()[pixels] = lab.ravel().take(best)
     return up

@@ -11,7 +11,10 @@
 4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
    and semantics to the input size: nearest (``label_upsampling='nearest'``, the default) or, for the labels,
    depth-guided (``'depth'``, `postprocess.upsample_labels_by_depth`: near label borders each input pixel takes the
-   label of the nearest working pixel in 3D; the segmentation node's default).
+   label of the nearest working pixel in 3D; the segmentation node's default);
+5. table-plane removal (``table_plane``, a `table_plane.TablePlaneConfig`; off by default, on in the node): a plane
+   fitted by RANSAC to the working-resolution points the net calls table; input pixels labelled as an object whose
+   point lies within ``margin_m`` of it become 0 (and table in the semantics), and the labels are renumbered 1..K.
 
 The minimum cluster size follows the resolution: ``min_cluster_fraction`` (default 500 / (640 * 480), the paper's
 grasping setting) times the working image's pixel count, overriding ``clustering.min_cluster_pixels`` unless it is
@@ -39,9 +42,12 @@ from torch import nn
 from graspseg_ros.precision import use_bf16
 
 from .clustering import ClusteringConfig, cluster_with_info
-from .model import OBJECT, RESIZE_MODES, SegmentationUNet, load_model, prepare_input, resize_cloud, valid_mask
-from .postprocess import PostprocessConfig, postprocess, resize_labels, upsample_labels_by_depth
+from .model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input, resize_cloud,
+                    valid_mask)
+from .postprocess import PostprocessConfig, postprocess, relabel_sequential, resize_labels, upsample_labels_by_depth
+from .table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
 
+DEFAULT_WEIGHTS = "fast_uois_lowres.pt"  # the shipped checkpoint the node and the benchmarks use by default
 DEFAULT_INFERENCE_SIZE = (320, 240)
 DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
 LABEL_UPSAMPLING = ("nearest", "depth")
@@ -93,19 +99,21 @@ class FastUOISSegmenter:
 
     model: a checkpoint path (`load_model`) or a `SegmentationUNet` (put in eval mode and channels_last memory format
     in place; call ``.train()`` on it to resume training). inference_size: working (width, height); None ->
-    the checkpoint metadata's 'input_size' if present, else 320 x 240. clustering / postprocessing: configs.
+    the checkpoint metadata's 'inference_size' (a recommended working size) or else its 'input_size' (the training
+    size) if present, else 320 x 240. clustering / postprocessing: configs.
     threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net:
     True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.precision`).
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
     passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
-    docstring).
+    docstring). table_plane: step 5 of the module docstring (None or a zero margin: off).
     """
 
     def __init__(self, model: str | Path | nn.Module, inference_size: tuple[int, int] | None = None,
                  clustering: ClusteringConfig = ClusteringConfig(),
                  postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
                  bf16: bool | str | None = "auto", min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
-                 resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest") -> None:
+                 resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest",
+                 table_plane: TablePlaneConfig | None = None) -> None:
         metadata: dict = {}
         if isinstance(model, (str, Path)):
             model, metadata = load_model(model)
@@ -116,7 +124,9 @@ class FastUOISSegmenter:
         if label_upsampling not in LABEL_UPSAMPLING:
             raise ValueError(f"label_upsampling must be one of {LABEL_UPSAMPLING}, got {label_upsampling!r}")
         if inference_size is None:
-            inference_size = tuple(metadata.get("input_size", DEFAULT_INFERENCE_SIZE))  # type: ignore[assignment]
+            # the working size the checkpoint recommends, else the one it was trained at
+            inference_size = tuple(metadata.get("inference_size", metadata.get("input_size",  # type: ignore[assignment]
+                                                                                 DEFAULT_INFERENCE_SIZE)))
         if len(inference_size) != 2 or min(inference_size) < 1:
             raise ValueError(f"inference_size must be (width, height) > 0, got {inference_size}")
         if min_cluster_fraction is not None and not (0 <= min_cluster_fraction < 1):
@@ -131,11 +141,18 @@ class FastUOISSegmenter:
         self.resize_mode = resize_mode
         self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
+        if table_plane is not None and not isinstance(table_plane, TablePlaneConfig):
+            raise ValueError(f"table_plane must be a TablePlaneConfig or None, got {type(table_plane).__name__}")
+        self.table_plane = table_plane if table_plane is not None and table_plane.margin_m > 0 else None
         if min_cluster_fraction is not None:
             pixels = self.inference_size[0] * self.inference_size[1]
             clustering = replace(clustering, min_cluster_pixels=int(round(min_cluster_fraction * pixels)))
         self.clustering = clustering
         self.model = model.eval().to(memory_format=torch.channels_last)  # in place: a given module is modified
+        # a working size that is not a multiple of the net's 2 ** depth is padded with invalid points at the bottom /
+        # right, which costs accuracy near that border (docs/segmentation.md)
+        multiple = model.config.multiple
+        self.padded = bool(self.inference_size[0] % multiple or self.inference_size[1] % multiple)
         for _ in range(max(int(warmup_runs), 0)):
             width, height = self.inference_size
             self._forward(np.zeros((height, width, 3), dtype=np.float32))
@@ -183,6 +200,32 @@ class FastUOISSegmenter:
             return upsample_labels_by_depth(labels_small, xyz_small, xyz)
         return resize_labels(labels_small, (xyz.shape[1], xyz.shape[0]))
 
+    def fit_table(self, output: NetworkOutput, config: TablePlaneConfig | None = None) -> Plane | None:
+        """The table plane among the working-resolution points the net calls table (None: too few, or no dominant
+        plane; see `table_plane.fit_table_plane`)."""
+        config = self.table_plane if config is None else config
+        if config is None:
+            return None
+        return fit_table_plane(output.xyz, config, mask=output.semantic == TABLE)
+
+    def remove_table(self, labels: np.ndarray, xyz: np.ndarray, plane: Plane | None, margin_m: float,
+                     semantic: np.ndarray | None = None) -> np.ndarray:
+        """Input-size ``labels`` without the pixels whose point of ``xyz`` lies within ``margin_m`` of ``plane``,
+        renumbered 1..K (uint16). ``semantic`` (input size), when given, is set to table there, in place."""
+        objects = labels > 0
+        keep = off_table(xyz, objects, plane, margin_m)
+        removed = objects & ~keep
+        if not removed.any():
+            return labels
+        out = labels.copy()
+        out[removed] = 0
+        if semantic is not None:
+            semantic[removed] = TABLE
+        counts = np.bincount(out.ravel(), minlength=int(labels.max()) + 1)
+        if (counts[1:] > 0).all():  # no instance vanished: the numbering stays 1..K
+            return out
+        return relabel_sequential(out).astype(np.uint16)
+
     def segment(self, xyz: np.ndarray) -> SegmentationResult:
         """Segment one organised cloud ``[H, W, 3]`` (metres, camera optical frame, NaN invalid)."""
         t0 = time.perf_counter()
@@ -196,8 +239,11 @@ class FastUOISSegmenter:
         t3 = time.perf_counter()
         labels = self.upsample_labels(labels_small, small, xyz)
         semantic = resize_labels(output.semantic, (width, height))
+        if self.table_plane is not None:
+            semantic = semantic.copy()
+            labels = self.remove_table(labels, xyz, self.fit_table(output), self.table_plane.margin_m, semantic)
         t4 = time.perf_counter()
-        num = int(labels_small.max()) if labels_small.size else 0
+        num = int(labels.max()) if labels.size else 0
         timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "clustering": info["clustering_ms"],
                    "postprocess": info["postprocess_ms"] + (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
         counts = {k: int(info[k]) for k in ("num_votes", "num_seeds", "num_modes")}

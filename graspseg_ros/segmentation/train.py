@@ -6,6 +6,10 @@ pixel scale of objects stays that of the inference resolution, the net being ful
 kept decompressed in memory after the first pass. Every ``--eval-every`` steps the whole segmenter (network +
 adaptive clustering + clean-up) is scored on validation views (overlap / boundary F); the best checkpoint is kept.
 
+``--input-size WxH`` resamples every view to that size first (nearest neighbour, as the segmenter resamples its
+input), to train or fine-tune for a lower working resolution; the checkpoint's ``input_size`` records it (how
+weights/fast_uois_lowres.pt was made, from ``--teacher weights/fast_uois.pt --distill-weight 0``).
+
 ``--teacher PATH`` trains a narrower net (``--base-channels`` / ``--max-channels``) from a trained one: it starts from
 the teacher's strongest channels and, with ``--distill-weight`` > 0, also learns the teacher's outputs
 (`graspseg_ros.segmentation.distill`; how weights/fast_uois_lite.pt was made).
@@ -22,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch.utils.data import ConcatDataset
 
 from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
@@ -53,13 +58,45 @@ def random_crop(batch: dict[str, torch.Tensor], size: tuple[int, int], rng: np.r
     return out
 
 
+def parse_size(text: str, multiple: int = 1) -> tuple[int, int]:
+    """'WxH' -> (W, H): positive multiples of ``multiple`` (the U-Net's: it pads other sizes, and a padded border
+    costs accuracy, docs/segmentation.md)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"expected a size WxH, got {text!r}") from None
+    if width < 1 or height < 1 or width % multiple or height % multiple:
+        raise ValueError(f"size {text!r}: width and height must be positive multiples of {multiple}")
+    return width, height
+
+
+def resample_batch(batch: dict[str, torch.Tensor], size: tuple[int, int]) -> dict[str, torch.Tensor]:
+    """Every [B, ..., H, W] map of a batch resampled to ``size = (width, height)`` by nearest neighbour (as the
+    segmenter's `resize_cloud` does at inference: no mixed points at object edges; the centre offsets are metric, so
+    they carry over unchanged)."""
+    width, height = size
+    full_h, full_w = batch["semantic"].shape[-2:]
+    if (width, height) == (full_w, full_h):
+        return batch
+    out = {}
+    for key, value in batch.items():
+        if isinstance(value, torch.Tensor) and value.dim() >= 3 and tuple(value.shape[-2:]) == (full_h, full_w):
+            as_4d = value if value.dim() == 4 else value.unsqueeze(1)
+            resized = F.interpolate(as_4d.float(), size=(height, width), mode="nearest").to(value.dtype)
+            out[key] = (resized if value.dim() == 4 else resized.squeeze(1)).contiguous()
+        else:
+            out[key] = value
+    return out
+
+
 def collate(items: list[dict]) -> dict[str, torch.Tensor]:
     return {key: torch.stack([item[key] for item in items]) for key in ("xyz", "semantic", "instances", "offsets",
                                                                          "valid")}
 
 
 def evaluate_segmenter(model: SegmentationUNet, dataset: UOISDataset, count: int, size: tuple[int, int]) -> dict:
-    """Mean overlap / boundary P/R/F of the whole segmenter on the first ``count`` views of ``dataset``."""
+    """Mean overlap / boundary P/R/F of the whole segmenter (network at ``size``, labels upsampled to the view's
+    size by nearest neighbour) on the first ``count`` views of ``dataset``."""
     model.eval()
     segmenter = FastUOISSegmenter(model, inference_size=size, threads=None, warmup_runs=0)
     results = []
@@ -85,6 +122,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--minutes", type=float, default=0.0, help="stop after this wall time (0 = no limit)")
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--crop", default="160x128", help="training crop WxH (multiples of 16), or 'full'")
+    parser.add_argument("--input-size", default="",
+                        help="WxH: resample every view to this size (nearest) before cropping, i.e. train for that "
+                             "inference resolution (multiples of 16); the checkpoint's input_size then says it. "
+                             "Default: the data's own size (320x240)")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--loss-weights", default="3,5,1,1", help="semantic, offset, clustering, separation")
     parser.add_argument("--base-channels", type=int, default=16)
@@ -113,10 +154,16 @@ def main(argv: list[str] | None = None) -> int:
     loss_config = LossConfig(weights=weights)  # validates the four weights
     train_set = ConcatDataset([UOISDataset(root, train=True, seed=args.seed, cache_size=10_000) for root in args.train])
     val_set = UOISDataset(args.val, train=False, cache_size=10_000)
-    full_h, full_w = train_set[0]["semantic"].shape
-    crop = (full_w, full_h) if args.crop == "full" else tuple(int(v) for v in args.crop.lower().split("x"))
     config = UNetConfig(base_channels=args.base_channels, depth=args.depth, groups=args.groups,
                         max_channels=args.max_channels)
+    data_h, data_w = train_set[0]["semantic"].shape
+    try:
+        full_w, full_h = (data_w, data_h) if not args.input_size else parse_size(args.input_size, config.multiple)
+        crop = (full_w, full_h) if args.crop == "full" else parse_size(args.crop)
+    except ValueError as error:
+        parser.error(str(error))
+    if crop[0] > full_w or crop[1] > full_h:
+        parser.error(f"--crop {crop[0]}x{crop[1]} is larger than the input size {full_w}x{full_h}")
     if args.distill_weight < 0:
         parser.error("--distill-weight must be >= 0")
     teacher = None
@@ -155,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             order, cursor = rng.permutation(len(train_set)), 0
         batch = collate([train_set[int(i)] for i in order[cursor:cursor + args.batch]])
         cursor += args.batch
-        batch = random_crop(batch, crop, rng)
+        batch = random_crop(resample_batch(batch, (full_w, full_h)), crop, rng)
         targets = {"xyz": batch["xyz"], "semantic": batch["semantic"], "instance": batch["instances"],
                    "offsets": batch["offsets"], "valid": batch["valid"]}
         outputs = model(batch["xyz"])
