@@ -4,8 +4,8 @@ Renders N scenes of held-out objects (the test split by default, or every URDF o
 randomisation as the training data, runs the segmenter with adaptive seeding and with the baselines it replaces
 (UOIS-Net-3D's distance seeding with 300 seeds, random seeds) on the same network output, and reports overlap and
 boundary P/R/F (UOIS definitions), instances found vs present and the latency per stage (median, p90) at 640x480
-and 320x240 input (the network always runs at one size: by default the one the weights were trained for,
-``--inference-size WxH`` to choose another).
+and 320x240 input (the network always runs at one size: by default the weights' own, their metadata's ``inference_size`` or else
+``input_size``; ``--inference-size WxH`` to choose another).
 
 Modes: the paper's configuration (``adaptive``, ``distance_300``, ``random_300``), with seed spacing (``_spaced``),
 with the node's clustering (``_tuned``: `clustering.TUNED_CLUSTERING`), ``tuned_depth``: the node's clustering and
@@ -138,12 +138,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--table-margin must be > 0 m (node_default is the node's pipeline with the removal)")
     inference_size = None
     if args.inference_size:
+        from graspseg_ros.segmentation.train import parse_size
         try:
-            inference_size = tuple(int(v) for v in args.inference_size.lower().split("x"))
-            if len(inference_size) != 2 or min(inference_size) < 1:
-                raise ValueError
-        except ValueError:
-            parser.error(f"--inference-size must be WxH, got {args.inference_size!r}")
+            inference_size = parse_size(args.inference_size)
+        except ValueError as error:
+            parser.error(f"--inference-size: {error}")
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
     from graspseg_ros.paths import resolve_weights
