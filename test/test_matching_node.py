@@ -74,6 +74,11 @@ def stream_until(s, pubs, frame: tuple, done, timeout: float = 20.0) -> bool:
     return False
 
 
+def stamped(messages: list, sec: int) -> list:
+    """The messages whose header carries stamp ``sec``: a frame streamed by an earlier test may still be in flight."""
+    return [m for m in messages if m.header.stamp.sec == sec]
+
+
 def test_grasps_are_assigned_by_mask_and_the_isolated_object_is_selected(matcher):
     s, pubs, objects, selected, poses = matcher
     depth, labels = scene()
@@ -85,6 +90,7 @@ def test_grasps_are_assigned_by_mask_and_the_isolated_object_is_selected(matcher
     ]
     assert stream_until(s, pubs, (5.0, candidates, depth, labels),
                         lambda: bool(objects) and bool(selected) and bool(poses))
+    assert stamped(objects, 5) == objects and stamped(selected, 5) == selected  # only this frame was published
     per_object = {o.instance_id: o for o in objects[-1].objects}
     assert sorted(per_object) == [1, 2, 3]
     assert [g.center_u for g in per_object[1].grasps] == [30]
@@ -101,20 +107,17 @@ def test_empty_scene_gives_an_empty_well_formed_result_and_no_selection(matcher)
     s, pubs, objects, selected, poses = matcher
     depth = np.full((120, 160), 0.6, np.float32)
     labels = np.zeros((120, 160), np.uint16)
-    objects.clear()
-    selected.clear()
-    assert stream_until(s, pubs, (6.0, [], depth, labels), lambda: bool(objects))
-    assert objects[-1].objects == [] and objects[-1].header.stamp.sec == 6
-    spin_until(None, lambda: bool(selected), 1.0, s.executor)
-    assert selected == []
+    assert stream_until(s, pubs, (6.0, [], depth, labels), lambda: bool(stamped(objects, 6)))
+    assert all(o.objects == [] for o in stamped(objects, 6))
+    spin_until(None, lambda: bool(stamped(selected, 6)), 1.0, s.executor)
+    assert stamped(selected, 6) == []
 
 
 def test_mismatched_frames_are_skipped_and_the_node_keeps_going(matcher):
     s, pubs, objects, selected, poses = matcher
     depth, labels = scene()
-    objects.clear()
     publish_frame(pubs, 7.0, [], depth, labels[:60])  # labels of the wrong size: skipped with a warning
-    spin_until(None, lambda: bool(objects), 2.0, s.executor)
-    assert objects == []
-    assert stream_until(s, pubs, (8.0, [], depth, labels), lambda: bool(objects))
+    spin_until(None, lambda: bool(stamped(objects, 7)), 2.0, s.executor)
+    assert stamped(objects, 7) == []
+    assert stream_until(s, pubs, (8.0, [], depth, labels), lambda: bool(stamped(objects, 8)))
     assert s.graph.is_running()
