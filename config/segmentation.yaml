@@ -24,5 +24,7 @@
     table_ransac_iterations: 64  # RANSAC hypotheses
     threads: 2                   # torch threads
     precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
+    network_graph: auto          # auto: in float32 a oneDNN-fused graph of the net for the working size (25 % faster,
+                                 #   same output; graspseg_ros/fused_graph.py), in bf16 eager | fused | eager
     max_image_pixels: 12582912   # larger images are refused with a warning
     publish_overlay: true

@@ -11,6 +11,8 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
+from graspseg_ros.cpu_threads import limit_blas_threads
+
 
 def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = None, threads: int = 1,
              cleanup: Callable[[Node], None] | None = None) -> int:
@@ -20,6 +22,7 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
     the factory, printed as one line). ``threads`` > 1 spins a MultiThreadedExecutor (nodes that block in action
     callbacks need one); ``cleanup`` runs before the node is destroyed.
     """
+    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.cpu_threads)
     rclpy.init(args=argv if argv is not None else sys.argv)
     node = None
     try:

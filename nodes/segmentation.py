@@ -50,6 +50,7 @@ PARAMETERS: dict[str, Any] = {
     "table_ransac_iterations": TablePlaneConfig.iterations,
     "threads": 2,
     "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
+    "network_graph": "auto",  # auto (oneDNN-fused graph in float32, else eager) | fused | eager
     "max_image_pixels": 4096 * 3072,
     "publish_overlay": True,
 }
@@ -77,7 +78,10 @@ class SegmentationNode(Node):
                                            table_plane=TablePlaneConfig(
                                                margin_m=float(v["table_margin_m"]),
                                                inlier_m=float(v["table_inlier_m"]),
-                                               iterations=int(v["table_ransac_iterations"])))
+                                               iterations=int(v["table_ransac_iterations"])),
+                                           network_graph=str(v["network_graph"]))
+        if self.segmenter.network_graph_note:
+            self.get_logger().warning(self.segmenter.network_graph_note)
         if self.segmenter.padded:
             width, height = self.segmenter.inference_size
             self.get_logger().warning(
@@ -99,7 +103,7 @@ class SegmentationNode(Node):
         self.get_logger().info(f"segmentation ready: {path} at {self.segmenter.inference_size[0]}x"
                                f"{self.segmenter.inference_size[1]} in {precision_name(self.segmenter.bf16)}, "
                                f"{v['seeding']} seeding, k={v['kernel_size']}, table margin "
-                               f"{1e3 * float(v['table_margin_m']):.1f} mm "
+                               f"{1e3 * float(v['table_margin_m']):.1f} mm, {self.segmenter.network_graph_used} graph "
                                f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:

@@ -21,13 +21,13 @@ also on the same scenes).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from graspseg_ros.cpu_threads import limit_blas_threads
 from sim_bridge.bench import write_figures
 
 
@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="skip the rectangle metric and the label consistency (no labelled set needed)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    limit_blas_threads(1)  # as the nodes (graspseg_ros.cpu_threads)
 
     import torch
 

@@ -18,7 +18,6 @@ noise and Gaussian-process noise on the cloud, seeded) to every rendered view; b
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from dataclasses import replace
@@ -26,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from graspseg_ros.cpu_threads import limit_blas_threads
+from graspseg_ros.segmentation.segmenter import NETWORK_GRAPHS
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from sim_bridge.bench import write_figures
 
@@ -128,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the network's (auto: bf16 where the CPU has native bf16, else fp32; as the node)")
     parser.add_argument("--inference-size", default="",
                         help="WxH the network runs at (default: the weights' own: metadata inference_size, else input_size)")
+    parser.add_argument("--network-graph", default="auto", choices=NETWORK_GRAPHS,
+                        help="the net as a oneDNN-fused graph or eagerly (auto: fused in float32, as the node)")
     parser.add_argument("--table-margin", type=float, default=TABLE_MARGIN_M,
                         help="m, node_default's table-plane removal margin (the node's table_margin_m)")
     parser.add_argument("--depth-noise", action="store_true",
@@ -143,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             inference_size = parse_size(args.inference_size)
         except ValueError as error:
             parser.error(f"--inference-size: {error}")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    limit_blas_threads(1)  # as the nodes (graspseg_ros.cpu_threads)
 
     from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
@@ -159,10 +162,12 @@ def main(argv: list[str] | None = None) -> int:
     for size_text in args.sizes.split(","):
         size = tuple(int(v) for v in size_text.lower().split("x"))
         segmenter = FastUOISSegmenter(weights, inference_size=inference_size, threads=args.threads, warmup_runs=3,
-                                      bf16=args.precision)
+                                      bf16=args.precision, network_graph=args.network_graph)
         if "inference_size" not in results:
             results["inference_size"] = list(segmenter.inference_size)
-            print(f"network at {segmenter.inference_size[0]}x{segmenter.inference_size[1]}", flush=True)
+            results["network_graph"] = segmenter.network_graph_used
+            print(f"network at {segmenter.inference_size[0]}x{segmenter.inference_size[1]}, "
+                  f"{segmenter.network_graph_used} graph {segmenter.network_graph_note}".rstrip(), flush=True)
         base = replace(segmenter.clustering, kernel_size=args.kernel_size)
         seedings = {"adaptive": replace(base, seed_spacing=0.0),
                     "adaptive_spaced": replace(base, seed_spacing=base.sigma),

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass
@@ -25,6 +24,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from graspseg_ros.cpu_threads import limit_blas_threads
 from graspseg_ros.grasping.detector import CropWindow, GraspDetector
 from graspseg_ros.grasping.evaluation import rectangle_accuracy
 from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_maps, load_grasp_view
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     exit_on_sigterm()
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)

@@ -5,7 +5,8 @@
 1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest by
    default), NaN -> 0;
 2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native bf16
-   (`graspseg_ros.precision`), else in float32;
+   (`graspseg_ros.precision`), else in float32, there as a oneDNN-fused graph for the working size
+   (``network_graph``, `graspseg_ros.fused_graph`: 25 % faster, same outputs);
    semantic = argmax of the logits, foreground = object class on valid pixels;
 3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
 4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
@@ -26,7 +27,9 @@ run on one network output.
 
 Threads: on a shared 2-core machine start the process with ``OMP_WAIT_POLICY=PASSIVE`` (before torch is imported).
 With the default spin-waiting OpenMP, a 2-thread forward pass was measured 20x slower (960 ms instead of 43 ms at
-320x240) while another process kept both cores busy; with PASSIVE it ran as fast as 1 thread.
+320x240) while another process kept both cores busy; with PASSIVE it ran as fast as 1 thread. Keep numpy's OpenBLAS
+on one thread too (`graspseg_ros.cpu_threads.limit_blas_threads`, called by the nodes and the benchmarks): its
+spinning workers cost the node's pipeline 20-40 % per frame.
 """
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from graspseg_ros.fused_graph import fuse_for_cpu
 from graspseg_ros.precision import use_bf16
 
 from .clustering import ClusteringConfig, cluster_with_info
@@ -51,6 +55,7 @@ DEFAULT_WEIGHTS = "fast_uois_lowres.pt"  # the shipped checkpoint the node and t
 DEFAULT_INFERENCE_SIZE = (320, 240)
 DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
 LABEL_UPSAMPLING = ("nearest", "depth")
+NETWORK_GRAPHS = ("auto", "fused", "eager")
 
 
 @dataclass
@@ -106,6 +111,10 @@ class FastUOISSegmenter:
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
     passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
     docstring). table_plane: step 5 of the module docstring (None or a zero margin: off).
+    network_graph: how the net runs: 'eager' (the module itself), 'fused' (`graspseg_ros.fused_graph.fuse_for_cpu` for
+    the working size; float32 only) or 'auto' = fused when the model was loaded here from a checkpoint and runs in
+    float32, else eager (a module passed in may still be trained, and its weights would be copied into the graph).
+    ``network_graph_used`` says which one runs.
     """
 
     def __init__(self, model: str | Path | nn.Module, inference_size: tuple[int, int] | None = None,
@@ -113,8 +122,11 @@ class FastUOISSegmenter:
                  postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
                  bf16: bool | str | None = "auto", min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
                  resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest",
-                 table_plane: TablePlaneConfig | None = None) -> None:
+                 table_plane: TablePlaneConfig | None = None, network_graph: str = "auto") -> None:
         metadata: dict = {}
+        if network_graph not in NETWORK_GRAPHS:
+            raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
+        from_checkpoint = isinstance(model, (str, Path))
         if isinstance(model, (str, Path)):
             model, metadata = load_model(model)
         if not isinstance(model, SegmentationUNet):
@@ -138,6 +150,8 @@ class FastUOISSegmenter:
         self.inference_size = (int(inference_size[0]), int(inference_size[1]))
         self.metadata = metadata
         self.bf16 = use_bf16(bf16)
+        if network_graph == "fused" and self.bf16:
+            raise ValueError("network_graph 'fused' runs float32 only; use bf16=False or network_graph 'eager'/'auto'")
         self.resize_mode = resize_mode
         self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
@@ -153,6 +167,20 @@ class FastUOISSegmenter:
         # right, which costs accuracy near that border (docs/segmentation.md)
         multiple = model.config.multiple
         self.padded = bool(self.inference_size[0] % multiple or self.inference_size[1] % multiple)
+        self._net: nn.Module = self.model
+        self.network_graph_used = "eager"
+        self.network_graph_note = ""  # why 'auto' fell back to eager, if it did
+        if network_graph == "fused" or (network_graph == "auto" and from_checkpoint and not self.bf16):
+            width, height = self.inference_size
+            example = torch.zeros(1, model.config.in_channels, height, width).contiguous(
+                memory_format=torch.channels_last)
+            try:
+                self._net = fuse_for_cpu(self.model, example)
+                self.network_graph_used = "fused"
+            except Exception as exc:  # any tracing failure: the eager module computes the same, only slower
+                if network_graph == "fused":
+                    raise
+                self.network_graph_note = f"fused graph unavailable ({type(exc).__name__}: {exc}); running eagerly"
         for _ in range(max(int(warmup_runs), 0)):
             width, height = self.inference_size
             self._forward(np.zeros((height, width, 3), dtype=np.float32))
@@ -160,7 +188,7 @@ class FastUOISSegmenter:
     def _forward(self, xyz_small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = prepare_input(xyz_small).contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            logits, offsets = self.model(x)
+            logits, offsets = self._net(x)
         semantic = logits[0].argmax(dim=0).to(torch.uint8).numpy()
         return semantic, np.ascontiguousarray(offsets[0].permute(1, 2, 0).float().numpy())
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import ConcatDataset
 
+from graspseg_ros.cpu_threads import limit_blas_threads
 from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
 from graspseg_ros.segmentation.losses import LossConfig, total_loss
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     exit_on_sigterm()
 
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)

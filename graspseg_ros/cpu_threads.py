@@ -1,0 +1,78 @@
+"""Keep numpy's BLAS off the cores torch is using (a process-wide setting, applied by the nodes and benchmarks).
+
+numpy's bundled OpenBLAS starts one worker thread per core. After a BLAS call (a matrix-vector product over an image's
+points, a least-squares fit) those workers keep spinning for a while, and on a 2-core machine they take a core away
+from the next torch convolution. Measured on the 2-core development CPU (2026-12-17), the segmentation node's
+pipeline on 10 test scenes at 640x480: 80-90 ms per frame with one OpenBLAS thread against 100-129 ms with the
+default two, in three interleaved pairs of runs; the U-Net alone is the same in both. The segmentation benchmark's
+whole node pipeline went from 97.0 ms (network 72.4 ms) to 72.0 ms (48.2 ms) median on 100 scenes.
+
+``OPENBLAS_NUM_THREADS=1`` only works if set before numpy is imported, which an entry point cannot promise (the
+package imports numpy before ``main`` runs). `limit_blas_threads` changes the thread count of the already loaded
+OpenBLAS through its C API instead, the way threadpoolctl does: the library is found among the process's mapped
+files (``/proc/self/maps``, Linux) and its ``*openblas_set_num_threads*`` symbol is called. Where that is not
+possible (another BLAS, another OS) nothing changes and the function says so.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib
+import os
+from pathlib import Path
+
+# symbol names of the setter / getter: numpy 2 wheels (scipy-openblas, 64-bit ints), then a plain OpenBLAS
+_SETTERS = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads64_",
+            "openblas_set_num_threads")
+_GETTERS = tuple(name.replace("_set_", "_get_") for name in _SETTERS)
+
+
+def _openblas_libraries(maps: str | os.PathLike[str] = "/proc/self/maps") -> list[str]:
+    """Paths of the loaded shared libraries whose file name mentions openblas (empty where maps cannot be read)."""
+    try:
+        text = Path(maps).read_text()
+    except OSError:
+        return []
+    found: list[str] = []
+    for line in text.splitlines():
+        fields = line.split(maxsplit=5)  # address perms offset device inode [path]
+        name = Path(fields[5]).name.lower() if len(fields) == 6 else ""
+        if "openblas" in name and ".so" in name and fields[5] not in found:
+            found.append(fields[5])
+    return found
+
+
+def _symbol(library: ctypes.CDLL, names: tuple[str, ...]):
+    for name in names:
+        function = getattr(library, name, None)
+        if function is not None:
+            return function
+    return None
+
+
+def blas_threads() -> int | None:
+    """Thread count of numpy's OpenBLAS, or None where it cannot be read."""
+    importlib.import_module("numpy")  # loads the library
+
+    for path in _openblas_libraries():
+        getter = _symbol(ctypes.CDLL(path), _GETTERS)
+        if getter is not None:
+            return int(getter())
+    return None
+
+
+def limit_blas_threads(threads: int = 1) -> bool:
+    """Set numpy's OpenBLAS to ``threads`` worker threads; True if it was set, False if no OpenBLAS was found (then
+    nothing changes). ``OPENBLAS_NUM_THREADS`` in the environment wins: if it is set, nothing is changed either."""
+    if int(threads) != threads or threads < 1:
+        raise ValueError(f"threads must be an int >= 1, got {threads}")
+    if os.environ.get("OPENBLAS_NUM_THREADS"):
+        return False
+    importlib.import_module("numpy")  # loads the library
+
+    done = False
+    for path in _openblas_libraries():
+        setter = _symbol(ctypes.CDLL(path), _SETTERS)
+        if setter is not None:
+            setter(int(threads))
+            done = True
+    return done
