@@ -112,6 +112,27 @@ def bench_size(segmenter, views, seedings: dict, upsampling: dict | None = None,
     return out
 
 
+def bench_node_pipeline(segmenter, views) -> dict:
+    """The node's per-frame path timed on its own: ``segmenter.segment(xyz)`` (configured as the node: tuned
+    clustering, depth-guided upsampling, table-plane removal) on the views back to back, as frames arrive at the node.
+    `bench_size` times the stages of every mode on shared network outputs with the other eight modes and the metrics
+    run in between, which the node never does. Returns per-stage stats (ms) and the scores, which must equal
+    ``node_default``'s."""
+    from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
+
+    timings: dict[str, list[float]] = {}
+    scores = []
+    labels = [segmenter.segment(xyz).labels for xyz, _ in views]  # untimed pass: the scores
+    for xyz, _ in views:
+        result = segmenter.segment(xyz)
+        for stage, ms in result.timings.items():
+            timings.setdefault(stage, []).append(ms)
+    for (_, gt), found in zip(views, labels):
+        scores.append(evaluate(found.astype(np.int64), gt))
+    return {"stages_ms": {stage: stats(values) for stage, values in timings.items()},
+            "metrics": mean_metrics(scores)}
+
+
 def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name, use_bf16
 
@@ -186,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
                              noise_seed=args.seed if args.depth_noise else None)
         print(f"{size_text}: rendered {len(views)} scenes in {time.perf_counter() - started:.0f} s", flush=True)
         r = bench_size(segmenter, views, seedings, upsampling, table_plane, ("node_default",))
+        node_segmenter = FastUOISSegmenter(weights, inference_size=segmenter.inference_size, threads=args.threads,
+                                           warmup_runs=3, bf16=args.precision, network_graph=args.network_graph,
+                                           clustering=seedings["node_default"], label_upsampling="depth",
+                                           table_plane=table_plane, min_cluster_fraction=None)
+        r["node_pipeline"] = bench_node_pipeline(node_segmenter, views)
         results["sizes"][size_text] = r
         print(f"{size_text}: network median {r['network_ms']['median']:.1f} ms (p90 {r['network_ms']['p90']:.1f}), "
               f"{r['instances_present']:.1f} objects visible per view")
@@ -203,6 +229,13 @@ def main(argv: list[str] | None = None) -> int:
             speedup = baseline / max(r["modes"][mode]["clustering_ms"]["median"], 1e-6)
             r[f"clustering_speedup_{mode}_vs_{against}"] = speedup
             print(f"  {mode} clustering is {speedup:.1f}x faster than {against}")
+        node = r["node_pipeline"]
+        same = all(abs(node["metrics"][k] - r["modes"]["node_default"]["metrics"][k]) < 1e-9
+                   for k in ("overlap_F", "boundary_F"))
+        stages = "  ".join(f"{stage} {v['median']:.1f}" for stage, v in node["stages_ms"].items() if stage != "total")
+        print(f"  node pipeline (segment() on the views back to back, as the node runs): total median "
+              f"{node['stages_ms']['total']['median']:.1f} ms (p90 {node['stages_ms']['total']['p90']:.1f}); "
+              f"{stages} ms; scores {'equal to' if same else 'DIFFER from'} node_default", flush=True)
     write_figures(args.json, results)
     return 0
 

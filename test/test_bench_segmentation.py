@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from graspseg_ros.precision import use_bf16
 from sim_bridge.bench_segmentation import main as bench_main
 
 MODES = ("adaptive", "adaptive_spaced", "adaptive_tuned", "tuned_depth", "node_default", "distance_300",
@@ -25,6 +26,14 @@ def test_every_clustering_mode_is_scored_on_the_same_views(tmp_path):
     for key in ("adaptive_vs_distance_300", "adaptive_tuned_vs_distance_300_tuned"):
         assert size[f"clustering_speedup_{key}"] > 0
     assert json.loads(out.read_text())["inference_size"] == [224, 160]  # the default weights recommend it
+    # float32 (no native bf16) -> the fused graph, as in the node; bf16 runs eagerly
+    assert json.loads(out.read_text())["network_graph"] == ("eager" if use_bf16("auto") else "fused")
+    # the node's own path, timed separately, segments exactly as the node_default mode
+    node = size["node_pipeline"]
+    for key in ("overlap_F", "boundary_F", "overlap_P"):
+        assert node["metrics"][key] == size["modes"]["node_default"]["metrics"][key]
+    assert set(node["stages_ms"]) == {"preprocess", "network", "clustering", "postprocess", "total"}
+    assert node["stages_ms"]["total"]["median"] >= node["stages_ms"]["network"]["median"] > 0
 
 
 def test_inference_size_overrides_the_weights_size(tmp_path, capsys):
