@@ -1,7 +1,7 @@
 # Parameters of the segmentation node (nodes/segmentation.py declares each with the same default).
 /**:
   ros__parameters:
-    weights: ""                  # '' = the shipped weights/fast_uois_lowres.pt (run at 224x160); a bare shipped name
+    weights: ""                  # '' = the shipped weights/fast_uois_lowres.pt (run at 192x144); a bare shipped name
                                  #   (fast_uois.pt: 320x240, ~2x slower; fast_uois_lite.pt) or a path (weights/README.md)
     inference_width: 0           # px: the network runs at this size, labels are upsampled to the input size;
     inference_height: 0          #   0 x 0 = the weights' own size (metadata inference_size, else input_size)

@@ -25,7 +25,7 @@ def test_every_clustering_mode_is_scored_on_the_same_views(tmp_path):
     assert size["modes"]["adaptive_tuned"]["metrics"]["overlap_F"] > 0.5
     for key in ("adaptive_vs_distance_300", "adaptive_tuned_vs_distance_300_tuned"):
         assert size[f"clustering_speedup_{key}"] > 0
-    assert json.loads(out.read_text())["inference_size"] == [224, 160]  # the default weights recommend it
+    assert json.loads(out.read_text())["inference_size"] == [192, 144]  # the default weights recommend it
     # float32 (no native bf16) -> the fused graph, as in the node; bf16 runs eagerly
     assert json.loads(out.read_text())["network_graph"] == ("eager" if use_bf16("auto") else "fused")
     # the node's own path, timed separately, segments exactly as the node_default mode

@@ -20,7 +20,7 @@ from sim_bridge.bench_segmentation import render_views
 # more, so the floors sit well below that and still far above what a broken net gives (near 0).
 SHIPPED = {"fast_uois.pt": ((16, 32, 64, 128, 128), [320, 240], (320, 240), 0.75),
            "fast_uois_lite.pt": ((8, 16, 32, 64, 64), [320, 240], (320, 240), 0.70),
-           "fast_uois_lowres.pt": ((16, 32, 64, 128, 128), [240, 176], (224, 160), 0.75)}
+           "fast_uois_lowres.pt": ((16, 32, 64, 128, 128), [240, 176], (192, 144), 0.75)}
 
 
 @pytest.fixture(scope="module")
