@@ -28,9 +28,9 @@ from typing import Any, Callable
 import numpy as np
 import rclpy
 from rcl_interfaces.srv import GetParameters
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.action import ActionClient
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseStamped
@@ -42,7 +42,7 @@ from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray, SimObj
 from graspseg_interfaces.srv import ResetScene
 from graspseg_nodes.conversions import (depth_image_metres, image_array, match_stamp, pose_arrays, pose_msg,
                                        printed_stamp, remember)
-from graspseg_nodes.runner import declare_parameters
+from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parameters
 from graspseg_ros import contract
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
                                     PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
@@ -689,27 +689,26 @@ class DeclutterNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    rclpy.init(args=argv if argv is not None else sys.argv)
     node: DeclutterNode | None = None
     code = 0
-    try:
-        node = DeclutterNode()
-        code = node.run()
-        if not node.v["exit_when_done"]:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException, RCLError) as exc:
-        # Ctrl-C / SIGTERM: rclpy's handler shuts the context down, and whatever the loop did next fails
-        if isinstance(exc, RCLError) and rclpy.ok():
-            raise
-        if node is not None and (node.attempts or node.episodes):
-            node.write()  # keep what was measured
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"declutter: cannot start: {exc}", file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with InterruptOnStop():  # Ctrl-C / SIGTERM: KeyboardInterrupt here, not rclpy's handlers (runner.StopRequest)
+        rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            node = DeclutterNode()
+            code = node.run()
+            if not node.v["exit_when_done"]:
+                while rclpy.ok():
+                    rclpy.spin_once(node, timeout_sec=SPIN_PERIOD_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            if node is not None and (node.attempts or node.episodes):
+                node.write()  # keep what was measured
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"declutter: cannot start: {exc}", file=sys.stderr)
+            code = 2
+        finally:
+            rclpy.try_shutdown()
+            if node is not None:
+                node.destroy_node()
     return code
 
 

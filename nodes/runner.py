@@ -2,53 +2,113 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time
 from typing import Any, Callable
 
 import rclpy
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.node import Node
 
 from graspseg_ros.cpu_threads import limit_blas_threads
 
 
+SPIN_PERIOD_S = 0.1  # s: the longest an executor turn waits, so a stop request is seen within this time
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class StopRequest:
+    """SIGINT / SIGTERM turned into a flag that the main thread polls between executor turns.
+
+    rclpy's own signal handling shuts the context down from its signal-handler thread while the main thread is
+    still waking up from ``spin``; the main thread then destroys the executor's guard conditions concurrently, and
+    about one start-and-Ctrl-C in 25 ended in a segmentation fault (faulthandler: in
+    ``SignalHandlerGuardCondition.destroy``). The nodes therefore init rclpy without its signal handlers and stop in
+    one thread, in order: context, executor, clean-up, node. Used as a context manager; restores the previous
+    handlers on exit."""
+
+    def __init__(self) -> None:
+        self._event = threading.Event()
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> "StopRequest":
+        for number in STOP_SIGNALS:
+            self._previous[number] = signal.signal(number, self._request)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+    def _request(self, signum: int, frame: object) -> None:
+        self._event.set()
+
+    def is_set(self) -> bool:
+        return self._event.is_set()
+
+
+class InterruptOnStop:
+    """SIGINT / SIGTERM raise KeyboardInterrupt in the main thread, for a node with its own main loop that spins with
+    short timeouts (declutter); for the same reason as `StopRequest`, rclpy's signal handlers stay off. Restores the
+    previous handlers on exit."""
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> "InterruptOnStop":
+        for number in STOP_SIGNALS:
+            self._previous[number] = signal.signal(number, self._interrupt)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+    @staticmethod
+    def _interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+
 def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = None, threads: int = 1,
              cleanup: Callable[[Node], None] | None = None) -> int:
-    """Build the node with ``factory`` and spin it until Ctrl-C / SIGTERM.
+    """Build the node with ``factory`` and spin it until Ctrl-C / SIGTERM (`StopRequest`).
 
     Returns 0 on a clean stop and 2 when the node refuses its configuration (ValueError / FileNotFoundError from
     the factory, printed as one line). ``threads`` > 1 spins a MultiThreadedExecutor (nodes that block in action
-    callbacks need one); ``cleanup`` runs before the node is destroyed.
+    callbacks need one); ``cleanup`` runs after the context and the executor have stopped, before the node is
+    destroyed. A stop requested while the factory runs ends the node as soon as it is built.
     """
     limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.cpu_threads)
-    rclpy.init(args=argv if argv is not None else sys.argv)
-    node = None
-    try:
-        node = factory()
-        executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"{name}: cannot start: {exc}", file=sys.stderr)
-        return 2
-    except RCLError:
-        # Ctrl-C / SIGTERM during start-up: rclpy's signal handler shut the context down while the node or its
-        # executor was being built, so creating the next entity fails. That is a requested stop, not a crash.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            if cleanup is not None:
-                try:
-                    cleanup(node)
-                except Exception as exc:  # a failing clean-up must not hide how the node ended
-                    print(f"{name}: clean-up failed: {exc}", file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with StopRequest() as stop:
+        rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+        node: Node | None = None
+        executor: Executor | None = None
+        try:
+            node = factory()
+            executor = MultiThreadedExecutor(num_threads=threads) if threads > 1 else SingleThreadedExecutor()
+            executor.add_node(node)
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except (ValueError, FileNotFoundError) as exc:
+            print(f"{name}: cannot start: {exc}", file=sys.stderr)
+            return 2
+        finally:
+            rclpy.try_shutdown()  # blocked callbacks that poll rclpy.ok() return
+            if executor is not None:
+                executor.shutdown(timeout_sec=3.0)  # waits for callbacks still running in worker threads (the launcher
+                # sends SIGTERM 5 s after SIGINT)
+            if node is not None:
+                if cleanup is not None:
+                    try:
+                        cleanup(node)
+                    except Exception as exc:  # a failing clean-up must not hide how the node ended
+                        print(f"{name}: clean-up failed: {exc}", file=sys.stderr)
+                node.destroy_node()
     return 0
 
 

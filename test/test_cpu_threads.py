@@ -55,7 +55,8 @@ def test_an_explicit_environment_setting_wins():
     result = probe(1, "2")
     if result["before"] is None:
         pytest.skip("numpy here is not linked to an OpenBLAS that exposes its thread count")
-    assert result == {"before": 2, "changed": False, "after": 2}
+    expected = min(2, os.cpu_count() or 1)  # OpenBLAS caps the variable at the core count
+    assert result == {"before": expected, "changed": False, "after": expected}
 
 
 @pytest.mark.parametrize("threads", [0, -1, 1.5])

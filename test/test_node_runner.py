@@ -1,0 +1,98 @@
+"""graspseg_nodes.runner: a node built by run_node stops cleanly on SIGINT / SIGTERM, in one thread, with rc 0 and its
+clean-up run, also when the signal arrives while the node is still being built."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from graspseg_nodes.runner import InterruptOnStop, StopRequest
+
+NODE = """
+import sys, time
+from rclpy.node import Node
+from graspseg_nodes.runner import run_node
+
+def factory():
+    print("building", flush=True)
+    time.sleep(float(sys.argv[1]))  # a slow start-up (weights, a fused graph)
+    node = Node("runner_probe")
+    node.create_timer(0.05, lambda: None)
+    print("ready", flush=True)
+    return node
+
+code = run_node(factory, "runner_probe", argv=[], threads=int(sys.argv[2]),
+                cleanup=lambda node: print("cleaned up", flush=True))
+print("exit", code, flush=True)
+sys.exit(code)
+"""
+
+
+def start(build_s: float, threads: int, domain_id: int) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1", PYTHONFAULTHANDLER="1")
+    return subprocess.Popen([sys.executable, "-c", NODE, str(build_s), str(threads)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+@pytest.mark.parametrize("number, threads", [(signal.SIGINT, 1), (signal.SIGTERM, 1), (signal.SIGINT, 4)])
+def test_a_stop_signal_ends_the_node_cleanly(number, threads, domain_id):
+    proc = start(0.0, threads, domain_id)
+    try:
+        lines = []
+        while not lines or "ready" not in lines[-1]:
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        sent = time.monotonic()
+        proc.send_signal(number)
+        rest, _ = proc.communicate(timeout=20)
+        took = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert "cleaned up" in rest and "exit 0" in rest
+    assert took < 10.0  # seen within one executor turn (0.1 s) plus the shutdown
+
+
+def test_a_stop_during_start_up_ends_the_node_once_built(domain_id):
+    proc = start(1.5, 1, domain_id)
+    try:
+        lines = []
+        while not lines or "building" not in lines[-1]:
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+        proc.send_signal(signal.SIGINT)  # while the factory sleeps: no KeyboardInterrupt, no half-built node
+        rest, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert "ready" in rest and "cleaned up" in rest and "exit 0" in rest
+
+
+def test_stop_request_is_a_flag_and_restores_the_handlers():
+    before = signal.getsignal(signal.SIGTERM)
+    with StopRequest() as stop:
+        assert not stop.is_set()
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)  # the Python-level handler runs between bytecodes
+        assert stop.is_set()
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_interrupt_on_stop_raises_keyboard_interrupt_and_restores_the_handlers():
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+        with InterruptOnStop():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)
+    assert signal.getsignal(signal.SIGTERM) is before
