@@ -6,7 +6,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Self
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -34,7 +34,7 @@ class StopRequest:
         self._event = threading.Event()
         self._previous: dict[int, Any] = {}
 
-    def __enter__(self) -> "StopRequest":
+    def __enter__(self) -> Self:
         for number in STOP_SIGNALS:
             self._previous[number] = signal.signal(number, self._request)
         return self
@@ -50,25 +50,13 @@ class StopRequest:
         return self._event.is_set()
 
 
-class InterruptOnStop:
+class InterruptOnStop(StopRequest):
     """SIGINT / SIGTERM raise KeyboardInterrupt in the main thread, for a node with its own main loop that spins with
     short timeouts (declutter); for the same reason as `StopRequest`, rclpy's signal handlers stay off. Restores the
     previous handlers on exit."""
 
-    def __init__(self) -> None:
-        self._previous: dict[int, Any] = {}
-
-    def __enter__(self) -> "InterruptOnStop":
-        for number in STOP_SIGNALS:
-            self._previous[number] = signal.signal(number, self._interrupt)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for number, handler in self._previous.items():
-            signal.signal(number, handler)
-
-    @staticmethod
-    def _interrupt(signum: int, frame: object) -> None:
+    def _request(self, signum: int, frame: object) -> None:
+        super()._request(signum, frame)
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
 

@@ -39,15 +39,21 @@ def start(build_s: float, threads: int, domain_id: int) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
+def read_until(proc: subprocess.Popen, word: str) -> list[str]:
+    """The node's output lines up to the first one containing ``word`` (fails if the output ends first)."""
+    lines: list[str] = []
+    while not lines or word not in lines[-1]:
+        line = proc.stdout.readline()
+        assert line, "".join(lines)
+        lines.append(line)
+    return lines
+
+
 @pytest.mark.parametrize("number, threads", [(signal.SIGINT, 1), (signal.SIGTERM, 1), (signal.SIGINT, 4)])
 def test_a_stop_signal_ends_the_node_cleanly(number, threads, domain_id):
     proc = start(0.0, threads, domain_id)
     try:
-        lines = []
-        while not lines or "ready" not in lines[-1]:
-            line = proc.stdout.readline()
-            assert line, "".join(lines)
-            lines.append(line)
+        lines = read_until(proc, "ready")
         sent = time.monotonic()
         proc.send_signal(number)
         rest, _ = proc.communicate(timeout=20)
@@ -64,11 +70,7 @@ def test_a_stop_signal_ends_the_node_cleanly(number, threads, domain_id):
 def test_a_stop_during_start_up_ends_the_node_once_built(domain_id):
     proc = start(1.5, 1, domain_id)
     try:
-        lines = []
-        while not lines or "building" not in lines[-1]:
-            line = proc.stdout.readline()
-            assert line, "".join(lines)
-            lines.append(line)
+        lines = read_until(proc, "building")
         proc.send_signal(signal.SIGINT)  # while the factory sleeps: no KeyboardInterrupt, no half-built node
         rest, _ = proc.communicate(timeout=20)
     finally:
