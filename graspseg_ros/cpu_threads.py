@@ -4,7 +4,7 @@ numpy's bundled OpenBLAS starts one worker thread per core. After a BLAS call (a
 points, a least-squares fit) those workers keep spinning for a while, and on a 2-core machine they take a core away
 from the next torch convolution. Measured on the 2-core development CPU (2026-12-17), the segmentation node's
 pipeline on 10 test scenes at 640x480: 80-90 ms per frame with one OpenBLAS thread against 100-129 ms with the
-default two, in three interleaved pairs of runs; the U-Net alone is the same in both. The segmentation benchmark's
+default two, in three interleaved pairs of runs. The segmentation benchmark's
 whole node pipeline went from 97.0 ms (network 72.4 ms) to 72.0 ms (48.2 ms) median on 100 scenes.
 
 ``OPENBLAS_NUM_THREADS=1`` only works if set before numpy is imported, which an entry point cannot promise (the
@@ -41,38 +41,34 @@ def _openblas_libraries(maps: str | os.PathLike[str] = "/proc/self/maps") -> lis
     return found
 
 
-def _symbol(library: ctypes.CDLL, names: tuple[str, ...]):
-    for name in names:
-        function = getattr(library, name, None)
+def _openblas_functions(names: tuple[str, ...]) -> list:
+    """For every loaded OpenBLAS, the first of ``names`` it exports (libraries exporting none are skipped)."""
+    importlib.import_module("numpy")  # loads numpy's copy
+    found = []
+    for path in _openblas_libraries():
+        library = ctypes.CDLL(path)
+        function = next((getattr(library, name) for name in names if hasattr(library, name)), None)
         if function is not None:
-            return function
-    return None
+            found.append(function)
+    return found
 
 
 def blas_threads() -> int | None:
-    """Thread count of numpy's OpenBLAS, or None where it cannot be read."""
-    importlib.import_module("numpy")  # loads the library
-
-    for path in _openblas_libraries():
-        getter = _symbol(ctypes.CDLL(path), _GETTERS)
-        if getter is not None:
-            return int(getter())
-    return None
+    """Thread count of the first loaded OpenBLAS (numpy's, or one bundled by scipy / OpenCV), or None where it cannot
+    be read."""
+    getters = _openblas_functions(_GETTERS)
+    return int(getters[0]()) if getters else None
 
 
 def limit_blas_threads(threads: int = 1) -> bool:
-    """Set numpy's OpenBLAS to ``threads`` worker threads; True if it was set, False if no OpenBLAS was found (then
-    nothing changes). ``OPENBLAS_NUM_THREADS`` in the environment wins: if it is set, nothing is changed either."""
+    """Set every loaded OpenBLAS (numpy's, and the copies scipy and OpenCV bundle) to ``threads`` worker threads;
+    True if at least one was set, False if none was found (then nothing changes). ``OPENBLAS_NUM_THREADS`` in the
+    environment wins: if it is set, nothing is changed either."""
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be an int >= 1, got {threads}")
     if os.environ.get("OPENBLAS_NUM_THREADS"):
         return False
-    importlib.import_module("numpy")  # loads the library
-
-    done = False
-    for path in _openblas_libraries():
-        setter = _symbol(ctypes.CDLL(path), _SETTERS)
-        if setter is not None:
-            setter(int(threads))
-            done = True
-    return done
+    setters = _openblas_functions(_SETTERS)
+    for setter in setters:
+        setter(int(threads))
+    return bool(setters)

@@ -121,14 +121,13 @@ def bench_node_pipeline(segmenter, views) -> dict:
     from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 
     timings: dict[str, list[float]] = {}
-    scores = []
-    labels = [segmenter.segment(xyz).labels for xyz, _ in views]  # untimed pass: the scores
+    labels = []
     for xyz, _ in views:
         result = segmenter.segment(xyz)
+        labels.append(result.labels)
         for stage, ms in result.timings.items():
             timings.setdefault(stage, []).append(ms)
-    for (_, gt), found in zip(views, labels):
-        scores.append(evaluate(found.astype(np.int64), gt))
+    scores = [evaluate(found.astype(np.int64), gt) for (_, gt), found in zip(views, labels)]  # after the timing
     return {"stages_ms": {stage: stats(values) for stage, values in timings.items()},
             "metrics": mean_metrics(scores)}
 

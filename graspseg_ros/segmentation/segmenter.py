@@ -127,7 +127,7 @@ class FastUOISSegmenter:
         if network_graph not in NETWORK_GRAPHS:
             raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
         from_checkpoint = isinstance(model, (str, Path))
-        if isinstance(model, (str, Path)):
+        if from_checkpoint:
             model, metadata = load_model(model)
         if not isinstance(model, SegmentationUNet):
             raise ValueError(f"model must be a checkpoint path or a SegmentationUNet, got {type(model).__name__}")
