@@ -27,8 +27,8 @@ from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, imag
                                         remember)
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
-from graspseg_ros.grasping.clearance import GripperClearance
-from graspseg_ros.grasping.methods import make_instance_detector
+from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+from graspseg_ros.grasping.selection import instance_boxes
 from graspseg_ros.precision import precision_name
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
@@ -66,18 +66,7 @@ class GraspDetectionNode(Node):
             self.get_logger().error("method 'mask_geometry' needs the segmented instances and cannot run in mode "
                                     "'scene': using mode 'instances' (set method:=net for scene detection)")
             self.mode = "instances"
-        self.detector = make_instance_detector(v["method"], v["weights"] or None, crop_size=int(v["crop_size"]),
-                                               threads=int(v["threads"]), bf16=str(v["precision"]),
-                                               quality_threshold=float(v["quality_threshold"]),
-                                               top_k=int(v["top_k"]), nms_distance_px=int(v["nms_distance_px"]),
-                                               grasp_depth_offset_m=float(v["grasp_depth_offset"]),
-                                               max_width_m=float(v["max_width"]),
-                                               width_margin_m=float(v["width_margin"]),
-                                               clearance=GripperClearance(
-                                                   open_margin_m=float(v["open_margin"]),
-                                                   max_opening_m=float(v["max_width"]),
-                                                   finger_length_m=float(v["finger_length"]))
-                                               if v["collision_check"] else None)
+        self.detector = make_instance_detector(v["method"], v["weights"] or None, **detector_settings(v))
         self.order, self.max_instances = v["instance_order"], int(v["max_instances"])
         self.max_pixels = int(v["max_image_pixels"])
         self.publish_overlay = bool(v["publish_overlay"])
@@ -129,10 +118,11 @@ class GraspDetectionNode(Node):
             raise InputError(f"instance image: {exc}") from None
         if labels.shape != metres.shape:
             raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
-        order = self.detector.choose_instances(labels, metres, self.order)[:self.max_instances]
+        boxes = instance_boxes(labels)
+        order = self.detector.choose_instances(labels, metres, self.order, boxes=boxes)[:self.max_instances]
         if not order:
             return [], metres, labels
-        per_instance = self.detector.detect_instances(metres, labels, intr, instance_ids=order)
+        per_instance = self.detector.detect_instances(metres, labels, intr, instance_ids=order, boxes=boxes)
         grasps = [g for i in order for g in per_instance.get(i, [])]
         return grasps, metres, labels
 

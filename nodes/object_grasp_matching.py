@@ -24,7 +24,7 @@ from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate,
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
-from graspseg_ros.grasping.selection import POLICIES, select_grasp
+from graspseg_ros.grasping.selection import POLICIES, instance_boxes, select_grasp
 
 STRATEGIES = ("mask", "keypoint", "detector")
 
@@ -87,9 +87,10 @@ class ObjectGraspMatchingNode(Node):
         except Exception as exc:  # a frame must never take the node down
             self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
 
-    def assign(self, candidates: list, labels: np.ndarray) -> list[int]:
+    def assign(self, candidates: list, labels: np.ndarray, boxes: dict | None = None) -> list[int]:
+        """Instance id per candidate by the node's strategy (-1: none); ``boxes``: `instance_boxes` of ``labels``."""
         if self.strategy == "mask":
-            return match_by_mask(candidates, labels, contact_tolerance_px=self.contact_tolerance)
+            return match_by_mask(candidates, labels, contact_tolerance_px=self.contact_tolerance, boxes=boxes)
         if self.strategy == "keypoint":
             return match_by_keypoint_rule(candidates, boxes_from_labels(labels), iou_threshold=self.iou_threshold)
         known = set(np.unique(labels).tolist()) - {0}
@@ -105,8 +106,9 @@ class ObjectGraspMatchingNode(Node):
         if labels.shape != metres.shape:
             raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
         candidates = [grasp_candidate(g) for g in grasps.grasps]
-        assignment = self.assign(candidates, labels) if candidates else []
-        objects = summarise_objects(labels, metres, intr, candidates, assignment)
+        boxes = instance_boxes(labels)
+        assignment = self.assign(candidates, labels, boxes) if candidates else []
+        objects = summarise_objects(labels, metres, intr, candidates, assignment, boxes=boxes)
         out = ObjectGraspsArray(header=grasps.header)
         for obj in objects:
             x, y, w, h = obj.bbox

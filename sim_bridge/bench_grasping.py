@@ -45,7 +45,7 @@ def trial_opening(grasp) -> float:
 def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
     from graspseg_ros.camera_model import backproject
     from graspseg_ros.grasping.matching import match_by_mask, summarise_objects
-    from graspseg_ros.grasping.selection import select_grasp
+    from graspseg_ros.grasping.selection import instance_boxes, select_grasp
     from graspseg_ros.kinematics import Pose
     from sim_bridge.floating_gripper import GraspTester
     from sim_bridge.grasp_labels import GenerationParams, GraspLabeler, scene_rng
@@ -66,12 +66,16 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
             t0 = time.perf_counter()
             labels = segmenter.segment(backproject(cap.depth, intr)).labels.astype(np.int32)
             t1 = time.perf_counter()
-            ids = detector.choose_instances(labels, cap.depth, order)[:max_instances] if labels.max() > 0 else []
-            per_instance = detector.detect_instances(cap.depth, labels, intr, ids) if ids else {}
-            grasps = [g for gs in per_instance.values() for g in gs]
+            # the grasp_detection node's frame (nodes/grasp_detection.py: detect)
+            boxes = instance_boxes(labels)
+            ids = detector.choose_instances(labels, cap.depth, order, boxes=boxes)[:max_instances]
+            per_instance = detector.detect_instances(cap.depth, labels, intr, ids, boxes=boxes) if ids else {}
+            grasps = [g for i in ids for g in per_instance.get(i, [])]
             t2 = time.perf_counter()
-            assignment = match_by_mask(grasps, labels) if grasps else []
-            choice = select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment), policy)
+            # the object_grasp_matching node's (a separate process: it finds the instance boxes again)
+            boxes = instance_boxes(labels)
+            assignment = match_by_mask(grasps, labels, boxes=boxes) if grasps else []
+            choice = select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment, boxes=boxes), policy)
             t3 = time.perf_counter()
             for key, dt in (("segmentation", t1 - t0), ("grasp_detection", t2 - t1), ("matching", t3 - t2),
                             ("total", t3 - t0)):
@@ -183,8 +187,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="scenes (2 views each) whose objects get their top-1 grasp tried physically (0: none)")
     parser.add_argument("--top1-seed", type=int, default=700)
     parser.add_argument("--policy", default="isolated_first")
-    parser.add_argument("--max-instances", type=int, default=12,
-                        help="instances per view the grasp net runs on, in policy order (the node's max_instances)")
+    parser.add_argument("--max-instances", type=int, default=None,
+                        help="instances per view the detector runs on, in policy order (default: the node's "
+                             "max_instances in config/grasping.yaml)")
+    parser.add_argument("--no-collision-check", action="store_true",
+                        help="physical trials and latency without the node's open-gripper clearance check (the "
+                             "figures recorded before 2026-12-17 night)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--precision", default="auto", choices=PRECISIONS,
                         help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
@@ -198,21 +206,33 @@ def main(argv: list[str] | None = None) -> int:
 
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles
-    from graspseg_ros.grasping.methods import make_instance_detector
+    from graspseg_ros.grasping.methods import configured_node_parameters, detector_settings, make_instance_detector
     from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
     from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 
     detector = GraspDetector(str(resolve_weights(args.weights, "grasp_net.pt")), threads=args.threads, warmup_runs=3,
-                             bf16=args.precision)
+                             bf16=args.precision)  # the rectangle metric's: the grasp stage alone, no clearance
+    # the physical trials and the latency run the detectors as the grasp_detection node does (config/grasping.yaml)
+    node_params = configured_node_parameters()
+    node_params.update(threads=args.threads, precision=args.precision)
+    if args.no_collision_check:
+        node_params["collision_check"] = False
+    max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
+    pipeline_detectors = {
+        "net": make_instance_detector("net", args.weights or None, warmup_runs=3, **detector_settings(node_params)),
+        "mask_geometry": make_instance_detector("mask_geometry", **detector_settings(node_params))}
     segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights, DEFAULT_WEIGHTS)),
                                   clustering=TUNED_CLUSTERING, label_upsampling="depth", threads=args.threads,
                                   warmup_runs=3, bf16=args.precision, table_plane=TablePlaneConfig())  # as the node
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},
-                     "cpu": cpu_summary(), "threads": args.threads}
+                     "cpu": cpu_summary(), "threads": args.threads,
+                     "pipeline": {"collision_check": bool(node_params["collision_check"]),
+                                  "max_instances": max_instances,
+                                  "width_margin_m": float(node_params["width_margin"])}}
     print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads", flush=True)
     with_gco = MaskEdgeAngles(detector)
     geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
@@ -234,9 +254,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
     for method in args.physical_methods if args.scenes > 0 else []:
-        chosen = detector if method == "net" else geometry
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
-            segmenter, chosen, args.scenes, args.seed, args.policy, args.max_instances)
+            segmenter, pipeline_detectors[method], args.scenes, args.seed, args.policy, max_instances)
         lat = ph["latency_ms"]
         print(f"[{method}] physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
               f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")

@@ -28,3 +28,17 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert "rectangle" not in figures and figures["labels"] is None
     assert figures["precision"] == {"segmentation": "fp32", "grasp_net": "fp32"} and "bf16" in figures["cpu"]
     assert figures["net_ms_per_crop"]["n"] == 30
+
+
+def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tmp_path):
+    out = tmp_path / "figures.json"
+    assert bench_main(["--no-rectangle", "--scenes", "1", "--top1-scenes", "0", "--physical-methods", "mask_geometry",
+                       "--threads", "1", "--precision", "fp32", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    assert figures["pipeline"] == {"collision_check": True, "max_instances": 12, "width_margin_m": 0.02}
+    trials = figures["physical_mask_geometry"]
+    assert trials["scenes"] == 1 and sum(trials["outcomes"].values()) == 1
+    latency = trials["latency_ms"]
+    assert set(latency) == {"segmentation", "grasp_detection", "matching", "total"}
+    assert all(v["n"] == 1 and v["median"] > 0 for v in latency.values())
+    assert latency["total"]["median"] >= latency["segmentation"]["median"] + latency["grasp_detection"]["median"]

@@ -286,3 +286,51 @@ def test_label_open_margin_turns_the_predicted_opening_into_the_contact_width(tm
     assert detector().label_open_margin_m == 0.0
     with pytest.raises(ValueError, match="label_open_margin_m"):
         detector(label_open_margin_m=-0.01)
+
+
+def test_peak_search_around_the_mask_equals_the_whole_crop():
+    """`_peaks` searches only the part of the maps around the instance mask; its margin keeps the result that of
+    the whole crop, flat-topped peaks whose centre falls half-way between pixels included."""
+    import cv2
+
+    from graspseg_ros.grasping.grasp_maps import detect_grasps
+
+    rng = np.random.default_rng(11)
+    det = detector(top_k=5, nms_distance_px=10)
+    size = det.crop_size
+    for trial in range(12):
+        noise = cv2.GaussianBlur(rng.random((size, size)).astype(np.float32), (0, 0), 6.0)
+        q = (noise - noise.min()) / (noise.max() - noise.min())
+        r0, c0 = rng.integers(20, 150, 2)
+        q[r0:r0 + 6, c0:c0 + 7] = 1.0  # a flat top 6 x 7 px: its middle lies between pixels
+        angle = cv2.GaussianBlur(rng.uniform(-1, 1, (size, size)).astype(np.float32), (0, 0), 5.0)
+        width = rng.uniform(0.05, 0.3, (size, size)).astype(np.float32)
+        maps = GraspMaps(q, np.cos(2 * angle), np.sin(2 * angle), width, 150.0)
+        mask = np.zeros((size, size), np.uint8)
+        cv2.ellipse(mask, (int(c0) + 3, int(r0) + 3), (int(rng.integers(5, 40)), int(rng.integers(5, 30))),
+                    float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        mask = mask > 0
+        whole = detect_grasps(maps, det.top_k, det.quality_threshold, det.nms_distance_px, height_px=1.0, mask=mask,
+                              quality_sigma=det.smoothing_sigma, angle_sigma=det.angle_smoothing_sigma)
+        found = det._peaks(maps, mask)
+        assert len(found) == len(whole) > 0  # the same peaks, up to rounding in the sub-pixel centres
+        np.testing.assert_allclose([r.as_array() for r in found], [r.as_array() for r in whole], rtol=0, atol=1e-9)
+        assert [r.quality for r in found] == [r.quality for r in whole]
+    assert det._peaks(GraspMaps(np.full((size, size), 0.1, np.float32), q, q, q, 150.0), mask) == []  # < threshold
+    assert det._peaks(maps, np.zeros((size, size), bool)) == []
+
+
+def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
+    from graspseg_ros.grasping.selection import instance_boxes
+
+    depth, labels = scene([(60, 60, 30, 50, BOX_TOP_Z), (200, 100, 40, 40, 0.58)])
+    det = detector()
+    patch_network(det, lambda i: hand_made_maps(det.crop_size, [(112.0, 112.0, 0.9, 0.3, 30.0)]))
+    boxes = instance_boxes(labels)
+    order = det.choose_instances(labels, depth, boxes=boxes)
+    assert order == det.choose_instances(labels, depth)
+    def flat(per_instance):
+        return {i: [(g.rectangle, g.quality, g.grasp.as_array().tolist(), g.width_m) for g in gs]
+                for i, gs in per_instance.items()}
+    with_boxes = flat(det.detect_instances(depth, labels, INTR, order, boxes=boxes))
+    assert with_boxes == flat(det.detect_instances(depth, labels, INTR, order)) and any(with_boxes.values())

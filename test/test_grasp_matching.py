@@ -12,7 +12,8 @@ from graspseg_ros.grasping.matching import (box_iou, box_rectangle, boxes_from_l
                                             jaw_footprints, match_by_keypoint_rule, match_by_mask,
                                             summarise_objects)
 from graspseg_ros.grasping.rectangles import GraspRectangle
-from graspseg_ros.grasping.selection import (instance_stats, is_isolated, order_instances, select_grasp)
+from graspseg_ros.grasping.selection import (instance_boxes, instance_stats, is_isolated, order_instances,
+                                             select_grasp)
 
 INTR = CameraIntrinsics.realsense_d435(160, 120)
 
@@ -51,6 +52,8 @@ def test_mask_rule_rejects_jaw_on_a_neighbour():
     assert match_by_mask([grasp], labels, contact_tolerance_px=4, jaw_thickness_px=4) == [-1]
     # the same grasp with the neighbour further away is fine
     assert match_by_mask([grasp], two_boxes(gap=12), contact_tolerance_px=4, jaw_thickness_px=4) == [1]
+    assert match_by_mask([grasp], labels, contact_tolerance_px=4, jaw_thickness_px=4,
+                         boxes=instance_boxes(labels)) == [-1]  # the caller's boxes: the same rule
 
 
 def test_mask_rule_rejects_centre_or_contacts_off_the_instance():
@@ -125,6 +128,9 @@ def test_summaries_and_stats():
     assignment = [1, 1, 3, -1]
     objects = summarise_objects(labels, depth, INTR, grasps, assignment)
     assert [o.instance_id for o in objects] == [1, 2, 3]
+    with_boxes = summarise_objects(labels, depth, INTR, grasps, assignment, boxes=instance_boxes(labels))
+    assert [(o.instance_id, o.bbox, o.centroid_px, o.centroid_m.tolist(), o.isolated, o.grasps) for o in with_boxes] \
+        == [(o.instance_id, o.bbox, o.centroid_px, o.centroid_m.tolist(), o.isolated, o.grasps) for o in objects]
     one, two, three = objects
     assert one.bbox == (40, 40, 20, 30) and one.pixel_count == 600
     assert one.centroid_px == pytest.approx((49.5, 54.5))

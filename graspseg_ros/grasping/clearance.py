@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence, Union
 
 import numpy as np
 
 from graspseg_ros.camera_model import CameraIntrinsics
 
+from .footprints import FootprintDepth
 from .rectangles import GraspRectangle
 
 
@@ -51,120 +53,199 @@ class GripperClearance:
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
 
 
-def _box_pixels(shape: tuple[int, int], centre: np.ndarray, axis: np.ndarray, half_along: float,
-                half_across: float) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column indices of the pixels inside a rotated box (centre px, unit axis, half sizes px)."""
+DepthLike = Union[np.ndarray, FootprintDepth]
+
+
+def prepare_depth(depth: DepthLike) -> FootprintDepth:
+    """``depth`` ([H, W] metres) prepared for the footprint queries, or ``depth`` itself when it already is: prepare
+    once per image when checking many grasps on it."""
+    return depth if isinstance(depth, FootprintDepth) else FootprintDepth(depth)
+
+
+_PARTS = ("finger", "finger", "finger", "finger", "palm")
+
+
+def _footprints(intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle], tcp_depths: np.ndarray,
+                widths: np.ndarray, gripper: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                          np.ndarray]:
+    """The five footprints of each grasp, in the order of `_PARTS`: each finger sized at the palm's depth and at the
+    TCP's (the fingers span from the palm down to the TCP: both ends), then the palm. Returns centres (N, 5, 2),
+    axes (N, 2), half sizes along / across the closing axis (N, 5) px and the depth each part must reach (N, 5)."""
+    f = math.sqrt(intrinsics.fx * intrinsics.fy)
+    n = len(rects)
+    centre = np.array([[r.u, r.v] for r in rects], np.float64).reshape(n, 2)
+    angle = np.array([r.angle for r in rects], np.float64)
+    axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    opening = np.minimum(widths + gripper.open_margin_m, gripper.max_opening_m)
+    palm_depth = tcp_depths - gripper.finger_length_m
+    near = np.maximum(palm_depth, 0.05)
+    centres = np.empty((n, 5, 2))
+    half_along = np.empty((n, 5))
+    half_across = np.empty((n, 5))
+    must_reach = np.empty((n, 5))
+    j = 0
+    for z in (near, np.maximum(tcp_depths, near)):
+        offset_px = (opening / 2.0 + gripper.finger_thickness_m / 2.0) * f / z
+        for sign in (-1.0, 1.0):
+            centres[:, j] = centre + sign * offset_px[:, None] * axis
+            half_along[:, j] = gripper.finger_thickness_m / 2.0 * f / z
+            half_across[:, j] = gripper.finger_width_m / 2.0 * f / z
+            must_reach[:, j] = tcp_depths
+            j += 1
+    centres[:, 4] = centre
+    half_along[:, 4] = gripper.palm_length_m / 2.0 * f / near
+    half_across[:, 4] = gripper.palm_width_m / 2.0 * f / near
+    must_reach[:, 4] = palm_depth
+    return centres, axis, half_along, half_across, must_reach
+
+
+def _outside_image(shape: tuple[int, int], centres: np.ndarray, axis: np.ndarray, half_along: np.ndarray,
+                   half_across: np.ndarray) -> np.ndarray:
+    """(N, K) True where a rotated box (centres (N, K, 2), axes (N, 2), half sizes (N, K)) reaches past the image."""
     h, w = shape
-    reach = math.hypot(half_along, half_across) + 1.0
-    c0, c1 = max(int(math.floor(centre[0] - reach)), 0), min(int(math.ceil(centre[0] + reach)) + 1, w)
-    r0, r1 = max(int(math.floor(centre[1] - reach)), 0), min(int(math.ceil(centre[1] + reach)) + 1, h)
-    if c1 <= c0 or r1 <= r0:
-        return np.zeros(0, int), np.zeros(0, int)
-    rows, cols = np.mgrid[r0:r1, c0:c1]
-    du, dv = cols - centre[0], rows - centre[1]
-    along = du * axis[0] + dv * axis[1]
-    across = -du * axis[1] + dv * axis[0]
-    inside = (np.abs(along) <= half_along) & (np.abs(across) <= half_across)
-    return rows[inside], cols[inside]
+    a = axis[:, None, :] * half_along[..., None]
+    b = np.stack([-axis[:, 1], axis[:, 0]], axis=1)[:, None, :] * half_across[..., None]
+    out = np.zeros(half_along.shape, bool)
+    for corner in (centres - a - b, centres + a - b, centres + a + b, centres - a + b):
+        out |= ((corner[..., 0] < -0.5) | (corner[..., 0] > w - 0.5) | (corner[..., 1] < -0.5)
+                | (corner[..., 1] > h - 0.5))
+    return out
 
 
-def _inside_image(shape: tuple[int, int], centre: np.ndarray, axis: np.ndarray, half_along: float,
-                  half_across: float) -> bool:
-    """True when the rotated box lies inside the image."""
-    h, w = shape
-    a, b = axis * half_along, np.array([-axis[1], axis[0]]) * half_across
-    corners = np.array([centre - a - b, centre + a - b, centre + a + b, centre - a + b])
-    return bool(np.all(corners[:, 0] >= -0.5) and np.all(corners[:, 0] <= w - 0.5)
-                and np.all(corners[:, 1] >= -0.5) and np.all(corners[:, 1] <= h - 0.5))
+def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
+                    tcp_depths_m: Sequence[float], widths_m: Sequence[float],
+                    gripper: GripperClearance = GripperClearance()) -> tuple[np.ndarray, list[str]]:
+    """`blocking_depth` of many grasps on one image in one batch: ((N,) metres, N part names)."""
+    n = len(rects)
+    tcp = np.asarray(tcp_depths_m, np.float64).reshape(n)
+    widths = np.asarray(widths_m, np.float64).reshape(n)
+    if n == 0:
+        return np.zeros(0), []
+    image = prepare_depth(depth)
+    centres, axis, half_along, half_across, must_reach = _footprints(intrinsics, rects, tcp, widths, gripper)
+    nearest = image.nearest(centres.reshape(-1, 2), np.repeat(axis, 5, axis=0), half_along.reshape(-1),
+                            half_across.reshape(-1)).reshape(n, 5)
+    with np.errstate(invalid="ignore"):
+        stick_up = np.where(np.isfinite(nearest), must_reach - nearest, -np.inf)  # > 0: nearer than the part may go
+    worst = stick_up.max(axis=1)
+    part_index = stick_up.argmax(axis=1)  # the first part with the worst value
+    result = np.where(np.isfinite(worst), worst - gripper.tolerance_m, -np.inf)
+    parts = [_PARTS[k] if math.isfinite(worst[i]) else "" for i, k in enumerate(part_index)]
+    if gripper.unseen_blocks:
+        outside = _outside_image(image.shape, centres[:, :4], axis, half_along[:, :4], half_across[:, :4]).any(axis=1)
+        for i in np.flatnonzero(outside):  # a finger would come down where the camera cannot see
+            result[i], parts[i] = math.inf, "outside"
+    return result, parts
 
 
-def blocking_depth(depth: np.ndarray, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
+def blocking_depth(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
                    width_m: float, gripper: GripperClearance = GripperClearance()) -> tuple[float, str]:
     """How far (m) the worst surface in a footprint sticks up above what that part must reach (<= 0: clear), and
     which part ('finger', 'palm', 'outside' (inf: a finger past the image border, with ``unseen_blocks``) or ''
-    when nothing valid is under the footprints)."""
-    d = np.asarray(depth, dtype=np.float64)
-    f = math.sqrt(intrinsics.fx * intrinsics.fy)
-    opening = min(width_m + gripper.open_margin_m, gripper.max_opening_m)
-    centre, axis = np.array([rect.u, rect.v]), rect.axis()
-    palm_depth = tcp_depth_m - gripper.finger_length_m
-    worst, part = -math.inf, ""
-    checks = []
-    near = max(palm_depth, 0.05)
-    for z in (near, max(tcp_depth_m, near)):  # the fingers span from the palm down to the TCP: both ends
-        offset_px = (opening / 2.0 + gripper.finger_thickness_m / 2.0) * f / z
-        for sign in (-1.0, 1.0):
-            checks.append(("finger", centre + sign * offset_px * axis, gripper.finger_thickness_m / 2.0 * f / z,
-                           gripper.finger_width_m / 2.0 * f / z, tcp_depth_m))
-    checks.append(("palm", centre, gripper.palm_length_m / 2.0 * f / near, gripper.palm_width_m / 2.0 * f / near,
-                   palm_depth))
-    for name, c, half_along, half_across, must_reach in checks:
-        if name == "finger" and gripper.unseen_blocks and not _inside_image(d.shape, c, axis, half_along,
-                                                                            half_across):
-            return math.inf, "outside"  # a finger would come down where the camera cannot see
-        rows, cols = _box_pixels(d.shape, c, axis, half_along, half_across)
-        values = d[rows, cols]
-        values = values[np.isfinite(values) & (values > 0)]
-        if values.size == 0:
-            continue
-        stick_up = float(must_reach - values.min())  # > 0: a surface nearer to the camera than the part must go
-        if stick_up > worst:
-            worst, part = stick_up, name
-    if not part:
-        return -math.inf, ""
-    return worst - gripper.tolerance_m, part
+    when nothing valid is under the footprints). ``depth``: [H, W] metres or a `prepare_depth` of it."""
+    values, parts = blocking_depths(depth, intrinsics, [rect], [tcp_depth_m], [width_m], gripper)
+    return float(values[0]), parts[0]
 
 
-def gripper_fits(depth: np.ndarray, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
+def grippers_fit(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
+                 tcp_depths_m: Sequence[float], widths_m: Sequence[float],
+                 gripper: GripperClearance = GripperClearance()) -> np.ndarray:
+    """`gripper_fits` of many grasps on one image: (N,) bool."""
+    return blocking_depths(depth, intrinsics, rects, tcp_depths_m, widths_m, gripper)[0] <= 0.0
+
+
+def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
                  width_m: float, gripper: GripperClearance = GripperClearance()) -> bool:
     """True when neither open finger nor the palm meets a surface on the way down to the grasp (module docstring)."""
-    return blocking_depth(depth, intrinsics, rect, tcp_depth_m, width_m, gripper)[0] <= 0.0
+    return bool(grippers_fit(depth, intrinsics, [rect], [tcp_depth_m], [width_m], gripper)[0])
+
+
+def mask_chords_px(mask: np.ndarray, u: float, v: float, axes: np.ndarray, max_gap_px: float = 2.0) -> np.ndarray:
+    """`mask_chord_px` along each of the unit vectors ``axes`` (K, 2) through (u, v): (K,) px."""
+    m = np.asarray(mask, bool)
+    dirs = np.asarray(axes, np.float64).reshape(-1, 2)
+    k = len(dirs)
+    if k == 0:
+        return np.zeros(0)
+    if m.ndim != 2:
+        raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
+    rows_on, cols_on = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if rows_on.size == 0:
+        return np.zeros(k)
+    # only the mask's box matters (a ray that leaves it has left the mask for good): cut it out with a margin wider
+    # than the gap a chord may start with, so that a centre just off the mask still sees it; the cut starts at an
+    # even pixel, so that rounding half-way samples to even (np.rint) picks the same pixels as in the full image
+    pad = int(math.ceil(max_gap_px)) + 2
+    r0, c0 = max(int(rows_on[0]) - pad, 0) // 2 * 2, max(int(cols_on[0]) - pad, 0) // 2 * 2
+    m = m[r0:int(rows_on[-1]) + pad + 1, c0:int(cols_on[-1]) + pad + 1]
+    u, v = u - c0, v - r0
+    h, w = m.shape
+    ts = np.arange(0.0, float(math.hypot(h, w)), 0.5)
+    # one ray per (axis, sign): rows 0..k-1 go along +axis, k..2k-1 along -axis
+    rays = np.concatenate([dirs, -dirs])
+    cols = np.rint(u + ts[None, :] * rays[:, :1]).astype(np.int64)
+    rows = np.rint(v + ts[None, :] * rays[:, 1:]).astype(np.int64)
+    inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    inside = np.logical_and.accumulate(inside, axis=1)  # a ray stops at the image border
+    on = np.zeros(inside.shape, bool)
+    on[inside] = m[rows[inside], cols[inside]]
+    gap = int(math.floor(max_gap_px / 0.5))  # consecutive samples off the mask that still count as one chord
+    has = on.any(axis=1)
+    first = np.argmax(on, axis=1)
+    # the chord ends at the last sample on the mask before the first run of more than ``gap`` samples off it
+    # (samples past the end count as off)
+    off = np.concatenate([~on, np.ones((len(on), gap + 1), bool)], axis=1)
+    n_pos = on.shape[1] + 1  # a run may start just past the last sample
+    run = np.ones((len(on), n_pos), bool)
+    for s in range(max(gap, 1)):
+        run &= off[:, s:s + n_pos]
+    run &= np.arange(n_pos)[None, :] > first[:, None]
+    last = np.argmax(run, axis=1) - 1
+    length = ts[np.clip(last, 0, len(ts) - 1)] + 0.5
+    ok = has & (first * 0.5 <= max_gap_px)  # the centre itself must be on the mask
+    per_ray = np.where(ok, length, 0.0)
+    total = per_ray[:k] + per_ray[k:]
+    return np.where(ok[:k] & ok[k:], total, 0.0)
 
 
 def mask_chord_px(mask: np.ndarray, u: float, v: float, axis: np.ndarray, max_gap_px: float = 2.0) -> float:
     """Length (px) of the instance mask along ``axis`` through (u, v): from the centre out both ways to where the mask
     ends (gaps up to ``max_gap_px`` are bridged). 0 when (u, v) is not on the mask."""
-    h, w = mask.shape
-    ts = np.arange(0.0, float(math.hypot(h, w)), 0.5)
-    total = 0.0
-    for sign in (-1.0, 1.0):
-        cols = np.rint(u + sign * ts * axis[0]).astype(np.int64)
-        rows = np.rint(v + sign * ts * axis[1]).astype(np.int64)
-        inside_image = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-        stop = int(np.argmin(inside_image)) if not inside_image.all() else len(ts)
-        on = np.zeros(len(ts), bool)
-        on[:stop] = mask[rows[:stop], cols[:stop]]
-        hits = np.flatnonzero(on)
-        if hits.size == 0:
-            return 0.0
-        gaps = np.flatnonzero(np.diff(ts[hits]) > max_gap_px)  # the first gap too wide to bridge ends the chord
-        if hits[0] * 0.5 > max_gap_px:  # the centre itself is off the mask
-            return 0.0
-        last = hits[gaps[0]] if gaps.size else hits[-1]
-        total += ts[last] + 0.5
-    return total
+    return float(mask_chords_px(mask, u, v, np.asarray(axis, np.float64).reshape(1, 2), max_gap_px)[0])
 
 
 ROTATION_OFFSETS_DEG: tuple[float, ...] = (15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0, 90.0)
 
 
-def fit_by_rotation(depth: np.ndarray, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
+def turned_grasps(rect: GraspRectangle, tcp_depth_m: float, mask: np.ndarray, focal_px: float, max_width_m: float,
+                  offsets_deg: tuple[float, ...] = ROTATION_OFFSETS_DEG,
+                  mask_origin: tuple[int, int] = (0, 0)) -> list[tuple[GraspRectangle, float]]:
+    """The turns `fit_by_rotation` tries, in order: (rectangle, width m) for each offset whose chord of ``mask`` along
+    the new closing axis is on the mask and at most ``max_width_m`` wide (the rectangle's quality scaled by
+    1 - |offset| / 180 degrees). ``mask_origin`` (column, row): the image pixel of ``mask[0, 0]`` when ``mask`` is a
+    cut-out of the image (even numbers keep the chords exactly those of the whole image: see `mask_chords_px`)."""
+    angles = rect.angle + np.radians(np.asarray(offsets_deg, np.float64))
+    chords = mask_chords_px(mask, rect.u - mask_origin[0], rect.v - mask_origin[1],
+                            np.stack([np.cos(angles), np.sin(angles)], axis=1))
+    widths = chords * tcp_depth_m / focal_px
+    return [(GraspRectangle(rect.u, rect.v, float(angles[i]), float(chords[i]), rect.height,
+                            rect.quality * (1.0 - abs(offsets_deg[i]) / 180.0)).normalized(), float(widths[i]))
+            for i in range(len(offsets_deg)) if chords[i] > 0 and widths[i] <= max_width_m]
+
+
+def fit_by_rotation(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
                     mask: np.ndarray, max_width_m: float, gripper: GripperClearance = GripperClearance(),
                     offsets_deg: tuple[float, ...] = ROTATION_OFFSETS_DEG) -> tuple[GraspRectangle, float] | None:
     """A blocked grasp turned about its centre until the gripper fits: for each angle offset (deg, in order), the
     opening is the instance mask's chord along the new closing axis (``mask`` [H, W] bool, the target instance) and
     must stay within ``max_width_m``; the first turn with clear footprints wins. Returns (rectangle, width m; the
-    rectangle's quality scaled by 1 - |offset| / 180 degrees) or None."""
+    rectangle's quality scaled by 1 - |offset| / 180 degrees) or None. All turns are checked in one batch
+    (`turned_grasps`, `grippers_fit`)."""
     f = math.sqrt(intrinsics.fx * intrinsics.fy)
-    for offset in offsets_deg:
-        angle = rect.angle + math.radians(offset)
-        axis = np.array([math.cos(angle), math.sin(angle)])
-        chord_px = mask_chord_px(mask, rect.u, rect.v, axis)
-        width_m = chord_px * tcp_depth_m / f
-        if chord_px <= 0 or width_m > max_width_m:
-            continue
-        turned = GraspRectangle(rect.u, rect.v, angle, chord_px, rect.height,
-                                rect.quality * (1.0 - abs(offset) / 180.0)).normalized()
-        if gripper_fits(depth, intrinsics, turned, tcp_depth_m, width_m, gripper):
-            return turned, width_m
-    return None
+    turned = turned_grasps(rect, tcp_depth_m, mask, f, max_width_m, offsets_deg)
+    if not turned:
+        return None
+    fits = grippers_fit(depth, intrinsics, [t[0] for t in turned], [tcp_depth_m] * len(turned),
+                        [t[1] for t in turned], gripper)
+    hits = np.flatnonzero(fits)
+    return turned[int(hits[0])] if hits.size else None

@@ -64,8 +64,8 @@ from torch import nn
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.precision import use_bf16
 
-from .clearance import GripperClearance, fit_by_rotation, gripper_fits
-from .grasp_maps import GraspMaps, detect_grasps
+from .clearance import GripperClearance, grippers_fit, prepare_depth, turned_grasps
+from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
 from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, order_instances
@@ -207,17 +207,21 @@ def _resize_rgb(rgb: np.ndarray, size: int) -> np.ndarray:
 def fit_table(depth: np.ndarray, table_mask: np.ndarray, window: CropWindow, mode: str = "plane",
               rejection_m: float = 0.01) -> _TableModel | None:
     """Table model from the window's valid ``table_mask`` pixels (window-sized arrays); None without any."""
-    z = depth[table_mask]
+    flat = np.asarray(depth).reshape(-1)
+    idx = np.flatnonzero(np.asarray(table_mask).reshape(-1))
+    z = flat[idx]
     ok = np.isfinite(z) & (z > 0)
     if not ok.any():
         return None
-    us, vs = window.pixel_grid()
-    u, v, z = us[table_mask][ok], vs[table_mask][ok], z[ok].astype(np.float64)
+    idx, z = idx[ok], z[ok].astype(np.float64)
     if mode == "median" or z.size < MIN_TABLE_PIXELS:
         return _TableModel.constant(float(np.median(z)))
     if z.size > 4000:  # a regular subsample is plenty for three parameters
         step = int(math.ceil(z.size / 4000))
-        u, v, z = u[::step], v[::step], z[::step]
+        idx, z = idx[::step], z[::step]
+    rows, cols = np.divmod(idx, window.side)
+    u = (cols + window.x0).astype(np.float64)
+    v = (rows + window.y0).astype(np.float64)
     design = np.column_stack([u, v, np.ones_like(u)])
     keep = np.ones(z.size, bool)
     coef = None
@@ -292,6 +296,7 @@ class GraspDetector:
         self.top_k = int(top_k)
         self.nms_distance_px = int(nms_distance_px)
         self.smoothing_sigma = float(smoothing_sigma)
+        self.angle_smoothing_sigma = self.smoothing_sigma  # of the cos 2θ / sin 2θ maps
         self.max_width_m = float(max_width_m)
         self.grasp_depth_offset_m = float(grasp_depth_offset_m)
         self.jaw_size_m = float(jaw_size_m)
@@ -442,8 +447,9 @@ class GraspDetector:
         table = fit_table(d, lab == 0, window, self.background)
         if table is None:
             table = _TableModel.constant(float(inst_depth.max()) + self.background_margin_m)
-        us, vs = window.pixel_grid()
-        filled = table.depth(us, vs).astype(np.float32)
+        cols = np.arange(window.x0, window.x0 + window.side, dtype=np.float64)
+        rows = np.arange(window.y0, window.y0 + window.side, dtype=np.float64)
+        filled = table.depth(cols[None, :], rows[:, None]).astype(np.float32)
         filled[mask] = np.where(_valid(d[mask]), d[mask], np.float32(np.median(inst_depth)))
         colour = None
         if rgb is not None:
@@ -474,7 +480,10 @@ class GraspDetector:
         return lab
 
     # ------------------------------------------------------------------------------------------------ postprocess
-    def _surface_depth(self, depth: np.ndarray, u: float, v: float, mask: np.ndarray | None) -> float:
+    def _surface_depth(self, depth: np.ndarray, u: float, v: float, labels: np.ndarray | None,
+                       instance_id: int) -> float:
+        """Median valid depth in the ``depth_window_px`` square around (u, v); with ``labels``, of the pixels of
+        ``instance_id`` only. NaN when there are none."""
         r = self.depth_window_px // 2
         col, row = int(round(u)), int(round(v))
         h, w = depth.shape
@@ -483,8 +492,8 @@ class GraspDetector:
             return math.nan
         patch = depth[r0:r1, c0:c1]
         ok = _valid(patch)
-        if mask is not None:
-            ok &= mask[r0:r1, c0:c1]
+        if labels is not None:
+            ok &= labels[r0:r1, c0:c1] == instance_id
         return float(np.median(patch[ok])) if ok.any() else math.nan
 
     def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
@@ -492,8 +501,7 @@ class GraspDetector:
         window = crop.window
         u, v = window.to_full(rect_crop.u, rect_crop.v)
         width_px = rect_crop.width * window.scale
-        instance_mask = None if labels is None else labels == crop.instance_id
-        surface = self._surface_depth(depth, u, v, instance_mask)
+        surface = self._surface_depth(depth, u, v, labels, crop.instance_id)
         if not math.isfinite(surface):
             cu, cv_ = int(round(rect_crop.u)), int(round(rect_crop.v))
             fallback = float(crop.depth[min(max(cv_, 0), self.crop_size - 1), min(max(cu, 0), self.crop_size - 1)])
@@ -520,32 +528,104 @@ class GraspDetector:
                      labels: np.ndarray | None, intrinsics: CameraIntrinsics) -> list[list[Grasp2D3D]]:
         results = []
         for crop, m in zip(crops, maps):
-            rects = detect_grasps(m, self.top_k, self.quality_threshold, self.nms_distance_px, height_px=1.0,
-                                  mask=crop.mask, quality_sigma=self.smoothing_sigma,
-                                  angle_sigma=self.smoothing_sigma)
-            grasps = [g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects) if g is not None]
-            if self.clearance is not None:
-                grasps = [f for f in (self._fit(g, depth, labels, intrinsics) for g in grasps) if f is not None]
-            results.append(grasps)
+            rects = self._peaks(m, crop.mask)
+            results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects)
+                            if g is not None])
+        if self.clearance is not None:
+            results = self._fit_all(results, depth, labels, intrinsics)
         return results
 
-    def _fit(self, g: Grasp2D3D, depth: np.ndarray, labels: np.ndarray | None,
-             intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
-        """``g`` if the open gripper fits down to it, else (instance mode) the first turned version that fits
-        (`clearance.fit_by_rotation`, the opening re-measured on the instance mask), else None."""
+    def _peaks(self, maps: GraspMaps, mask: np.ndarray | None) -> list[GraspRectangle]:
+        """`grasp_maps.detect_grasps` on one crop's maps (crop pixels). With an instance mask only the part of the
+        maps around it is searched, with a margin (the smoothing's reach plus the suppression and peak-refinement
+        radii, `_peak_margin_px`) that makes every value the search reads the same as on the whole crop: the result
+        is that of the whole crop. A quality map below the threshold everywhere has no peaks (smoothing never raises
+        the maximum): skipped."""
+        if not float(np.max(maps.quality, initial=-np.inf)) >= self.quality_threshold:
+            return []
+        offset = (0, 0)
+        if mask is not None:
+            rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            if rows_on.size == 0:
+                return []
+            pad = self._peak_margin_px()
+            h, w = mask.shape
+            # even corners: centres half-way between pixels round (to even) onto the same pixels as on the whole crop
+            r0, r1 = max(int(rows_on[0]) - pad, 0) // 2 * 2, min(int(rows_on[-1]) + pad + 1, h)
+            c0, c1 = max(int(cols_on[0]) - pad, 0) // 2 * 2, min(int(cols_on[-1]) + pad + 1, w)
+            if (r1 - r0) * (c1 - c0) < h * w:
+                window = (slice(r0, r1), slice(c0, c1))
+                maps = GraspMaps(maps.quality[window], maps.cos2[window], maps.sin2[window], maps.width[window],
+                                 maps.max_width_px)
+                mask, offset = mask[window], (c0, r0)
+        rects = detect_grasps(maps, self.top_k, self.quality_threshold, self.nms_distance_px, height_px=1.0,
+                              mask=mask, quality_sigma=self.smoothing_sigma, angle_sigma=self.angle_smoothing_sigma)
+        if offset != (0, 0):
+            rects = [dataclasses.replace(r, u=r.u + offset[0], v=r.v + offset[1]) for r in rects]
+        return rects
+
+    def _peak_margin_px(self) -> int:
+        """Margin around the instance mask that `_peaks` keeps: a peak lies on the mask, its suppression window
+        (``nms_distance_px``) and its refinement window (2 ``nms_distance_px``, at least 2) must see smoothed values
+        that are exact, i.e. whose smoothing kernels lie inside the kept part, and 2 px for rounding."""
+        reach = max(smoothing_reach_px(self.smoothing_sigma), smoothing_reach_px(self.angle_smoothing_sigma),
+                    smoothing_reach_px(1.0))  # 1.0: the width's smoothing (detect_grasps' width_sigma)
+        return max(2, 2 * self.nms_distance_px) + reach + 2
+
+    def _fit_all(self, per_crop: list[list[Grasp2D3D]], depth: np.ndarray, labels: np.ndarray | None,
+                 intrinsics: CameraIntrinsics) -> list[list[Grasp2D3D]]:
+        """Every grasp that the open gripper fits down to as it is, else (instance mode) its first turned version that
+        fits (the turns of `clearance.fit_by_rotation`, the opening re-measured on the instance mask); the rest are
+        dropped. Two footprint batches for the whole frame: the grasps as they are, then every turn of the blocked
+        ones."""
         assert self.clearance is not None
-        tcp_depth = float(g.grasp.position[2])
-        if gripper_fits(depth, intrinsics, g.rectangle, tcp_depth, g.width_m, self.clearance):
-            return g
-        if labels is None or g.instance_id < 0:
-            return None
-        turned = fit_by_rotation(depth, intrinsics, g.rectangle, tcp_depth, labels == g.instance_id,
-                                 self.max_fitting_width_m(), self.clearance)
-        if turned is None:
-            return None
-        rect, width_m = turned
-        grasp = dataclasses.replace(rectangle_to_grasp(rect, tcp_depth, intrinsics), width=width_m)
-        return Grasp2D3D(rect, float(rect.quality), grasp, g.surface_depth_m, g.instance_id)
+        flat = [g for gs in per_crop for g in gs]
+        if not flat:
+            return per_crop
+        image = prepare_depth(depth)
+        fits = grippers_fit(image, intrinsics, [g.rectangle for g in flat], [float(g.grasp.position[2]) for g in flat],
+                            [g.width_m for g in flat], self.clearance)
+        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
+        turns: dict[int, list[tuple[GraspRectangle, float]]] = {}  # index in flat -> its turns, in order
+        for k, g in enumerate(flat):
+            if fits[k] or labels is None or g.instance_id < 0:
+                continue
+            if g.instance_id not in masks:
+                masks[g.instance_id] = self._local_mask(labels, g.instance_id)
+            mask, origin = masks[g.instance_id]
+            turns[k] = turned_grasps(g.rectangle, float(g.grasp.position[2]), mask, focal, self.max_fitting_width_m(),
+                                     mask_origin=origin)
+        tried = [(k, rect, width) for k, options in turns.items() for rect, width in options]
+        turned_fits = grippers_fit(image, intrinsics, [t[1] for t in tried],
+                                   [float(flat[t[0]].grasp.position[2]) for t in tried], [t[2] for t in tried],
+                                   self.clearance) if tried else np.zeros(0, bool)
+        first_fit: dict[int, tuple[GraspRectangle, float]] = {}
+        for (k, rect, width), ok in zip(tried, turned_fits):
+            if ok and k not in first_fit:
+                first_fit[k] = (rect, width)
+        out, k = [], 0
+        for gs in per_crop:
+            kept = []
+            for g in gs:
+                if fits[k]:
+                    kept.append(g)
+                elif k in first_fit:
+                    rect, width_m = first_fit[k]
+                    tcp_depth = float(g.grasp.position[2])
+                    grasp = dataclasses.replace(rectangle_to_grasp(rect, tcp_depth, intrinsics), width=width_m)
+                    kept.append(Grasp2D3D(rect, float(rect.quality), grasp, g.surface_depth_m, g.instance_id))
+                k += 1
+            out.append(kept)
+        return out
+
+    @staticmethod
+    def _local_mask(labels: np.ndarray, instance_id: int, pad: int = 8) -> tuple[np.ndarray, tuple[int, int]]:
+        """The instance's mask cut out of the label image around its box (``pad`` px more on each side, the cut-out
+        starting at even pixel coordinates, see `clearance.turned_grasps`) and the image pixel of its corner."""
+        x, y, w, h = GraspDetector._instance_box(labels, instance_id, None)
+        x0, y0 = max(x - pad, 0) // 2 * 2, max(y - pad, 0) // 2 * 2
+        return labels[y0:y + h + pad, x0:x + w + pad] == instance_id, (x0, y0)
 
     def max_fitting_width_m(self) -> float:
         """The widest object (m) a grasp may close on: the hand's opening less the arm's open margin."""
@@ -587,17 +667,19 @@ class GraspDetector:
         return self.detect_instances(depth_m, labels, intrinsics, [int(instance_id)], rgb)[int(instance_id)]
 
     def detect_instances(self, depth_m: np.ndarray, labels: np.ndarray, intrinsics: CameraIntrinsics,
-                         instance_ids: Sequence[int] | None = None,
-                         rgb: np.ndarray | None = None) -> dict[int, list[Grasp2D3D]]:
+                         instance_ids: Sequence[int] | None = None, rgb: np.ndarray | None = None, *,
+                         boxes: dict[int, tuple[slice, slice]] | None = None) -> dict[int, list[Grasp2D3D]]:
         """`detect_instance` for several instances in one network batch: {id: grasps}. ``instance_ids`` None: all
-        instances, in `choose_instances` order."""
+        instances, in `choose_instances` order. ``boxes``: `selection.instance_boxes` of ``labels`` when the caller
+        has them already (one pass over the image less)."""
         t0 = time.perf_counter()
         depth = self._check_depth(depth_m, intrinsics)
         lab = self._check_labels(labels, depth.shape)
         colour = self._check_rgb(rgb, depth.shape)
-        ids = self.choose_instances(lab, depth) if instance_ids is None else [int(i) for i in instance_ids]
+        if boxes is None:
+            boxes = instance_boxes(lab)
+        ids = self.choose_instances(lab, depth, boxes=boxes) if instance_ids is None else [int(i) for i in instance_ids]
         result: dict[int, list[Grasp2D3D]] = {i: [] for i in ids}
-        boxes = instance_boxes(lab)
         crops = [c for c in (self._instance_crop(depth, lab, colour, i, boxes) for i in ids) if c is not None]
         if not crops:
             now = time.perf_counter()
@@ -612,11 +694,13 @@ class GraspDetector:
         self._record(t0, t1, t2, time.perf_counter())
         return result
 
-    def choose_instances(self, labels: np.ndarray, depth_m: np.ndarray, policy: str = "isolated_first") -> list[int]:
+    def choose_instances(self, labels: np.ndarray, depth_m: np.ndarray, policy: str = "isolated_first", *,
+                         boxes: dict[int, tuple[slice, slice]] | None = None) -> list[int]:
         """Instance ids in the order to try them: 'isolated_first' (isolated instances, then the others, each
-        closest to the camera first; Fast UOIS) or 'closest_to_camera' (`selection.order_instances`)."""
+        closest to the camera first; Fast UOIS) or 'closest_to_camera' (`selection.order_instances`). ``boxes``:
+        `selection.instance_boxes` of ``labels`` when the caller has them already."""
         lab = check_labels(labels)
-        return order_instances(instance_stats(lab, depth_m, self.isolation_px), policy)
+        return order_instances(instance_stats(lab, depth_m, self.isolation_px, boxes=boxes), policy)
 
     def _record(self, t0: float, t1: float, t2: float, t3: float) -> None:
         self.last_timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,

@@ -78,18 +78,16 @@ def _row_runs(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     padded = np.zeros((rows, cols + 2), bool)
     padded[:, 1:-1] = samples
     flat = padded.ravel()
-    step = np.diff(flat.astype(np.int8))
+    step = np.diff(flat.view(np.int8))
     starts = np.flatnonzero(step == 1) + 1
     ends = np.flatnonzero(step == -1) + 1  # first False after each run (rows are padded: runs never wrap)
     length = np.zeros(flat.size, np.float32)
     tent = np.zeros(flat.size, np.float32)
     if starts.size:
-        marks = np.zeros(flat.size, np.int64)
-        marks[starts] = 1
-        run = np.cumsum(marks) - 1
         idx = np.flatnonzero(flat)
-        n = (ends - starts)[run[idx]].astype(np.float32)
-        pos = (idx - starts[run[idx]]).astype(np.float32)
+        run = np.searchsorted(starts, idx, side="right") - 1  # the run each True pixel belongs to
+        n = (ends - starts)[run].astype(np.float32)
+        pos = (idx - starts[run]).astype(np.float32)
         length[idx] = n
         tent[idx] = 1.0 - np.abs(pos - (n - 1.0) / 2.0) / (n / 2.0)
     shape = (rows, cols + 2)
@@ -115,25 +113,30 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
                                                                              abs(rows_on[-1] - cv_)))
     half = int(math.ceil(reach)) + 2
     c, s = math.cos(angle), math.sin(angle)
-    b, a = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float32)  # a along the axis (columns), b across (rows)
+    steps = np.arange(-half, half + 1, dtype=np.float32)
+    a, b = steps[None, :], steps[:, None]  # a along the axis (columns), b across (rows)
     map_u = (cu + a * c - b * s).astype(np.float32)
     map_v = (cv_ + a * s + b * c).astype(np.float32)
-    samples = cv2.remap(m.astype(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+    samples = cv2.remap(m.view(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=0) > 0
     along_len, along_tent = _row_runs(samples)
-    cross_len, cross_tent = (x.T for x in _row_runs(samples.T))
+    cross_len, cross_tent = (x.T for x in _row_runs(np.ascontiguousarray(samples.T)))
     # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
     # only) takes the largest value of the 3 x 3 samples around it
     vv, uu = np.nonzero(m)
     du, dv = uu - cu, vv - cv_
-    cols = np.clip(np.rint(du * c + dv * s).astype(np.int64) + half, 0, 2 * half)
-    rows = np.clip(np.rint(-du * s + dv * c).astype(np.int64) + half, 0, 2 * half)
-    kernel = np.ones((3, 3), np.uint8)
+    top = 2 * half
+    cols = np.clip(np.rint(du * c + dv * s).astype(np.int64) + half, 0, top)
+    rows = np.clip(np.rint(-du * s + dv * c).astype(np.int64) + half, 0, top)
+    edge = np.flatnonzero(~samples[rows, cols])
+    near_r = np.clip(rows[edge, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1]), 0, top)
+    near_c = np.clip(cols[edge, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1]), 0, top)
     out = []
     for grid in (along_len, along_tent, cross_len, cross_tent):
-        filled = np.where(samples, grid, cv2.dilate(np.ascontiguousarray(grid), kernel))
+        values = grid[rows, cols]
+        values[edge] = grid[near_r, near_c].max(axis=1) if edge.size else values[edge]
         image = np.zeros((h, w), np.float32)
-        image[vv, uu] = filled[rows, cols]
+        image[vv, uu] = values
         out.append(image)
     return out[0], out[1], out[2], out[3]
 
@@ -184,6 +187,7 @@ class MaskGeometryDetector(GraspDetector):
         if not (math.isfinite(width_margin_m) and 0.0 <= width_margin_m < self.max_width_m):
             raise ValueError(f"width_margin_m must be in [0, max_width_m = {self.max_width_m}) m, got {width_margin_m}")
         self.width_margin_m = float(width_margin_m)
+        self.angle_smoothing_sigma = 0.0  # the angle maps are constant per crop: smoothing them changes nothing
         self.metadata = {"method": "mask_geometry"}
 
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:

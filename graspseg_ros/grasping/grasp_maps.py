@@ -141,15 +141,27 @@ def _blur(image: np.ndarray, sigma: float) -> np.ndarray:
     return cv2.GaussianBlur(img, (0, 0), sigmaX=float(sigma), sigmaY=float(sigma), borderType=cv2.BORDER_REPLICATE)
 
 
+def _finite(image: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num`` of the map as float32, without its copy and inf tests when every value is finite."""
+    img = np.asarray(image, dtype=np.float32)
+    return img if np.isfinite(img).all() else np.nan_to_num(img)
+
+
 def smooth_maps(maps: GraspMaps, quality_sigma: float = 2.0, angle_sigma: float = 2.0, width_sigma: float = 1.0
                 ) -> GraspMaps:
     """Smoothed maps: Gaussian quality / cos2 / sin2, and the width averaged over nearby pixels where it is > 0."""
-    width = np.nan_to_num(np.asarray(maps.width, dtype=np.float32))
+    width = _finite(maps.width)
     support = _blur((width > 0).astype(np.float32), width_sigma)
     width_s = _blur(width, width_sigma) / np.maximum(support, 1e-6)
     width_s[support < 1e-6] = 0.0
-    return GraspMaps(_blur(np.nan_to_num(maps.quality), quality_sigma), _blur(np.nan_to_num(maps.cos2), angle_sigma),
-                     _blur(np.nan_to_num(maps.sin2), angle_sigma), width_s.astype(np.float32), maps.max_width_px)
+    return GraspMaps(_blur(_finite(maps.quality), quality_sigma), _blur(_finite(maps.cos2), angle_sigma),
+                     _blur(_finite(maps.sin2), angle_sigma), width_s.astype(np.float32), maps.max_width_px)
+
+
+def smoothing_reach_px(sigma: float) -> int:
+    """How far (px) `smooth_maps`' Gaussian of ``sigma`` reaches: OpenCV's kernel for float images has the side
+    round(8 sigma + 1) | 1."""
+    return (int(round(8.0 * sigma + 1.0)) | 1) // 2 if sigma > 0 else 0
 
 
 def find_peaks(quality: np.ndarray, num_peaks: int = 5, threshold: float = 0.2, min_distance: int = 10,

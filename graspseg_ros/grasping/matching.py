@@ -34,7 +34,7 @@ from typing import Any, Mapping, Sequence
 import cv2
 import numpy as np
 
-from graspseg_ros.camera_model import CameraIntrinsics, pixel_rays
+from graspseg_ros.camera_model import CameraIntrinsics
 
 from .rectangles import GraspRectangle, rectangle_iou
 from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats
@@ -127,12 +127,12 @@ def _polygon_labels(labels: np.ndarray, poly: np.ndarray) -> np.ndarray:
 class _DilatedMasks:
     """Each instance's mask dilated by a disc of radius r, computed on demand in its padded bounding box."""
 
-    def __init__(self, labels: np.ndarray, radius_px: int) -> None:
+    def __init__(self, labels: np.ndarray, radius_px: int, boxes: dict[int, tuple[slice, slice]] | None = None) -> None:
         self.labels = labels
         self.r = int(radius_px)
         self.kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * self.r + 1, 2 * self.r + 1))
         self._cache: dict[int, tuple[int, int, np.ndarray]] = {}
-        self.boxes = instance_boxes(labels)
+        self.boxes = instance_boxes(labels) if boxes is None else boxes
         self.ids = sorted(self.boxes)
 
     def mask(self, instance_id: int) -> tuple[int, int, np.ndarray]:
@@ -171,15 +171,16 @@ def _centre_candidates(labels: np.ndarray, masks: _DilatedMasks, centre: np.ndar
 
 
 def match_by_mask(grasps: Sequence[Any], labels: np.ndarray, contact_tolerance_px: int = 6,
-                  jaw_thickness_px: float = 4.0) -> list[int]:
+                  jaw_thickness_px: float = 4.0, boxes: dict[int, tuple[slice, slice]] | None = None) -> list[int]:
     """Instance id per grasp by the mask rule (module docstring), -1 where no instance qualifies.
 
-    ``grasps``: grasp rectangles or objects with a ``.rectangle``, in the pixels of ``labels`` [H, W].
+    ``grasps``: grasp rectangles or objects with a ``.rectangle``, in the pixels of ``labels`` [H, W]. ``boxes``:
+    `selection.instance_boxes` of ``labels`` when the caller has them already.
     """
     lab = check_labels(labels)
     if contact_tolerance_px < 0 or jaw_thickness_px < 0:
         raise ValueError("contact_tolerance_px and jaw_thickness_px must be >= 0")
-    masks = _DilatedMasks(lab, contact_tolerance_px)
+    masks = _DilatedMasks(lab, contact_tolerance_px, boxes)
     result = []
     for grasp in grasps:
         u, v = _rect(grasp).center
@@ -257,9 +258,11 @@ def _with_instance(grasp: Any, instance_id: int) -> Any:
 
 def summarise_objects(labels: np.ndarray, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
                       grasps: Sequence[Any] = (), assignment: Sequence[int] | None = None,
-                      isolation_px: int = DEFAULT_ISOLATION_PX) -> list[ObjectSummary]:
+                      isolation_px: int = DEFAULT_ISOLATION_PX,
+                      boxes: dict[int, tuple[slice, slice]] | None = None) -> list[ObjectSummary]:
     """Per-object summaries of every instance in ``labels`` (sorted by id), with ``grasps[k]`` attached to instance
-    ``assignment[k]`` (-1 / unknown ids: dropped). Grasps are sorted by ``quality``, best first."""
+    ``assignment[k]`` (-1 / unknown ids: dropped). Grasps are sorted by ``quality``, best first. ``boxes``:
+    `selection.instance_boxes` of ``labels`` when the caller has them already."""
     lab = check_labels(labels)
     depth = np.asarray(depth_m, dtype=np.float32)
     if lab.shape != (intrinsics.height, intrinsics.width):
@@ -269,8 +272,7 @@ def summarise_objects(labels: np.ndarray, depth_m: np.ndarray, intrinsics: Camer
         assignment = [int(getattr(g, "instance_id", -1)) for g in grasps]
     if len(assignment) != len(grasps):
         raise ValueError(f"{len(grasps)} grasps but {len(assignment)} assignments")
-    stats = instance_stats(lab, depth, isolation_px)
-    rays = pixel_rays(intrinsics)
+    stats = instance_stats(lab, depth, isolation_px, boxes=boxes)
     per_id: dict[int, list[Any]] = {i: [] for i in stats}
     for grasp, instance_id in zip(grasps, assignment):
         if int(instance_id) in per_id:
@@ -282,8 +284,12 @@ def summarise_objects(labels: np.ndarray, depth_m: np.ndarray, intrinsics: Camer
         rows, cols = rows + y, cols + x
         z = depth[rows, cols].astype(np.float64)
         ok = np.isfinite(z) & (z > 0)
-        centroid_m = ((rays[rows[ok], cols[ok]] * z[ok, None]).mean(axis=0) if ok.any()
-                      else np.full(3, np.nan))
+        if ok.any():  # the mean of the back-projected points ((u - cx) / fx z, (v - cy) / fy z, z)
+            zk = z[ok]
+            centroid_m = np.array([(((cols[ok] - intrinsics.cx) / intrinsics.fx) * zk).mean(),
+                                   (((rows[ok] - intrinsics.cy) / intrinsics.fy) * zk).mean(), zk.mean()])
+        else:
+            centroid_m = np.full(3, np.nan)
         ordered = sorted(per_id[i], key=lambda g: -float(g.quality))
         summaries.append(ObjectSummary(i, s.bbox, (float(cols.mean()), float(rows.mean())), centroid_m,
                                        s.pixel_count, s.isolated, s.near_depth_m, ordered))

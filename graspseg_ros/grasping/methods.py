@@ -10,10 +10,11 @@ unknown keyword is a TypeError as usual.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
-from graspseg_ros.paths import resolve_weights
+from graspseg_ros.paths import config_dir, resolve_weights
 
+from .clearance import GripperClearance
 from .detector import GraspDetector
 from .geometric import MaskGeometryDetector
 
@@ -34,3 +35,34 @@ def make_instance_detector(method: str, weights: str | Path | None = None, **kwa
         path = resolve_weights(weights or "", DEFAULT_WEIGHTS)
         return GraspDetector(path, **{k: v for k, v in kwargs.items() if k not in GEOMETRY_ONLY_KEYWORDS})
     return MaskGeometryDetector(**{k: v for k, v in kwargs.items() if k not in NET_ONLY_KEYWORDS})
+
+
+def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
+    """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
+    config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
+    grasp_depth_offset, max_width, width_margin, collision_check, open_margin, finger_length), so that the node and
+    the benchmark build the same detector. KeyError names a missing parameter."""
+    return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
+                quality_threshold=float(params["quality_threshold"]), top_k=int(params["top_k"]),
+                nms_distance_px=int(params["nms_distance_px"]),
+                grasp_depth_offset_m=float(params["grasp_depth_offset"]), max_width_m=float(params["max_width"]),
+                width_margin_m=float(params["width_margin"]),
+                clearance=GripperClearance(open_margin_m=float(params["open_margin"]),
+                                           max_opening_m=float(params["max_width"]),
+                                           finger_length_m=float(params["finger_length"]))
+                if params["collision_check"] else None)
+
+
+def configured_node_parameters(node: str = "grasp_detection", file_name: str = "grasping.yaml") -> dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in ``<config_dir>/<file_name>`` (`graspseg_ros.paths.config_dir`): what
+    the node runs with when launched with that file. ValueError when the file has no such section."""
+    import yaml
+
+    path = config_dir() / file_name
+    data = yaml.safe_load(path.read_text()) or {}
+    section = data.get(node, {}) if isinstance(data, dict) else {}
+    params = section.get("ros__parameters") if isinstance(section, dict) else None
+    if not isinstance(params, dict):
+        raise ValueError(f"{path} has no '{node}: ros__parameters:' section")
+    return dict(params)
+

@@ -260,6 +260,11 @@ def _closing_angle_fallback(intr: CameraIntrinsics, centre: np.ndarray, closing:
     return math.atan2(d[1], d[0])
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors (np.cross's arithmetic without its general-shape overhead)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _closest_on_line_to_ray(origin: np.ndarray, direction: np.ndarray, ray: np.ndarray) -> float:
     """Parameter s of the point origin + s * direction (unit) closest to the line t * ray through the camera."""
     r = ray / np.linalg.norm(ray)
@@ -294,8 +299,8 @@ def rectangle_to_grasp(rect: GraspRectangle, depth: float, intr: CameraIntrinsic
     centre = ray_c * depth
     du, dv = math.cos(rect.angle), math.sin(rect.angle)
     ray_2 = np.array([(rect.u + du - intr.cx) / intr.fx, (rect.v + dv - intr.cy) / intr.fy, 1.0])
-    normal = np.cross(ray_c, ray_2)
-    y_axis = np.cross(normal, z_axis)
+    normal = _cross(ray_c, ray_2)
+    y_axis = _cross(normal, z_axis)
     norm = np.linalg.norm(y_axis)
     if norm < 1e-9:
         raise ValueError("the approach is perpendicular to the plane of the rectangle's axis; no closing axis")
@@ -304,7 +309,7 @@ def rectangle_to_grasp(rect: GraspRectangle, depth: float, intr: CameraIntrinsic
     ahead = centre + y_axis * 1e-3 * depth
     if ahead[2] <= 0 or (_project_point(intr, ahead) - np.array([rect.u, rect.v])) @ np.array([du, dv]) < 0:
         y_axis = -y_axis
-    x_axis = np.cross(y_axis, z_axis)
+    x_axis = _cross(y_axis, z_axis)
     quat = matrix_to_quaternion(np.column_stack([x_axis, y_axis, z_axis]))
     half = rect.width / 2.0
     ends = []

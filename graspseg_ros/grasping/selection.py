@@ -124,14 +124,16 @@ def near_depth(depth_m: np.ndarray, mask: np.ndarray, percentile: float = DEFAUL
 
 
 def instance_stats(labels: np.ndarray, depth_m: np.ndarray, isolation_px: int = DEFAULT_ISOLATION_PX,
-                   near_percentile: float = DEFAULT_NEAR_PERCENTILE) -> dict[int, InstanceStats]:
-    """`InstanceStats` of every instance in ``labels``, keyed by id."""
+                   near_percentile: float = DEFAULT_NEAR_PERCENTILE,
+                   boxes: dict[int, tuple[slice, slice]] | None = None) -> dict[int, InstanceStats]:
+    """`InstanceStats` of every instance in ``labels``, keyed by id. ``boxes``: `instance_boxes` of ``labels`` when
+    the caller has them already."""
     lab = check_labels(labels)
     depth = _valid_depth(depth_m, lab.shape)
     if isolation_px < 0:
         raise ValueError(f"isolation_px must be >= 0, got {isolation_px}")
     stats = {}
-    for i, box in instance_boxes(lab).items():
+    for i, box in (instance_boxes(lab) if boxes is None else boxes).items():
         mask = lab[box] == i
         rows, cols = box
         stats[i] = InstanceStats(i, int(mask.sum()), _isolated_in_box(lab, i, box, isolation_px),
