@@ -107,11 +107,17 @@ def backproject(depth: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
 
     Pixels whose depth is NaN, infinite or <= 0 are invalid and give NaN in all three channels.
     """
-    depth = _check_depth_image(depth, intr).astype(np.float64)
-    valid = np.isfinite(depth) & (depth > 0)
-    z = np.where(valid, depth, np.nan)
-    xyz = pixel_rays(intr) * z[..., None]
-    return xyz.astype(np.float32)
+    depth = _check_depth_image(depth, intr)
+    z = depth.astype(np.float64)  # the arithmetic of pixel_rays(intr) * Z in float64, rounded to float32 once
+    with np.errstate(invalid="ignore"):
+        z[~(np.isfinite(z) & (z > 0))] = np.nan
+    u = (np.arange(intr.width, dtype=np.float64) - intr.cx) / intr.fx
+    v = (np.arange(intr.height, dtype=np.float64) - intr.cy) / intr.fy
+    xyz = np.empty(depth.shape + (3,), np.float32)  # channel by channel: no [H, W, 3] float64 temporaries
+    np.multiply(u[None, :], z, out=xyz[..., 0], casting="same_kind")
+    np.multiply(v[:, None], z, out=xyz[..., 1], casting="same_kind")
+    xyz[..., 2] = z
+    return xyz
 
 
 def project(points: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:

@@ -11,8 +11,9 @@
 3. Physical top-1: per object of fresh held-out scenes (ground-truth instance), the top-1 grasp is tried with the
    floating hand; success = that object held through lift and shake. Unlike the rectangle metric this does not
    depend on which grasps the labelling happened to try.
-4. Latency per stage (median, p90) at 640x480: segmentation, grasp detection, matching + selection; and the grasp
-   net alone on one crop.
+4. Latency per stage (median, p90) at 640x480, the views of 2. processed back to back: segmentation (from the depth
+   image), grasp detection, matching + selection, with the detectors configured as the grasp_detection node
+   (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop.
 
 Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
 (`evaluation.MaskEdgeAngles`), and for scale the model-free ``mask_geometry`` detector (with ``--physical-methods``
@@ -43,6 +44,11 @@ def trial_opening(grasp) -> float:
 
 
 def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
+    """The selected grasp of each of ``scenes`` fresh held-out scenes tried with the floating hand. Three passes: the
+    scenes are built and rendered; the perception pipeline runs on the views back to back, as the nodes run on a
+    stream of frames, each stage timed (segmentation from the depth image, back-projection included; the
+    grasp_detection node's frame; the object_grasp_matching node's frame with selection); then each scene is built
+    again (scenes are deterministic in (seed, scene)) and its selected grasp tried."""
     from graspseg_ros.camera_model import backproject
     from graspseg_ros.grasping.matching import match_by_mask, summarise_objects
     from graspseg_ros.grasping.selection import instance_boxes, select_grasp
@@ -53,16 +59,19 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
     order = "isolated_first" if policy == "best_quality" else policy  # instance order (the node's instance_order)
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
                                             shard_size=1))
+    intr = labeler.intrinsics
     outcomes: dict[str, int] = {}
     timings: dict[str, list[float]] = {"segmentation": [], "grasp_detection": [], "matching": [], "total": []}
-    successes = attempts = 0
+    successes = 0
     try:
+        captures = []
         for scene in range(scenes):
             rng = scene_rng(seed, scene)
             world, objects, _ = labeler._build_scene(rng)
             (view,) = labeler._render_views(rng, world, objects)
-            cap = view["capture"]
-            intr = labeler.intrinsics
+            captures.append(view["capture"])
+        choices = []
+        for cap in captures:
             t0 = time.perf_counter()
             labels = segmenter.segment(backproject(cap.depth, intr)).labels.astype(np.int32)
             t1 = time.perf_counter()
@@ -75,15 +84,17 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
             # the object_grasp_matching node's (a separate process: it finds the instance boxes again)
             boxes = instance_boxes(labels)
             assignment = match_by_mask(grasps, labels, boxes=boxes) if grasps else []
-            choice = select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment, boxes=boxes), policy)
+            choices.append(select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment, boxes=boxes),
+                                        policy))
             t3 = time.perf_counter()
             for key, dt in (("segmentation", t1 - t0), ("grasp_detection", t2 - t1), ("matching", t3 - t2),
                             ("total", t3 - t0)):
                 timings[key].append(1e3 * dt)
-            attempts += 1
+        for scene, (cap, choice) in enumerate(zip(captures, choices)):
             if choice is None:
                 outcomes["no_grasp"] = outcomes.get("no_grasp", 0) + 1
                 continue
+            labeler._build_scene(scene_rng(seed, scene))
             g = choice.grasp
             world_pose = Pose(cap.position, cap.quaternion_xyzw) @ Pose(g.position, g.quaternion)
             tester = GraspTester(labeler.client)
@@ -95,7 +106,7 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
             successes += bool(result.success)
     finally:
         labeler.close()
-    return {"scenes": attempts, "success_rate": successes / max(attempts, 1), "outcomes": outcomes,
+    return {"scenes": scenes, "success_rate": successes / max(scenes, 1), "outcomes": outcomes,
             "latency_ms": {k: stats(v) for k, v in timings.items()}}
 
 

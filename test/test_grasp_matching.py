@@ -216,3 +216,33 @@ def test_order_and_selection_policies():
     assert select_grasp([], "isolated_first") is None
     with pytest.raises(ValueError, match="policy"):
         select_grasp(objects, "nearest")
+
+
+def test_percentile_linear_is_numpys_default_percentile():
+    from graspseg_ros.grasping.selection import percentile_linear
+
+    rng = np.random.default_rng(2)
+    for n in (1, 2, 3, 10, 257):
+        values = rng.uniform(0.3, 0.9, n).astype(np.float32)
+        for q in (0.0, 10.0, 37.5, 50.0, 99.0, 100.0):
+            assert percentile_linear(values, q) == pytest.approx(float(np.percentile(values, q)), abs=1e-7)
+    assert percentile_linear(np.array([4.0, 1.0, 3.0, 2.0]), 50.0) == 2.5
+
+
+def test_instance_boxes_are_the_tight_boxes_of_every_present_id():
+    rng = np.random.default_rng(9)
+    for trial in range(60):
+        h, w = (int(x) for x in rng.integers(1, 50, 2))
+        labels = np.zeros((h, w), np.int32)
+        for i in rng.integers(1, 10, rng.integers(0, 7)):
+            y, x = rng.integers(0, h), rng.integers(0, w)
+            labels[y:y + rng.integers(1, 15), x:x + rng.integers(1, 15)] = i
+        if trial % 4 == 0:
+            labels[rng.random(labels.shape) < 0.1] = 3  # scattered pixels, runs across row ends
+        want = {}
+        for i in sorted(int(v) for v in np.unique(labels) if v > 0):
+            rows, cols = np.flatnonzero((labels == i).any(axis=1)), np.flatnonzero((labels == i).any(axis=0))
+            want[i] = (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))
+        got = instance_boxes(labels)
+        assert got == want and list(got) == list(want)
+    assert instance_boxes(np.zeros((0, 0), np.int32)) == {} and instance_boxes(np.zeros((3, 4), np.int32)) == {}

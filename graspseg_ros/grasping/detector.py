@@ -222,17 +222,33 @@ def fit_table(depth: np.ndarray, table_mask: np.ndarray, window: CropWindow, mod
     rows, cols = np.divmod(idx, window.side)
     u = (cols + window.x0).astype(np.float64)
     v = (rows + window.y0).astype(np.float64)
-    design = np.column_stack([u, v, np.ones_like(u)])
+    inv_z = 1.0 / z
     keep = np.ones(z.size, bool)
-    coef = None
+    coef = (0.0, 0.0, 0.0)
     for _ in range(2):
-        coef, *_ = np.linalg.lstsq(design[keep], 1.0 / z[keep], rcond=None)
-        pred = 1.0 / np.maximum(design @ coef, 1e-6)
+        coef = _fit_plane(u[keep], v[keep], inv_z[keep])
+        pred = 1.0 / np.maximum(coef[0] * u + coef[1] * v + coef[2], 1e-6)
         new_keep = np.abs(pred - z) < rejection_m
         if new_keep.sum() < MIN_TABLE_PIXELS or np.array_equal(new_keep, keep):
             break
         keep = new_keep
-    return _TableModel(float(coef[0]), float(coef[1]), float(coef[2]))
+    return _TableModel(*coef)
+
+
+def _fit_plane(u: np.ndarray, v: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares (a, b, c) of y = a u + b v + c: the normal equations of the centred coordinates (well
+    conditioned for pixel coordinates), `numpy.linalg.lstsq`'s minimum-norm answer when the points are collinear."""
+    um, vm, ym = u.mean(), v.mean(), y.mean()
+    du, dv, dy = u - um, v - vm, y - ym
+    suu, svv, suv = float(du @ du), float(dv @ dv), float(du @ dv)
+    det = suu * svv - suv * suv
+    if det <= 1e-9 * max(suu * svv, 1e-300):
+        coef, *_ = np.linalg.lstsq(np.column_stack([u, v, np.ones_like(u)]), y, rcond=None)
+        return float(coef[0]), float(coef[1]), float(coef[2])
+    suy, svy = float(du @ dy), float(dv @ dy)
+    a = (svv * suy - suv * svy) / det
+    b = (suu * svy - suv * suy) / det
+    return float(a), float(b), float(ym - a * um - b * vm)
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -525,14 +541,15 @@ class GraspDetector:
         return Grasp2D3D(rect, quality, grasp, surface, crop.instance_id)
 
     def _postprocess(self, crops: Sequence[_Crop], maps: Sequence[GraspMaps], depth: np.ndarray,
-                     labels: np.ndarray | None, intrinsics: CameraIntrinsics) -> list[list[Grasp2D3D]]:
+                     labels: np.ndarray | None, intrinsics: CameraIntrinsics,
+                     boxes: dict[int, tuple[slice, slice]] | None = None) -> list[list[Grasp2D3D]]:
         results = []
         for crop, m in zip(crops, maps):
             rects = self._peaks(m, crop.mask)
             results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects)
                             if g is not None])
         if self.clearance is not None:
-            results = self._fit_all(results, depth, labels, intrinsics)
+            results = self._fit_all(results, depth, labels, intrinsics, boxes)
         return results
 
     def _peaks(self, maps: GraspMaps, mask: np.ndarray | None) -> list[GraspRectangle]:
@@ -573,7 +590,8 @@ class GraspDetector:
         return max(2, 2 * self.nms_distance_px) + reach + 2
 
     def _fit_all(self, per_crop: list[list[Grasp2D3D]], depth: np.ndarray, labels: np.ndarray | None,
-                 intrinsics: CameraIntrinsics) -> list[list[Grasp2D3D]]:
+                 intrinsics: CameraIntrinsics,
+                 boxes: dict[int, tuple[slice, slice]] | None = None) -> list[list[Grasp2D3D]]:
         """Every grasp that the open gripper fits down to as it is, else (instance mode) its first turned version that
         fits (the turns of `clearance.fit_by_rotation`, the opening re-measured on the instance mask); the rest are
         dropped. Two footprint batches for the whole frame: the grasps as they are, then every turn of the blocked
@@ -592,7 +610,7 @@ class GraspDetector:
             if fits[k] or labels is None or g.instance_id < 0:
                 continue
             if g.instance_id not in masks:
-                masks[g.instance_id] = self._local_mask(labels, g.instance_id)
+                masks[g.instance_id] = self._local_mask(labels, g.instance_id, boxes)
             mask, origin = masks[g.instance_id]
             turns[k] = turned_grasps(g.rectangle, float(g.grasp.position[2]), mask, focal, self.max_fitting_width_m(),
                                      mask_origin=origin)
@@ -620,10 +638,11 @@ class GraspDetector:
         return out
 
     @staticmethod
-    def _local_mask(labels: np.ndarray, instance_id: int, pad: int = 8) -> tuple[np.ndarray, tuple[int, int]]:
+    def _local_mask(labels: np.ndarray, instance_id: int, boxes: dict[int, tuple[slice, slice]] | None = None,
+                    pad: int = 8) -> tuple[np.ndarray, tuple[int, int]]:
         """The instance's mask cut out of the label image around its box (``pad`` px more on each side, the cut-out
         starting at even pixel coordinates, see `clearance.turned_grasps`) and the image pixel of its corner."""
-        x, y, w, h = GraspDetector._instance_box(labels, instance_id, None)
+        x, y, w, h = GraspDetector._instance_box(labels, instance_id, boxes)
         x0, y0 = max(x - pad, 0) // 2 * 2, max(y - pad, 0) // 2 * 2
         return labels[y0:y + h + pad, x0:x + w + pad] == instance_id, (x0, y0)
 
@@ -689,7 +708,7 @@ class GraspDetector:
         t1 = time.perf_counter()
         maps = self.predict_maps(crops, batch, intrinsics)
         t2 = time.perf_counter()
-        for crop, grasps in zip(crops, self._postprocess(crops, maps, depth, lab, intrinsics)):
+        for crop, grasps in zip(crops, self._postprocess(crops, maps, depth, lab, intrinsics, boxes)):
             result[crop.instance_id] = grasps
         self._record(t0, t1, t2, time.perf_counter())
         return result

@@ -39,7 +39,7 @@ class FootprintDepth:
         image = self._flat[:-1].reshape(self.shape)
         image[...] = d
         with np.errstate(invalid="ignore"):
-            image[~(np.isfinite(image) & (image > 0))] = np.inf
+            image[~(image > 0)] = np.inf  # NaN, <= 0 and -inf; +inf is no surface already
 
     @property
     def depth(self) -> np.ndarray:

@@ -101,12 +101,24 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
     m = np.asarray(mask, dtype=bool)
     if m.ndim != 2:
         raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
+    (vv, uu), values = _chord_values(m, angle)
+    out = []
+    for v in values:
+        image = np.zeros(m.shape, np.float32)
+        image[vv, uu] = v
+        out.append(image)
+    return out[0], out[1], out[2], out[3]
+
+
+def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
+    """`chord_maps` at the mask's pixels only: ((rows, cols) of the True pixels of ``m`` in raster order, [closing
+    chord, closing tent, cross chord, cross tent] there, float32 each)."""
     h, w = m.shape
     cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
     rows_on, cols_on = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
     if rows_on.size == 0:
-        zeros = np.zeros((h, w), np.float32)
-        return zeros, zeros.copy(), zeros.copy(), zeros.copy()
+        empty = np.zeros(0, np.int64)
+        return (empty, empty), [np.zeros(0, np.float32) for _ in range(4)]
     # the turned grid covers every mask pixel (the farthest corner of the mask's box from the grid centre) with a
     # margin of 2 samples; samples beyond would all be off the mask
     reach = math.hypot(max(abs(cols_on[0] - cu), abs(cols_on[-1] - cu)), max(abs(rows_on[0] - cv_),
@@ -135,10 +147,8 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
     for grid in (along_len, along_tent, cross_len, cross_tent):
         values = grid[rows, cols]
         values[edge] = grid[near_r, near_c].max(axis=1) if edge.size else values[edge]
-        image = np.zeros((h, w), np.float32)
-        image[vv, uu] = values
-        out.append(image)
-    return out[0], out[1], out[2], out[3]
+        out.append(values)
+    return (vv, uu), out
 
 
 def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_at_1m: float, max_width_m: float,
@@ -151,14 +161,18 @@ def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_
     angle = None if mask is None else closing_axis_angle(mask)
     if angle is None:
         return GraspMaps(zeros, zeros.copy(), zeros.copy(), zeros.copy(), max_width_px)
-    chord, along, _, cross = chord_maps(mask, angle)
+    # both maps are 0 off the mask: computed at the mask's pixels only
+    (vv, uu), (chord, along, _, cross) = _chord_values(np.asarray(mask, dtype=bool), angle)
+    z = depth[vv, uu]
     with np.errstate(invalid="ignore"):
-        metric = chord * depth * np.float32(metres_per_px_at_1m)
-        fits = np.isfinite(depth) & (depth > 0) & (metric <= max_width_m)
-    quality = np.where(fits, along * cross, 0.0).astype(np.float32)
-    return GraspMaps(np.clip(quality, 0.0, 1.0), np.full(depth.shape, math.cos(2.0 * angle), np.float32),
-                     np.full(depth.shape, math.sin(2.0 * angle), np.float32),
-                     (chord / np.float32(max_width_px)).astype(np.float32), float(max_width_px))
+        metric = chord * z * np.float32(metres_per_px_at_1m)
+        fits = np.isfinite(z) & (z > 0) & (metric <= max_width_m)
+    quality = zeros
+    quality[vv, uu] = np.clip(np.where(fits, along * cross, 0.0).astype(np.float32), 0.0, 1.0)
+    width = np.zeros(depth.shape, np.float32)
+    width[vv, uu] = (chord / np.float32(max_width_px)).astype(np.float32)
+    return GraspMaps(quality, np.full(depth.shape, math.cos(2.0 * angle), np.float32),
+                     np.full(depth.shape, math.sin(2.0 * angle), np.float32), width, float(max_width_px))
 
 
 class MaskGeometryDetector(GraspDetector):

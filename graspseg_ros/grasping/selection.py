@@ -26,7 +26,6 @@ from typing import Any, Protocol, Sequence
 
 import cv2
 import numpy as np
-from scipy.ndimage import find_objects
 
 POLICIES = ("isolated_first", "closest_to_camera", "best_quality")
 DEFAULT_ISOLATION_PX = 5
@@ -75,12 +74,35 @@ def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
 
 
 def instance_boxes(labels: np.ndarray) -> dict[int, tuple[slice, slice]]:
-    """The tight (rows, columns) slices of every instance id > 0 present in ``labels``, keyed by id (one pass over
-    the image, `scipy.ndimage.find_objects`)."""
+    """The tight (rows, columns) slices of every instance id > 0 present in ``labels``, keyed by id in increasing
+    order (what `scipy.ndimage.find_objects` gives, in a third of its time): one comparison pass over the image
+    finds the runs of equal labels along the rows; each instance's box spans its runs' rows and columns."""
     lab = check_labels(labels)
     if not lab.size:
         return {}
-    return {i: box for i, box in enumerate(find_objects(lab), start=1) if box is not None}
+    h, w = lab.shape
+    flat = np.ascontiguousarray(lab).reshape(-1)
+    change = np.empty(flat.size, bool)
+    change[0] = True
+    np.not_equal(flat[1:], flat[:-1], out=change[1:])
+    change[::w] = True  # every row starts a run
+    starts = np.flatnonzero(change)
+    ends = np.empty_like(starts)  # last pixel of each run
+    ends[:-1] = starts[1:] - 1
+    ends[-1] = flat.size - 1
+    run_labels = flat[starts]
+    on = run_labels > 0
+    if not on.any():
+        return {}
+    starts, ends, run_labels = starts[on], ends[on], run_labels[on]
+    order = np.argsort(run_labels, kind="stable")  # by id; within an id, in raster order
+    ids = run_labels[order]
+    rows, col0, col1 = starts[order] // w, starts[order] % w, ends[order] % w
+    first = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    last = np.r_[first[1:], len(ids)] - 1
+    c_lo, c_hi = np.minimum.reduceat(col0, first), np.maximum.reduceat(col1, first)
+    return {int(ids[f]): (slice(int(rows[f]), int(rows[e]) + 1), slice(int(a), int(b) + 1))
+            for f, e, a, b in zip(first, last, c_lo, c_hi)}
 
 
 def _isolated_in_box(lab: np.ndarray, instance_id: int, box: tuple[slice, slice], isolation_px: int) -> bool:
@@ -120,7 +142,20 @@ def near_depth(depth_m: np.ndarray, mask: np.ndarray, percentile: float = DEFAUL
     """The ``percentile`` percentile (m) of the valid depths (finite, > 0) under ``mask``; NaN if there are none."""
     values = np.asarray(depth_m)[mask]
     values = values[np.isfinite(values) & (values > 0)]
-    return float(np.percentile(values, percentile)) if values.size else math.nan
+    return percentile_linear(values, percentile) if values.size else math.nan
+
+
+def percentile_linear(values: np.ndarray, percentile: float) -> float:
+    """``np.percentile(values, percentile)`` (its default linear interpolation) of a non-empty 1-D array, in float64,
+    with one partition and none of the general function's overhead (which is most of its time on a few thousand
+    values)."""
+    n = values.size
+    k = (n - 1) * (float(percentile) / 100.0)
+    lo = min(max(int(math.floor(k)), 0), n - 1)
+    hi = min(lo + 1, n - 1)
+    part = np.partition(values, [lo, hi] if hi > lo else lo)
+    a, b, t = float(part[lo]), float(part[hi]), k - lo
+    return a + (b - a) * t if t < 0.5 else b - (b - a) * (1.0 - t)
 
 
 def instance_stats(labels: np.ndarray, depth_m: np.ndarray, isolation_px: int = DEFAULT_ISOLATION_PX,
