@@ -167,8 +167,10 @@ def upsample_labels_by_depth(labels: np.ndarray, xyz_small: np.ndarray, xyz: np.
     kernel = np.ones((2 * radius + 1, 2 * radius + 1), np.uint8)
     mixed = cv2.dilate(as_float, kernel) != cv2.erode(as_float, kernel)
     pixels = np.flatnonzero(resize_labels(mixed.view(np.uint8), (width, height)))  # flat input-pixel indices
-    # one contiguous plane per coordinate: 1-D takes are much cheaper than gathering [N, 3] rows
-    px, py, pz = (full[..., c].ravel().take(pixels) for c in range(3))
+    # one 1-D take per coordinate from the interleaved cloud (much cheaper than gathering [N, 3] rows, and no copy
+    # of a whole coordinate plane)
+    interleaved = np.ascontiguousarray(full).reshape(-1)
+    px, py, pz = (interleaved.take(pixels * 3 + c) for c in range(3))
     measured = np.isfinite(px) & np.isfinite(py) & np.isfinite(pz)
     if not measured.all():
         pixels, px, py, pz = pixels[measured], px[measured], py[measured], pz[measured]
