@@ -34,7 +34,7 @@ import numpy as np
 from graspseg_ros import monozone
 from graspseg_ros.camera_model import CameraIntrinsics
 
-from .clearance import gripper_fits, mask_chord_px
+from .clearance import DepthLike, gripper_fits, mask_chord_px, prepare_depth
 from .detector import Grasp2D3D, GraspDetector
 from .rectangles import rectangle_to_grasp
 
@@ -112,13 +112,13 @@ class InstanceSpecificDetector:
                 return back
         return []
 
-    def _optimise(self, g: Grasp2D3D, mask: np.ndarray, depth: np.ndarray, intr: CameraIntrinsics) -> Grasp2D3D:
+    def _optimise(self, g: Grasp2D3D, mask: np.ndarray, depth: DepthLike, intr: CameraIntrinsics) -> Grasp2D3D:
         """GCO part 1 for one candidate: the most perpendicular angle, the opening re-measured; the candidate as it
         was when the turned grasp would not fit the hand or the clearance check (the detector checked it already)."""
         turned = self._turned(g, mask, depth, intr)
         return g if turned is None else turned
 
-    def _turned(self, g: Grasp2D3D, mask: np.ndarray, depth: np.ndarray, intr: CameraIntrinsics) -> Grasp2D3D | None:
+    def _turned(self, g: Grasp2D3D, mask: np.ndarray, depth: DepthLike, intr: CameraIntrinsics) -> Grasp2D3D | None:
         rect = monozone.optimise_angle(g.rectangle, mask, step_deg=self.config.gco_step_deg)
         tcp = float(g.grasp.position[2])
         f = math.sqrt(intr.fx * intr.fy)
@@ -134,7 +134,7 @@ class InstanceSpecificDetector:
         grasp = dataclasses.replace(rectangle_to_grasp(rect, tcp, intr), width=width_m)
         return Grasp2D3D(rect, g.quality, grasp, g.surface_depth_m, g.instance_id)
 
-    def _refine(self, g: Grasp2D3D, mask: np.ndarray, depth: np.ndarray, intr: CameraIntrinsics) -> Grasp2D3D:
+    def _refine(self, g: Grasp2D3D, mask: np.ndarray, depth: DepthLike, intr: CameraIntrinsics) -> Grasp2D3D:
         """Optimal grasp refinement (module docstring); ``g`` itself when the refined grasp fails the clearance
         check (re-centring can move a finger onto a neighbour)."""
         refined = self._refined(g, mask, intr)
@@ -173,16 +173,18 @@ class InstanceSpecificDetector:
             return ISGDResult(None, [], mask, instance_id, notes)
         candidates = self._detect(depth, mask, intr)
         notes["detected"] = len(candidates)
+        # the depth prepared once for every clearance check of this call
+        footprints = prepare_depth(depth) if self.detector.clearance is not None else depth
         if cfg.gco:
             if not candidates:  # part 2: other views of the same pixels
                 candidates = self._detect_rotated(depth, mask, intr)
                 notes["after_input_rotation"] = len(candidates)
-            candidates = [self._optimise(g, mask, depth, intr) for g in candidates]
+            candidates = [self._optimise(g, mask, footprints, intr) for g in candidates]
         kept = [g for g in candidates if monozone.jaw_side_depth_ok(depth, g.rectangle, cfg.depth_threshold_m)]
         notes["after_depth_filter"] = len(kept)
         if not kept:
             return ISGDResult(None, candidates, mask, instance_id, notes)
         best = kept[monozone.shallowest([g.rectangle for g in kept], depth)]
-        final = self._refine(best, mask, depth, intr)
+        final = self._refine(best, mask, footprints, intr)
         others = [g for g in kept if g is not best]
         return ISGDResult(final, [final] + others, mask, instance_id, notes)
