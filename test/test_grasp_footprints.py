@@ -65,6 +65,8 @@ def test_nearest_edge_cases() -> None:
     assert np.isnan(depth).sum() == 0 and image.depth.dtype == np.float32
     with pytest.raises(ValueError):
         FootprintDepth(np.zeros((2, 3, 4)))
+    with pytest.raises(ValueError, match="finite"):
+        image.nearest([[math.nan, 4.0]], [[1.0, 0.0]], [3.0], [3.0])
 
 
 INTR = CameraIntrinsics(320, 240, 300.0, 300.0, 159.5, 119.5)

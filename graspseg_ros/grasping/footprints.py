@@ -49,7 +49,8 @@ class FootprintDepth:
     def nearest(self, centres: np.ndarray, axes: np.ndarray, half_along: np.ndarray,
                 half_across: np.ndarray) -> np.ndarray:
         """(N,) smallest valid depth (m) inside each of N boxes: centres (N, 2) px (u, v), axes (N, 2) unit vectors,
-        half_along / half_across (N,) px (>= 0). ``inf`` for a box with no valid pixel inside the image."""
+        half_along / half_across (N,) px (>= 0). ``inf`` for a box with no valid pixel inside the image; ValueError
+        for a non-finite value (a box that is nowhere must not read as a clear one)."""
         c = np.asarray(centres, np.float64).reshape(-1, 2)
         n = len(c)
         ax = np.asarray(axes, np.float64).reshape(n, 2)
@@ -58,6 +59,8 @@ class FootprintDepth:
         out = np.full(n, np.inf)
         if n == 0:
             return out
+        if not (np.isfinite(c).all() and np.isfinite(ax).all() and np.isfinite(ha).all() and np.isfinite(hc).all()):
+            raise ValueError("footprint boxes need finite centres, axes and sizes")  # never "nothing in the way"
         h, w = self.shape
         au, av = ax[:, 0], ax[:, 1]
         # rows a box can touch: |r - v| <= A |a_v| + B |a_u|
