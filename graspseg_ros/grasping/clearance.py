@@ -24,6 +24,7 @@ from graspseg_ros.camera_model import CameraIntrinsics
 
 from .footprints import FootprintDepth
 from .rectangles import GraspRectangle
+from .selection import mask_box
 
 
 @dataclass(frozen=True)
@@ -169,15 +170,15 @@ def mask_chords_px(mask: np.ndarray, u: float, v: float, axes: np.ndarray, max_g
         return np.zeros(0)
     if m.ndim != 2:
         raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
-    rows_on, cols_on = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-    if rows_on.size == 0:
+    box = mask_box(m)
+    if box is None:
         return np.zeros(k)
     # only the mask's box matters (a ray that leaves it has left the mask for good): cut it out with a margin wider
     # than the gap a chord may start with, so that a centre just off the mask still sees it; the cut starts at an
     # even pixel, so that rounding half-way samples to even (np.rint) picks the same pixels as in the full image
     pad = int(math.ceil(max_gap_px)) + 2
-    r0, c0 = max(int(rows_on[0]) - pad, 0) // 2 * 2, max(int(cols_on[0]) - pad, 0) // 2 * 2
-    m = m[r0:int(rows_on[-1]) + pad + 1, c0:int(cols_on[-1]) + pad + 1]
+    r0, c0 = max(box[0].start - pad, 0) // 2 * 2, max(box[1].start - pad, 0) // 2 * 2
+    m = m[r0:box[0].stop + pad, c0:box[1].stop + pad]
     u, v = u - c0, v - r0
     h, w = m.shape
     ts = np.arange(0.0, float(math.hypot(h, w)), 0.5)

@@ -68,7 +68,8 @@ from .clearance import GripperClearance, grippers_fit, prepare_depth, turned_gra
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
-from .selection import DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, order_instances
+from .selection import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
+                        order_instances)
 
 SCENE_MODES = ("centre", "tiles")
 BACKGROUND_MODES = ("plane", "median")
@@ -122,11 +123,17 @@ class CropWindow:
         s = self.scale
         return self.x0 - 0.5 + (u + 0.5) * s, self.y0 - 0.5 + (v + 0.5) * s
 
-    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
-        """Full-image (u, v) of every window pixel (side x side, float64)."""
+    def pixel_axes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Full-image u of the window's columns ([1, side]) and v of its rows ([side, 1]), float64: they broadcast
+        to every window pixel."""
         cols = np.arange(self.x0, self.x0 + self.side, dtype=np.float64)
         rows = np.arange(self.y0, self.y0 + self.side, dtype=np.float64)
-        return np.meshgrid(cols, rows)
+        return cols[None, :], rows[:, None]
+
+    def pixel_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """Full-image (u, v) of every window pixel (side x side, float64)."""
+        us, vs = self.pixel_axes()
+        return np.broadcast_arrays(us, vs)
 
 
 @dataclass
@@ -436,12 +443,11 @@ class GraspDetector:
                 raise ValueError(f"instance {instance_id} is not in the label image")
             rows, cols = boxes[instance_id]
             return cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start
-        mask = np.asarray(labels) == instance_id
-        rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if rows_on.size == 0:
+        box = mask_box(np.asarray(labels) == instance_id)
+        if box is None:
             raise ValueError(f"instance {instance_id} is not in the label image")
-        return (int(cols_on[0]), int(rows_on[0]), int(cols_on[-1] - cols_on[0] + 1),
-                int(rows_on[-1] - rows_on[0] + 1))
+        rows, cols = box
+        return cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start
 
     def _window_around(self, box: tuple[int, int, int, int]) -> CropWindow:
         x, y, w, h = box
@@ -463,9 +469,7 @@ class GraspDetector:
         table = fit_table(d, lab == 0, window, self.background)
         if table is None:
             table = _TableModel.constant(float(inst_depth.max()) + self.background_margin_m)
-        cols = np.arange(window.x0, window.x0 + window.side, dtype=np.float64)
-        rows = np.arange(window.y0, window.y0 + window.side, dtype=np.float64)
-        filled = table.depth(cols[None, :], rows[:, None]).astype(np.float32)
+        filled = table.depth(*window.pixel_axes()).astype(np.float32)
         filled[mask] = np.where(_valid(d[mask]), d[mask], np.float32(np.median(inst_depth)))
         colour = None
         if rgb is not None:
@@ -562,14 +566,14 @@ class GraspDetector:
             return []
         offset = (0, 0)
         if mask is not None:
-            rows_on, cols_on = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-            if rows_on.size == 0:
+            box = mask_box(mask)
+            if box is None:
                 return []
             pad = self._peak_margin_px()
             h, w = mask.shape
             # even corners: centres half-way between pixels round (to even) onto the same pixels as on the whole crop
-            r0, r1 = max(int(rows_on[0]) - pad, 0) // 2 * 2, min(int(rows_on[-1]) + pad + 1, h)
-            c0, c1 = max(int(cols_on[0]) - pad, 0) // 2 * 2, min(int(cols_on[-1]) + pad + 1, w)
+            r0, r1 = max(box[0].start - pad, 0) // 2 * 2, min(box[0].stop + pad, h)
+            c0, c1 = max(box[1].start - pad, 0) // 2 * 2, min(box[1].stop + pad, w)
             if (r1 - r0) * (c1 - c0) < h * w:
                 window = (slice(r0, r1), slice(c0, c1))
                 maps = GraspMaps(maps.quality[window], maps.cos2[window], maps.sin2[window], maps.width[window],

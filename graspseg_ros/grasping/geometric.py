@@ -45,7 +45,7 @@ from .clearance import GripperClearance
 from .detector import Grasp2D3D, GraspDetector, _Crop
 from .grasp_maps import GraspMaps
 from .rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
-from .selection import DEFAULT_ISOLATION_PX
+from .selection import DEFAULT_ISOLATION_PX, mask_box
 
 __all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps"]
 
@@ -115,14 +115,15 @@ def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.nda
     chord, closing tent, cross chord, cross tent] there, float32 each)."""
     h, w = m.shape
     cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
-    rows_on, cols_on = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-    if rows_on.size == 0:
+    box = mask_box(m)
+    if box is None:
         empty = np.zeros(0, np.int64)
         return (empty, empty), [np.zeros(0, np.float32) for _ in range(4)]
     # the turned grid covers every mask pixel (the farthest corner of the mask's box from the grid centre) with a
     # margin of 2 samples; samples beyond would all be off the mask
-    reach = math.hypot(max(abs(cols_on[0] - cu), abs(cols_on[-1] - cu)), max(abs(rows_on[0] - cv_),
-                                                                             abs(rows_on[-1] - cv_)))
+    box_rows, box_cols = box
+    reach = math.hypot(max(abs(box_cols.start - cu), abs(box_cols.stop - 1 - cu)),
+                       max(abs(box_rows.start - cv_), abs(box_rows.stop - 1 - cv_)))
     half = int(math.ceil(reach)) + 2
     c, s = math.cos(angle), math.sin(angle)
     steps = np.arange(-half, half + 1, dtype=np.float32)
@@ -146,7 +147,8 @@ def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.nda
     out = []
     for grid in (along_len, along_tent, cross_len, cross_tent):
         values = grid[rows, cols]
-        values[edge] = grid[near_r, near_c].max(axis=1) if edge.size else values[edge]
+        if edge.size:
+            values[edge] = grid[near_r, near_c].max(axis=1)
         out.append(values)
     return (vv, uu), out
 

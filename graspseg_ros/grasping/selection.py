@@ -67,10 +67,19 @@ def instance_ids(labels: np.ndarray) -> list[int]:
     return [int(i) for i in ids if i > 0]
 
 
+def mask_box(mask: np.ndarray) -> tuple[slice, slice] | None:
+    """The tight (rows, columns) slices of the True pixels of a 2-D ``mask`` (as `instance_boxes` gives them); None
+    when it has none."""
+    m = np.asarray(mask, dtype=bool)
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    if rows.size == 0:
+        return None
+    return slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1)
+
+
 def _bbox(mask: np.ndarray) -> tuple[int, int, int, int]:
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    return int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)
+    rows, cols = mask_box(mask)  # type: ignore[misc]  # callers check that the mask has a pixel
+    return cols.start, rows.start, cols.stop - cols.start, rows.stop - rows.start
 
 
 def instance_boxes(labels: np.ndarray) -> dict[int, tuple[slice, slice]]:
