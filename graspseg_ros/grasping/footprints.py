@@ -11,8 +11,7 @@ pixel centres at integer coordinates (`graspseg_ros.camera_model`); pixels outsi
 box. Per box row the inside pixels form one run of columns, found in closed form; the minima of all runs of a batch
 come from one `numpy.minimum.reduceat` over the flattened image (runs ordered by descending start, so the spans
 between them that reduceat also reduces are single pixels). A query costs a fixed number of array operations plus
-the boxes' areas in compiled code: a batch of 300 boxes, gripper palms of 30 000 pixels among them, takes about a
-millisecond.
+the boxes' areas in compiled code, so a gripper palm of 30 000 pixels costs little more than a finger.
 """
 from __future__ import annotations
 
