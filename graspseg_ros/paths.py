@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 PACKAGE_NAME = "graspseg_ros"
 CONFIG_DIR_ENV = "GRASPSEG_CONFIG_DIR"
@@ -52,6 +53,22 @@ def config_dir() -> Path:
         if candidate.is_dir():
             return candidate
     return source_config_dir()
+
+
+def configured_parameters(file_name: str, node: str) -> dict[str, Any]:
+    """The ``ros__parameters`` that ``<config_dir>/<file_name>`` gives node ``node``: its own section, else the
+    wildcard ``/**`` section; what the node runs with when launched with that file. ValueError when the file has
+    neither."""
+    import yaml
+
+    path = config_dir() / file_name
+    data = yaml.safe_load(path.read_text()) or {}
+    for key in (node, "/**"):
+        section = data.get(key) if isinstance(data, dict) else None
+        params = section.get("ros__parameters") if isinstance(section, dict) else None
+        if isinstance(params, dict):
+            return dict(params)
+    raise ValueError(f"{path} has no '{node}: ros__parameters:' or '/**: ros__parameters:' section")
 
 
 def weights_file(name: str) -> Path:

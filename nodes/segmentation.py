@@ -24,8 +24,9 @@ from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
 from graspseg_ros.paths import resolve_weights
 from graspseg_ros.precision import precision_name
-from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING, ClusteringConfig
-from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, SegmentationResult
+from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
+from graspseg_ros.segmentation.segmenter import (DEFAULT_WEIGHTS, FastUOISSegmenter, SegmentationResult,
+                                                 segmenter_settings)
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
@@ -61,25 +62,8 @@ class SegmentationNode(Node):
         super().__init__("segmentation")
         v = declare_parameters(self, PARAMETERS)
         path = str(resolve_weights(v["weights"], DEFAULT_WEIGHTS))
-        clustering = ClusteringConfig(seeding=v["seeding"], kernel_size=int(v["kernel_size"]), sigma=float(v["sigma"]),
-                                      merge_radius=float(v["merge_radius"]), seed_spacing=float(v["seed_spacing"]),
-                                      density_spread=float(v["density_spread"]),
-                                      unsteady_weight=float(v["unsteady_weight"]))
         started = time.monotonic()
-        size = (int(v["inference_width"]), int(v["inference_height"]))
-        if (size[0] > 0) != (size[1] > 0) or min(size) < 0:
-            raise ValueError(f"inference_width and inference_height must both be > 0 or both 0 (the checkpoint's "
-                             f"size), got {size[0]} x {size[1]}")
-        self.segmenter = FastUOISSegmenter(path, inference_size=size if size[0] > 0 else None,
-                                           clustering=clustering, threads=int(v["threads"]),
-                                           bf16=str(v["precision"]),
-                                           min_cluster_fraction=float(v["min_cluster_fraction"]),
-                                           label_upsampling=str(v["label_upsampling"]),
-                                           table_plane=TablePlaneConfig(
-                                               margin_m=float(v["table_margin_m"]),
-                                               inlier_m=float(v["table_inlier_m"]),
-                                               iterations=int(v["table_ransac_iterations"])),
-                                           network_graph=str(v["network_graph"]))
+        self.segmenter = FastUOISSegmenter(path, **segmenter_settings(v))
         if self.segmenter.network_graph_note:
             self.get_logger().warning(self.segmenter.network_graph_note)
         if self.segmenter.padded:

@@ -187,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net.pt)")
-    parser.add_argument("--segmentation-weights", default="", help="default: the segmentation node's, weights/fast_uois_lowres.pt")
+    parser.add_argument("--segmentation-weights", default="",
+                        help="default: the segmentation node's (config/segmentation.yaml; '' there = "
+                             "weights/fast_uois_lowres.pt)")
     parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"),
                         help="labelled held-out views (test-split objects, docs/grasp_labels.md)")
     parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials (0: none)")
@@ -218,10 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles
     from graspseg_ros.grasping.methods import configured_node_parameters, detector_settings, make_instance_detector
-    from graspseg_ros.paths import resolve_weights
-    from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
-    from graspseg_ros.segmentation.table_plane import TablePlaneConfig
+    from graspseg_ros.paths import configured_parameters, resolve_weights
+    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
 
     detector = GraspDetector(str(resolve_weights(args.weights, "grasp_net.pt")), threads=args.threads, warmup_runs=3,
                              bf16=args.precision)  # the rectangle metric's: the grasp stage alone, no clearance
@@ -234,9 +234,12 @@ def main(argv: list[str] | None = None) -> int:
     pipeline_detectors = {
         "net": make_instance_detector("net", args.weights or None, warmup_runs=3, **detector_settings(node_params)),
         "mask_geometry": make_instance_detector("mask_geometry", **detector_settings(node_params))}
-    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights, DEFAULT_WEIGHTS)),
-                                  clustering=TUNED_CLUSTERING, label_upsampling="depth", threads=args.threads,
-                                  warmup_runs=3, bf16=args.precision, table_plane=TablePlaneConfig())  # as the node
+    # the segmentation node's configuration (config/segmentation.yaml), weights / threads / precision as asked
+    seg_params = configured_parameters("segmentation.yaml", "segmentation")
+    seg_params.update(threads=args.threads, precision=args.precision)
+    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights or seg_params["weights"],
+                                                      DEFAULT_WEIGHTS)),
+                                  warmup_runs=3, **segmenter_settings(seg_params))
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},

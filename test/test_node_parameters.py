@@ -50,3 +50,38 @@ def test_declared_defaults_match_the_config_file(node):
     assert sorted(config) == sorted(declared), f"{filename} and nodes/{node}.py declare different keys"
     differing = {k: (config[k], declared[k]) for k in config if not same(config[k], declared[k])}
     assert not differing, f"{filename} vs nodes/{node}.py defaults: {differing}"
+
+
+def test_the_configured_parameters_are_the_nodes_section_or_the_wildcard(tmp_path, monkeypatch):
+    from graspseg_ros.paths import configured_parameters
+
+    (tmp_path / "a.yaml").write_text("own:\n  ros__parameters:\n    x: 1\n/**:\n  ros__parameters:\n    x: 2\n")
+    (tmp_path / "b.yaml").write_text("other:\n  ros__parameters:\n    x: 3\n")
+    monkeypatch.setenv("GRASPSEG_CONFIG_DIR", str(tmp_path))
+    assert configured_parameters("a.yaml", "own") == {"x": 1}
+    assert configured_parameters("a.yaml", "someone") == {"x": 2}
+    with pytest.raises(ValueError, match="no 'someone: ros__parameters:'"):
+        configured_parameters("b.yaml", "someone")
+
+
+def test_the_benchmarks_build_the_segmenter_and_detector_of_the_config_files(monkeypatch):
+    from graspseg_ros.grasping.methods import configured_node_parameters, detector_settings
+    from graspseg_ros.paths import configured_parameters
+    from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
+    from graspseg_ros.segmentation.segmenter import segmenter_settings
+    from graspseg_ros.segmentation.table_plane import TablePlaneConfig
+
+    monkeypatch.setenv("GRASPSEG_CONFIG_DIR", str(ROOT / "config"))
+    seg = segmenter_settings(configured_parameters("segmentation.yaml", "segmentation"))
+    assert seg["clustering"] == TUNED_CLUSTERING and seg["table_plane"] == TablePlaneConfig()
+    assert seg["inference_size"] is None and seg["label_upsampling"] == "depth" and seg["threads"] == 2
+    changed = dict(configured_parameters("segmentation.yaml", "segmentation"), inference_width=224,
+                   inference_height=160, sigma=0.03, table_margin_m=0.0)
+    seg = segmenter_settings(changed)
+    assert seg["inference_size"] == (224, 160) and seg["clustering"].sigma == 0.03
+    assert seg["table_plane"].margin_m == 0.0
+    with pytest.raises(ValueError, match="both be > 0"):
+        segmenter_settings(dict(changed, inference_height=0))
+    det = detector_settings(configured_node_parameters())
+    assert det["clearance"] is not None and det["crop_size"] == 224
+    assert detector_settings(dict(configured_node_parameters(), collision_check=False))["clearance"] is None

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from graspseg_ros.paths import config_dir, resolve_weights
+from graspseg_ros.paths import configured_parameters, resolve_weights
 
 from .clearance import GripperClearance
 from .detector import GraspDetector
@@ -54,15 +54,6 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def configured_node_parameters(node: str = "grasp_detection", file_name: str = "grasping.yaml") -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node`` in ``<config_dir>/<file_name>`` (`graspseg_ros.paths.config_dir`): what
-    the node runs with when launched with that file. ValueError when the file has no such section."""
-    import yaml
-
-    path = config_dir() / file_name
-    data = yaml.safe_load(path.read_text()) or {}
-    section = data.get(node, {}) if isinstance(data, dict) else {}
-    params = section.get("ros__parameters") if isinstance(section, dict) else None
-    if not isinstance(params, dict):
-        raise ValueError(f"{path} has no '{node}: ros__parameters:' section")
-    return dict(params)
-
+    """The ``ros__parameters`` of ``node`` in ``<config_dir>/<file_name>`` (`graspseg_ros.paths.configured_parameters`):
+    what the node runs with when launched with that file. ValueError when the file has no such section."""
+    return configured_parameters(file_name, node)

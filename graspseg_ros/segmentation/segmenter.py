@@ -36,7 +36,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -276,3 +276,27 @@ class FastUOISSegmenter:
                    "postprocess": info["postprocess_ms"] + (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
         counts = {k: int(info[k]) for k in ("num_votes", "num_seeds", "num_modes")}
         return SegmentationResult(labels, semantic, timings, num, counts)
+
+
+def segmenter_settings(params: Mapping[str, Any]) -> dict[str, Any]:
+    """`FastUOISSegmenter` keywords (all but the weights) from the ``segmentation`` node's parameters (the names of
+    config/segmentation.yaml: inference_width / inference_height, kernel_size, sigma, merge_radius, seeding,
+    seed_spacing, density_spread, unsteady_weight, min_cluster_fraction, label_upsampling, table_margin_m,
+    table_inlier_m, table_ransac_iterations, threads, precision, network_graph), so that the node and the benchmarks
+    build the same segmenter. KeyError names a missing parameter; ValueError a size with one side 0 or below 0."""
+    size = (int(params["inference_width"]), int(params["inference_height"]))
+    if (size[0] > 0) != (size[1] > 0) or min(size) < 0:
+        raise ValueError(f"inference_width and inference_height must both be > 0 or both 0 (the checkpoint's "
+                         f"size), got {size[0]} x {size[1]}")
+    clustering = ClusteringConfig(seeding=str(params["seeding"]), kernel_size=int(params["kernel_size"]),
+                                  sigma=float(params["sigma"]), merge_radius=float(params["merge_radius"]),
+                                  seed_spacing=float(params["seed_spacing"]),
+                                  density_spread=float(params["density_spread"]),
+                                  unsteady_weight=float(params["unsteady_weight"]))
+    return dict(inference_size=size if size[0] > 0 else None, clustering=clustering, threads=int(params["threads"]),
+                bf16=str(params["precision"]), min_cluster_fraction=float(params["min_cluster_fraction"]),
+                label_upsampling=str(params["label_upsampling"]),
+                table_plane=TablePlaneConfig(margin_m=float(params["table_margin_m"]),
+                                             inlier_m=float(params["table_inlier_m"]),
+                                             iterations=int(params["table_ransac_iterations"])),
+                network_graph=str(params["network_graph"]))
