@@ -237,10 +237,11 @@ def main(argv: list[str] | None = None) -> int:
     # the segmentation node's configuration (config/segmentation.yaml), weights / threads / precision as asked
     seg_params = configured_parameters("segmentation.yaml", "segmentation")
     seg_params.update(threads=args.threads, precision=args.precision)
-    segmenter = FastUOISSegmenter(str(resolve_weights(args.segmentation_weights or seg_params["weights"],
-                                                      DEFAULT_WEIGHTS)),
-                                  warmup_runs=3, **segmenter_settings(seg_params))
+    segmenter_path = resolve_weights(args.segmentation_weights or seg_params["weights"], DEFAULT_WEIGHTS)
+    segmenter = FastUOISSegmenter(str(segmenter_path), warmup_runs=3, **segmenter_settings(seg_params))
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
+                     "weights": {"grasp_net": str(resolve_weights(args.weights, "grasp_net.pt")),
+                                 "segmentation": str(segmenter_path)},
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},
                      "cpu": cpu_summary(), "threads": args.threads,

@@ -968,6 +968,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--perturbed", type=int, default=2, help="perturbed candidates per object (default 2)")
     ap.add_argument("--random", type=int, default=2, help="random candidates per object (default 2)")
     ap.add_argument("--max-trials-per-scene", type=int, default=120)
+    ap.add_argument("--proposals", type=int, default=CandidateParams.proposals_per_object,
+                    help="surface points / directions drawn per object, the antipodal candidates are picked from "
+                         "them (default %(default)s)")
     ap.add_argument("--max-minutes", type=float, default=None, help="start no shard after this many minutes")
     ap.add_argument("--rgb", action="store_true", help="also store the RGB images")
     ap.add_argument("--no-resume", action="store_true", help="label every shard again")
@@ -982,7 +985,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         rnd = GraspSceneRandomization(num_objects=(args.min_objects, args.max_objects))
         cand = CandidateParams(antipodal_per_object=args.antipodal, perturbed_per_object=args.perturbed,
-                               random_per_object=args.random, max_trials_per_scene=args.max_trials_per_scene)
+                               random_per_object=args.random, max_trials_per_scene=args.max_trials_per_scene,
+                               proposals_per_object=args.proposals)
         report = generate(args.out, args.scenes, views_per_scene=args.views, width=args.size[0],
                           height=args.size[1], seed=args.seed, workers=args.workers, shard_size=args.shard_size,
                           split=args.split, resume=not args.no_resume, source=args.source,

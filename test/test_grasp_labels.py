@@ -267,6 +267,15 @@ def test_bad_parameters_raise(tmp_path: Path) -> None:
     assert main(["--out", str(tmp_path / "bad"), "--scenes", "1", "--views", "3", "--shard-size", "4"]) == 2
 
 
+def test_the_command_line_passes_the_proposal_count(box_dir: Path, tmp_path: Path) -> None:
+    common = ["--scenes", "1", "--views", "2", "--shard-size", "2", "--split", "all", "--source", "dir",
+              "--objects-dir", str(box_dir), "--workers", "1", "--max-minutes", "1e-9", "--no-progress"]
+    assert main(["--out", str(tmp_path / "dense")] + common + ["--proposals", "32"]) == 0
+    info = json.loads((tmp_path / "dense" / "manifest.json").read_text())
+    assert info["params"]["candidates"]["proposals_per_object"] == 32
+    assert main(["--out", str(tmp_path / "none")] + common + ["--proposals", "0"]) == 2
+
+
 def test_empty_labels_round_trip() -> None:
     empty = GraspLabels.empty()
     assert len(empty) == 0 and empty.successful_rectangles() == []

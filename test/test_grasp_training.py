@@ -72,3 +72,25 @@ def test_training_smoke_run_writes_a_loadable_checkpoint(tmp_path, capsys, one_b
     assert train_main(common[:4] + ["--out", str(plain)] + common[6:] + ["--steps", "1", "--angle-bins", "0",
                                                                           "--quality-loss", "smooth_l1"]) == 0
     assert load_model(plain)[0].config.angle_bins == 0
+
+
+def test_distillation_smoke_run_trains_a_smaller_student(tmp_path, capsys, one_box_grasp_labels):
+    one_box_grasp_labels(tmp_path / "train")
+    teacher = tmp_path / "teacher.pt"
+    common = ["--train", str(tmp_path / "train"), "--val", str(tmp_path / "missing"), "--batch", "2",
+              "--crop-size", "64", "--threads", "1", "--no-progress", "--steps", "2"]
+    assert train_main(common + ["--out", str(teacher)]) == 0
+    student = tmp_path / "student.pt"
+    assert train_main(common + ["--out", str(student), "--teacher", str(teacher), "--channels", "8", "16", "32", "64",
+                                "--num-residual", "3", "--distill-weight", "2"]) == 0
+    model, meta = load_model(student)
+    assert model.config.channels == (8, 16, 32, 64) and model.config.num_residual == 3
+    assert meta["teacher"] == str(teacher) and meta["distill_weight"] == 2.0
+    assert {"distill_quality", "distill_angle", "quality"} <= set(meta["final_loss"])
+    capsys.readouterr()
+    # refused before any data is read: a teacher of another angle coding, a missing teacher, a bad size
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--teacher", str(teacher), "--angle-bins", "0"]) == 2
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--teacher", str(tmp_path / "none.pt")]) == 2
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--channels", "8", "0", "32", "64"]) == 2
+    assert "invalid net size" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

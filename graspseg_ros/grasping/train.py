@@ -10,6 +10,10 @@ with smooth L1) and the width with smooth L1 there. Every ``--eval-every`` steps
 as deployed) is scored with the rectangle metric on the labelled validation views (``--val``, val-split objects) and
 the checkpoint with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` continue a run
 (`graspseg_ros.training_loop`). Checkpoints are state_dict-only (``weights_only=True``).
+
+A smaller net: ``--channels`` / ``--num-residual`` set its size; ``--teacher`` (a trained checkpoint) adds
+`distill.grasp_distillation_loss` against the teacher's maps on the same augmented crops, weighted by
+``--distill-weight``, to the label loss (weighted by ``--label-weight``).
 """
 from __future__ import annotations
 
@@ -26,10 +30,11 @@ import torch
 
 from graspseg_ros.cpu_threads import limit_blas_threads
 from graspseg_ros.grasping.detector import CropWindow, GraspDetector
+from graspseg_ros.grasping.distill import grasp_distillation_loss
 from graspseg_ros.grasping.evaluation import rectangle_accuracy
 from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_maps, load_grasp_view
-from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, load_model,
-                                         normalise_depth, save_model)
+from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, inference_copy,
+                                         load_model, normalise_depth, save_model)
 from graspseg_ros.grasping.rectangles import rectangles_from_array
 from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
 from graspseg_ros.signals import exit_on_sigterm
@@ -171,6 +176,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quality-loss", choices=QUALITY_LOSSES, default="bce")
     parser.add_argument("--positive-weight", type=float, default=1.0,
                         help="weight of the grasp pixels in the bce quality loss")
+    parser.add_argument("--channels", type=int, nargs=4, default=list(GraspNetConfig.channels),
+                        metavar=("FULL", "HALF", "QUARTER", "EIGHTH"),
+                        help="channels of the net's four resolution levels (default: %(default)s)")
+    parser.add_argument("--num-residual", type=int, default=GraspNetConfig.num_residual,
+                        help="residual blocks at 1/8 resolution (default: %(default)s)")
+    parser.add_argument("--teacher", type=Path, default=None,
+                        help="trained grasp net checkpoint to distil from (its maps are extra dense targets)")
+    parser.add_argument("--distill-weight", type=float, default=1.0, help="weight of the distillation loss")
+    parser.add_argument("--label-weight", type=float, default=1.0, help="weight of the loss against the labels")
     parser.add_argument("--eval-every", type=int, default=250)
     parser.add_argument("--eval-views", type=int, default=None, help="validation views to score (default: all)")
     parser.add_argument("--threads", type=int, default=2)
@@ -185,6 +199,29 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
 
+    if args.distill_weight < 0 or args.label_weight < 0 or (args.teacher is None and args.label_weight == 0):
+        print("--distill-weight and --label-weight must be >= 0, and the label loss needs a weight > 0 without "
+              "--teacher", file=sys.stderr)
+        return 2
+    teacher = None
+    if args.teacher is not None:
+        try:
+            teacher_model, _ = load_model(args.teacher)
+        except (OSError, ValueError) as exc:
+            print(f"cannot load the teacher {args.teacher}: {exc}", file=sys.stderr)
+            return 2
+        if teacher_model.config.angle_bins != args.angle_bins:
+            print(f"the teacher has {teacher_model.config.angle_bins} angle classes, --angle-bins is "
+                  f"{args.angle_bins}", file=sys.stderr)
+            return 2
+        teacher = inference_copy(teacher_model, channels_last=False)  # BatchNorm folded, eval mode, float32
+    try:
+        config = GraspNetConfig(channels=tuple(args.channels), num_residual=args.num_residual,
+                                angle_bins=args.angle_bins)
+    except ValueError as exc:
+        print(f"invalid net size: {exc}", file=sys.stderr)
+        return 2
+    model = GraspNet(config)
     started = time.monotonic()
     samples = load_training_samples(args.train, args.crop_size, limit=args.limit)
     if not samples:
@@ -195,8 +232,6 @@ def main(argv: list[str] | None = None) -> int:
     validate = args.val.is_dir()
     if not validate:
         print(f"no validation set at {args.val}: the last checkpoint is kept", file=sys.stderr)
-    config = GraspNetConfig(angle_bins=args.angle_bins)
-    model = GraspNet(config)
     state = TrainingState()
     last_path = last_checkpoint_path(args.out)
     if args.resume and last_path.exists():
@@ -209,9 +244,17 @@ def main(argv: list[str] | None = None) -> int:
     def batch_loss() -> tuple[torch.Tensor, dict[str, float]]:
         x, target = make_batch(samples, rng.integers(0, len(samples), args.batch), args.crop_size,
                                config.max_width_px, rng, config.angle_bins)
-        terms = grasp_loss(model(x), target, quality_loss=args.quality_loss, positive_weight=args.positive_weight)
-        return terms.total, {name: float(value.detach()) for name, value in terms._asdict().items()
-                             if value is not None and not (config.angle_bins and name in ("cos2", "sin2"))}
+        pred = model(x)
+        terms = grasp_loss(pred, target, quality_loss=args.quality_loss, positive_weight=args.positive_weight)
+        logged = {name: float(value.detach()) for name, value in terms._asdict().items()
+                  if value is not None and not (config.angle_bins and name in ("cos2", "sin2"))}
+        if teacher is None:
+            return terms.total, logged
+        with torch.no_grad():
+            teacher_maps = teacher(x)
+        distilled = grasp_distillation_loss(pred, teacher_maps)
+        logged.update({f"distill_{name}": float(value.detach()) for name, value in distilled._asdict().items()})
+        return args.label_weight * terms.total + args.distill_weight * distilled.total, logged
 
     margins = {label_open_margin(root) for root in args.train}
     if len(margins) > 1:
@@ -222,6 +265,9 @@ def main(argv: list[str] | None = None) -> int:
                 "samples": len(samples), "train_data": [str(root) for root in args.train],
                 "val_data": str(args.val) if validate else None,
                 "quality_loss": args.quality_loss, "positive_weight": args.positive_weight, "seed": args.seed,
+                "teacher": None if args.teacher is None else str(args.teacher),
+                "distill_weight": args.distill_weight if args.teacher is not None else 0.0,
+                "label_weight": args.label_weight,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}
 
     settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="top1", best_key=BEST_KEY,

@@ -1,0 +1,67 @@
+"""The shipped grasp-net checkpoints load with weights_only=True, say how they were made, and grasp a lone box across
+its narrow side for most of the ways it can be turned. The benchmark (docs/benchmarks.md) is the real measure; this
+guards against a broken or swapped file (a net that ignores its input gets at most a few of the turns right)."""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS
+from graspseg_ros.grasping.model import load_model
+from graspseg_ros.paths import weights_file
+
+# name -> (channels per level, residual blocks, distilled from)
+SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None),
+           "grasp_net_lite.pt": ((8, 16, 32, 64), 3, "weights/grasp_net.pt")}
+INTRINSICS = CameraIntrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
+
+
+def lone_box(turn_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Depth (m) of a table 0.70 m below a top-down camera with a 3 x 11 x 5 cm box at the image centre (only its
+    3 cm side fits the 8 cm hand), that side turned by ``turn_deg`` from image +u; the instance labels; the unit
+    vector of the box's narrow side (u, v)."""
+    depth = np.full((480, 640), 0.70, np.float32)
+    scale = 615.0 / 0.65  # px per metre at the box's top
+    corners = cv2.boxPoints(((319.5, 239.5), (0.03 * scale, 0.11 * scale), turn_deg))
+    labels = np.zeros((480, 640), np.uint16)
+    cv2.fillPoly(labels, [np.round(corners).astype(np.int32)], 1)
+    depth[labels == 1] = 0.65
+    v, u = np.nonzero(labels)
+    spread = np.cov(np.stack([u, v]).astype(np.float64))
+    narrow = np.linalg.eigh(spread)[1][:, 0]  # the mask's minor axis (u, v)
+    return depth, labels, narrow
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_grasp_weights(name):
+    channels, residual, teacher = SHIPPED[name]
+    path = weights_file(name)
+    assert set(torch.load(path, weights_only=True)) == {"state_dict", "config", "metadata"}
+    model, meta = load_model(path)
+    assert model.config.channels == channels and model.config.num_residual == residual
+    assert model.config.angle_bins == 12 and meta["crop_size"] == 224 and meta["steps"] > 0
+    assert meta.get("teacher") == teacher and meta["label_open_margin_m"] == pytest.approx(0.02)
+    detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32")
+    right = []
+    for turn in range(0, 180, 15):
+        depth, labels, narrow = lone_box(float(turn))
+        grasps = detector.detect_instances(depth, labels, INTRINSICS)[1]
+        if not grasps:
+            continue
+        best = grasps[0].rectangle
+        closing = np.array([math.cos(best.angle), math.sin(best.angle)])
+        on_box = labels[int(round(best.v)), int(round(best.u))] == 1
+        if on_box and abs(float(closing @ narrow)) > math.cos(math.radians(30)):
+            right.append(turn)
+    # grasp_net.pt: 10 of the 12 turns (not 60 and 75 degrees), grasp_net_lite.pt 11 (not 75)
+    assert len(right) >= 9, (name, right)
+
+
+def test_the_default_is_shipped():
+    assert DEFAULT_WEIGHTS in SHIPPED and weights_file(DEFAULT_WEIGHTS).exists()
