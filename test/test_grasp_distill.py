@@ -70,5 +70,5 @@ def test_a_small_student_learns_a_teachers_maps():
         optimiser.zero_grad()
         loss.backward()
         optimiser.step()
-        losses.append(float(loss) - floor)
+        losses.append(float(loss.detach()) - floor)
     assert losses[-1] < 0.5 * losses[0]
