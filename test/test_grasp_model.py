@@ -232,7 +232,7 @@ def test_angle_class_loss_is_cross_entropy_against_the_class_shares():
     classes[:, 2] = grasp[:, 0].float()  # grasps succeeded in classes 2 and 5 everywhere they succeeded
     classes[:, 5] = grasp[:, 0].float()
     terms = grasp_loss(net(torch.randn(2, 1, 16, 16)), (*target, classes), quality_loss="bce")
-    assert float(terms.cos2) == 0.0 and float(terms.sin2) == 0.0 and float(terms.angle) > 0
+    assert float(terms.cos2) == 0.0 and float(terms.sin2) == 0.0 and float(terms.angle.detach()) > 0
     terms.total.backward()
     assert all(p.grad is not None for p in net.parameters())
     # the best the softmax can do is half on each of the two classes: the loss is then log 2, whatever the
