@@ -219,28 +219,31 @@ def main(argv: list[str] | None = None) -> int:
 
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.grasping.evaluation import MaskEdgeAngles
-    from graspseg_ros.grasping.methods import configured_node_parameters, detector_settings, make_instance_detector
+    from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
+    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
     from graspseg_ros.paths import configured_parameters, resolve_weights
     from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
 
-    detector = GraspDetector(str(resolve_weights(args.weights, "grasp_net.pt")), threads=args.threads, warmup_runs=3,
+    net_path = resolve_weights(args.weights, DEFAULT_GRASP_WEIGHTS)
+    detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3,
                              bf16=args.precision)  # the rectangle metric's: the grasp stage alone, no clearance
     # the physical trials and the latency run the detectors as the grasp_detection node does (config/grasping.yaml)
-    node_params = configured_node_parameters()
+    node_params = configured_parameters("grasping.yaml", "grasp_detection")
     node_params.update(threads=args.threads, precision=args.precision)
     if args.no_collision_check:
         node_params["collision_check"] = False
     max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
-    pipeline_detectors = {
-        "net": make_instance_detector("net", args.weights or None, warmup_runs=3, **detector_settings(node_params)),
-        "mask_geometry": make_instance_detector("mask_geometry", **detector_settings(node_params))}
+    pipeline_methods = args.physical_methods if args.scenes > 0 else []
+    pipeline_detectors = {method: make_instance_detector(method, net_path, warmup_runs=3,
+                                                         **detector_settings(node_params))
+                          for method in pipeline_methods}
     # the segmentation node's configuration (config/segmentation.yaml), weights / threads / precision as asked
     seg_params = configured_parameters("segmentation.yaml", "segmentation")
     seg_params.update(threads=args.threads, precision=args.precision)
     segmenter_path = resolve_weights(args.segmentation_weights or seg_params["weights"], DEFAULT_WEIGHTS)
     segmenter = FastUOISSegmenter(str(segmenter_path), warmup_runs=3, **segmenter_settings(seg_params))
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
-                     "weights": {"grasp_net": str(resolve_weights(args.weights, "grasp_net.pt")),
+                     "weights": {"grasp_net": str(net_path),
                                  "segmentation": str(segmenter_path)},
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},
@@ -268,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
-    for method in args.physical_methods if args.scenes > 0 else []:
+    for method in pipeline_methods:
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
             segmenter, pipeline_detectors[method], args.scenes, args.seed, args.policy, max_instances)
         lat = ph["latency_ms"]

@@ -65,7 +65,7 @@ def test_the_configured_parameters_are_the_nodes_section_or_the_wildcard(tmp_pat
 
 
 def test_the_benchmarks_build_the_segmenter_and_detector_of_the_config_files(monkeypatch):
-    from graspseg_ros.grasping.methods import configured_node_parameters, detector_settings
+    from graspseg_ros.grasping.methods import detector_settings
     from graspseg_ros.paths import configured_parameters
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
     from graspseg_ros.segmentation.segmenter import segmenter_settings
@@ -82,6 +82,7 @@ def test_the_benchmarks_build_the_segmenter_and_detector_of_the_config_files(mon
     assert seg["table_plane"].margin_m == 0.0
     with pytest.raises(ValueError, match="both be > 0"):
         segmenter_settings(dict(changed, inference_height=0))
-    det = detector_settings(configured_node_parameters())
+    grasping = configured_parameters("grasping.yaml", "grasp_detection")
+    det = detector_settings(grasping)
     assert det["clearance"] is not None and det["crop_size"] == 224
-    assert detector_settings(dict(configured_node_parameters(), collision_check=False))["clearance"] is None
+    assert detector_settings(dict(grasping, collision_check=False))["clearance"] is None

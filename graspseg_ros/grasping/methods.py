@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping
 
-from graspseg_ros.paths import configured_parameters, resolve_weights
+from graspseg_ros.paths import resolve_weights
 
 from .clearance import GripperClearance
 from .detector import GraspDetector
@@ -52,8 +52,3 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
                                            finger_length_m=float(params["finger_length"]))
                 if params["collision_check"] else None)
 
-
-def configured_node_parameters(node: str = "grasp_detection", file_name: str = "grasping.yaml") -> dict[str, Any]:
-    """The ``ros__parameters`` of ``node`` in ``<config_dir>/<file_name>`` (`graspseg_ros.paths.configured_parameters`):
-    what the node runs with when launched with that file. ValueError when the file has no such section."""
-    return configured_parameters(file_name, node)
