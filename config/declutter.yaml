@@ -20,6 +20,9 @@
     extra_views: [0.15, 0.0, -0.15, 0.0, 0.0, 0.2, 0.0, -0.2]  # m: (dx, dy) world offsets of the camera from its
                                  #   observation pose, looked from in turn when that view shows nothing to grasp
                                  #   (objects beyond the fixed view's border); [] = the observation pose only
+    object_views: 4              # then up to this many views from straight above objects that showed no grasp (an
+                                 #   object cut by a view's border is whole and in the middle there); 0 = none
+    object_view_spacing: 0.08    # m: an object this close to where the camera already looked gets no view of its own
     move_timeout: 60.0           # s for one MoveCamera goal (extra views)
     settle_time: 0.5             # s after going home before using a free-running camera's image
     place_back: false            # put each object back after the lift (OS / OE mode)

@@ -20,7 +20,12 @@ grasp_detection:
                                  #   (the arm opens to width + 0.02 m: the fingers need that clearance)
     collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
     open_margin: 0.02            # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
-    finger_length: 0.045         # m from the TCP up to the palm's underside (Panda hand)
+    finger_length: 0.036         # m from the TCP up to the palm's underside (pybullet_data's Panda meshes)
+    finger_thickness: 0.020      # m, a finger along the closing axis at its tip (pybullet_data's Panda meshes)
+    finger_base_thickness: 0.027 # m, the same where it meets the palm (the finger flares upwards)
+    finger_width: 0.024          # m, a finger across the closing axis
+    palm_length: 0.20            # m, the palm's footprint along the closing axis
+    palm_width: 0.048            # m, the palm's footprint across it
     threads: 2
     precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
     max_image_pixels: 12582912

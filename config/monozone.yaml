@@ -30,7 +30,12 @@
     weights: ""                  # grasp net weights ('' = shipped); Q-MVA always uses the net's quality map
     max_width: 0.08              # m, the hand's opening
     open_margin: 0.02            # m the arm opens beyond the grasp width
-    finger_length: 0.045         # m from the TCP to the palm's underside
+    finger_length: 0.036         # m from the TCP to the palm's underside (pybullet_data's Panda meshes)
+    finger_thickness: 0.020      # m, a finger along the closing axis at its tip (pybullet_data's Panda meshes)
+    finger_base_thickness: 0.027 # m, the same where it meets the palm (the finger flares upwards)
+    finger_width: 0.024          # m, a finger across the closing axis
+    palm_length: 0.20            # m, the palm's footprint along the closing axis
+    palm_width: 0.048            # m, the palm's footprint across it
     grasp_depth_offset: 0.015    # m below the visible surface for the TCP
     trigger_capture: true        # /sim/capture after each move; false = the camera's next frame
     capture_timeout: 20.0        # s for one capture's depth + pose + instances, retries included

@@ -37,6 +37,10 @@ PLANNING_FAILURES = ("no_ik", "unreachable")
 # the palm touching something on the way down (the arm stops on contact and backs off, so the pile is as it was and
 # the same approach meets the same obstacle). After the others (empty_grasp, slips) the pile has changed.
 NO_RETRY_FAILURES = PLANNING_FAILURES + ("collision_on_approach",)
+# Of those, the ones that depend on the pile around the grasp: once a later grasp has taken an object away, the
+# obstacle the approach met may be gone, so such a grasp may be tried again (the planning failures depend on the
+# arm's reach only and stay).
+PILE_DEPENDENT_FAILURES = ("collision_on_approach",)
 
 SCENE_TYPES = ("pile", "packed")
 SPLITS = ("train", "val", "test", "all")
@@ -242,6 +246,31 @@ def avoid_failed(selected: object, selected_position: Sequence[float],
     if pool:
         return alternatives[max(pool)[1]][0], True
     return (None, False) if near(selected_position, no_retry_positions) else (selected, False)
+
+
+def object_view_targets(objects_xy: Sequence[Sequence[float]], looked_at: Sequence[Sequence[float]],
+                        spacing_m: float, limit: int,
+                        region: WorldBox | None = None) -> list[tuple[float, float]]:
+    """Where to look from next when no view showed a grasp: the world (x, y) (m) of objects seen without one, in
+    the order given, each at least ``spacing_m`` from every point already looked at (``looked_at``) and from the
+    targets chosen before it (one view centred on an object also shows its close neighbours), inside ``region``
+    (e.g. the table) when given; at most ``limit``."""
+    chosen: list[tuple[float, float]] = []
+    seen = [np.asarray(p, float)[:2] for p in looked_at]
+    for xy in objects_xy:
+        q = np.asarray(xy, float)[:2]
+        if len(chosen) >= limit:
+            break
+        if not np.isfinite(q).all():
+            continue
+        if region is not None and not (region.lower[0] <= q[0] <= region.upper[0]
+                                       and region.lower[1] <= q[1] <= region.upper[1]):
+            continue
+        if any(np.linalg.norm(q - p) < spacing_m for p in seen):
+            continue
+        chosen.append((float(q[0]), float(q[1])))
+        seen.append(q)
+    return chosen
 
 
 def footprint_width(local_min: Sequence[float], local_max: Sequence[float], position: Sequence[float],

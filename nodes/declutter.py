@@ -44,10 +44,11 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
                                        printed_stamp, remember)
 from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parameters
 from graspseg_ros import contract
+from graspseg_ros.camera_model import quaternion_to_matrix
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
-                                    PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
+                                    PILE_DEPENDENT_FAILURES, PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
                                     EpisodeLimits, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
-                                    footprint_width, perception_stop_reason, scenario_from)
+                                    footprint_width, object_view_targets, perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
                                            save_attempt_images, write_run_folder)
 
@@ -70,6 +71,10 @@ PARAMETERS: dict[str, Any] = {
     "extra_views": [0.15, 0.0, -0.15, 0.0, 0.0, 0.2, 0.0, -0.2],  # m: (dx, dy) world offsets of the camera from
                                   # its observation pose, looked from in turn when that view shows nothing to
                                   # grasp; [] = the observation pose only
+    "object_views": 4,            # then up to this many views from straight above objects that showed no grasp
+                                  # (an object cut by a view's border, or seen at its edge, is whole and in the
+                                  # middle there); 0 = none
+    "object_view_spacing": 0.08,  # m: an object this close to where the camera already looked gets no view of its own
     "move_timeout": 60.0,         # s for one MoveCamera goal (extra views)
     "settle_time": 0.5,           # s to wait after going home before a capture without trigger
     "place_back": False,          # put each object back after the lift (OS / OE measurement mode)
@@ -200,7 +205,9 @@ class DeclutterNode(Node):
         self.attempts: list[AttemptRecord] = []
         # grasps that failed this episode: (view, position in that view's camera frame, failed with a NO_RETRY_FAILURES
         # reason: not to be tried again)
-        self.failed_positions: list[tuple[int, tuple[float, float, float], bool]] = []
+        # failed grasps of the episode: (view, position in that view's camera frame, world position or None when the
+        # capture's camera pose is unknown, whether a retry is hopeless, the failure reason)
+        self.failed_positions: list[tuple[Any, tuple[float, float, float], Any, bool, str]] = []
         self.get_logger().info(f"declutter ready: scenario {self.scenario.name} ({self.scenario.num_objects} "
                                f"{self.scenario.scene_type}, {self.scenario.split} split), {v['episodes']} "
                                f"episode(s), run folder {self.run_dir}")
@@ -339,40 +346,83 @@ class DeclutterNode(Node):
         self.spin_until(lambda: stamp in store.messages, timeout)
         return store.messages.get(stamp)
 
-    def observe(self, episode: int, attempt: int) -> tuple[float, ObjectGraspsArray, Grasp | None, int, str]:
-        """Look for a grasp from the observation pose, then from each extra view in turn: (stamp, objects, grasp,
-        view index, '') for the first view with a grasp, else a stop reason: 'no_grasp' if any view showed an
-        object, 'table_clear' if none did. The images of a view that shows objects but no grasp are kept under
-        the number ``attempt`` would have had (keys ``nograsp_view<i>_*``): they show why the episode stopped."""
+    def observe(self, episode: int, attempt: int) -> tuple[float, ObjectGraspsArray, Grasp | None, Any, str]:
+        """Look for a grasp from the observation pose, then from each extra view in turn, then (``object_views``)
+        from straight above objects those views showed without a grasp: (stamp, objects, grasp, view, '') for the
+        first view with a grasp (view: the extra view's index, 0 = the observation pose, or the world (x, y) an
+        object view looked down on), else a stop reason: 'no_grasp' if any view showed an object, 'table_clear' if
+        none did. The images of a view that shows objects but no grasp are kept under the number ``attempt`` would
+        have had (keys ``nograsp_view<i>_*``, i counting the views looked from): they show why the episode
+        stopped."""
         seen_any = False
-        for view in range(len(self.extra_views) + 1):
-            if view > 0 and not self.go_to_view(view):
+        unresolved: list[tuple[float, float]] = []  # world (x, y) of objects seen without a grasp to try
+        looked_at: list[tuple[float, float]] = []  # world (x, y) of the camera at each view
+        views: list[Any] = list(range(len(self.extra_views) + 1))
+        k = 0
+        while k < len(views):
+            view = views[k]
+            k += 1
+            if isinstance(view, tuple):
+                if not self.move_camera_above(view):
+                    continue
+            elif view > 0 and not self.go_to_view(view):
                 continue
             if self.v["view_alignment"]:
                 stamp, per_object, grasp = self.align_and_perceive()
             else:
                 stamp, per_object, grasp = self.capture_and_perceive()
             if grasp is not None:
-                grasp, switched = self.avoid_repeats(grasp, per_object, view)
+                grasp, switched = self.avoid_repeats(grasp, per_object, view, stamp)
                 if switched:
                     self.get_logger().info(f"episode {episode}: the selected grasp failed before; trying instance "
                                            f"{grasp.instance_id} instead")
                 elif grasp is None:
-                    self.get_logger().info(f"episode {episode}: the only grasps from view {view} are ones the arm "
-                                           "found no way to before")
+                    self.get_logger().info(f"episode {episode}: the only grasps from {self.view_name(view)} are "
+                                           "ones the arm found no way to before")
             with_grasps = sum(1 for o in per_object.objects if len(o.grasps))
             reason = perception_stop_reason(len(per_object.objects), with_grasps if grasp is not None else 0)
             seen_any |= len(per_object.objects) > 0
             if not reason:
                 return stamp, per_object, grasp, view, ""
             if per_object.objects and stamp >= 0:
-                self.save_images(episode, attempt, stamp, None, prefix=f"nograsp_view{view}_")
-            where = "the observation pose" if view == 0 else f"view {view}"
-            self.get_logger().info(f"episode {episode}: {len(per_object.objects)} object(s) seen from {where}, "
-                                   f"{with_grasps} with grasps")
+                self.save_images(episode, attempt, stamp, None, prefix=f"nograsp_view{k - 1}_")
+            self.get_logger().info(f"episode {episode}: {len(per_object.objects)} object(s) seen from "
+                                   f"{self.view_name(view)}, {with_grasps} with grasps")
+            camera, objects = self.world_xy(stamp, per_object)
+            if camera is not None:
+                looked_at.append(camera)
+            unresolved.extend(objects)
+            if k == len(views) and not self.v["view_alignment"] and self.home_camera is not None:
+                # the fixed views are used up: look from above the objects they showed without a grasp
+                views.extend(object_view_targets(unresolved, looked_at, float(self.v["object_view_spacing"]),
+                                                 int(self.v["object_views"]) - (len(views) - len(self.extra_views)
+                                                                                - 1), self.table))
         reason = STOP_NO_GRASP if seen_any else STOP_TABLE_CLEAR
         self.get_logger().info(f"episode {episode}: stopping ({reason})")
         return -1.0, ObjectGraspsArray(), None, -1, reason
+
+    @staticmethod
+    def view_name(view: Any) -> str:
+        if isinstance(view, tuple):
+            return f"above ({view[0]:+.2f}, {view[1]:+.2f}) m"
+        return "the observation pose" if view == 0 else f"view {view}"
+
+    def world_xy(self, stamp: float,
+                 per_object: ObjectGraspsArray) -> tuple[tuple[float, float] | None, list[tuple[float, float]]]:
+        """The world (x, y) of the camera at the capture ``stamp`` and of the objects it showed without grasps (from
+        their centroids); (None, []) when the capture's camera pose is not known."""
+        msg = self.camera_poses.messages.get(stamp)
+        if msg is None:
+            return None, []
+        position, quaternion = pose_arrays(msg.pose)
+        rotation = quaternion_to_matrix(quaternion)
+        objects = []
+        for o in per_object.objects:
+            if len(o.grasps):
+                continue
+            world = position + rotation @ np.array([o.centroid.x, o.centroid.y, o.centroid.z])
+            objects.append((float(world[0]), float(world[1])))
+        return (float(position[0]), float(position[1])), objects
 
     def observation_camera_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The camera's world pose at the observation pose (the arm is there): from a capture's /camera/pose."""
@@ -395,7 +445,22 @@ class DeclutterNode(Node):
             return False
         dx, dy = self.extra_views[view - 1]
         position, quaternion = self.home_camera
-        target = PoseStamped(pose=pose_msg(position + np.array([dx, dy, 0.0]), quaternion))
+        return self.move_camera(position + np.array([dx, dy, 0.0]), quaternion, f"extra view {view} "
+                                f"({dx:+.2f}, {dy:+.2f}) m")
+
+    def move_camera_above(self, xy: tuple[float, float]) -> bool:
+        """Move the camera straight above the world point ``xy`` at the observation pose's height and orientation
+        (an object view)."""
+        if self.home_camera is None:
+            return False
+        position, quaternion = self.home_camera
+        return self.move_camera(np.array([xy[0], xy[1], position[2]]), quaternion, f"the view above "
+                                f"({xy[0]:+.2f}, {xy[1]:+.2f}) m")
+
+    def move_camera(self, position: np.ndarray, quaternion: np.ndarray, what: str) -> bool:
+        """A MoveCamera goal to the camera pose (world); True once the arm has answered (a move that ends short is
+        logged: the view is still used), NodeFailure when it does not answer."""
+        target = PoseStamped(pose=pose_msg(position, quaternion))
         target.header.frame_id = contract.WORLD_FRAME
         if not self.move_client.wait_for_server(timeout_sec=10.0):
             raise self._failure(f"action {contract.MOVE_CAMERA} is not available")
@@ -413,7 +478,7 @@ class DeclutterNode(Node):
             raise self._failure(f"MoveCamera: no result within {self.v['move_timeout']:.0f} s")
         outcome = result.result().result
         if not outcome.success:
-            self.get_logger().warn(f"extra view {view} ({dx:+.2f}, {dy:+.2f}) m not reached: {outcome.message}")
+            self.get_logger().warn(f"{what} not reached: {outcome.message}")
         return True
 
     def capture_and_perceive(self) -> tuple[float, ObjectGraspsArray, Grasp | None]:
@@ -635,7 +700,11 @@ class DeclutterNode(Node):
         record.images = self.save_images(episode, number, stamp, grasp)
         tracker.record(record.success, record.failure_reason)
         if not record.success:
-            self.failed_positions.append((view, _position(grasp), record.failure_reason in NO_RETRY_FAILURES))
+            self.failed_positions.append((view, _position(grasp), self.to_world(stamp, _position(grasp)),
+                                          record.failure_reason in NO_RETRY_FAILURES, record.failure_reason))
+        else:  # an object is gone: what an approach met before may be gone with it
+            self.failed_positions = [(v, p, w, hopeless and reason not in PILE_DEPENDENT_FAILURES, reason)
+                                     for v, p, w, hopeless, reason in self.failed_positions]
         self.attempts.append(record)
         outcome = "success" if record.success else f"failed ({record.failure_reason or 'unknown'})"
         self.get_logger().info(
@@ -649,16 +718,36 @@ class DeclutterNode(Node):
             self.call(self.align_avoid_client, Trigger.Request(), float(self.v["service_timeout"]))
         return ""
 
-    def avoid_repeats(self, grasp: Grasp, per_object: ObjectGraspsArray, view: int) -> tuple[Grasp | None, bool]:
-        """Grasps are compared in the camera frame of the same (fixed) view; with view alignment the camera pose
-        differs from one attempt to the next, and the alignment node keeps its own memory of failed targets."""
+    def avoid_repeats(self, grasp: Grasp, per_object: ObjectGraspsArray, view: Any,
+                      stamp: float) -> tuple[Grasp | None, bool]:
+        """`avoid_failed` against the grasps that failed in this episode, compared in the world (from each capture's
+        camera pose), so that a grasp that failed from one view is known from any other; where a camera pose is not
+        known, in the camera frame of the same view. With view alignment the alignment node keeps its own memory of
+        failed targets."""
         if self.v["view_alignment"]:
             return grasp, False
+        radius = float(self.v["retry_exclusion_radius"])
+        here = self.to_world(stamp, _position(grasp))
+        if here is not None:
+            alternatives = [(g, self.to_world(stamp, _position(g)), float(g.quality))
+                            for o in per_object.objects for g in o.grasps]
+            failed = [w for _, _, w, _, _ in self.failed_positions if w is not None]
+            no_retry = [w for _, _, w, hopeless, _ in self.failed_positions if w is not None and hopeless]
+            return avoid_failed(grasp, here, alternatives, failed, radius, no_retry)
         alternatives = [(g, _position(g), float(g.quality)) for o in per_object.objects for g in o.grasps]
-        failed = [p for v, p, _ in self.failed_positions if v == view]
-        no_retry = [p for v, p, hopeless in self.failed_positions if v == view and hopeless]
-        return avoid_failed(grasp, _position(grasp), alternatives, failed, float(self.v["retry_exclusion_radius"]),
-                            no_retry)
+        failed = [p for v, p, _, _, _ in self.failed_positions if v == view]
+        no_retry = [p for v, p, _, hopeless, _ in self.failed_positions if v == view and hopeless]
+        return avoid_failed(grasp, _position(grasp), alternatives, failed, radius, no_retry)
+
+    def to_world(self, stamp: float, position: tuple[float, float, float]) -> tuple[float, float, float] | None:
+        """A camera-frame point of the capture ``stamp`` in the world frame (None when its camera pose is not
+        known)."""
+        msg = self.camera_poses.messages.get(stamp)
+        if msg is None:
+            return None
+        origin, quaternion = pose_arrays(msg.pose)
+        world = origin + quaternion_to_matrix(quaternion) @ np.asarray(position, float)
+        return float(world[0]), float(world[1]), float(world[2])
 
     def write(self) -> dict:
         title = f"declutter {self.scenario.name}: {self.scenario.num_objects} objects, {self.scenario.split} split"

@@ -47,7 +47,12 @@ PARAMETERS: dict[str, Any] = {
     "width_margin": 0.02,  # m, mask_geometry only: objects wider than max_width - width_margin get no grasp
     "collision_check": True,  # drop grasps whose open fingers / palm would meet a surface (depth image check)
     "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
-    "finger_length": 0.045,  # m from the TCP up to the palm's underside
+    "finger_length": 0.036,  # m from the TCP up to the palm's underside
+    "finger_thickness": 0.020,  # m, a finger along the closing axis at its tip (the Panda finger flares upwards)
+    "finger_base_thickness": 0.027,  # m, the same where the finger meets the palm
+    "finger_width": 0.024,  # m, a finger across the closing axis
+    "palm_length": 0.20,  # m, the palm along the closing axis
+    "palm_width": 0.048,  # m, the palm across it
     "threads": 2,
     "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
     "max_image_pixels": 4096 * 3072,

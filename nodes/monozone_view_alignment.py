@@ -49,7 +49,7 @@ from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, imag
 from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_ros import contract, monozone
 from graspseg_ros.camera_model import CameraIntrinsics, backproject, transform_points
-from graspseg_ros.grasping.clearance import GripperClearance
+from graspseg_ros.grasping.clearance import gripper_clearance_from
 from graspseg_ros.grasping.detector import Grasp2D3D
 from graspseg_ros.grasping.instance_specific import InstanceSpecificDetector, ISGDConfig
 from graspseg_ros.grasping.methods import make_instance_detector
@@ -88,7 +88,12 @@ PARAMETERS: dict[str, Any] = {
     "weights": "",                 # net weights ('' = shipped); Q-MVA always uses the net's quality
     "max_width": 0.08,
     "open_margin": 0.02,
-    "finger_length": 0.045,
+    "finger_length": 0.036,
+    "finger_thickness": 0.020,
+    "finger_base_thickness": 0.027,
+    "finger_width": 0.024,
+    "palm_length": 0.20,
+    "palm_width": 0.048,
     "grasp_depth_offset": 0.015,
     "trigger_capture": True,
     "capture_timeout": 20.0,       # s for one capture's depth + pose + instances, retries included
@@ -110,8 +115,7 @@ class MonozoneViewAlignmentNode(Node):
         if v["alignment"] not in ALIGNMENTS:
             raise ValueError(f"alignment must be one of {ALIGNMENTS}, got {v['alignment']!r}")
         self.v = v
-        clearance = GripperClearance(open_margin_m=float(v["open_margin"]), max_opening_m=float(v["max_width"]),
-                                     finger_length_m=float(v["finger_length"]))
+        clearance = gripper_clearance_from(v)
         detector = make_instance_detector(v["method"], v["weights"] or None, threads=int(v["threads"]),
                                           max_width_m=float(v["max_width"]), width_margin_m=float(v["open_margin"]),
                                           grasp_depth_offset_m=float(v["grasp_depth_offset"]), clearance=clearance)

@@ -15,8 +15,9 @@ import pytest
 from graspseg_ros.bench_declutter import Methods, graph_overrides, parse_methods, run_declutter
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
-                                    NO_RETRY_FAILURES, PLANNING_FAILURES, EpisodeTracker, Scenario, WorldBox,
-                                    avoid_failed, census, perception_stop_reason, scenario_from)
+                                    NO_RETRY_FAILURES, PILE_DEPENDENT_FAILURES, PLANNING_FAILURES,
+                                    EpisodeTracker, Scenario, WorldBox,
+                                    avoid_failed, census, object_view_targets, perception_stop_reason, scenario_from)
 from sim_bridge.objects import ObjectCatalog, box_urdf
 
 
@@ -60,6 +61,9 @@ def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() 
     # after these the pile has changed: the same grasp may work now
     for reason in ("empty_grasp", "slip_while_carrying"):
         assert reason in ARM_FAILURE_REASONS and reason not in NO_RETRY_FAILURES
+    # a collision depends on the neighbours (tried again once an object is gone); the arm's reach does not
+    assert set(PILE_DEPENDENT_FAILURES) == {"collision_on_approach"}
+    assert not set(PILE_DEPENDENT_FAILURES) & set(PLANNING_FAILURES)
 
 
 def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_is_never_repeated() -> None:
@@ -76,6 +80,17 @@ def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_i
     assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.03, [failed_here]) == (None, False)
     assert avoid_failed("a", (0.01, 0.0, 0.5), [other], [failed_here], 0.03, [failed_here]) == ("other", True)
     assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.0, [failed_here]) == ("a", False)  # off
+
+
+def test_object_views_look_at_objects_away_from_where_the_camera_was_once_each() -> None:
+    seen = [(0.5, 0.0), (0.52, 0.01), (0.8, 0.3), (0.3, -0.4), (0.81, 0.31), (float("nan"), 0.0), (2.0, 0.0)]
+    # (0.52, 0.01) is next to the first; (0.81, 0.31) next to the third; (2.0, 0.0) is off the table
+    assert object_view_targets(seen, [], 0.08, 5, DEFAULT_TABLE_REGION) == [(0.5, 0.0), (0.8, 0.3), (0.3, -0.4)]
+    # where the camera already looked from counts as looked at; the limit caps the views
+    assert object_view_targets(seen, [(0.49, 0.02)], 0.08, 5, DEFAULT_TABLE_REGION) == [(0.8, 0.3), (0.3, -0.4)]
+    assert object_view_targets(seen, [], 0.08, 1) == [(0.5, 0.0)]
+    assert object_view_targets(seen, [], 0.08, 0) == []
+    assert len(object_view_targets(seen, [], 0.08, 9)) == 4  # without a region the far one stays
 
 
 def test_tracker_attempt_budget_and_time_limit() -> None:
@@ -236,7 +251,8 @@ def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_
     (objects / "slab.urdf").write_text(box_urdf((0.16, 0.14, 0.04), 0.3, "slab"))
     scenario = Scenario("pile", "packed", 1, split="all", object_source="dir", objects_dir=str(objects))
     outcome = run_declutter(scenario, Methods(), 1, tmp_path, "slab", domain_id=domain_id, timeout_s=300,
-                            extra={**FAST, "declutter": {**FAST["declutter"], "extra_views": []}})
+                            extra={**FAST, "declutter": {**FAST["declutter"], "extra_views": [], "object_views": 1,
+                                                         "object_view_spacing": 0.0}})
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
     (episode,) = outcome.episodes
     assert episode.stop_reason == STOP_NO_GRASP, episode.message
@@ -244,6 +260,8 @@ def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_
     assert episode.objects_left_graspable == 0  # 14 cm is past what the hand spans
     kept = sorted(p.name for p in (outcome.run_dir / "attempts").glob("ep00_att01_nograsp_view0_*.png"))
     assert "ep00_att01_nograsp_view0_depth.png" in kept and "ep00_att01_nograsp_view0_seg_overlay.png" in kept
+    # with no grasp from the observation pose the camera went straight above the slab (one object view) and looked
+    assert (outcome.run_dir / "attempts" / "ep00_att01_nograsp_view1_depth.png").is_file()
 
 
 def test_benchmark_unwinds_on_sigterm(tmp_path, monkeypatch):

@@ -92,7 +92,8 @@ def test_batched_clearance_equals_one_grasp_at_a_time() -> None:
     widths = rng.uniform(0.0, 0.06, 60)
     gripper = GripperClearance()
     values, parts = blocking_depths(prepared, INTR, rects, tcps, widths, gripper)
-    single = [blocking_depth(depth, INTR, r, t, w, gripper) for r, t, w in zip(rects, tcps, widths)]
+    # one at a time on the same preparation (its axial map, made for the deepest TCP, is reused)
+    single = [blocking_depth(prepared, INTR, r, t, w, gripper) for r, t, w in zip(rects, tcps, widths)]
     assert [(float(v), p) for v, p in zip(values, parts)] == single
     assert {"finger", "palm", "outside"} <= set(parts)  # the scene exercises every outcome but ''
     assert grippers_fit(prepared, INTR, rects, tcps, widths).tolist() == [v <= 0 for v, _ in single]

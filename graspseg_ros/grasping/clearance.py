@@ -1,27 +1,34 @@
 """Will the open gripper fit down to a grasp? A depth-image check of the fingers' and the palm's footprints.
 
 A top-down parallel-jaw grasp fails before it starts when, on the way down, an open finger lands on a taller
-neighbour (or on the target itself when the opening is too small) or the palm hits something tall. With the approach
-along the camera's optical axis, that is visible in the depth image: inside the footprint of each open finger every
-surface must lie deeper than the TCP, and inside the palm's footprint deeper than the palm's underside
+neighbour (or on the target itself when the opening is too small) or the palm hits something tall. The hand comes
+down along the camera's optical axis, so each part sweeps a prism parallel to that axis: inside the prism of each
+open finger every surface must lie deeper than the TCP, and inside the palm's deeper than the palm's underside
 (``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation 10 compares
 the jaw-side depth with the centre; here the comparison is with the depth the fingers must reach) with the palm
 added.
 
+The prisms are tested on the depth re-projected along the optical axis (`axial_depth.axial_depth_map`), where a
+lateral position has one pixel at every depth: on the image itself a surface beside a finger but higher up shows
+further from the principal point than the finger's footprint, and a footprint drawn at the TCP's depth misses it
+(1.3 cm at 20 cm off-centre for a surface 4 cm above the TCP). The fingers are checked in slices
+(`GripperClearance.finger_slices`): a Panda finger is thicker near the palm than at its tip.
+
 Frames and units: depth ``[H, W]`` in metres (NaN / <= 0 invalid; invalid pixels never block), the grasp rectangle in
-that image's pixels (`rectangles.GraspRectangle`), the TCP depth (optical-frame Z, m) of the grasp; sizes in metres
-are turned into pixels at the shallowest depth a part can meet (the nearer, the larger: conservative).
+that image's pixels (`rectangles.GraspRectangle`), the TCP depth (optical-frame Z, m) of the grasp, which fixes the
+grasp's lateral position (the rectangle's centre back-projected to that depth).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence, Union
+from typing import Any, Mapping, Sequence, Union
 
 import numpy as np
 
 from graspseg_ros.camera_model import CameraIntrinsics
 
+from .axial_depth import axial_depth_map, from_axial_map, to_axial_map
 from .footprints import FootprintDepth
 from .rectangles import GraspRectangle
 from .selection import mask_box
@@ -29,74 +36,139 @@ from .selection import mask_box
 
 @dataclass(frozen=True)
 class GripperClearance:
-    """Gripper dimensions for the check (defaults: the Panda hand). open_margin_m: how much wider than the grasp the
-    arm opens (arm.yaml pick.open_margin); max_opening_m: the hand's limit; finger_thickness_m: finger extent along
-    the closing axis; finger_width_m: across it; finger_length_m: TCP to the palm's underside; palm_length_m /
-    palm_width_m: the palm's footprint along / across the closing axis; tolerance_m: surfaces this much above the
-    limit still pass (depth noise); unseen_blocks: a finger footprint reaching past the image border blocks (what
-    the camera cannot see may be in the way: the object may go on beyond the border)."""
+    """Gripper dimensions for the check (defaults: the Panda hand as pybullet_data's collision meshes have it, which
+    the sim's arm and floating hand use; test/test_grasp_clearance_geometry.py measures them). open_margin_m: how much
+    wider than the grasp the arm opens (arm.yaml pick.open_margin); max_opening_m: the hand's limit;
+    finger_thickness_m: a finger's extent along the closing axis at its tip, from the pad outwards;
+    finger_base_thickness_m: the same where it meets the palm (the Panda finger flares outwards: 2.0 cm at the tip,
+    2.65 cm 3.5 cm up); finger_segments: how many slices of the finger, each as thick as its thicker end, are checked
+    (1 = one slice as thick as the thicker of tip and base); finger_width_m: across the closing axis;
+    finger_length_m: TCP to the palm's underside; palm_length_m / palm_width_m: the palm's footprint along / across
+    the closing axis; tolerance_m: surfaces this much above the limit still pass (depth noise); unseen_blocks: a
+    finger footprint reaching past the image border blocks (what the camera cannot see may be in the way: the object
+    may go on beyond the border). Until 2026-12-18 the fingers were modelled 1.2 cm thick and the palm's underside
+    4.5 cm up: the arm's fingers met neighbours the check had passed (docs/benchmarks.md, "2026-12-18: open-gripper
+    clearance check against a swept hand")."""
 
     open_margin_m: float = 0.02
     max_opening_m: float = 0.08
-    finger_thickness_m: float = 0.012
-    finger_width_m: float = 0.022
-    finger_length_m: float = 0.045
+    finger_thickness_m: float = 0.020
+    finger_base_thickness_m: float = 0.027
+    finger_segments: int = 4
+    finger_width_m: float = 0.024
+    finger_length_m: float = 0.036
     palm_length_m: float = 0.20
-    palm_width_m: float = 0.065
+    palm_width_m: float = 0.048
     tolerance_m: float = 0.004
     unseen_blocks: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("open_margin_m", "max_opening_m", "finger_thickness_m", "finger_width_m", "finger_length_m",
-                     "palm_length_m", "palm_width_m", "tolerance_m"):
+        for name in ("open_margin_m", "max_opening_m", "finger_thickness_m", "finger_base_thickness_m",
+                     "finger_width_m", "finger_length_m", "palm_length_m", "palm_width_m", "tolerance_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
+        if int(self.finger_segments) != self.finger_segments or self.finger_segments < 1:
+            raise ValueError(f"finger_segments must be an integer >= 1, got {self.finger_segments}")
+
+    def finger_slices(self) -> list[tuple[float, float]]:
+        """(thickness m, height m of its lower end above the TCP) of each checked slice of a finger, tip first: the
+        thickness runs linearly from the tip's to the base's, and each slice takes the larger of its ends'."""
+        n = int(self.finger_segments)
+        tip, base = self.finger_thickness_m, self.finger_base_thickness_m
+        return [(max(tip + (base - tip) * k / n, tip + (base - tip) * (k + 1) / n), self.finger_length_m * k / n)
+                for k in range(n)]
 
 
-DepthLike = Union[np.ndarray, FootprintDepth]
+# The node parameters (config/grasping.yaml, config/monozone.yaml) that size the gripper, and the fields they set.
+GRIPPER_PARAMETERS: dict[str, str] = {
+    "open_margin": "open_margin_m", "max_width": "max_opening_m", "finger_length": "finger_length_m",
+    "finger_thickness": "finger_thickness_m", "finger_base_thickness": "finger_base_thickness_m",
+    "finger_width": "finger_width_m", "palm_length": "palm_length_m", "palm_width": "palm_width_m",
+}
 
 
-def prepare_depth(depth: DepthLike) -> FootprintDepth:
-    """``depth`` ([H, W] metres) prepared for the footprint queries, or ``depth`` itself when it already is: prepare
+def gripper_clearance_from(params: Mapping[str, Any]) -> GripperClearance:
+    """The `GripperClearance` of a node's parameters (`GRIPPER_PARAMETERS`; a missing one keeps its default);
+    ValueError for a bad size."""
+    return GripperClearance(**{field: float(params[name]) for name, field in GRIPPER_PARAMETERS.items()
+                               if name in params})
+
+
+class ClearanceDepth:
+    """A depth image prepared for the clearance check: the image (for the image-border test) and its re-projection
+    along the optical axis (`axial_depth.axial_depth_map`), made when first needed and again only when a query's TCP
+    lies deeper than every surface it holds: it holds the surfaces nearer than the deepest TCP of the query that
+    made it (nothing deeper can be in the way), re-projected to 5 cm below that TCP.
+    ``depth``: [H, W] metres, read once. Figures depend on the re-projection only by its rounding to whole pixels
+    (half a pixel, 0.5 mm at 0.6 m)."""
+
+    _REFERENCE_MARGIN_M = 0.05
+
+    def __init__(self, depth: np.ndarray) -> None:
+        d = np.asarray(depth)
+        if d.ndim != 2:
+            raise ValueError(f"depth must be a 2-D [H, W] image, got shape {d.shape}")
+        self.depth = np.array(d, np.float32)
+        self.shape: tuple[int, int] = (int(d.shape[0]), int(d.shape[1]))
+        self._axial: tuple[CameraIntrinsics, float, float, FootprintDepth] | None = None
+
+    def axial(self, intrinsics: CameraIntrinsics, deepest_m: float) -> tuple[float, FootprintDepth]:
+        """(reference depth m, the re-projected depth prepared for footprint queries) holding every surface nearer
+        than ``deepest_m``."""
+        if self._axial is not None:
+            intr, cutoff, reference, image = self._axial
+            if intr == intrinsics and cutoff >= deepest_m:
+                return reference, image
+        cutoff = float(deepest_m)
+        reference = cutoff + self._REFERENCE_MARGIN_M
+        image = FootprintDepth(axial_depth_map(self.depth, intrinsics, reference, max_depth_m=cutoff))
+        self._axial = (intrinsics, cutoff, reference, image)
+        return reference, image
+
+
+DepthLike = Union[np.ndarray, ClearanceDepth]
+
+
+def prepare_depth(depth: DepthLike) -> ClearanceDepth:
+    """``depth`` ([H, W] metres) prepared for the clearance check, or ``depth`` itself when it already is: prepare
     once per image when checking many grasps on it."""
-    return depth if isinstance(depth, FootprintDepth) else FootprintDepth(depth)
+    return depth if isinstance(depth, ClearanceDepth) else ClearanceDepth(depth)
 
 
-_PARTS = ("finger", "finger", "finger", "finger", "palm")
-
-
-def _footprints(intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle], tcp_depths: np.ndarray,
-                widths: np.ndarray, gripper: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                                          np.ndarray]:
-    """The five footprints of each grasp, in the order of `_PARTS`: each finger sized at the palm's depth and at the
-    TCP's (the fingers span from the palm down to the TCP: both ends), then the palm. Returns centres (N, 5, 2),
-    axes (N, 2), half sizes along / across the closing axis (N, 5) px and the depth each part must reach (N, 5)."""
+def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequence[GraspRectangle],
+                tcp_depths: np.ndarray, widths: np.ndarray,
+                gripper: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The prisms of each grasp on the axial map at ``reference_m``: the slices of both open fingers
+    (`GripperClearance.finger_slices`, each on both sides), then the palm (the last). Returns centres (N, K, 2), axes
+    (N, 2), half sizes along / across the closing axis (N, K) map px and the depth each part must reach (N, K)."""
     f = math.sqrt(intrinsics.fx * intrinsics.fy)
     n = len(rects)
-    centre = np.array([[r.u, r.v] for r in rects], np.float64).reshape(n, 2)
+    centre_image = np.array([[r.u, r.v] for r in rects], np.float64).reshape(n, 2)
+    centre = to_axial_map(centre_image, tcp_depths, intrinsics, reference_m)  # the TCP's lateral position
     angle = np.array([r.angle for r in rects], np.float64)
     axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
     opening = np.minimum(widths + gripper.open_margin_m, gripper.max_opening_m)
-    palm_depth = tcp_depths - gripper.finger_length_m
-    near = np.maximum(palm_depth, 0.05)
-    centres = np.empty((n, 5, 2))
-    half_along = np.empty((n, 5))
-    half_across = np.empty((n, 5))
-    must_reach = np.empty((n, 5))
+    px_per_m = f / reference_m
+    slices = gripper.finger_slices()
+    k = 2 * len(slices) + 1
+    centres = np.empty((n, k, 2))
+    half_along = np.empty((n, k))
+    half_across = np.empty((n, k))
+    must_reach = np.empty((n, k))
     j = 0
-    for z in (near, np.maximum(tcp_depths, near)):
-        offset_px = (opening / 2.0 + gripper.finger_thickness_m / 2.0) * f / z
+    for thickness, height in slices:
+        offset_px = (opening / 2.0 + thickness / 2.0) * px_per_m
         for sign in (-1.0, 1.0):
             centres[:, j] = centre + sign * offset_px[:, None] * axis
-            half_along[:, j] = gripper.finger_thickness_m / 2.0 * f / z
-            half_across[:, j] = gripper.finger_width_m / 2.0 * f / z
-            must_reach[:, j] = tcp_depths
+            half_along[:, j] = thickness / 2.0 * px_per_m
+            half_across[:, j] = gripper.finger_width_m / 2.0 * px_per_m
+            must_reach[:, j] = tcp_depths - height
             j += 1
-    centres[:, 4] = centre
-    half_along[:, 4] = gripper.palm_length_m / 2.0 * f / near
-    half_across[:, 4] = gripper.palm_width_m / 2.0 * f / near
-    must_reach[:, 4] = palm_depth
+    centres[:, j] = centre
+    half_along[:, j] = gripper.palm_length_m / 2.0 * px_per_m
+    half_across[:, j] = gripper.palm_width_m / 2.0 * px_per_m
+    must_reach[:, j] = tcp_depths - gripper.finger_length_m
     return centres, axis, half_along, half_across, must_reach
 
 
@@ -113,6 +185,22 @@ def _outside_image(shape: tuple[int, int], centres: np.ndarray, axis: np.ndarray
     return out
 
 
+def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: np.ndarray, axis: np.ndarray,
+                    half_along: np.ndarray, half_across: np.ndarray, tcp_depths: np.ndarray,
+                    gripper: GripperClearance) -> np.ndarray:
+    """(N,) True where a finger's prism leaves the image between the palm's depth and the TCP's: the camera cannot
+    see all of the way down (the finger prisms ``centres`` (N, K, 2) etc. on the axial map at ``reference_m``). A
+    prism shows furthest out at its near end, nearest the centre at the TCP."""
+    out = np.zeros(len(tcp_depths), bool)
+    for z in (np.maximum(tcp_depths - gripper.finger_length_m, 0.05), tcp_depths):
+        scale = (reference_m / z)[:, None]
+        for j in range(centres.shape[1]):
+            image_centres = from_axial_map(centres[:, j], z, intrinsics, reference_m)
+            out |= _outside_image((intrinsics.height, intrinsics.width), image_centres[:, None], axis,
+                                  (half_along[:, j:j + 1] * scale), (half_across[:, j:j + 1] * scale))[:, 0]
+    return out
+
+
 def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                     tcp_depths_m: Sequence[float], widths_m: Sequence[float],
                     gripper: GripperClearance = GripperClearance()) -> tuple[np.ndarray, list[str]]:
@@ -122,19 +210,29 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
     widths = np.asarray(widths_m, np.float64).reshape(n)
     if n == 0:
         return np.zeros(0), []
-    image = prepare_depth(depth)
-    centres, axis, half_along, half_across, must_reach = _footprints(intrinsics, rects, tcp, widths, gripper)
-    nearest = image.nearest(centres.reshape(-1, 2), np.repeat(axis, 5, axis=0), half_along.reshape(-1),
-                            half_across.reshape(-1)).reshape(n, 5)
+    if not (np.isfinite(tcp).all() and (tcp > 0).all()):
+        raise ValueError("TCP depths must be positive and finite")  # never "nothing in the way"
+    prepared = prepare_depth(depth)
+    if prepared.shape != (intrinsics.height, intrinsics.width):
+        raise ValueError(f"depth of shape {prepared.shape} does not match the {intrinsics.width}x"
+                         f"{intrinsics.height} intrinsics")
+    reference, image = prepared.axial(intrinsics, float(tcp.max()))
+    centres, axis, half_along, half_across, must_reach = _footprints(intrinsics, reference, rects, tcp, widths,
+                                                                     gripper)
+    k = centres.shape[1]
+    nearest = image.nearest(centres.reshape(-1, 2), np.repeat(axis, k, axis=0), half_along.reshape(-1),
+                            half_across.reshape(-1)).reshape(n, k)
     with np.errstate(invalid="ignore"):
         stick_up = np.where(np.isfinite(nearest), must_reach - nearest, -np.inf)  # > 0: nearer than the part may go
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value
     result = np.where(np.isfinite(worst), worst - gripper.tolerance_m, -np.inf)
-    parts = [_PARTS[k] if math.isfinite(worst[i]) else "" for i, k in enumerate(part_index)]
+    parts = [("palm" if j == k - 1 else "finger") if math.isfinite(worst[i]) else ""
+             for i, j in enumerate(part_index)]
     if gripper.unseen_blocks:
-        outside = _outside_image(image.shape, centres[:, :4], axis, half_along[:, :4], half_across[:, :4]).any(axis=1)
-        for i in np.flatnonzero(outside):  # a finger would come down where the camera cannot see
+        unseen = _fingers_unseen(intrinsics, reference, centres[:, :-1], axis, half_along[:, :-1],
+                                 half_across[:, :-1], tcp, gripper)
+        for i in np.flatnonzero(unseen):  # a finger would come down where the camera cannot see
             result[i], parts[i] = math.inf, "outside"
     return result, parts
 

@@ -14,7 +14,7 @@ from typing import Any, Mapping
 
 from graspseg_ros.paths import resolve_weights
 
-from .clearance import GripperClearance
+from .clearance import gripper_clearance_from
 from .detector import GraspDetector
 from .geometric import MaskGeometryDetector
 
@@ -40,15 +40,14 @@ def make_instance_detector(method: str, weights: str | Path | None = None, **kwa
 def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
     """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
     config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
-    grasp_depth_offset, max_width, width_margin, collision_check, open_margin, finger_length), so that the node and
-    the benchmark build the same detector. KeyError names a missing parameter."""
+    grasp_depth_offset, max_width, width_margin, collision_check and the gripper's sizes of
+    `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError names a
+    missing parameter."""
     return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
                 quality_threshold=float(params["quality_threshold"]), top_k=int(params["top_k"]),
                 nms_distance_px=int(params["nms_distance_px"]),
                 grasp_depth_offset_m=float(params["grasp_depth_offset"]), max_width_m=float(params["max_width"]),
                 width_margin_m=float(params["width_margin"]),
-                clearance=GripperClearance(open_margin_m=float(params["open_margin"]),
-                                           max_opening_m=float(params["max_width"]),
-                                           finger_length_m=float(params["finger_length"]))
+                clearance=gripper_clearance_from(params)
                 if params["collision_check"] else None)
 
