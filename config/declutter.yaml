@@ -30,6 +30,8 @@
     planning_failures_end_episode: false  # true: no_ik / unreachable (the hand never reached the object) count
                                  #   towards max_consecutive_failures; they always count as attempts
     retry_exclusion_radius: 0.03 # m: a grasp this close to one that already failed in the episode is not tried again
+    retry_collisions_after_success: false  # true: after a success, a grasp that met something on the way down may be
+                                 #   tried again (the neighbour it met may be gone; v7); false: never from that spot
     max_attempts: 0              # 0 = 2 x objects + 5
     max_episode_time: 1800.0     # s of wall time
     perception_timeout: 30.0     # s from a capture to /grasps/per_object (then: node failure)

@@ -46,7 +46,8 @@ from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parame
 from graspseg_ros import contract
 from graspseg_ros.camera_model import quaternion_to_matrix
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
-                                    PILE_DEPENDENT_FAILURES, PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
+                                    PILE_DEPENDENT_FAILURES, PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP,
+                                    STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
                                     EpisodeLimits, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
                                     footprint_width, object_view_targets, perception_stop_reason, scenario_from)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
@@ -81,6 +82,8 @@ PARAMETERS: dict[str, Any] = {
     "max_consecutive_failures": 2,
     "planning_failures_end_episode": False,  # true: no_ik / unreachable count towards max_consecutive_failures
     "retry_exclusion_radius": 0.03,  # m: a grasp this close to one that failed in the episode is not tried again
+    "retry_collisions_after_success": False,  # true: after a success, a grasp that met something on the way
+                                  # down may be tried again (the neighbour it met may be gone; v7); false: never
     "max_attempts": 0,            # 0 = 2 x objects + 5
     "max_episode_time": 1800.0,   # s of wall time
     "perception_timeout": 30.0,   # s from the capture to /grasps/per_object (node failure after that)
@@ -702,7 +705,7 @@ class DeclutterNode(Node):
         if not record.success:
             self.failed_positions.append((view, _position(grasp), self.to_world(stamp, _position(grasp)),
                                           record.failure_reason in NO_RETRY_FAILURES, record.failure_reason))
-        else:  # an object is gone: what an approach met before may be gone with it
+        elif self.v["retry_collisions_after_success"]:  # an object is gone: what an approach met may have gone too
             self.failed_positions = [(v, p, w, hopeless and reason not in PILE_DEPENDENT_FAILURES, reason)
                                      for v, p, w, hopeless, reason in self.failed_positions]
         self.attempts.append(record)
