@@ -44,7 +44,7 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
                                        printed_stamp, remember)
 from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parameters
 from graspseg_ros import contract
-from graspseg_ros.camera_model import quaternion_to_matrix
+from graspseg_ros.camera_model import transform_points
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
                                     PILE_DEPENDENT_FAILURES, PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP,
                                     STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
@@ -206,8 +206,6 @@ class DeclutterNode(Node):
         self.execute_client = ActionClient(self, ExecuteGrasp, contract.EXECUTE_GRASP)
         self.episodes: list[EpisodeRecord] = []
         self.attempts: list[AttemptRecord] = []
-        # grasps that failed this episode: (view, position in that view's camera frame, failed with a NO_RETRY_FAILURES
-        # reason: not to be tried again)
         # failed grasps of the episode: (view, position in that view's camera frame, world position or None when the
         # capture's camera pose is unknown, whether a retry is hopeless, the failure reason)
         self.failed_positions: list[tuple[Any, tuple[float, float, float], Any, bool, str]] = []
@@ -361,6 +359,7 @@ class DeclutterNode(Node):
         unresolved: list[tuple[float, float]] = []  # world (x, y) of objects seen without a grasp to try
         looked_at: list[tuple[float, float]] = []  # world (x, y) of the camera at each view
         views: list[Any] = list(range(len(self.extra_views) + 1))
+        fixed = len(views)
         k = 0
         while k < len(views):
             view = views[k]
@@ -397,9 +396,9 @@ class DeclutterNode(Node):
             unresolved.extend(objects)
             if k == len(views) and not self.v["view_alignment"] and self.home_camera is not None:
                 # the fixed views are used up: look from above the objects they showed without a grasp
-                views.extend(object_view_targets(unresolved, looked_at, float(self.v["object_view_spacing"]),
-                                                 int(self.v["object_views"]) - (len(views) - len(self.extra_views)
-                                                                                - 1), self.table))
+                left = int(self.v["object_views"]) - (len(views) - fixed)
+                views.extend(object_view_targets(unresolved, looked_at, float(self.v["object_view_spacing"]), left,
+                                                 self.table))
         reason = STOP_NO_GRASP if seen_any else STOP_TABLE_CLEAR
         self.get_logger().info(f"episode {episode}: stopping ({reason})")
         return -1.0, ObjectGraspsArray(), None, -1, reason
@@ -414,18 +413,12 @@ class DeclutterNode(Node):
                  per_object: ObjectGraspsArray) -> tuple[tuple[float, float] | None, list[tuple[float, float]]]:
         """The world (x, y) of the camera at the capture ``stamp`` and of the objects it showed without grasps (from
         their centroids); (None, []) when the capture's camera pose is not known."""
-        msg = self.camera_poses.messages.get(stamp)
-        if msg is None:
+        pose = self.camera_pose_at(stamp)
+        if pose is None:
             return None, []
-        position, quaternion = pose_arrays(msg.pose)
-        rotation = quaternion_to_matrix(quaternion)
-        objects = []
-        for o in per_object.objects:
-            if len(o.grasps):
-                continue
-            world = position + rotation @ np.array([o.centroid.x, o.centroid.y, o.centroid.z])
-            objects.append((float(world[0]), float(world[1])))
-        return (float(position[0]), float(position[1])), objects
+        centroids = [(o.centroid.x, o.centroid.y, o.centroid.z) for o in per_object.objects if not len(o.grasps)]
+        world = transform_points(np.array(centroids, float).reshape(-1, 3), *pose)
+        return (float(pose[0][0]), float(pose[0][1])), [(float(x), float(y)) for x, y, _ in world]
 
     def observation_camera_pose(self) -> tuple[np.ndarray, np.ndarray] | None:
         """The camera's world pose at the observation pose (the arm is there): from a capture's /camera/pose."""
@@ -437,7 +430,7 @@ class DeclutterNode(Node):
         if not self.spin_until(lambda: stamp in self.camera_poses.messages, 5.0):
             self.get_logger().warn(f"no {contract.CAMERA_POSE} for the capture at {stamp:.3f}: no extra views")
             return None
-        return pose_arrays(self.camera_poses.messages[stamp].pose)
+        return self.camera_pose_at(stamp)
 
     def go_to_view(self, view: int) -> bool:
         """Move the camera to extra view ``view`` (1-based): the observation pose's camera shifted by its (dx, dy)
@@ -703,7 +696,9 @@ class DeclutterNode(Node):
         record.images = self.save_images(episode, number, stamp, grasp)
         tracker.record(record.success, record.failure_reason)
         if not record.success:
-            self.failed_positions.append((view, _position(grasp), self.to_world(stamp, _position(grasp)),
+            pose = self.camera_pose_at(stamp)
+            world = None if pose is None else tuple(transform_points(np.array(_position(grasp)), *pose))
+            self.failed_positions.append((view, _position(grasp), world,
                                           record.failure_reason in NO_RETRY_FAILURES, record.failure_reason))
         elif self.v["retry_collisions_after_success"]:  # an object is gone: what an approach met may have gone too
             self.failed_positions = [(v, p, w, hopeless and reason not in PILE_DEPENDENT_FAILURES, reason)
@@ -730,27 +725,24 @@ class DeclutterNode(Node):
         if self.v["view_alignment"]:
             return grasp, False
         radius = float(self.v["retry_exclusion_radius"])
-        here = self.to_world(stamp, _position(grasp))
-        if here is not None:
-            alternatives = [(g, self.to_world(stamp, _position(g)), float(g.quality))
-                            for o in per_object.objects for g in o.grasps]
+        candidates = [g for o in per_object.objects for g in o.grasps]
+        pose = self.camera_pose_at(stamp)
+        if pose is not None:
+            here, *others = transform_points(np.array([_position(g) for g in [grasp] + candidates]), *pose)
+            alternatives = [(g, w, float(g.quality)) for g, w in zip(candidates, others)]
             failed = [w for _, _, w, _, _ in self.failed_positions if w is not None]
             no_retry = [w for _, _, w, hopeless, _ in self.failed_positions if w is not None and hopeless]
             return avoid_failed(grasp, here, alternatives, failed, radius, no_retry)
-        alternatives = [(g, _position(g), float(g.quality)) for o in per_object.objects for g in o.grasps]
+        alternatives = [(g, _position(g), float(g.quality)) for g in candidates]
         failed = [p for v, p, _, _, _ in self.failed_positions if v == view]
         no_retry = [p for v, p, _, hopeless, _ in self.failed_positions if v == view and hopeless]
         return avoid_failed(grasp, _position(grasp), alternatives, failed, radius, no_retry)
 
-    def to_world(self, stamp: float, position: tuple[float, float, float]) -> tuple[float, float, float] | None:
-        """A camera-frame point of the capture ``stamp`` in the world frame (None when its camera pose is not
-        known)."""
+    def camera_pose_at(self, stamp: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """The world pose (position, quaternion xyzw) of the camera at the capture ``stamp`` from /camera/pose (None
+        when it has not come)."""
         msg = self.camera_poses.messages.get(stamp)
-        if msg is None:
-            return None
-        origin, quaternion = pose_arrays(msg.pose)
-        world = origin + quaternion_to_matrix(quaternion) @ np.asarray(position, float)
-        return float(world[0]), float(world[1]), float(world[2])
+        return None if msg is None else pose_arrays(msg.pose)
 
     def write(self) -> dict:
         title = f"declutter {self.scenario.name}: {self.scenario.num_objects} objects, {self.scenario.split} split"

@@ -103,17 +103,22 @@ def main(argv: list[str] | None = None) -> int:
             if not grasps:
                 continue
             values, parts = blocking_depths(depth, intr, [g.rectangle for g in grasps],
-                                        [float(g.grasp.position[2]) for g in grasps], [g.width_m for g in grasps],
-                                        clearance)
+                                            [float(g.grasp.position[2]) for g in grasps],
+                                            [g.width_m for g in grasps], clearance)
             hand = FloatingGripper(sim.client)
             bodies = [o.body_id for o in sim.objects]
             body_of = {o.label: o.body_id for o in sim.objects}
             R_cam = quaternion_to_matrix(np.asarray(cap.quaternion_xyzw))
-            for g, value, part in zip(grasps, values, parts):
+
+            def sweep_grasp(g) -> str:
+                """`sweep` of a camera-frame grasp of this capture, opened as the arm opens it."""
                 position = np.asarray(cap.position) + R_cam @ np.asarray(g.grasp.position)
                 rotation = R_cam @ quaternion_to_matrix(np.asarray(g.grasp.quaternion))
-                outcome = sweep(hand, position, rotation, min(g.width_m + clearance.open_margin_m, 0.08), bodies,
-                                body_of.get(g.instance_id, -1))
+                return sweep(hand, position, rotation, min(g.width_m + clearance.open_margin_m, 0.08), bodies,
+                             body_of.get(g.instance_id, -1))
+
+            for g, value, part in zip(grasps, values, parts):
+                outcome = sweep_grasp(g)
                 verdict = "passed" if value <= 0 else "blocked"
                 counts.setdefault(outcome, {"passed": 0, "blocked": 0})[verdict] += 1
                 if verdict == "blocked":
@@ -124,10 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             kept = pipeline.detect_instances(depth, labels, intr, ids)
             objects_with_grasps += sum(bool(v) for v in kept.values())
             for g in (g for i in ids for g in kept.get(i, [])):
-                position = np.asarray(cap.position) + R_cam @ np.asarray(g.grasp.position)
-                rotation = R_cam @ quaternion_to_matrix(np.asarray(g.grasp.quaternion))
-                outcome = sweep(hand, position, rotation, min(g.width_m + clearance.open_margin_m, 0.08), bodies,
-                                body_of.get(g.instance_id, -1))
+                outcome = sweep_grasp(g)
                 pipeline_counts[outcome] = pipeline_counts.get(outcome, 0) + 1
             p.removeBody(hand.body_id, physicsClientId=sim.client)
             print(f"scene {k}: {len(grasps)} candidates; so far {counts}", file=sys.stderr, flush=True)

@@ -191,13 +191,14 @@ def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: n
     """(N,) True where a finger's prism leaves the image between the palm's depth and the TCP's: the camera cannot
     see all of the way down (the finger prisms ``centres`` (N, K, 2) etc. on the axial map at ``reference_m``). A
     prism shows furthest out at its near end, nearest the centre at the TCP."""
-    out = np.zeros(len(tcp_depths), bool)
+    n, k = centres.shape[:2]
+    out = np.zeros(n, bool)
     for z in (np.maximum(tcp_depths - gripper.finger_length_m, 0.05), tcp_depths):
         scale = (reference_m / z)[:, None]
-        for j in range(centres.shape[1]):
-            image_centres = from_axial_map(centres[:, j], z, intrinsics, reference_m)
-            out |= _outside_image((intrinsics.height, intrinsics.width), image_centres[:, None], axis,
-                                  (half_along[:, j:j + 1] * scale), (half_across[:, j:j + 1] * scale))[:, 0]
+        image_centres = from_axial_map(centres.reshape(-1, 2), np.repeat(z, k), intrinsics,
+                                       reference_m).reshape(n, k, 2)
+        out |= _outside_image((intrinsics.height, intrinsics.width), image_centres, axis, half_along * scale,
+                              half_across * scale).any(axis=1)
     return out
 
 
