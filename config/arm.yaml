@@ -26,6 +26,8 @@
       empty_width: 0.004         # m: jaws closer than this hold nothing
       max_opening: 0.08          # m
       early_contact_distance: 0.03  # m: contact further than this before the grasp = collision on approach
+      release_tries: 3           # re-openings over the bin while a finger still touches something: after moving up,
+                                 #   after closing again (release_tries - 2 times), after a tilt; then stuck_in_hand
       bin_position: [-0.06, 0.55, 0.25]  # TCP above the bin (base frame)
     workspace:                   # box (base frame, m) a grasp must lie in
       lower: [0.05, -0.7, -0.05]

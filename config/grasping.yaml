@@ -19,6 +19,8 @@ grasp_detection:
     width_margin: 0.02           # m, mask_geometry: objects wider than max_width - width_margin get no grasp
                                  #   (the arm opens to width + 0.02 m: the fingers need that clearance)
     collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
+    search_when_blocked: true    # with collision_check, an instance left without a grasp gets the best of its
+                                 #   mask's chords (every 15 degrees) that the open gripper fits down to
     open_margin: 0.02            # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
     finger_length: 0.036         # m from the TCP up to the palm's underside (pybullet_data's Panda meshes)
     finger_thickness: 0.020      # m, a finger along the closing axis at its tip (pybullet_data's Panda meshes)

@@ -8,6 +8,8 @@ capture -> segment -> detect -> match -> select -> execute is repeated until
 * ``consecutive_failures``: ``max_consecutive_failures`` attempts in a row failed (2 in VGN, 3 in Fast UOIS),
 * ``max_attempts``: the attempt budget is used up (a safety net; default twice the object count + 5),
 * ``node_failure``: a stage did not answer within its timeout (a node died or hangs),
+* ``object_in_hand``: the arm could not let go of an object over the bin (``stuck_in_hand``): the hand is not free
+  and the eye-in-hand camera looks at the object, so nothing further can be seen or grasped,
 * ``timeout``: the episode's wall-time budget is used up,
 * ``error``: anything else that stops the loop (bad scene, reset refused).
 
@@ -28,6 +30,10 @@ STOP_MAX_ATTEMPTS = "max_attempts"
 STOP_NODE_FAILURE = "node_failure"
 STOP_TIMEOUT = "timeout"
 STOP_ERROR = "error"
+STOP_OBJECT_IN_HAND = "object_in_hand"
+
+# The arm's failure reason for an object that stays on the fingers after every release over the bin.
+STUCK_IN_HAND = "stuck_in_hand"
 
 # Failure reasons of the arm (graspseg_ros.pick_planning) that mean no way to the grasp was found: the hand never
 # reached the object, so the pile is as it was. Such a grasp is not tried again from the same view, and by default
@@ -193,12 +199,14 @@ class EpisodeTracker:
     successes: int = 0
     consecutive_failures: int = 0
     outcomes: list[bool] = field(default_factory=list)
+    object_in_hand: bool = False
 
     def record(self, success: bool, failure_reason: str = "") -> None:
         """One attempt's outcome. A planning failure (PLANNING_FAILURES) leaves the consecutive-failure count as it
         was unless ``limits.planning_failures_end_episode``."""
         self.attempts += 1
         self.outcomes.append(bool(success))
+        self.object_in_hand = failure_reason == STUCK_IN_HAND
         if success:
             self.successes += 1
             self.consecutive_failures = 0
@@ -207,6 +215,8 @@ class EpisodeTracker:
 
     def stop_reason(self, elapsed_s: float) -> str:
         """The reason to stop before the next attempt, or '' to go on."""
+        if self.object_in_hand:
+            return STOP_OBJECT_IN_HAND
         if self.consecutive_failures >= self.limits.max_consecutive_failures:
             return STOP_CONSECUTIVE_FAILURES
         if self.attempts >= self.limits.attempt_budget(self.num_objects):

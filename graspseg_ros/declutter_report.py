@@ -40,9 +40,9 @@ from graspseg_ros.declutter import PLANNING_FAILURES
 from graspseg_ros.grasping.rectangles import GraspRectangle
 
 STOP_REASONS = ("table_clear", "no_grasp", "consecutive_failures", "max_attempts", "node_failure", "timeout",
-                "error")
+                "error", "object_in_hand")
 ARM_FAILURE_REASONS = ("no_ik", "unreachable", "collision_on_approach", "empty_grasp", "slip_while_carrying",
-                       "timeout", "invalid_goal")
+                       "timeout", "invalid_goal", "stuck_in_hand")
 # stages in pipeline order; stages not listed here follow in order of first appearance
 STAGE_ORDER = ("capture", "segmentation", "detection", "matching", "execution")
 UNKNOWN_REASON = "unknown"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -154,3 +155,38 @@ def plan_camera_move(kin: RobotKinematics, q_now: np.ndarray, camera_target: Pos
     if not result.success:
         return StagePlan("move_camera", None, REASON_NO_IK, f"camera pose has no IK solution ({result.message})")
     return StagePlan("move_camera", joint_move(q_now, result.q, kin.velocity_limits))
+
+
+def release_object(open_jaws: Callable[[], bool], remedies: Sequence[Callable[[], object]]) -> int | None:
+    """Let go of the object over the bin. ``open_jaws`` opens the jaws fully, waits until they stop and returns
+    whether anything still touches a finger. While something does, the next of ``remedies`` is applied and the jaws
+    opened again (the arm's, in order: move the open hand straight up, since a long object that reached the bin floor
+    before the jaws opened stands there leaning on a finger; close the jaws, so that an object wedged between the open
+    fingers moves; tilt the hand back and forth). Returns how many remedies it took (0: the first opening freed the
+    hand), or None when something still touches the fingers after the last."""
+    if not open_jaws():
+        return 0
+    for k, remedy in enumerate(remedies, start=1):
+        remedy()
+        if not open_jaws():
+            return k
+    return None
+
+
+def plan_tilts(kin: RobotKinematics, q_now: np.ndarray, angle: float) -> list[StagePlan]:
+    """Joint moves that tilt the hand about its TCP by +``angle`` and -``angle`` (rad) about the jaws' closing axis,
+    then about the axis across it, and back to ``q_now`` after each: a shake that lets an object hanging on a finger
+    slide off. Moves without an IK solution are left out."""
+    here = kin.fk(q_now)
+    plans: list[StagePlan] = []
+    for axis in (np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):  # the grasp frame's closing axis, then x
+        for sign in (1.0, -1.0):
+            c, s_ = math.cos(sign * angle), math.sin(sign * angle)
+            k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+            rotation = np.eye(3) + s_ * k + (1.0 - c) * (k @ k)  # Rodrigues
+            target = here @ Pose.from_rotation([0.0, 0.0, 0.0], rotation)
+            out = plan_joint_move("tilt", kin, q_now, target)
+            if out.ok:
+                plans.append(out)
+                plans.append(StagePlan("tilt_back", joint_move(out.path.positions[-1], q_now, kin.velocity_limits)))
+    return plans

@@ -36,7 +36,7 @@ from graspseg_ros import contract
 from graspseg_ros.grasp_scores import footprint_scores
 from graspseg_ros.kinematics import Pose, RobotKinematics
 from graspseg_ros.pick_planning import (PickConfig, StagePlan, Workspace, check_grasp, lifted, plan_approach, plan_camera_move, plan_home, plan_lift, plan_line,
-                                        plan_to_bin, plan_to_pregrasp)
+                                        plan_tilts, plan_to_bin, plan_to_pregrasp, release_object)
 from graspseg_ros.trajectories import JointPath
 
 R = ExecuteGrasp.Result
@@ -65,6 +65,8 @@ PARAMETERS: dict[str, Any] = {
     "pick.empty_width": 0.004,
     "pick.max_opening": 0.08,
     "pick.early_contact_distance": 0.03,  # contact further than this before the grasp = collision on approach
+    "pick.release_tries": 3,  # openings over the bin while something touches a finger: after moving up, after
+    # closing the jaws again (release_tries - 2 times), after tilting the hand; then stuck_in_hand
     "pick.bin_position": [-0.06, 0.55, 0.25],
     "workspace.lower": [0.05, -0.7, -0.05],
     "workspace.upper": [1.0, 0.7, 0.6],
@@ -110,6 +112,7 @@ class ArmExecutionNode(Node):
         self.stamp_tolerance = float(v["stamp_tolerance"])
         self.max_opening = float(v["pick.max_opening"])
         self.early_contact = float(v["pick.early_contact_distance"])
+        self.release_tries = max(int(v["pick.release_tries"]), 1)
         self.pick = PickConfig(
             pregrasp_distance=v["pick.pregrasp_distance"], lift_height=v["pick.lift_height"],
             approach_speed=v["pick.approach_speed"], lift_speed=v["pick.lift_speed"],
@@ -376,7 +379,23 @@ class ArmExecutionNode(Node):
                 self._go_home_path(measure, feedback)
                 raise StageFailure(R.REASON_SLIP, "object slipped out while carrying it to the bin")
             feedback("release")
-            self.gripper(self.max_opening, self.pick.grip_effort)
+            opening = lambda: self.gripper(self.max_opening, self.pick.grip_effort).contact  # noqa: E731
+            cycles = max(self.release_tries - 2, 0)
+            remedies = [lambda: self._lift_away(measure, feedback)]
+            remedies += [lambda: self.gripper(0.0, self.pick.grip_effort)] * cycles
+            remedies.append(lambda: self._tilt_shake(measure, feedback))
+            names = ["moving up"] + ["closing and opening the jaws again"] * cycles + ["tilting the hand"]
+            used = release_object(opening, remedies)
+            if used is None:
+                # the way home shakes the hand too: only an object still on the fingers there is stuck
+                self._go_home_path(measure, feedback)
+                if self.gripper(self.max_opening, self.pick.grip_effort).contact:
+                    raise StageFailure(R.REASON_STUCK_IN_HAND, "the object still touches the fingers after moving "
+                                       "up, closing and opening the jaws again, tilting the hand and going home")
+                self.get_logger().warn("the object stayed on the open fingers over the bin and let go on the way home")
+            elif used:
+                self.get_logger().warn(f"the object stayed on the open fingers over the bin; it let go after "
+                                       f"{names[used - 1]}")
         self._go_home_path(measure, feedback)
         result.message = "object placed back" if place_back else "object dropped in the bin"
 
@@ -389,6 +408,20 @@ class ArmExecutionNode(Node):
         feedback("release")
         self.gripper(self.max_opening, self.pick.grip_effort)
         self._retreat(measure, feedback)
+
+    def _tilt_shake(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
+        """Tilt the hand by 45 degrees either way about two axes and back (best effort; `plan_tilts`)."""
+        _, q = self.current()
+        for plan in measure.plan(lambda: plan_tilts(self.kin, q, math.radians(45.0))):
+            self.run_path(plan, feedback)
+
+    def _lift_away(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
+        """Move straight up by the lift height (best effort), e.g. away from the bin with the jaws open."""
+        self.get_logger().warn("something still touches the open fingers over the bin: moving up")
+        _, q = self.current()
+        lift = measure.plan(lambda: plan_lift(self.kin, q, self.pick))
+        if lift.ok:
+            self.run_path(StagePlan("lift_away", lift.path), feedback)
 
     def _retreat(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
         """Open the jaws and move straight up by the lift height (best effort)."""

@@ -47,6 +47,63 @@ def test_planning_failures_count_as_attempts_but_do_not_end_the_episode_by_defau
     assert strict.stop_reason(0.0) == STOP_CONSECUTIVE_FAILURES
 
 
+def test_an_object_left_in_the_hand_ends_the_episode_at_once() -> None:
+    from graspseg_ros.declutter import STOP_OBJECT_IN_HAND, STUCK_IN_HAND
+    from graspseg_ros.declutter_report import ARM_FAILURE_REASONS, STOP_REASONS
+
+    tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=3), num_objects=10)
+    tracker.record(True)
+    assert tracker.stop_reason(0.0) == ""
+    tracker.record(False, STUCK_IN_HAND)  # one failure, far from three in a row: it still ends the episode
+    assert tracker.stop_reason(0.0) == STOP_OBJECT_IN_HAND and tracker.consecutive_failures == 1
+    assert STUCK_IN_HAND in ARM_FAILURE_REASONS and STOP_OBJECT_IN_HAND in STOP_REASONS
+
+
+def test_the_release_tries_each_remedy_in_turn_while_a_finger_still_touches() -> None:
+    from graspseg_ros.pick_planning import release_object
+
+    def arm(touching: list[bool]):
+        calls: list[str] = []
+
+        def open_jaws() -> bool:
+            calls.append("open")
+            return touching.pop(0)
+
+        remedies = [lambda name=name: calls.append(name) for name in ("up", "close", "tilt")]
+        return calls, open_jaws, remedies
+
+    calls, open_jaws, remedies = arm([False])
+    assert release_object(open_jaws, remedies) == 0 and calls == ["open"]
+    calls, open_jaws, remedies = arm([True, False])  # leaning on a finger in the bin: moving up frees it
+    assert release_object(open_jaws, remedies) == 1 and calls == ["open", "up", "open"]
+    calls, open_jaws, remedies = arm([True, True, True, False])
+    assert release_object(open_jaws, remedies) == 3
+    assert calls == ["open", "up", "open", "close", "open", "tilt", "open"]
+    calls, open_jaws, remedies = arm([True, True, True, True])
+    assert release_object(open_jaws, remedies) is None  # stuck
+    calls, open_jaws, remedies = arm([True])
+    assert release_object(open_jaws, []) is None and calls == ["open"]
+
+
+def test_the_tilts_turn_the_hand_about_its_tcp_and_come_back() -> None:
+    from graspseg_ros.kinematics import RobotKinematics
+    from graspseg_ros.pick_planning import plan_tilts, plan_to_bin, PickConfig
+    from sim_bridge.robots import build_robot_description
+
+    description = build_robot_description("panda")
+    kin = RobotKinematics.from_description(description)
+    q = plan_to_bin(kin, np.asarray(description.home, float), PickConfig()).path.positions[-1]  # over the bin
+    plans = plan_tilts(kin, q, math.radians(45.0))
+    assert plans and len(plans) % 2 == 0
+    here = kin.fk(q)
+    for tilt, back in zip(plans[::2], plans[1::2]):
+        reached = kin.fk(tilt.path.positions[-1])
+        assert np.linalg.norm(reached.position - here.position) < 0.005  # about the TCP
+        cos = float(np.clip(np.trace(reached.rotation().T @ here.rotation()), -1.0, 3.0) - 1.0) / 2.0
+        assert abs(math.degrees(math.acos(max(min(cos, 1.0), -1.0))) - 45.0) < 2.0
+        assert np.allclose(back.path.positions[-1], q)
+
+
 def test_planning_failure_names_match_the_arm() -> None:
     from graspseg_ros import pick_planning
 

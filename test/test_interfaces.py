@@ -113,6 +113,7 @@ EXPECTED_REASONS = {
     "REASON_SLIP": "slip_while_carrying",
     "REASON_TIMEOUT": "timeout",
     "REASON_INVALID_GOAL": "invalid_goal",
+    "REASON_STUCK_IN_HAND": "stuck_in_hand",
 }
 
 

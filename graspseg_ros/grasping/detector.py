@@ -41,7 +41,12 @@ Pipeline of one call:
    * with ``clearance`` (a `clearance.GripperClearance`), a grasp whose open fingers or palm would meet a surface on the
      way down (the full depth image under their footprints, `clearance.gripper_fits`) is turned about its centre
      (instance mode, `clearance.fit_by_rotation`: 15..90 degrees, the opening re-measured on the instance mask) until
-     it fits, or dropped.
+     it fits, or dropped;
+   * with ``clearance`` and ``search_when_blocked`` (instance mode), an instance left without a grasp by the steps
+     above (none of its grasps fit, or it had none) gets the best of its mask's chords that the gripper fits down to
+     (`chord_search`: a closing axis every 15 degrees, a few chords of each near the centroid, more along the axes
+     square to the outline's longest edges, spread over the object; all instances' candidates checked in one batch
+     per frame), at most ``top_k``, quality = half the chord's centroid score.
 
 Timings (ms) of the last call: `GraspDetector.last_timings` ('preprocess', 'network', 'postprocess', 'total').
 
@@ -64,7 +69,8 @@ from torch import nn
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.precision import use_bf16
 
-from .clearance import GripperClearance, grippers_fit, prepare_depth, turned_grasps
+from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
+from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_depth, turned_grasps
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
@@ -259,6 +265,19 @@ def _fit_plane(u: np.ndarray, v: np.ndarray, y: np.ndarray) -> tuple[float, floa
 
 
 # ----------------------------------------------------------------------------------------------------------------
+# the chord search of `search_when_blocked` (`chord_search.chord_candidate_arrays`): rows this far apart (image px),
+# chords at least this long (px); per instance, of each closing axis of `chord_search.SEARCH_ANGLES_DEG` the
+# best-scored SEARCH_PER_AXIS, of the SEARCH_EDGE_AXES axes square to the outline's longest edges
+# (`chord_search.edge_closing_axes`) SEARCH_PER_EDGE_AXIS, each SEARCH_SEPARATION_PX from the others of its axis
+SEARCH_SPACING_PX = 3.0
+SEARCH_MIN_CHORD_PX = 3.0
+SEARCH_PER_AXIS = 3
+SEARCH_EDGE_AXES = 3
+SEARCH_PER_EDGE_AXIS = 8
+SEARCH_SEPARATION_PX = 16.0
+SEARCH_MAX_NORMAL_DEG = 20.0  # both ends of a chord meet the outline within this of square (antipodal contacts)
+SEARCH_ANGLES_RAD = tuple(math.radians(a) for a in SEARCH_ANGLES_DEG)
+
 # Detector
 # ----------------------------------------------------------------------------------------------------------------
 
@@ -286,9 +305,11 @@ class GraspDetector:
                  instance_margin: float = 0.25, background: str = "plane", background_margin_m: float = 0.02,
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
                  max_width_px: float | None = None, warmup_runs: int = 1,
-                 clearance: GripperClearance | None = None, label_open_margin_m: float | None = None) -> None:
+                 clearance: GripperClearance | None = None, label_open_margin_m: float | None = None,
+                 search_when_blocked: bool = False) -> None:
         self.metadata: dict = {}
         self.clearance = clearance
+        self.search_when_blocked = bool(search_when_blocked)
         if isinstance(model_or_path, (str, Path)):
             model_or_path, self.metadata = load_model(model_or_path)
         if not isinstance(model_or_path, nn.Module):
@@ -516,6 +537,28 @@ class GraspDetector:
             ok &= labels[r0:r1, c0:c1] == instance_id
         return float(np.median(patch[ok])) if ok.any() else math.nan
 
+    def _surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray,
+                        instance_id: int) -> np.ndarray:
+        """`_surface_depth` at many pixels of one instance at once: (N,) metres, NaN where none is valid."""
+        n = len(us)
+        if n == 0:
+            return np.zeros(0)
+        r = self.depth_window_px // 2
+        h, w = depth.shape
+        offsets = np.arange(-r, r + 1)
+        rows = np.rint(np.asarray(vs, np.float64)).astype(np.int64)[:, None, None] + offsets[None, :, None]
+        cols = np.rint(np.asarray(us, np.float64)).astype(np.int64)[:, None, None] + offsets[None, None, :]
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+        patch = depth[rows, cols].astype(np.float64)
+        ok = inside & np.isfinite(patch) & (patch > 0) & (labels[rows, cols] == instance_id)
+        patch = np.where(ok, patch, np.nan).reshape(n, -1)
+        out = np.full(n, np.nan)
+        some = ok.reshape(n, -1).any(axis=1)
+        if some.any():
+            out[some] = np.nanmedian(patch[some], axis=1)
+        return out
+
     def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
                   intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
         window = crop.window
@@ -553,7 +596,7 @@ class GraspDetector:
             results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects)
                             if g is not None])
         if self.clearance is not None:
-            results = self._fit_all(results, depth, labels, intrinsics, boxes)
+            results = self._fit_all(results, depth, labels, intrinsics, boxes, crops)
         return results
 
     def _peaks(self, maps: GraspMaps, mask: np.ndarray | None) -> list[GraspRectangle]:
@@ -594,17 +637,17 @@ class GraspDetector:
         return max(2, 2 * self.nms_distance_px) + reach + 2
 
     def _fit_all(self, per_crop: list[list[Grasp2D3D]], depth: np.ndarray, labels: np.ndarray | None,
-                 intrinsics: CameraIntrinsics,
-                 boxes: dict[int, tuple[slice, slice]] | None = None) -> list[list[Grasp2D3D]]:
+                 intrinsics: CameraIntrinsics, boxes: dict[int, tuple[slice, slice]] | None = None,
+                 crops: Sequence[_Crop] = ()) -> list[list[Grasp2D3D]]:
         """Every grasp that the open gripper fits down to as it is, else (instance mode) its first turned version that
         fits (the turns of `clearance.fit_by_rotation`, the opening re-measured on the instance mask); the rest are
         dropped. Two footprint batches for the whole frame: the grasps as they are, then every turn of the blocked
-        ones."""
+        ones. With ``search_when_blocked``, a third for the chords of the instances (``crops``) left without one."""
         assert self.clearance is not None
         flat = [g for gs in per_crop for g in gs]
-        if not flat:
-            return per_crop
         image = prepare_depth(depth)
+        if not flat:
+            return self._search_blocked(per_crop, crops, image, depth, labels, intrinsics, boxes)
         fits = grippers_fit(image, intrinsics, [g.rectangle for g in flat], [float(g.grasp.position[2]) for g in flat],
                             [g.width_m for g in flat], self.clearance)
         focal = math.sqrt(intrinsics.fx * intrinsics.fy)
@@ -639,6 +682,62 @@ class GraspDetector:
                     kept.append(Grasp2D3D(rect, float(rect.quality), grasp, g.surface_depth_m, g.instance_id))
                 k += 1
             out.append(kept)
+        return self._search_blocked(out, crops, image, depth, labels, intrinsics, boxes)
+
+    def _search_blocked(self, per_crop: list[list[Grasp2D3D]], crops: Sequence[_Crop], image: ClearanceDepth,
+                        depth: np.ndarray, labels: np.ndarray | None, intrinsics: CameraIntrinsics,
+                        boxes: dict[int, tuple[slice, slice]] | None) -> list[list[Grasp2D3D]]:
+        """With ``search_when_blocked`` (instance mode): the instances of ``crops`` whose ``per_crop`` entry is empty
+        get the best-scored chords of their masks that the gripper fits down to (module docstring), one footprint
+        batch for the frame; the other entries are returned as they are."""
+        if not self.search_when_blocked or labels is None or len(crops) != len(per_crop):
+            return per_crop
+        empty = [j for j, (crop, gs) in enumerate(zip(crops, per_crop)) if not gs and crop.instance_id >= 0]
+        if not empty:
+            return per_crop
+        assert self.clearance is not None
+        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        widest = self.max_fitting_width_m()
+        tried: list[tuple[int, GraspRectangle, float, float]] = []  # (crop index, rectangle, TCP depth, surface)
+        for j in empty:
+            crop = crops[j]
+            mask, origin = self._local_mask(labels, crop.instance_id, boxes)
+            z = depth[origin[1]:origin[1] + mask.shape[0], origin[0]:origin[0] + mask.shape[1]][mask]
+            z = z[np.isfinite(z) & (z > 0)]
+            if not z.size:
+                continue
+            # the loosest chord bound (the nearest surface); each candidate is held to its own TCP depth below
+            edges = {round(math.degrees(a)) % 180 for a in edge_closing_axes(mask, SEARCH_EDGE_AXES)}
+            budget = [SEARCH_PER_EDGE_AXIS if round(a) % 180 in edges else SEARCH_PER_AXIS for a in SEARCH_ANGLES_DEG]
+            u, v, angle, chord, score = chord_candidate_arrays(
+                mask, SEARCH_ANGLES_RAD, SEARCH_SPACING_PX, SEARCH_MIN_CHORD_PX, widest * focal / float(z.min()),
+                mask_origin=origin, per_angle=budget, separation_px=SEARCH_SEPARATION_PX,
+                max_normal_deg=SEARCH_MAX_NORMAL_DEG)
+            surface = self._surface_depths(depth, u, v, labels, crop.instance_id)
+            tcp = surface + self.grasp_depth_offset_m
+            if crop.table is not None:
+                table_depth = crop.table.depth(u, v)
+                capped = np.maximum(np.minimum(tcp, table_depth - self.table_clearance_m), surface)
+                tcp = np.where(np.isfinite(table_depth), capped, tcp)
+            with np.errstate(invalid="ignore"):
+                ok = np.isfinite(surface) & (chord * tcp / focal <= widest)
+            for i in np.flatnonzero(ok):
+                rect = GraspRectangle(float(u[i]), float(v[i]), float(angle[i]), float(chord[i]),
+                                      self.jaw_size_m * focal / float(tcp[i]), 0.5 * float(score[i])).normalized()
+                tried.append((j, rect, float(tcp[i]), float(surface[i])))
+        if not tried:
+            return per_crop
+        fits = grippers_fit(image, intrinsics, [t[1] for t in tried], [t[2] for t in tried],
+                            [t[1].width * t[2] / focal for t in tried], self.clearance)
+        found: dict[int, list[Grasp2D3D]] = {}
+        for (j, rect, tcp_depth, surface), ok in zip(tried, fits):
+            if ok:
+                grasp = rectangle_to_grasp(rect, tcp_depth, intrinsics)
+                found.setdefault(j, []).append(Grasp2D3D(rect, float(rect.quality), grasp, surface,
+                                                         crops[j].instance_id))
+        out = list(per_crop)
+        for j, grasps in found.items():
+            out[j] = self._suppress(grasps)
         return out
 
     @staticmethod

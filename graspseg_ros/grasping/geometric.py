@@ -192,8 +192,10 @@ class MaskGeometryDetector(GraspDetector):
                  width_margin_m: float = 0.0, grasp_depth_offset_m: float = 0.015,
                  jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, instance_margin: float = 0.25,
                  background: str = "plane", background_margin_m: float = 0.02, table_clearance_m: float = 0.005,
-                 isolation_px: int = DEFAULT_ISOLATION_PX, clearance: GripperClearance | None = None) -> None:
+                 isolation_px: int = DEFAULT_ISOLATION_PX, clearance: GripperClearance | None = None,
+                 search_when_blocked: bool = False) -> None:
         super().__init__(_NoNetwork(), crop_size=crop_size, threads=None, bf16=False, clearance=clearance,
+                         search_when_blocked=search_when_blocked,
                          quality_threshold=quality_threshold, top_k=top_k, nms_distance_px=nms_distance_px,
                          smoothing_sigma=smoothing_sigma, max_width_m=max_width_m,
                          grasp_depth_offset_m=grasp_depth_offset_m, jaw_size_m=jaw_size_m,

@@ -40,7 +40,7 @@ def make_instance_detector(method: str, weights: str | Path | None = None, **kwa
 def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
     """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
     config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
-    grasp_depth_offset, max_width, width_margin, collision_check and the gripper's sizes of
+    grasp_depth_offset, max_width, width_margin, collision_check, search_when_blocked and the gripper's sizes of
     `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError names a
     missing parameter."""
     return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
@@ -48,6 +48,7 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
                 nms_distance_px=int(params["nms_distance_px"]),
                 grasp_depth_offset_m=float(params["grasp_depth_offset"]), max_width_m=float(params["max_width"]),
                 width_margin_m=float(params["width_margin"]),
+                search_when_blocked=bool(params["search_when_blocked"]),
                 clearance=gripper_clearance_from(params)
                 if params["collision_check"] else None)
 
