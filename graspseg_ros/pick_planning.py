@@ -181,10 +181,7 @@ def plan_tilts(kin: RobotKinematics, q_now: np.ndarray, angle: float) -> list[St
     plans: list[StagePlan] = []
     for axis in (np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0])):  # the grasp frame's closing axis, then x
         for sign in (1.0, -1.0):
-            c, s_ = math.cos(sign * angle), math.sin(sign * angle)
-            k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-            rotation = np.eye(3) + s_ * k + (1.0 - c) * (k @ k)  # Rodrigues
-            target = here @ Pose.from_rotation([0.0, 0.0, 0.0], rotation)
+            target = here @ Pose.from_xyz_rpy([0.0, 0.0, 0.0], sign * angle * axis)  # a turn about that one axis
             out = plan_joint_move("tilt", kin, q_now, target)
             if out.ok:
                 plans.append(out)

@@ -416,20 +416,21 @@ class ArmExecutionNode(Node):
             self.run_path(plan, feedback)
 
     def _lift_away(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
-        """Move straight up by the lift height (best effort), e.g. away from the bin with the jaws open."""
+        """Move the open hand away from the bin, straight up (a release remedy)."""
         self.get_logger().warn("something still touches the open fingers over the bin: moving up")
-        _, q = self.current()
-        lift = measure.plan(lambda: plan_lift(self.kin, q, self.pick))
-        if lift.ok:
-            self.run_path(StagePlan("lift_away", lift.path), feedback)
+        self._move_up(measure, feedback, "lift_away")
 
     def _retreat(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
         """Open the jaws and move straight up by the lift height (best effort)."""
         self.gripper(self.max_opening, self.pick.grip_effort)
+        self._move_up(measure, feedback, "retreat")
+
+    def _move_up(self, measure: Measurements, feedback: Callable[[str], None], stage: str) -> None:
+        """Straight up by the lift height, as stage ``stage`` (best effort: nothing when no path is found)."""
         _, q = self.current()
         lift = measure.plan(lambda: plan_lift(self.kin, q, self.pick))
         if lift.ok:
-            self.run_path(StagePlan("retreat", lift.path), feedback)
+            self.run_path(StagePlan(stage, lift.path), feedback)
 
     def _go_home_path(self, measure: Measurements, feedback: Callable[[str], None]) -> None:
         _, q = self.current()

@@ -525,21 +525,12 @@ class GraspDetector:
                        instance_id: int) -> float:
         """Median valid depth in the ``depth_window_px`` square around (u, v); with ``labels``, of the pixels of
         ``instance_id`` only. NaN when there are none."""
-        r = self.depth_window_px // 2
-        col, row = int(round(u)), int(round(v))
-        h, w = depth.shape
-        r0, r1, c0, c1 = max(row - r, 0), min(row + r + 1, h), max(col - r, 0), min(col + r + 1, w)
-        if r1 <= r0 or c1 <= c0:
-            return math.nan
-        patch = depth[r0:r1, c0:c1]
-        ok = _valid(patch)
-        if labels is not None:
-            ok &= labels[r0:r1, c0:c1] == instance_id
-        return float(np.median(patch[ok])) if ok.any() else math.nan
+        return float(self._surface_depths(depth, np.array([u]), np.array([v]), labels, instance_id)[0])
 
-    def _surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray,
+    def _surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray | None,
                         instance_id: int) -> np.ndarray:
-        """`_surface_depth` at many pixels of one instance at once: (N,) metres, NaN where none is valid."""
+        """`_surface_depth` at many pixels at once: (N,) metres (the median in the depth's own precision, as
+        `numpy.median` of the valid values), NaN where none is valid."""
         n = len(us)
         if n == 0:
             return np.zeros(0)
@@ -550,14 +541,17 @@ class GraspDetector:
         cols = np.rint(np.asarray(us, np.float64)).astype(np.int64)[:, None, None] + offsets[None, None, :]
         inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
         rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
-        patch = depth[rows, cols].astype(np.float64)
-        ok = inside & np.isfinite(patch) & (patch > 0) & (labels[rows, cols] == instance_id)
-        patch = np.where(ok, patch, np.nan).reshape(n, -1)
-        out = np.full(n, np.nan)
-        some = ok.reshape(n, -1).any(axis=1)
-        if some.any():
-            out[some] = np.nanmedian(patch[some], axis=1)
-        return out
+        patch = depth[rows, cols]
+        ok = inside & np.isfinite(patch) & (patch > 0)
+        if labels is not None:
+            ok &= labels[rows, cols] == instance_id
+        ok = ok.reshape(n, -1)
+        ordered = np.sort(np.where(ok, patch.reshape(n, -1), np.inf), axis=1)  # the valid ones first, ascending
+        count = ok.sum(axis=1)
+        low = ordered[np.arange(n), np.maximum(count - 1, 0) // 2]
+        high = ordered[np.arange(n), np.maximum(count, 1) // 2]
+        middle = np.where(count % 2 == 1, low, (low + high) / np.asarray(2, ordered.dtype))
+        return np.where(count > 0, middle.astype(np.float64), np.nan)
 
     def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
                   intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
@@ -645,9 +639,9 @@ class GraspDetector:
         ones. With ``search_when_blocked``, a third for the chords of the instances (``crops``) left without one."""
         assert self.clearance is not None
         flat = [g for gs in per_crop for g in gs]
-        image = prepare_depth(depth)
         if not flat:
-            return self._search_blocked(per_crop, crops, image, depth, labels, intrinsics, boxes)
+            return self._search_blocked(per_crop, crops, None, depth, labels, intrinsics, boxes)
+        image = prepare_depth(depth)
         fits = grippers_fit(image, intrinsics, [g.rectangle for g in flat], [float(g.grasp.position[2]) for g in flat],
                             [g.width_m for g in flat], self.clearance)
         focal = math.sqrt(intrinsics.fx * intrinsics.fy)
@@ -684,12 +678,13 @@ class GraspDetector:
             out.append(kept)
         return self._search_blocked(out, crops, image, depth, labels, intrinsics, boxes)
 
-    def _search_blocked(self, per_crop: list[list[Grasp2D3D]], crops: Sequence[_Crop], image: ClearanceDepth,
+    def _search_blocked(self, per_crop: list[list[Grasp2D3D]], crops: Sequence[_Crop], image: ClearanceDepth | None,
                         depth: np.ndarray, labels: np.ndarray | None, intrinsics: CameraIntrinsics,
                         boxes: dict[int, tuple[slice, slice]] | None) -> list[list[Grasp2D3D]]:
         """With ``search_when_blocked`` (instance mode): the instances of ``crops`` whose ``per_crop`` entry is empty
         get the best-scored chords of their masks that the gripper fits down to (module docstring), one footprint
-        batch for the frame; the other entries are returned as they are."""
+        batch for the frame (on ``image``, the depth prepared for the check; None: prepared here when needed); the
+        other entries are returned as they are."""
         if not self.search_when_blocked or labels is None or len(crops) != len(per_crop):
             return per_crop
         empty = [j for j, (crop, gs) in enumerate(zip(crops, per_crop)) if not gs and crop.instance_id >= 0]
@@ -727,8 +722,8 @@ class GraspDetector:
                 tried.append((j, rect, float(tcp[i]), float(surface[i])))
         if not tried:
             return per_crop
-        fits = grippers_fit(image, intrinsics, [t[1] for t in tried], [t[2] for t in tried],
-                            [t[1].width * t[2] / focal for t in tried], self.clearance)
+        fits = grippers_fit(prepare_depth(depth) if image is None else image, intrinsics, [t[1] for t in tried],
+                            [t[2] for t in tried], [t[1].width * t[2] / focal for t in tried], self.clearance)
         found: dict[int, list[Grasp2D3D]] = {}
         for (j, rect, tcp_depth, surface), ok in zip(tried, fits):
             if ok:
