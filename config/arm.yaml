@@ -29,6 +29,8 @@
       release_tries: 3           # re-openings over the bin while a finger still touches something: after moving up,
                                  #   after closing again (release_tries - 2 times), after a tilt; then stuck_in_hand
       bin_position: [-0.06, 0.55, 0.25]  # TCP above the bin (base frame)
+      reach_tilts: [15.0, 30.0]  # deg: a grasp the arm has no IK for as given (past its reach straight down) is
+                                 #   tried tilted by these, the hand leaning back towards the base; [0.0] = never
     workspace:                   # box (base frame, m) a grasp must lie in
       lower: [0.05, -0.7, -0.05]
       upper: [1.0, 0.7, 0.6]

@@ -22,16 +22,19 @@
                                  #   (objects beyond the fixed view's border); [] = the observation pose only
     object_views: 4              # then up to this many views from straight above objects that showed no grasp (an
                                  #   object cut by a view's border is whole and in the middle there); 0 = none
+    object_view_pullbacks: [0.05, 0.1, 0.15]  # m: an object view the arm cannot reach is tried this much nearer
+                                 #   the robot's base, in turn (the object then off the image centre)
     object_view_spacing: 0.08    # m: an object this close to where the camera already looked gets no view of its own
     move_timeout: 60.0           # s for one MoveCamera goal (extra views)
     settle_time: 0.5             # s after going home before using a free-running camera's image
     place_back: false            # put each object back after the lift (OS / OE mode)
-    max_consecutive_failures: 2  # 2 as in VGN, 3 as in the Fast UOIS experiment
+    max_consecutive_failures: 3  # 3 as in the Fast UOIS experiment (whose GSR the targets quote), 2 as in VGN
     planning_failures_end_episode: false  # true: no_ik / unreachable (the hand never reached the object) count
                                  #   towards max_consecutive_failures; they always count as attempts
     retry_exclusion_radius: 0.03 # m: a grasp this close to one that already failed in the episode is not tried again
-    retry_collisions_after_success: false  # true: after a success, a grasp that met something on the way down may be
-                                 #   tried again (the neighbour it met may be gone; v7); false: never from that spot
+    collision_retry_radius: 0.1  # m: a grasp that met something on the way down may be tried again after a success
+                                 #   within this distance of it (the neighbour it met may be what was taken away);
+                                 #   0 = never (v6), a huge value = after any success (v7)
     max_attempts: 0              # 0 = 2 x objects + 5
     max_episode_time: 1800.0     # s of wall time
     perception_timeout: 30.0     # s from a capture to /grasps/per_object (then: node failure)
@@ -42,7 +45,7 @@
     service_timeout: 30.0        # s for go-home and capture
     reset_timeout: 300.0         # s for a scene reset
     use_ground_truth: true       # sim only: count objects on the table / in the bin, name the grasped object
-    graspable_width: 0.06        # m: objects left whose footprint is narrower count as graspable (DR of graspable)
+    graspable_width: 0.065       # m: objects left whose footprint is narrower count as graspable (DR of graspable)
     table_region:                # world box (m) of "on the table"
       lower: [0.08, -0.62, -0.03]
       upper: [0.92, 0.62, 0.6]

@@ -16,8 +16,9 @@ grasp_detection:
     nms_distance_px: 10
     grasp_depth_offset: 0.015    # m below the visible surface for the TCP
     max_width: 0.08              # m, the gripper's largest opening (Panda hand)
-    width_margin: 0.02           # m, mask_geometry: objects wider than max_width - width_margin get no grasp
-                                 #   (the arm opens to width + 0.02 m: the fingers need that clearance)
+    width_margin: 0.015          # m, mask_geometry: objects wider than max_width - width_margin get no grasp, and
+                                 #   no turn or chord closes on more (the arm opens to width + 0.02 m, at most
+                                 #   max_width: >= 7.5 mm beside each side, which the clearance check tests)
     collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
     search_when_blocked: true    # with collision_check, an instance left without a grasp gets the best of its
                                  #   mask's chords (every 15 degrees) that the open gripper fits down to

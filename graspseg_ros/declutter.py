@@ -21,6 +21,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Iterable, Sequence
 
+import math
+
 import numpy as np
 
 STOP_TABLE_CLEAR = "table_clear"
@@ -53,10 +55,10 @@ SPLITS = ("train", "val", "test", "all")
 SOURCES = ("mixed", "random_urdfs", "primitives", "dir")
 ROBOTS = ("panda", "ur5")
 
-# m: the widest object side the Panda hand grips from above (8 cm opening less the 2 cm it opens beyond the object).
-# Objects left with a narrower footprint count as graspable (DR of graspable objects); the benchmark's
-# --graspable-only draws only objects that rest at most this wide.
-GRASPABLE_WIDTH = 0.06
+# m: the widest object side the Panda hand grips from above: its 8 cm opening less grasp_detection's width_margin
+# (1.5 cm; the arm opens 2 cm beyond the object, at most 8 cm). Objects left with a narrower footprint count as
+# graspable (DR of graspable objects). 6 cm until 2026-12-18, when the detector's margin was 2 cm.
+GRASPABLE_WIDTH = 0.065
 # m: the benchmark's --graspable-only draws objects whose narrower side lying flat is at most this: the primitives'
 # own graspable-side bound (sim_bridge.objects._NARROW_RANGE). pybullet's random_urdfs at scale 0.6 measure 6.0-6.2 cm
 # there by their bounding box (their blobs are narrower) and 136 of the 144 in the test split are kept; primitive
@@ -172,7 +174,7 @@ def census(labels: Iterable[int], positions: np.ndarray, table: WorldBox = DEFAU
 class EpisodeLimits:
     """Stop conditions of one episode (module docstring)."""
 
-    max_consecutive_failures: int = 2
+    max_consecutive_failures: int = 3
     max_attempts: int = 0  # 0 = 2 x objects + 5
     max_episode_s: float = 1800.0
     planning_failures_end_episode: bool = False  # True: PLANNING_FAILURES count towards max_consecutive_failures
@@ -235,6 +237,21 @@ def perception_stop_reason(num_objects_seen: int, num_objects_with_grasps: int) 
     return ""
 
 
+def still_ruled_out(hopeless: Sequence[bool], reasons: Sequence[str],
+                    failed_positions: Sequence[Sequence[float] | None], success_position: Sequence[float] | None, radius_m: float) -> list[bool]:
+    """The `NO_RETRY_FAILURES` flags of an episode's failed grasps after a success at ``success_position`` (world,
+    m): a grasp that failed with a `PILE_DEPENDENT_FAILURES` reason (a finger met something on the way down) within
+    ``radius_m`` of the grasp that just succeeded may be tried again, since the neighbour it met may be the object
+    just taken away; every other flag stays. ``radius_m`` = inf: after any success; 0 (or an unknown position):
+    never."""
+    out = []
+    for flag, reason, position in zip(hopeless, reasons, failed_positions):
+        near = (radius_m > 0 and position is not None and success_position is not None
+                and float(np.linalg.norm(np.subtract(position, success_position))) <= radius_m)
+        out.append(bool(flag) and not (near and reason in PILE_DEPENDENT_FAILURES))
+    return out
+
+
 def avoid_failed(selected: object, selected_position: Sequence[float],
                  alternatives: Sequence[tuple[object, Sequence[float], float]],
                  failed_positions: Sequence[Sequence[float]], radius_m: float,
@@ -256,6 +273,20 @@ def avoid_failed(selected: object, selected_position: Sequence[float],
     if pool:
         return alternatives[max(pool)[1]][0], True
     return (None, False) if near(selected_position, no_retry_positions) else (selected, False)
+
+
+def pulled_back(xy: Sequence[float], distances_m: Sequence[float]) -> list[tuple[float, float]]:
+    """``xy`` (world, m), then ``xy`` moved each of ``distances_m`` towards the robot's base (the origin), none past
+    it: where to put the camera of an object view when straight above the object is out of the arm's reach (the
+    object then shows off the image centre, on the side away from the base)."""
+    x, y = float(xy[0]), float(xy[1])
+    out = [(x, y)]
+    norm = math.hypot(x, y)
+    for d in distances_m:
+        if 0 < float(d) < norm:
+            scale = 1.0 - float(d) / norm
+            out.append((x * scale, y * scale))
+    return out
 
 
 def object_view_targets(objects_xy: Sequence[Sequence[float]], looked_at: Sequence[Sequence[float]],

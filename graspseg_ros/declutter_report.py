@@ -208,6 +208,9 @@ class AttemptRecord(_Record):
         return "success" if self.success else (self.failure_reason or UNKNOWN_REASON)
 
 
+LEFT_OBJECT_FIELDS = ("footprint_width_m", "x", "y")  # the numbers of each entry of EpisodeRecord.objects_left
+
+
 @dataclass
 class EpisodeRecord(_Record):
     """One declutter episode.
@@ -230,10 +233,14 @@ class EpisodeRecord(_Record):
     message: str = ""
     objects_left_graspable: int = -1  # objects still on the table at the end that a top-down grasp could hold
     #   (ground truth: a horizontal footprint width within the hand's opening); -1 = not known
+    objects_left: list[dict[str, Any]] = field(default_factory=list)  # each object still on the table at the end
+    #   (ground truth): {"name", "footprint_width_m" (horizontal, m), "x", "y" (world, m)}; empty when not known
 
     def __post_init__(self) -> None:
         self.episode = int(self.episode)
         self.objects_left_graspable = int(self.objects_left_graspable)
+        self.objects_left = [{"name": str(o["name"]), **{k: _float_or_nan(o[k]) for k in LEFT_OBJECT_FIELDS}}
+                             for o in self.objects_left]
         self.scenario = dict(self.scenario)
         self.methods = {str(k): str(v) for k, v in dict(self.methods).items()}
         for name in ("objects_present", "objects_removed", "attempts", "successes"):
@@ -400,6 +407,17 @@ def metrics_markdown(metrics: Mapping[str, Any]) -> str:
     stops = metrics.get("stop_reasons") or {}
     rows.append(("stop reasons", ", ".join(f"{k} ({v})" for k, v in stops.items()) or "-"))
     return _md_table(("metric", "value"), rows)
+
+
+def episodes_markdown(episodes: Sequence[EpisodeRecord]) -> str:
+    """A Markdown table with one row per episode: its seed, stop reason, counts and the objects left on the table
+    (name, footprint width, world x, y), when known."""
+    header = ("ep", "seed", "stop", "attempts", "successes", "removed / present", "left on the table")
+    body = [(e.episode, e.scenario.get("seed", ""), e.stop_reason, e.attempts, e.successes,
+             f"{e.objects_removed} / {e.objects_present}",
+             ", ".join(f"{o['name']} {_fmt(100.0 * o['footprint_width_m'], 1)} cm at ({_fmt(o['x'])}, {_fmt(o['y'])})"
+                       for o in e.objects_left) or "-") for e in episodes]
+    return _md_table(header, body)
 
 
 def attempts_markdown(attempts: Sequence[AttemptRecord]) -> str:
@@ -741,7 +759,7 @@ def write_run_folder(folder: str | Path, episodes: Sequence[EpisodeRecord], atte
     """Writes the report of a run into ``folder`` (created if needed) and returns its :func:`episode_metrics`.
 
     Files: summary.json ({'title', 'metrics', 'episodes', 'attempts'}, strict JSON with NaN as null),
-    attempts.csv (:func:`write_attempts_csv`), summary.md (metrics table + one row per attempt),
+    attempts.csv (:func:`write_attempts_csv`), summary.md (metrics table, one row per episode, one per attempt),
     success_per_attempt.png, stage_times.png and contact_sheet.png (from the attempts' images, paths relative to
     ``folder``; missing images are skipped with a warning). Every file is written even for an empty run.
     """
@@ -755,7 +773,7 @@ def write_run_folder(folder: str | Path, episodes: Sequence[EpisodeRecord], atte
     md = [f"# {title or 'Declutter run'}\n", "## Metrics\n", metrics_markdown(metrics),
           "\nGSR = successful attempts / attempts. DR = objects carried off the table by successful grasps / objects "
           "present at the start (pooled over episodes; knocked-off objects are not removed).\n",
-          "\n## Attempts\n", attempts_markdown(attempts)]
+          "\n## Episodes\n", episodes_markdown(episodes), "\n## Attempts\n", attempts_markdown(attempts)]
     (root / SUMMARY_MD).write_text("\n".join(md), encoding="utf-8")
     plot_success_per_attempt(root / SUCCESS_PLOT, attempts, title)
     plot_stage_times(root / STAGE_PLOT, attempts, title)

@@ -48,6 +48,8 @@ class PickConfig:
     max_approach_tilt_deg: float = 90.0  # approach directions further than this from straight down are refused
     bin_position: tuple[float, float, float] = (-0.06, 0.55, 0.25)  # TCP above the bin, jaws pointing down
     workspace: Workspace = field(default_factory=Workspace)
+    reach_tilts_deg: tuple[float, ...] = ()  # a grasp the arm cannot reach as given is tried tilted by these (deg,
+    #   in order; `reach_tilts`), the hand leaning back towards the base; () = never
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,49 @@ def plan_to_pregrasp(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, confi
     if not solve(kin, grasp, q_now).success:
         return StagePlan("pregrasp", None, REASON_NO_IK, "grasp pose has no IK solution")
     return plan_joint_move("pregrasp", kin, q_now, offset_along_approach(grasp, -config.pregrasp_distance))
+
+
+def reach_tilts(grasp: Pose, angles_deg: Sequence[float]) -> list[tuple[float, Pose]]:
+    """The grasp turned about its TCP so that the hand leans back towards the base (the base frame's origin): for
+    each angle, turned about the closing axis (the grasp frame's y: the jaws still close on the same line) and about
+    the jaw axis (x), each the way that tilts the approach (z) away from the base; an axis whose turn moves the
+    approach less than a quarter of the angle away from the base is left out, and the one that leans more comes
+    first. A grasp past the arm's top-down reach (the wrist must stay above the object) may be reachable so.
+    Returns (angle deg, pose) pairs. Angles <= 0 are skipped; a grasp straight above the base has no way back and
+    gets none."""
+    radial = np.array([grasp.position[0], grasp.position[1]], float)
+    if np.linalg.norm(radial) < 1e-6:
+        return []
+    radial /= np.linalg.norm(radial)
+    out: list[tuple[int, float, float, Pose]] = []
+    for order, angle in enumerate(angles_deg):
+        a = math.radians(float(angle))
+        if not (math.isfinite(a) and a > 0):
+            continue
+        for rpy in ((0.0, a, 0.0), (0.0, -a, 0.0), (a, 0.0, 0.0), (-a, 0.0, 0.0)):
+            turned = grasp @ Pose.from_xyz_rpy((0.0, 0.0, 0.0), rpy)
+            lean = float(turned.rotation()[:2, 2] @ radial)  # > 0: the approach points away from the base
+            if lean >= 0.25 * math.sin(a):  # at least a quarter of the tilt away from the base
+                out.append((order, -lean, float(angle), turned))
+    out.sort(key=lambda item: (item[0], item[1]))
+    return [(angle, pose) for _, _, angle, pose in out]
+
+
+def plan_reachable_pregrasp(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose,
+                            config: PickConfig) -> tuple[Pose, StagePlan, float]:
+    """`plan_to_pregrasp` of ``grasp``; where that fails with no IK, or the straight approach from the pre-grasp
+    cannot be planned, the first of `reach_tilts` (``config.reach_tilts_deg``) for which both can. Returns (the grasp
+    to execute, its pre-grasp plan, the tilt in degrees, 0 for the grasp as given); with no tilt that works, the
+    grasp as given and its plan (which then fails as it would have)."""
+    plan = plan_to_pregrasp(kin, q_now, grasp, config)
+    if plan.ok and plan_approach(kin, plan.path.positions[-1], grasp, config).ok:
+        return grasp, plan, 0.0
+    if plan.ok or plan.reason == REASON_NO_IK:
+        for angle, tilted in reach_tilts(grasp, config.reach_tilts_deg):
+            tilted_plan = plan_to_pregrasp(kin, q_now, tilted, config)
+            if tilted_plan.ok and plan_approach(kin, tilted_plan.path.positions[-1], tilted, config).ok:
+                return tilted, tilted_plan, angle
+    return grasp, plan, 0.0
 
 
 def plan_approach(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, config: PickConfig) -> StagePlan:

@@ -17,7 +17,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, TypeVar
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
@@ -36,7 +36,7 @@ from graspseg_ros import contract
 from graspseg_ros.grasp_scores import footprint_scores
 from graspseg_ros.kinematics import Pose, RobotKinematics
 from graspseg_ros.pick_planning import (PickConfig, StagePlan, Workspace, check_grasp, lifted, plan_approach, plan_camera_move, plan_home, plan_lift, plan_line,
-                                        plan_tilts, plan_to_bin, plan_to_pregrasp, release_object)
+                                        plan_reachable_pregrasp, plan_tilts, plan_to_bin, release_object)
 from graspseg_ros.trajectories import JointPath
 
 R = ExecuteGrasp.Result
@@ -68,6 +68,8 @@ PARAMETERS: dict[str, Any] = {
     "pick.release_tries": 3,  # openings over the bin while something touches a finger: after moving up, after
     # closing the jaws again (release_tries - 2 times), after tilting the hand; then stuck_in_hand
     "pick.bin_position": [-0.06, 0.55, 0.25],
+    "pick.reach_tilts": [15.0, 30.0],  # deg: a grasp the arm has no IK for is tried tilted by these, the hand
+    # leaning back towards the base (pick_planning.reach_tilts); [0.0] = never
     "workspace.lower": [0.05, -0.7, -0.05],
     "workspace.upper": [1.0, 0.7, 0.6],
 }
@@ -79,12 +81,15 @@ class StageFailure(Exception):
         self.reason = reason
 
 
+_Plan = TypeVar("_Plan")
+
+
 @dataclass
 class Measurements:
     planning_time: float = 0.0
     started: float = field(default_factory=time.monotonic)
 
-    def plan(self, planner: Callable[[], StagePlan]) -> StagePlan:
+    def plan(self, planner: Callable[[], _Plan]) -> _Plan:
         t0 = time.perf_counter()
         try:
             return planner()
@@ -118,6 +123,7 @@ class ArmExecutionNode(Node):
             approach_speed=v["pick.approach_speed"], lift_speed=v["pick.lift_speed"],
             open_margin=v["pick.open_margin"], grip_effort=v["pick.grip_effort"], empty_width=v["pick.empty_width"],
             bin_position=tuple(v["pick.bin_position"]),
+            reach_tilts_deg=tuple(float(a) for a in v["pick.reach_tilts"]),
             workspace=Workspace(tuple(v["workspace.lower"]), tuple(v["workspace.upper"])))
 
         self._lock = threading.Lock()  # one motion at a time
@@ -333,7 +339,10 @@ class ArmExecutionNode(Node):
         if not math.isfinite(width) or width < 0:
             raise StageFailure(R.REASON_INVALID_GOAL, f"grasp width {width} is not a finite width >= 0")
         _, q = self.current()
-        pregrasp = measure.plan(lambda: plan_to_pregrasp(self.kin, q, grasp, self.pick))
+        # past the reach as given (no IK, or no straight approach): leaning back (pick_planning.reach_tilts)
+        grasp, pregrasp, tilt = measure.plan(lambda: plan_reachable_pregrasp(self.kin, q, grasp, self.pick))
+        if tilt > 0:
+            self.get_logger().info(f"grasp out of reach as given: tilting the hand {tilt:.0f} deg back")
         if not pregrasp.ok:  # refused before anything moved
             raise StageFailure(pregrasp.reason, pregrasp.message)
         before = self._object_snapshot()

@@ -46,10 +46,11 @@ from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parame
 from graspseg_ros import contract
 from graspseg_ros.camera_model import transform_points
 from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
-                                    PILE_DEPENDENT_FAILURES, PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP,
+                                    PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP,
                                     STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
                                     EpisodeLimits, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
-                                    footprint_width, object_view_targets, perception_stop_reason, scenario_from)
+                                    footprint_width, object_view_targets, perception_stop_reason, pulled_back,
+                                    scenario_from, still_ruled_out)
 from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
                                            save_attempt_images, write_run_folder)
 
@@ -75,15 +76,18 @@ PARAMETERS: dict[str, Any] = {
     "object_views": 4,            # then up to this many views from straight above objects that showed no grasp
                                   # (an object cut by a view's border, or seen at its edge, is whole and in the
                                   # middle there); 0 = none
+    "object_view_pullbacks": [0.05, 0.1, 0.15],  # m: an object view the arm cannot reach is tried this much
+                                  # nearer the base, in turn
     "object_view_spacing": 0.08,  # m: an object this close to where the camera already looked gets no view of its own
     "move_timeout": 60.0,         # s for one MoveCamera goal (extra views)
     "settle_time": 0.5,           # s to wait after going home before a capture without trigger
     "place_back": False,          # put each object back after the lift (OS / OE measurement mode)
-    "max_consecutive_failures": 2,
+    "max_consecutive_failures": 3,  # as in the Fast UOIS robot experiment (2 in VGN)
     "planning_failures_end_episode": False,  # true: no_ik / unreachable count towards max_consecutive_failures
     "retry_exclusion_radius": 0.03,  # m: a grasp this close to one that failed in the episode is not tried again
-    "retry_collisions_after_success": False,  # true: after a success, a grasp that met something on the way
-                                  # down may be tried again (the neighbour it met may be gone; v7); false: never
+    "collision_retry_radius": 0.1,  # m: a grasp that met something on the way down may be tried again after a
+                                  # success within this of it (the neighbour it met may be gone); 0 = never (v6),
+                                  # a huge value = after any success (v7)
     "max_attempts": 0,            # 0 = 2 x objects + 5
     "max_episode_time": 1800.0,   # s of wall time
     "perception_timeout": 30.0,   # s from the capture to /grasps/per_object (node failure after that)
@@ -276,21 +280,22 @@ class DeclutterNode(Node):
         positions = np.array([[o.pose.position.x, o.pose.position.y, o.pose.position.z] for o in objs], float)
         return census([o.label for o in objs], positions.reshape(-1, 3), self.table, self.bin)
 
-    def graspable_left(self, end: Any) -> int:
-        """Objects still on the table whose footprint a top-down grasp could span (ground truth)."""
+    def objects_left(self, end: Any) -> list[dict[str, Any]] | None:
+        """Name, horizontal footprint width (m) and world x, y (m) of each object still on the table (ground truth;
+        None: not known)."""
         if self.gt_objects is None:
-            return -1
+            return None
         on_table = set(end.on_table)
-        limit = float(self.v["graspable_width"])
-        count = 0
+        left = []
         for o in self.gt_objects.objects:
             if int(o.label) not in on_table:
                 continue
             lo = (o.local_aabb_min.x, o.local_aabb_min.y, o.local_aabb_min.z)
             hi = (o.local_aabb_max.x, o.local_aabb_max.y, o.local_aabb_max.z)
             position, quaternion = pose_arrays(o.pose)
-            count += footprint_width(lo, hi, position, quaternion) <= limit
-        return count
+            left.append({"name": o.name or f"label {int(o.label)}", "x": float(position[0]), "y": float(position[1]),
+                         "footprint_width_m": float(footprint_width(lo, hi, position, quaternion))})
+        return left
 
     def object_name(self, stamp: float, u: float, v: float) -> str:
         """Name of the ground-truth object under pixel (u, v) of the capture ``stamp`` ('' unknown)."""
@@ -441,21 +446,27 @@ class DeclutterNode(Node):
             return False
         dx, dy = self.extra_views[view - 1]
         position, quaternion = self.home_camera
-        return self.move_camera(position + np.array([dx, dy, 0.0]), quaternion, f"extra view {view} "
-                                f"({dx:+.2f}, {dy:+.2f}) m")
+        self.move_camera(position + np.array([dx, dy, 0.0]), quaternion, f"extra view {view} ({dx:+.2f}, {dy:+.2f}) m")
+        return True  # a move that ended short still gives a view
 
     def move_camera_above(self, xy: tuple[float, float]) -> bool:
         """Move the camera straight above the world point ``xy`` at the observation pose's height and orientation
-        (an object view)."""
+        (an object view); where the arm cannot get there, as close as it can of the points `object_view_pullbacks`
+        towards the base (`pulled_back`), the object then off the image centre."""
         if self.home_camera is None:
             return False
         position, quaternion = self.home_camera
-        return self.move_camera(np.array([xy[0], xy[1], position[2]]), quaternion, f"the view above "
-                                f"({xy[0]:+.2f}, {xy[1]:+.2f}) m")
+        candidates = pulled_back(xy, [float(d) for d in self.v["object_view_pullbacks"]])
+        for k, (x, y) in enumerate(candidates):
+            what = f"the view above ({xy[0]:+.2f}, {xy[1]:+.2f}) m" + (
+                f", {math.hypot(xy[0] - x, xy[1] - y):.2f} m back towards the base" if k else "")
+            if self.move_camera(np.array([x, y, position[2]]), quaternion, what, quiet=k + 1 < len(candidates)):
+                return True
+        return True  # as go_to_view: the view is used from wherever the arm stopped
 
-    def move_camera(self, position: np.ndarray, quaternion: np.ndarray, what: str) -> bool:
-        """A MoveCamera goal to the camera pose (world); True once the arm has answered (a move that ends short is
-        logged: the view is still used), NodeFailure when it does not answer."""
+    def move_camera(self, position: np.ndarray, quaternion: np.ndarray, what: str, quiet: bool = False) -> bool:
+        """A MoveCamera goal to the camera pose (world): whether the arm reached it (a move that ends short is
+        logged unless ``quiet``; `go_to_view` uses the view all the same), NodeFailure when it does not answer."""
         target = PoseStamped(pose=pose_msg(position, quaternion))
         target.header.frame_id = contract.WORLD_FRAME
         if not self.move_client.wait_for_server(timeout_sec=10.0):
@@ -473,9 +484,9 @@ class DeclutterNode(Node):
         if not self.spin_until(result.done, float(self.v["move_timeout"])):
             raise self._failure(f"MoveCamera: no result within {self.v['move_timeout']:.0f} s")
         outcome = result.result().result
-        if not outcome.success:
+        if not outcome.success and not quiet:
             self.get_logger().warn(f"{what} not reached: {outcome.message}")
-        return True
+        return bool(outcome.success)
 
     def capture_and_perceive(self) -> tuple[float, ObjectGraspsArray, Grasp | None]:
         """A capture and the perception chain's answer for it. Images travel best-effort, so a frame can be lost on
@@ -649,12 +660,14 @@ class DeclutterNode(Node):
             removed = len(set(end_census.in_bin) - set(start_census.in_bin))
         if self.v["place_back"]:
             removed = 0
-        left_graspable = self.graspable_left(end_census) if end_census is not None else -1
+        left = self.objects_left(end_census) if end_census is not None else None
+        limit = float(self.v["graspable_width"])
+        left_graspable = -1 if left is None else sum(o["footprint_width_m"] <= limit for o in left)
         return EpisodeRecord(episode=index, scenario=scenario, methods=methods, objects_present=present,
                              objects_removed=min(removed, present), attempts=tracker.attempts,
                              successes=tracker.successes, stop_reason=stop_reason,
                              wall_time_s=time.monotonic() - started, message=message,
-                             objects_left_graspable=left_graspable)
+                             objects_left_graspable=left_graspable, objects_left=left or [])
 
     def attempt(self, episode: int, tracker: EpisodeTracker) -> str:
         """One attempt; returns a stop reason found by perception ('' = go on). Records the attempt if one was
@@ -695,14 +708,16 @@ class DeclutterNode(Node):
             record.objects_on_table_after = -1 if after is None else len(after.on_table)
         record.images = self.save_images(episode, number, stamp, grasp)
         tracker.record(record.success, record.failure_reason)
+        pose = self.camera_pose_at(stamp)
+        world = None if pose is None else tuple(transform_points(np.array(_position(grasp)), *pose))
         if not record.success:
-            pose = self.camera_pose_at(stamp)
-            world = None if pose is None else tuple(transform_points(np.array(_position(grasp)), *pose))
             self.failed_positions.append((view, _position(grasp), world,
                                           record.failure_reason in NO_RETRY_FAILURES, record.failure_reason))
-        elif self.v["retry_collisions_after_success"]:  # an object is gone: what an approach met may have gone too
-            self.failed_positions = [(v, p, w, hopeless and reason not in PILE_DEPENDENT_FAILURES, reason)
-                                     for v, p, w, hopeless, reason in self.failed_positions]
+        elif self.failed_positions:  # an object is gone: what an approach met next to it may have gone too
+            _, _, worlds, flags, reasons = zip(*self.failed_positions)
+            flags = still_ruled_out(flags, reasons, worlds, world, float(self.v["collision_retry_radius"]))
+            self.failed_positions = [(v, p, w, flag, reason)
+                                     for (v, p, w, _, reason), flag in zip(self.failed_positions, flags)]
         self.attempts.append(record)
         outcome = "success" if record.success else f"failed ({record.failure_reason or 'unknown'})"
         self.get_logger().info(
@@ -762,6 +777,10 @@ class DeclutterNode(Node):
                 f"episode {index} done: {record.stop_reason}, {record.successes}/{record.attempts} grasps, "
                 f"{record.objects_removed}/{record.objects_present} objects removed "
                 f"({record.objects_left_graspable} graspable ones left), {record.wall_time_s:.0f} s")
+            if record.objects_left:
+                self.get_logger().info("left on the table (footprint width, at world x, y): " + ", ".join(
+                    f"{o['name']} {100 * o['footprint_width_m']:.1f} cm at ({o['x']:+.2f}, {o['y']:+.2f}) m"
+                    for o in record.objects_left))
             if record.stop_reason == STOP_NODE_FAILURE:
                 code = 1
                 break

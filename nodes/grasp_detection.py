@@ -44,7 +44,7 @@ PARAMETERS: dict[str, Any] = {
     "nms_distance_px": 10,
     "grasp_depth_offset": 0.015,  # m below the surface the TCP goes
     "max_width": 0.08,  # m, the gripper's largest opening (wider grasps are capped / not proposed)
-    "width_margin": 0.02,  # m, mask_geometry only: objects wider than max_width - width_margin get no grasp
+    "width_margin": 0.015,  # m, mask_geometry only: objects wider than max_width - width_margin get no grasp
     "collision_check": True,  # drop grasps whose open fingers / palm would meet a surface (depth image check)
     "search_when_blocked": True,  # then give an instance left without a grasp the best fitting chord of its mask
     "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)

@@ -38,7 +38,7 @@ def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tm
     assert bench_main(["--no-rectangle", "--scenes", "1", "--top1-scenes", "0", "--physical-methods", "mask_geometry",
                        "--threads", "1", "--precision", "fp32", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
-    assert figures["pipeline"] == {"collision_check": True, "max_instances": 12, "width_margin_m": 0.02}
+    assert figures["pipeline"] == {"collision_check": True, "max_instances": 12, "width_margin_m": 0.015}
     trials = figures["physical_mask_geometry"]
     assert trials["scenes"] == 1 and sum(trials["outcomes"].values()) == 1
     latency = trials["latency_ms"]

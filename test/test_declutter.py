@@ -17,7 +17,8 @@ from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, ST
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
                                     NO_RETRY_FAILURES, PILE_DEPENDENT_FAILURES, PLANNING_FAILURES,
                                     EpisodeTracker, Scenario, WorldBox,
-                                    avoid_failed, census, object_view_targets, perception_stop_reason, scenario_from)
+                                    avoid_failed, census, object_view_targets, perception_stop_reason, pulled_back,
+                                    scenario_from, still_ruled_out)
 from sim_bridge.objects import ObjectCatalog, box_urdf
 
 
@@ -123,6 +124,51 @@ def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() 
     assert not set(PILE_DEPENDENT_FAILURES) & set(PLANNING_FAILURES)
 
 
+def test_a_grasp_past_the_top_down_reach_is_reached_leaning_back() -> None:
+    from graspseg_ros.kinematics import RobotKinematics
+    from graspseg_ros.pick_planning import (PickConfig, plan_approach, plan_reachable_pregrasp, plan_to_pregrasp,
+                                            reach_tilts, top_down_pose)
+    from sim_bridge.robots import build_robot_description
+
+    description = build_robot_description("panda")
+    kin = RobotKinematics.from_description(description)
+    home = np.asarray(description.home, float)
+    far = top_down_pose((0.82, -0.22, 0.03), 0.0)  # where a capsule rolled in a mid-clutter episode (v12)
+    assert plan_to_pregrasp(kin, home, far, PickConfig()).reason == "no_ik"
+    tilts = reach_tilts(far, (15.0, 30.0))
+    assert [a for a, _ in tilts] == sorted(a for a, _ in tilts) and {a for a, _ in tilts} == {15.0, 30.0}
+    radial = np.array([0.82, -0.22]) / np.hypot(0.82, -0.22)
+    for angle, pose in tilts:
+        assert np.allclose(pose.position, far.position)  # turned about the TCP
+        approach = pose.rotation()[:, 2]
+        assert math.degrees(math.acos(-approach[2])) == pytest.approx(angle, abs=1e-6)
+        assert approach[:2] @ radial >= 0.25 * math.sin(math.radians(angle))  # leaning back: approach points away
+        closing, jaw = pose.rotation()[:, 1], pose.rotation()[:, 0]
+        assert np.allclose(closing, far.rotation()[:, 1]) or np.allclose(jaw, far.rotation()[:, 0])
+    reachable = [a for a, pose in tilts if plan_to_pregrasp(kin, home, pose, PickConfig()).ok]
+    assert reachable and min(reachable) == 30.0
+    # the arm's choice: the first tilt with both the pre-grasp and the straight approach from it (the 15-degree one
+    # has IK at the grasp but not along the approach's overshoot past it, as in a high-clutter episode, v13)
+    grasp, plan, tilt = plan_reachable_pregrasp(kin, home, far, PickConfig(reach_tilts_deg=(15.0, 30.0)))
+    assert plan.ok and tilt == 30.0 and np.allclose(grasp.position, far.position)
+    assert plan_approach(kin, plan.path.positions[-1], grasp, PickConfig()).ok
+    near = top_down_pose((0.5, 0.0, 0.03), 0.3)  # reachable as given: unchanged
+    assert plan_reachable_pregrasp(kin, home, near, PickConfig(reach_tilts_deg=(15.0,)))[0] is near
+    none = plan_reachable_pregrasp(kin, home, far, PickConfig())  # no tilts configured: refused as before
+    assert none[0] is far and not none[1].ok and none[1].reason == "no_ik" and none[2] == 0.0
+    # a closing axis along the way to the base: only the turn about the jaw axis leans back
+    along = reach_tilts(top_down_pose((0.8, 0.0, 0.03), math.pi / 2), (20.0,))
+    assert len(along) == 1 and np.allclose(along[0][1].rotation()[:, 0], top_down_pose((0.8, 0, 0.03), math.pi / 2)
+                                           .rotation()[:, 0])
+    assert reach_tilts(top_down_pose((0.0, 0.0, 0.3)), (15.0,)) == [] and reach_tilts(far, (0.0, -5.0)) == []
+
+
+def test_an_object_view_out_of_reach_is_pulled_back_towards_the_base() -> None:
+    assert pulled_back((0.8, 0.0), [0.05, 0.1]) == [(0.8, 0.0), pytest.approx((0.75, 0.0)), pytest.approx((0.7, 0.0))]
+    back = pulled_back((0.6, -0.8), [0.5, 2.0])  # 1 m from the base: 0.5 m back halves it; 2 m would pass the base
+    assert back[0] == (0.6, -0.8) and back[1] == pytest.approx((0.3, -0.4)) and len(back) == 2
+
+
 def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_is_never_repeated() -> None:
     failed_here = (0.0, 0.0, 0.5)
     other = ("other", (0.10, 0.0, 0.5), 0.4)
@@ -137,6 +183,19 @@ def test_a_grasp_that_failed_is_swapped_for_a_clear_one_and_an_unreachable_one_i
     assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.03, [failed_here]) == (None, False)
     assert avoid_failed("a", (0.01, 0.0, 0.5), [other], [failed_here], 0.03, [failed_here]) == ("other", True)
     assert avoid_failed("a", (0.01, 0.0, 0.5), [], [failed_here], 0.0, [failed_here]) == ("a", False)  # off
+
+
+def test_a_collision_may_be_retried_only_after_a_success_next_to_it() -> None:
+    flags, reasons = [True, True, False], ["collision_on_approach", "no_ik", "slipped_on_lift"]
+    failed = [(0.5, 0.0, 0.02), (0.5, 0.02, 0.02), (0.6, 0.0, 0.02)]
+    # the object taken 6 cm from the collision may be what the finger met; the unreachable grasp stays ruled out
+    assert still_ruled_out(flags, reasons, failed, (0.5, 0.06, 0.03), 0.1) == [False, True, False]
+    # a success 30 cm away changes nothing, nor one without a known position, nor radius 0 (never)
+    assert still_ruled_out(flags, reasons, failed, (0.8, 0.0, 0.03), 0.1) == flags
+    assert still_ruled_out(flags, reasons, failed, None, 0.1) == flags
+    assert still_ruled_out(flags, reasons, failed, (0.5, 0.0, 0.02), 0.0) == flags
+    assert still_ruled_out(flags, reasons, [None, None, None], (0.5, 0.0, 0.02), 0.1) == flags
+    assert still_ruled_out(flags, reasons, failed, (3.0, 0.0, 0.0), math.inf) == [False, True, False]  # any success
 
 
 def test_object_views_look_at_objects_away_from_where_the_camera_was_once_each() -> None:
@@ -315,6 +374,9 @@ def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_
     assert episode.stop_reason == STOP_NO_GRASP, episode.message
     assert episode.attempts == 0 and episode.objects_present == 1 and episode.objects_removed == 0
     assert episode.objects_left_graspable == 0  # 14 cm is past what the hand spans
+    (left,) = episode.objects_left  # what was left, by name, with its footprint and place
+    assert "slab" in left["name"] and left["footprint_width_m"] == pytest.approx(0.14, abs=0.005)
+    assert 0.2 < left["x"] < 0.8 and abs(left["y"]) < 0.3
     kept = sorted(p.name for p in (outcome.run_dir / "attempts").glob("ep00_att01_nograsp_view0_*.png"))
     assert "ep00_att01_nograsp_view0_depth.png" in kept and "ep00_att01_nograsp_view0_seg_overlay.png" in kept
     # with no grasp from the observation pose the camera went straight above the slab (one object view) and looked

@@ -57,7 +57,8 @@ def log() -> tuple[list[EpisodeRecord], list[AttemptRecord]]:
         EpisodeRecord(1, {"name": "pile5", "seed": 1}, {"grasping": "ggcnn"}, objects_present=5, objects_removed=4,
                       attempts=5, successes=4, stop_reason="max_attempts", wall_time_s=50.0),
         EpisodeRecord(2, {"name": "pile3", "seed": 2}, {"grasping": "ggcnn"}, objects_present=3, objects_removed=1,
-                      attempts=2, successes=1, stop_reason="no_grasp", wall_time_s=10.0),
+                      attempts=2, successes=1, stop_reason="no_grasp", wall_time_s=10.0,
+                      objects_left=[{"name": "slab", "footprint_width_m": 0.14, "x": 0.5, "y": -0.25}]),
     ]
     return episodes, attempts
 
@@ -81,6 +82,10 @@ def test_records_validate_and_round_trip_dicts() -> None:
         AttemptRecord(1, 1, success=True, failure_reason="no_ik")
     with pytest.raises(ValueError, match="unknown keys"):
         AttemptRecord.from_dict({"episode": 1, "attempt": 1, "bogus": 3})
+    slab = {"name": "slab", "footprint_width_m": np.float32(0.125), "x": 0.5, "y": -0.1}
+    episode = EpisodeRecord(1, objects_present=2, stop_reason="no_grasp", objects_left=[slab])
+    assert episode.to_dict()["objects_left"] == [{"name": "slab", "footprint_width_m": 0.125, "x": 0.5, "y": -0.1}]
+    assert EpisodeRecord.from_dict(episode.to_dict()) == episode
     with pytest.raises(ValueError, match="stop_reason"):
         EpisodeRecord(1, stop_reason="bored")
     with pytest.raises(ValueError, match="objects_removed"):
@@ -169,6 +174,8 @@ def test_write_and_load_run_folder(tmp_path, log) -> None:
     assert summary["title"] == "unit run" and summary["metrics"]["successes"] == 5
     md = (tmp_path / "summary.md").read_text()
     assert "| GSR % | 71.4 |" in md and "| DR % (pooled) | 62.5 |" in md
+    assert "| 2 | 2 | no_grasp | 2 | 1 | 1 / 3 | slab 14.0 cm at (0.50, -0.25) |" in md  # what was left, and where
+    assert "| 1 | 1 | max_attempts | 5 | 4 | 4 / 5 | - |" in md
     attempt_section = md.split("## Attempts")[1]
     assert sum(1 for ln in attempt_section.splitlines() if ln.startswith(("| 1 |", "| 2 |"))) == 7
     eps2, atts2 = load_run_folder(tmp_path)

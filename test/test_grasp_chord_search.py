@@ -130,3 +130,19 @@ def test_chords_across_a_corner_are_not_antipodal_and_are_left_out() -> None:
     assert chord_candidates(mask, [0.0, diagonal], max_chord_px=30.0, max_normal_deg=20.0) == []
     square_on = chord_candidates(mask, [0.0, diagonal], max_chord_px=45.0, max_normal_deg=20.0)
     assert square_on and all(c.angle == 0.0 and abs(c.chord_px - 40.0) <= 1.0 for c in square_on)
+
+
+def test_the_width_margin_bounds_the_grasps_and_the_chords_that_the_check_lets_through() -> None:
+    """A 6.3 cm wide box: the arm's opening is capped at the hand's 8 cm, so with a 1.5 cm margin (the node's) it is
+    grasped with 8.5 mm beside each side, which the clearance check tests; with 2 cm neither the grasps nor their
+    chords may close on it."""
+    depth, labels = render([("box", 0.0, 0.0, 0.13, 0.063, 0.0, 0.03)])
+    for search in (False, True):
+        tight = MaskGeometryDetector(width_margin_m=0.02, clearance=GripperClearance(), search_when_blocked=search)
+        assert tight.max_fitting_width_m() == pytest.approx(0.06)
+        assert tight.detect_instance(depth, labels, 1, INTR) == []
+        loose = MaskGeometryDetector(width_margin_m=0.015, clearance=GripperClearance(), search_when_blocked=search)
+        assert loose.max_fitting_width_m() == pytest.approx(0.065)  # the turns' and chords' bound too
+        grasps = loose.detect_instance(depth, labels, 1, INTR)
+        assert grasps and all(0.058 < g.width_m <= 0.065 for g in grasps)
+        assert all(abs(angle_difference(g.rectangle.angle, math.pi / 2)) < math.radians(10) for g in grasps)

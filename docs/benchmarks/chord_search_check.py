@@ -12,6 +12,9 @@ script).
    frame (median and p90 of 3 runs per frame per variant, the variants alternated).
 
     .venv/bin/python docs/benchmarks/chord_search_check.py [--scattered-scenes 8] [--pile-scenes 6] [--json out.json]
+
+``--compare KEY=A,B`` compares two values of another config/grasping.yaml parameter instead (the variants named
+``KEY=A`` and ``KEY=B``), the rest as configured; e.g. ``--compare width_margin=0.02,0.015``.
 """
 from __future__ import annotations
 
@@ -46,6 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scattered-objects", type=int, default=12)
     parser.add_argument("--pile-scenes", type=int, default=6)
     parser.add_argument("--json", default="")
+    parser.add_argument("--compare", default="", help="KEY=A,B: two values of a grasping.yaml parameter")
     args = parser.parse_args(argv)
 
     from graspseg_ros.cpu_threads import limit_blas_threads
@@ -59,8 +63,16 @@ def main(argv: list[str] | None = None) -> int:
     from sim_bridge.floating_gripper import GraspTester
 
     params = configured_parameters("grasping.yaml", "grasp_detection")
-    variants = {name: make_instance_detector("mask_geometry", **detector_settings(dict(params, search_when_blocked=on)))
-                for name, on in (("search_off", False), ("search_on", True))}
+    if args.compare:
+        key, _, values = args.compare.partition("=")
+        if key not in params or len(values.split(",")) != 2:
+            parser.error(f"--compare wants KEY=A,B with KEY a grasp_detection parameter, got {args.compare!r}")
+        kind = type(params[key])
+        settings = {f"{key}={v}": {key: (v.lower() == "true") if kind is bool else kind(v)} for v in values.split(",")}
+    else:
+        settings = {"search_off": {"search_when_blocked": False}, "search_on": {"search_when_blocked": True}}
+    variants = {name: make_instance_detector("mask_geometry", **detector_settings(dict(params, **change)))
+                for name, change in settings.items()}
     max_instances = int(params["max_instances"])
     results: dict = {"scattered": {name: {"objects": 0, "outcomes": {}} for name in variants},
                      "piles": {name: {"instances": 0, "with_grasp": 0, "ms": []} for name in variants}}
@@ -94,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(args.pile_scenes):
             sim, cap = build_and_capture(sim, 50, k)
             depth, labels, intr = cap.depth, cap.instances.astype(np.int32), cap.intrinsics
-            ids = variants["search_off"].choose_instances(labels, depth)[:max_instances]
+            ids = next(iter(variants.values())).choose_instances(labels, depth)[:max_instances]
             for rep in range(3):
                 for name, det in variants.items():
                     t = time.perf_counter()

@@ -208,6 +208,13 @@ class MaskGeometryDetector(GraspDetector):
         self.angle_smoothing_sigma = 0.0  # the angle maps are constant per crop: smoothing them changes nothing
         self.metadata = {"method": "mask_geometry"}
 
+    def max_fitting_width_m(self) -> float:
+        """The widest object (m) a grasp may close on: ``max_width_m - width_margin_m``, for the grasps of the maps
+        and for their turns and chords in the clearance check alike (the arm's opening is capped at the hand's
+        limit, so a margin below the arm's open margin leaves less room beside the object, which the check then
+        tests)."""
+        return self.max_width_m - self.width_margin_m
+
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
         """No network input is needed: an empty [B, 0] placeholder."""
         return torch.zeros(len(crops), 0)
