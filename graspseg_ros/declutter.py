@@ -18,10 +18,9 @@ objects are still on the table and which were carried into the bin; the task its
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from typing import Iterable, Sequence
-
-import math
 
 import numpy as np
 
@@ -238,7 +237,8 @@ def perception_stop_reason(num_objects_seen: int, num_objects_with_grasps: int) 
 
 
 def still_ruled_out(hopeless: Sequence[bool], reasons: Sequence[str],
-                    failed_positions: Sequence[Sequence[float] | None], success_position: Sequence[float] | None, radius_m: float) -> list[bool]:
+                    failed_positions: Sequence[Sequence[float] | None], success_position: Sequence[float] | None,
+                    radius_m: float) -> list[bool]:
     """The `NO_RETRY_FAILURES` flags of an episode's failed grasps after a success at ``success_position`` (world,
     m): a grasp that failed with a `PILE_DEPENDENT_FAILURES` reason (a finger met something on the way down) within
     ``radius_m`` of the grasp that just succeeded may be tried again, since the neighbour it met may be the object

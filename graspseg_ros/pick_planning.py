@@ -164,13 +164,16 @@ def plan_reachable_pregrasp(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose
     to execute, its pre-grasp plan, the tilt in degrees, 0 for the grasp as given); with no tilt that works, the
     grasp as given and its plan (which then fails as it would have)."""
     plan = plan_to_pregrasp(kin, q_now, grasp, config)
-    if plan.ok and plan_approach(kin, plan.path.positions[-1], grasp, config).ok:
+    if not (plan.ok or plan.reason == REASON_NO_IK):
         return grasp, plan, 0.0
-    if plan.ok or plan.reason == REASON_NO_IK:
-        for angle, tilted in reach_tilts(grasp, config.reach_tilts_deg):
-            tilted_plan = plan_to_pregrasp(kin, q_now, tilted, config)
-            if tilted_plan.ok and plan_approach(kin, tilted_plan.path.positions[-1], tilted, config).ok:
-                return tilted, tilted_plan, angle
+    tilts = reach_tilts(grasp, config.reach_tilts_deg)
+    # the approach is checked only when a tilt could replace the grasp (the arm plans it again from where it stops)
+    if not tilts or (plan.ok and plan_approach(kin, plan.path.positions[-1], grasp, config).ok):
+        return grasp, plan, 0.0
+    for angle, tilted in tilts:
+        tilted_plan = plan_to_pregrasp(kin, q_now, tilted, config)
+        if tilted_plan.ok and plan_approach(kin, tilted_plan.path.positions[-1], tilted, config).ok:
+            return tilted, tilted_plan, angle
     return grasp, plan, 0.0
 
 
