@@ -19,6 +19,8 @@ grasp_detection:
     width_margin: 0.015          # m, mask_geometry: objects wider than max_width - width_margin get no grasp, and
                                  #   no turn or chord closes on more (the arm opens to width + 0.02 m, at most
                                  #   max_width: >= 7.5 mm beside each side, which the clearance check tests)
+    top_band: 0.03               # m, mask_geometry: an instance whose mask fits nowhere is tried again on the part
+                                 #   within this depth of its top (a tilted view adds side faces to the mask; 0: off)
     collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
     search_when_blocked: true    # with collision_check, an instance left without a grasp gets the best of its
                                  #   mask's chords (every 15 degrees) that the open gripper fits down to

@@ -45,6 +45,7 @@ PARAMETERS: dict[str, Any] = {
     "grasp_depth_offset": 0.015,  # m below the surface the TCP goes
     "max_width": 0.08,  # m, the gripper's largest opening (wider grasps are capped / not proposed)
     "width_margin": 0.015,  # m, mask_geometry only: objects wider than max_width - width_margin get no grasp
+    "top_band": 0.03,  # m, mask_geometry only: too wide as a whole, the mask within this of its top is tried (0: off)
     "collision_check": True,  # drop grasps whose open fingers / palm would meet a surface (depth image check)
     "search_when_blocked": True,  # then give an instance left without a grasp the best fitting chord of its mask
     "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)

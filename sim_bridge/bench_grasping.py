@@ -3,7 +3,9 @@
 1. Rectangle accuracy: on labelled views of test-split objects (``graspseg-gen-grasps --split test``), the grasp net
    runs on each object's instance-masked depth (ground-truth instances, so this isolates the grasp stage); top-1 /
    top-5 = the best / any of the 5 best predictions matches a physically validated successful rectangle of that
-   object (IoU > 0.25, angle difference < 30 degrees), object-wise.
+   object (IoU > 0.25, angle difference < 30 degrees), object-wise; each prediction widened to the jaw opening the
+   labels would have used for it; also over the objects fully in view and over the isolated ones
+   (`graspseg_ros.grasping.evaluation`).
 2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net on
    at most ``--max-instances`` instances in policy order, as the grasp_detection node -> mask matching ->
    isolated-first selection) picks one grasp per scene, which the floating Panda hand
@@ -16,8 +18,9 @@
    (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop.
 
 Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
-(`evaluation.MaskEdgeAngles`), and for scale the model-free ``mask_geometry`` detector (with ``--physical-methods``
-also on the same scenes).
+(`evaluation.MaskEdgeAngles`), the model-free ``mask_geometry`` detector (with ``--physical-methods`` also on the same
+scenes), and both with the node's clearance check, falling back to the unchecked detector for an object the check
+leaves without a grasp (`evaluation.CheckedFirst`).
 """
 from __future__ import annotations
 
@@ -159,27 +162,29 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
                    "outcomes": t["outcomes"]} for name, t in tally.items()}
 
 
-def rectangle_figures(results: dict, labels: Path, detector, with_gco, geometry) -> None:
-    """The rectangle metric of the three detectors and the labels' own consistency on ``labels``, into
-    ``results`` (and printed)."""
+def _rectangle_line(r: dict) -> str:
+    return (f"top-1 {100 * r['top1']:.1f} %, top-5 {100 * r['top5']:.1f} % (fully in view: "
+            f"{100 * r['in_view_top1']:.1f} / {100 * r['in_view_top5']:.1f} % of {r['in_view_objects']}; isolated: "
+            f"{100 * r['isolated_top1']:.1f} / {100 * r['isolated_top5']:.1f} % of {r['isolated_objects']})")
+
+
+def rectangle_figures(results: dict, labels: Path, detectors: dict) -> None:
+    """The rectangle metric of ``detectors`` (result key -> (what it is, detector); the first is the headline
+    ``rectangle``) and the labels' own consistency on ``labels``, into ``results`` (and printed)."""
     from graspseg_ros.grasping.evaluation import label_consistency, rectangle_accuracy
 
-    t0 = time.perf_counter()
-    results["rectangle"] = rectangle_accuracy(detector, labels).to_dict()
-    r = results["rectangle"]
-    print(f"rectangle metric on {r['objects']} held-out objects: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} % ({time.perf_counter() - t0:.0f} s)", flush=True)
-    c = results["label_consistency"] = label_consistency(labels).to_dict()
-    print(f"  the labels themselves: a random real successful grasp of an object matches another of its successes "
-          f"{100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of {c['objects']} objects "
-          f"have one success only)", flush=True)
-    r = results["rectangle_gco"] = rectangle_accuracy(with_gco, labels).to_dict()
-    print(f"  net + MCIGP's angle optimisation against the mask edges: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} %", flush=True)
-    # the model-free detector on the same objects, for scale
-    r = results["rectangle_mask_geometry"] = rectangle_accuracy(geometry, labels).to_dict()
-    print(f"  mask_geometry (model-free) on the same objects: top-1 {100 * r['top1']:.1f} %, top-5 "
-          f"{100 * r['top5']:.1f} %", flush=True)
+    for k, (key, (what, detector)) in enumerate(detectors.items()):
+        t0 = time.perf_counter()
+        r = results[key] = rectangle_accuracy(detector, labels).to_dict()
+        if k == 0:
+            print(f"rectangle metric on {r['objects']} held-out objects ({what}): {_rectangle_line(r)} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            c = results["label_consistency"] = label_consistency(labels).to_dict()
+            print(f"  the labels themselves: a random real successful grasp of an object matches another of its "
+                  f"successes {100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of "
+                  f"{c['objects']} objects have one success only)", flush=True)
+        else:
+            print(f"  {what}: {_rectangle_line(r)}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,9 +223,9 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from graspseg_ros.grasping.detector import GraspDetector
-    from graspseg_ros.grasping.evaluation import MaskEdgeAngles
+    from graspseg_ros.grasping.evaluation import CheckedFirst, MaskEdgeAngles
     from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+    from graspseg_ros.grasping.methods import DETECTION_METHODS, detector_settings, make_instance_detector
     from graspseg_ros.paths import configured_parameters, resolve_weights
     from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
 
@@ -255,7 +260,17 @@ def main(argv: list[str] | None = None) -> int:
     with_gco = MaskEdgeAngles(detector)
     geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
     if not args.no_rectangle:
-        rectangle_figures(results, args.labels, detector, with_gco, geometry)
+        checked = {m: make_instance_detector(m, net_path, warmup_runs=0, **detector_settings(
+            dict(node_params, collision_check=True))) for m in DETECTION_METHODS}
+        rectangle_figures(results, args.labels, {
+            "rectangle": ("grasp net", detector),
+            "rectangle_gco": ("net + MCIGP's angle optimisation against the mask edges", with_gco),
+            "rectangle_net_checked_first": ("net, the clearance-checked grasp first", CheckedFirst(
+                checked["net"], detector)),
+            "rectangle_mask_geometry": ("mask_geometry (model-free)", geometry),
+            "rectangle_mask_geometry_checked_first": ("mask_geometry, the clearance-checked grasp first (the node's "
+                                                      "configuration, its unchecked grasp where it has none)",
+                                                      CheckedFirst(checked["mask_geometry"], geometry))})
     crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
     times = []
     for _ in range(30):

@@ -16,6 +16,9 @@ Grasp candidates come from the scene geometry, per object visible in some view (
 - *perturbed*: an antipodal candidate turned about the approach by 25-90 degrees and shifted sideways (near misses);
 - *random*: a surface point, approach, depth and closing direction with no test; the jaws open to twice the
   object's larger reach from the TCP line + ``open_margin`` (capped), fully when the line misses the object.
+  ``min_trials_per_object`` tops an object's candidates up with more random ones when the antipodal test passes
+  few of its proposals (objects near the hand's opening, mostly), so that such objects get tried often enough for
+  their few successes to be found (Jacquard tries random grasps for the same reason).
 
 Each candidate is tried with the floating Panda hand (sim_bridge.floating_gripper: pre-grasp 10 cm back, approach,
 close with 40 N per finger, lift 15 cm, shake), always from the same saved world state. Successes and failures are
@@ -61,6 +64,8 @@ FINGERTIP_BEYOND_TCP = 0.0538 - 0.045  # m: the pad tips reach this far past the
 FINGER_HALF_WIDTH = 0.0105  # m: half the fingers' extent along the grasp x axis
 FINGERTIP_THICKNESS = 0.0143  # m: the tip's extent behind the pad face (along the closing axis)
 _SCENE_SALT = 0x6A5B
+# CandidateParams fields added after data sets were made, with the value that behaves as before they existed
+_LATER_CANDIDATE_PARAMS = {"min_trials_per_object": 0}
 
 
 # ------------------------------------------------------------------------------------------------- parameters
@@ -114,7 +119,9 @@ class CandidateParams:
     pad tips above the table; side_clearance: free space each side between an open jaw and a contact;
     open_margin: opening = contact width + this (capped at the gripper's maximum); perturb_angle_deg: turn of a
     perturbed candidate; perturb_shift: its largest sideways shift; min_pixels: an object needs this many visible
-    pixels in some view to get candidates (0 = max(20, 5e-4 W H)).
+    pixels in some view to get candidates (0 = max(20, 5e-4 W H)); min_trials_per_object: random candidates are
+    added beyond ``random_per_object`` until the object has this many candidates in all (as far as its proposals
+    that hit it allow; 0 = no top-up).
     """
 
     antipodal_per_object: int = 6
@@ -131,9 +138,11 @@ class CandidateParams:
     perturb_angle_deg: tuple[float, float] = (25.0, 90.0)
     perturb_shift: float = 0.015
     min_pixels: int = 0
+    min_trials_per_object: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("antipodal_per_object", "perturbed_per_object", "random_per_object", "min_pixels"):
+        for name in ("antipodal_per_object", "perturbed_per_object", "random_per_object", "min_pixels",
+                     "min_trials_per_object"):
             v = getattr(self, name)
             if int(v) != v or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v}")
@@ -199,10 +208,18 @@ class GenerationParams:
         return CameraIntrinsics.realsense_d435(int(self.width), int(self.height))
 
     def identity(self) -> dict[str, Any]:
-        """The parameters that must match for shards to be reused (all but num_scenes)."""
-        d = asdict(self)
-        d.pop("num_scenes")
-        return d
+        """The parameters that must match for shards to be reused (all but num_scenes). Parameters added later
+        are left out while at the value that gives the earlier behaviour, so the sets made before them resume."""
+        return _without_neutral_later_params(asdict(self))
+
+
+def _without_neutral_later_params(params: dict[str, Any]) -> dict[str, Any]:
+    """``params`` (GenerationParams as a dict) less num_scenes and the later parameters at their neutral value."""
+    d = dict(params)
+    d.pop("num_scenes", None)
+    d["candidates"] = {k: v for k, v in dict(d.get("candidates", {})).items()
+                       if not (k in _LATER_CANDIDATE_PARAMS and v == _LATER_CANDIDATE_PARAMS[k])}
+    return d
 
 
 @dataclass
@@ -475,7 +492,8 @@ def object_candidates(client: int, body: int, label: int, rng: np.random.Generat
         for k in range(len(parents)):
             add(new_centres[k], a[k], new_closing[k], p_open[k], PERTURBED, pj.width[k])
     used = set(chosen.tolist())
-    rest = [j for j in range(len(sel)) if j not in used][:params.random_per_object]
+    n_random = max(params.random_per_object, params.min_trials_per_object - len(chosen) - len(parents))
+    rest = [j for j in range(len(sel)) if j not in used][:n_random]
     openings = opening_of(jaws, centred=False)
     for j in rest:
         i = sel[j]
@@ -818,8 +836,7 @@ def _check_manifest(out_dir: Path, params: GenerationParams) -> list[dict[str, A
     info = json.loads(manifest.read_text())
     if info.get("generator") != "sim_bridge.grasp_labels":
         raise ValueError(f"{out_dir} holds a data set of another generator ({info.get('generator')})")
-    old = dict(info.get("params", {}))
-    old.pop("num_scenes", None)
+    old = _without_neutral_later_params(info.get("params", {}))
     new = json.loads(json.dumps(params.identity()))
     if old != new:
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
@@ -967,6 +984,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--antipodal", type=int, default=6, help="antipodal candidates per object (default 6)")
     ap.add_argument("--perturbed", type=int, default=2, help="perturbed candidates per object (default 2)")
     ap.add_argument("--random", type=int, default=2, help="random candidates per object (default 2)")
+    ap.add_argument("--min-trials-per-object", type=int, default=0,
+                    help="top an object's candidates up to this many with random ones (default 0: no top-up)")
     ap.add_argument("--max-trials-per-scene", type=int, default=120)
     ap.add_argument("--proposals", type=int, default=CandidateParams.proposals_per_object,
                     help="surface points / directions drawn per object, the antipodal candidates are picked from "
@@ -986,7 +1005,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         rnd = GraspSceneRandomization(num_objects=(args.min_objects, args.max_objects))
         cand = CandidateParams(antipodal_per_object=args.antipodal, perturbed_per_object=args.perturbed,
                                random_per_object=args.random, max_trials_per_scene=args.max_trials_per_scene,
-                               proposals_per_object=args.proposals)
+                               proposals_per_object=args.proposals,
+                               min_trials_per_object=args.min_trials_per_object)
         report = generate(args.out, args.scenes, views_per_scene=args.views, width=args.size[0],
                           height=args.size[1], seed=args.seed, workers=args.workers, shard_size=args.shard_size,
                           split=args.split, resume=not args.no_resume, source=args.source,

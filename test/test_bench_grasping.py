@@ -14,8 +14,13 @@ def test_rectangle_figures_for_the_net_and_the_model_free_baseline(tmp_path, one
     assert bench_main(["--labels", str(tmp_path / "labels"), "--scenes", "0", "--top1-scenes", "0", "--threads", "1",
                        "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
-    for key in ("rectangle", "rectangle_gco", "rectangle_mask_geometry"):
-        assert figures[key]["objects"] == 1 and 0.0 <= figures[key]["top1"] <= figures[key]["top5"] <= 1.0
+    for key in ("rectangle", "rectangle_gco", "rectangle_net_checked_first", "rectangle_mask_geometry",
+                "rectangle_mask_geometry_checked_first"):
+        r = figures[key]
+        assert r["objects"] == 1 and 0.0 <= r["top1"] <= r["top5"] <= 1.0
+        # the box lies alone in the middle: isolated and in view; the labels' manifest gives the jaw opening
+        assert r["isolated_objects"] == r["in_view_objects"] == 1 and r["jaw_opening"]
+        assert r["isolated_top1"] == r["in_view_top1"] == r["top1"]
     assert figures["net_ms_per_crop"]["n"] == 30 and figures["net_ms_per_crop"]["median"] > 0
     assert "physical" not in figures  # --scenes 0: no trials
 

@@ -1,4 +1,5 @@
-"""The scoring helpers of the grasp benchmark: hits of a ranked list, mask-edge angle optimisation of a detector."""
+"""The scoring helpers of the grasp benchmark: hits of a ranked list, mask-edge angle optimisation of a detector,
+predictions scored at the labels' jaw opening, the clearance-checked grasp first."""
 from __future__ import annotations
 
 import math
@@ -8,7 +9,8 @@ import pytest
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.detector import Grasp2D3D
-from graspseg_ros.grasping.evaluation import MaskEdgeAngles, object_hits
+from graspseg_ros.grasping.evaluation import (CheckedFirst, JawOpening, MaskEdgeAngles, in_full_view, object_hits,
+                                              scored_rectangles)
 from graspseg_ros.grasping.rectangles import GraspRectangle, angle_difference, rectangle_to_grasp
 
 INTR = CameraIntrinsics.realsense_d435(320, 240)
@@ -54,3 +56,64 @@ def test_success_agreement_counts_successes_that_match_another():
     assert share == pytest.approx(2 / 3) and any_hit
     assert success_agreement(agreeing[1:]) == (0.0, False)
     assert success_agreement(agreeing[:1]) == (0.0, False) and success_agreement([]) == (0.0, False)
+
+
+def _at_depth(width_m: float, depth_m: float = 0.5, u: float = 160.0) -> Grasp2D3D:
+    """A grasp closing along image u, ``width_m`` wide, with its TCP at ``depth_m``."""
+    f = math.sqrt(INTR.fx * INTR.fy)
+    rect = GraspRectangle(u, 120.0, 0.0, width_m * f / depth_m, 0.02 * f / depth_m, 0.9)
+    return Grasp2D3D(rect, 0.9, rectangle_to_grasp(rect, depth_m, INTR), depth_m - 0.015, 1)
+
+
+def test_predictions_are_scored_at_the_jaw_opening_the_labels_used():
+    f = math.sqrt(INTR.fx * INTR.fy)
+    opening = JawOpening(0.02, 0.08)
+    narrow, wide = _at_depth(0.005), _at_depth(0.07, depth_m=0.4)
+    assert narrow.grasp.width == pytest.approx(0.005)
+    (r,) = scored_rectangles([narrow], INTR, opening)
+    assert r.width == pytest.approx(0.025 * f / 0.5) and (r.u, r.v, r.angle, r.height) == \
+        (narrow.rectangle.u, narrow.rectangle.v, narrow.rectangle.angle, narrow.rectangle.height)
+    assert scored_rectangles([wide], INTR, opening)[0].width == pytest.approx(0.08 * f / 0.4)  # capped
+    assert scored_rectangles([narrow], INTR, None)[0] == narrow.rectangle
+    # a 5 mm object: its label spans the 2.5 cm the trial opened to, which the bare 5 mm rectangle cannot match
+    # (IoU 0.2), the opening can
+    truth = [_at_depth(0.025).rectangle]
+    assert object_hits([narrow.rectangle], truth) == [False]
+    assert object_hits(scored_rectangles([narrow], INTR, opening), truth) == [True]
+    with pytest.raises(ValueError, match="margin_m"):
+        JawOpening(-0.01, 0.08)
+
+
+def test_the_jaw_opening_comes_from_the_labels_manifest(tmp_path, caplog):
+    import json
+
+    (tmp_path / "manifest.json").write_text(json.dumps(
+        {"params": {"candidates": {"open_margin": 0.015}, "gripper": {"max_opening": 0.085}}}))
+    assert JawOpening.of_labels(tmp_path) == JawOpening(0.015, 0.085)
+    assert JawOpening.of_labels(tmp_path / "missing") is None and "no jaw opening" in caplog.text
+
+
+class _Returns:
+    def __init__(self, grasps: list) -> None:
+        self.grasps, self.calls = grasps, 0
+
+    def detect_instance(self, depth_m, labels, instance_id, intrinsics):
+        self.calls += 1
+        return list(self.grasps)
+
+
+def test_checked_first_falls_back_only_where_the_check_left_nothing():
+    checked_grasp, unchecked_grasp = _at_depth(0.03), _at_depth(0.03, u=100.0)
+    checked, unchecked = _Returns([checked_grasp]), _Returns([unchecked_grasp])
+    args = (np.zeros((240, 320), np.float32), np.ones((240, 320), np.int32), 1, INTR)
+    assert CheckedFirst(checked, unchecked).detect_instance(*args) == [checked_grasp] and unchecked.calls == 0
+    assert CheckedFirst(_Returns([]), unchecked).detect_instance(*args) == [unchecked_grasp]
+    assert CheckedFirst(_Returns([]), _Returns([])).detect_instance(*args) == []
+
+
+def test_an_object_on_the_image_border_is_not_in_full_view():
+    labels = np.zeros((240, 320), np.int32)
+    labels[100:120, 100:140] = 1
+    labels[0:10, 50:60] = 2  # top edge
+    labels[200:240, 300:320] = 3  # bottom right corner
+    assert in_full_view(labels, 1) and not in_full_view(labels, 2) and not in_full_view(labels, 3)

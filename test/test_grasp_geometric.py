@@ -103,6 +103,35 @@ def test_width_margin_rules_out_objects_that_barely_fit():
         MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.08)
 
 
+def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
+    # a 6 x 12 cm box 15 cm tall, 20 cm off the optical axis: its inner side wall adds about 60 px to the mask across
+    # the box, which then looks 10 cm wide at the top's depth; the jaws only reach 2.4 cm below the top
+    depth, labels = render([("box", 0.2, 0.0, 0.12, 0.06, math.pi / 2, 0.15)])
+    mask = labels == 1
+    cols = np.flatnonzero(mask[240])
+    assert (cols[-1] - cols[0]) * 0.45 / INTR.fx > 0.09  # the mask across the box, at the top's depth
+    assert MaskGeometryDetector(max_width_m=0.08, top_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
+    found = MaskGeometryDetector(max_width_m=0.08).detect_instance(depth, labels, 1, INTR)
+    assert found
+    g = found[0]
+    assert math.degrees(angle_difference(g.rectangle.angle, 0.0)) < 5.0  # closing across the box (along x)
+    assert 0.055 < g.grasp.width < 0.075 and g.grasp.position[0] == pytest.approx(0.2, abs=0.015)
+    with pytest.raises(ValueError, match="top_band_m"):
+        MaskGeometryDetector(top_band_m=-0.01)
+
+
+def test_top_surface_mask_keeps_the_band_below_the_nearest_surface():
+    from graspseg_ros.grasping.geometric import top_surface_mask
+
+    depth = np.full((10, 10), 0.50, np.float32)
+    depth[:, 6:] = 0.56
+    mask = np.ones((10, 10), bool)
+    top = top_surface_mask(mask, depth, 0.03)
+    assert top is not None and top[:, :6].all() and not top[:, 6:].any()
+    assert top_surface_mask(mask, depth, 0.1) is None  # nothing left out
+    assert top_surface_mask(mask, np.full((10, 10), np.nan, np.float32), 0.03) is None  # no valid depth
+
+
 def test_disc_is_grasped_at_its_centre_and_neighbours_are_ignored():
     # a disc next to (touching) a box: the disc's grasp is at its centre, each instance gets its own grasps
     depth, labels = render([("disc", -0.03, 0.02, 0.03, 0.02), ("box", 0.052, 0.02, 0.10, 0.035, 0.0, 0.04)])

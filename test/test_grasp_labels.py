@@ -15,8 +15,8 @@ from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels, load_
 from graspseg_ros.grasping.rectangles import Grasp3D, GraspRectangle, grasp_to_rectangle, rectangle_to_grasp
 from graspseg_ros.segmentation_data import list_shards
 from sim_bridge.floating_gripper import OUTCOMES, FloatingGripper, GraspTester
-from sim_bridge.grasp_labels import (CandidateParams, GenerationParams, GraspSceneRandomization, generate, main,
-                                     raise_above_table)
+from sim_bridge.grasp_labels import (ANTIPODAL, PERTURBED, RANDOM, CandidateParams, GenerationParams,
+                                     GraspSceneRandomization, generate, main, object_candidates, raise_above_table)
 from sim_bridge.objects import box_urdf
 from sim_bridge.scene import reset_world
 
@@ -98,6 +98,29 @@ def test_raise_above_table_keeps_the_fingertips_clear() -> None:
     assert low[2] == pytest.approx(0.0088 + 0.002, abs=1e-4)  # straight down: tips 8.8 mm past the TCP
     high = np.array([0.5, 0.0, 0.05])
     np.testing.assert_array_equal(raise_above_table(high, quat, 0.06, 0.002), high)
+
+
+def test_random_candidates_top_an_object_up_to_its_minimum(box_world) -> None:
+    client, box = box_world
+
+    def kinds(**kw) -> tuple[list, list[int]]:
+        params = CandidateParams(antipodal_per_object=3, perturbed_per_object=1, random_per_object=1,
+                                 proposals_per_object=64, **kw)
+        found = object_candidates(client, box, 1, np.random.default_rng(5), params, 0.08)
+        return found, [c.kind for c in found]
+
+    plain, plain_kinds = kinds()
+    assert plain_kinds == [ANTIPODAL] * 3 + [PERTURBED, RANDOM]
+    topped, topped_kinds = kinds(min_trials_per_object=20)
+    assert topped_kinds == [ANTIPODAL] * 3 + [PERTURBED] + [RANDOM] * 16
+    # the top-up only adds: the candidates without it come first, unchanged (the random stream stays aligned)
+    for a, b in zip(plain, topped):
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.quaternion, b.quaternion)
+    # a minimum below what the kinds give anyway changes nothing
+    assert kinds(min_trials_per_object=4)[1] == plain_kinds
+    # it is bounded by the proposals that hit the object and are not antipodal candidates already
+    assert kinds(min_trials_per_object=1000)[1].count(RANDOM) <= 64 - 3
 
 
 # ------------------------------------------------------------------------------------------------- the generator
@@ -274,6 +297,26 @@ def test_the_command_line_passes_the_proposal_count(box_dir: Path, tmp_path: Pat
     info = json.loads((tmp_path / "dense" / "manifest.json").read_text())
     assert info["params"]["candidates"]["proposals_per_object"] == 32
     assert main(["--out", str(tmp_path / "none")] + common + ["--proposals", "0"]) == 2
+    assert main(["--out", str(tmp_path / "topped")] + common + ["--min-trials-per-object", "40"]) == 0
+    info = json.loads((tmp_path / "topped" / "manifest.json").read_text())
+    assert info["params"]["candidates"]["min_trials_per_object"] == 40
+    assert main(["--out", str(tmp_path / "topped")] + common) == 2  # another top-up: not the same set
+
+
+def test_sets_made_before_the_top_up_existed_resume(labelled: Path, box_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "old"
+    out.mkdir()
+    for name, data in _shard_bytes(labelled).items():
+        (out / name).write_bytes(data)
+    info = json.loads((labelled / "manifest.json").read_text())
+    assert info["params"]["candidates"].pop("min_trials_per_object") == 0
+    (out / "manifest.json").write_text(json.dumps(info))  # as a manifest written before the parameter
+    again = generate(out, workers=1, **_settings(box_dir))
+    assert (again.shards_written, again.shards_skipped) == (0, 2)
+    topped = dict(_settings(box_dir), candidates=CandidateParams(antipodal_per_object=8, perturbed_per_object=4,
+                                                                  random_per_object=6, min_trials_per_object=30))
+    with pytest.raises(ValueError, match="candidates"):
+        generate(out, workers=1, **topped)
 
 
 def test_empty_labels_round_trip() -> None:

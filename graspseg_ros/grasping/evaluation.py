@@ -6,10 +6,21 @@ the ground-truth instance (so the grasp stage is scored apart from segmentation)
 the five best predictions matches a successful rectangle of that object (`rectangles.rectangle_match`: IoU > 0.25
 and angle difference < 30 degrees). An object for which the detector returns nothing (or raises ValueError on bad
 input) counts as a miss.
+
+A label rectangle spans the jaw opening its trial used: the contact width plus the labeller's open margin, at most
+the hand's opening (docs/grasp_labels.md). A detected grasp's width is the object's (the arm opens ``open_margin``
+beyond it). Each prediction is therefore scored as the rectangle of the opening the labels would have used for it
+(`JawOpening`, read from the labels' manifest), as Cornell's and Jacquard's rectangles are the open gripper's.
+Two subsets are also counted apart: objects fully in view (no mask pixel on the image border: a cut-off object's
+visible part need not show how it lies), and isolated objects (no other instance within
+`selection.DEFAULT_ISOLATION_PX` px); one-object data sets such as Cornell and Jacquard hold objects that are both.
 """
 from __future__ import annotations
 
 import dataclasses
+import json
+import logging
+import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterator, Protocol, Sequence
@@ -19,7 +30,10 @@ import numpy as np
 from graspseg_ros.grasping.grasp_maps import load_grasp_view
 from graspseg_ros.grasping.rectangles import (GraspRectangle, rectangle_match, rectangle_to_grasp,
                                               rectangles_from_array)
-from graspseg_ros.segmentation_data import list_shards
+from graspseg_ros.grasping.selection import is_isolated
+from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
+
+LOG = logging.getLogger(__name__)
 
 
 class InstanceDetector(Protocol):
@@ -48,13 +62,76 @@ class MaskEdgeAngles:
         return out
 
 
+class CheckedFirst:
+    """The grasps of ``checked`` (a detector with the open-gripper clearance check, as the grasp_detection node
+    runs), or, for an object it leaves without one, those of ``unchecked`` (the same detector without the check):
+    the best grasp known to clear its neighbours where there is one, else the best guess. The node itself skips such
+    an object (it tries another); a score per object needs an answer for every object."""
+
+    def __init__(self, checked: InstanceDetector, unchecked: InstanceDetector) -> None:
+        self.checked, self.unchecked = checked, unchecked
+
+    def detect_instance(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int, intrinsics) -> list:
+        return (self.checked.detect_instance(depth_m, labels, instance_id, intrinsics)
+                or self.unchecked.detect_instance(depth_m, labels, instance_id, intrinsics))
+
+
+@dataclass(frozen=True)
+class JawOpening:
+    """How the labels' rectangles were opened: contact width + ``margin_m``, at most ``max_m`` (m)."""
+
+    margin_m: float
+    max_m: float
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.margin_m) and self.margin_m >= 0 and self.max_m > 0):
+            raise ValueError(f"need margin_m >= 0 and max_m > 0, got {self.margin_m}, {self.max_m}")
+
+    @classmethod
+    def of_labels(cls, root: Path) -> JawOpening | None:
+        """The opening of the label set under ``root`` (its manifest's ``candidates.open_margin`` and
+        ``gripper.max_opening``); None, with a warning, when the manifest does not say."""
+        try:
+            params = json.loads((Path(root) / MANIFEST_NAME).read_text())["params"]
+            return cls(float(params["candidates"]["open_margin"]), float(params["gripper"]["max_opening"]))
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            LOG.warning("%s: no jaw opening in the manifest (%s); predictions are scored at their own width",
+                        root, exc)
+            return None
+
+    def rectangle(self, prediction: Any, intrinsics) -> GraspRectangle:
+        """``prediction``'s rectangle (a `detector.Grasp2D3D`) widened to this opening of its 3D grasp's width,
+        at its TCP depth (the rectangle as it is when that depth is not positive)."""
+        rect, depth = prediction.rectangle, float(prediction.grasp.position[2])
+        if not (math.isfinite(depth) and depth > 0):
+            return rect
+        opening = min(float(prediction.grasp.width) + self.margin_m, self.max_m)
+        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        return dataclasses.replace(rect, width=opening * focal / depth)
+
+
+def in_full_view(instances: np.ndarray, label: int) -> bool:
+    """True when no pixel of instance ``label`` lies on the border of the image ``instances``."""
+    m = np.asarray(instances) == int(label)
+    return not bool(m[0].any() or m[-1].any() or m[:, 0].any() or m[:, -1].any())
+
+
 @dataclass
 class RectangleAccuracy:
-    """objects scored, and the shares (0..1) whose best / any of five best predictions matched."""
+    """objects scored, and the shares (0..1) whose best / any of five best predictions matched; the same for the
+    objects fully in view and for the isolated ones among them; ``jaw_opening``: whether predictions were scored at
+    the labels' opening."""
 
     objects: int
     top1: float
     top5: float
+    in_view_objects: int = 0
+    in_view_top1: float = 0.0
+    in_view_top5: float = 0.0
+    isolated_objects: int = 0
+    isolated_top1: float = 0.0
+    isolated_top5: float = 0.0
+    jaw_opening: bool = False
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -63,6 +140,12 @@ class RectangleAccuracy:
 def object_hits(predictions: Sequence[GraspRectangle], truths: Sequence[GraspRectangle], k: int = 5) -> list[bool]:
     """Whether each of the first ``k`` predictions matches some ground-truth rectangle."""
     return [rectangle_match(rect, truths) for rect in predictions[:k]]
+
+
+def scored_rectangles(predictions: Sequence[Any], intrinsics, jaw_opening: JawOpening | None) -> list[GraspRectangle]:
+    """The rectangles the metric compares of ``predictions`` (`detector.Grasp2D3D`): each widened to
+    ``jaw_opening`` (None: as they are)."""
+    return [g.rectangle if jaw_opening is None else jaw_opening.rectangle(g, intrinsics) for g in predictions]
 
 
 def labelled_objects(root: Path, max_views: int | None = None
@@ -85,20 +168,39 @@ def labelled_objects(root: Path, max_views: int | None = None
                     yield view, instances, int(label), truths
 
 
-def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | None = None) -> RectangleAccuracy:
+_OF_LABELS: Any = object()
+
+
+def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | None = None,
+                       jaw_opening: JawOpening | None = _OF_LABELS) -> RectangleAccuracy:
     """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
-    when given)."""
-    top1 = top5 = objects = 0
+    when given), of all objects, of those fully in view and of the isolated ones. ``jaw_opening``: how the predictions are widened before
+    they are compared (default: `JawOpening.of_labels`; None: scored at their own width, as before 2026-12-18)."""
+    if jaw_opening is _OF_LABELS:
+        jaw_opening = JawOpening.of_labels(root)
+    hits1: list[bool] = []
+    hits5: list[bool] = []
+    isolated: list[bool] = []
+    in_view: list[bool] = []
     for view, instances, label, truths in labelled_objects(root, max_views):
         try:
             predictions = detector.detect_instance(view.depth, instances, label, view.intrinsics)
         except ValueError:
             predictions = []
-        objects += 1
-        hits = object_hits([g.rectangle for g in predictions], truths)
-        top1 += bool(hits and hits[0])
-        top5 += any(hits)
-    return RectangleAccuracy(objects, top1 / max(objects, 1), top5 / max(objects, 1))
+        hits = object_hits(scored_rectangles(predictions, view.intrinsics, jaw_opening), truths)
+        hits1.append(bool(hits and hits[0]))
+        hits5.append(any(hits))
+        isolated.append(is_isolated(instances, label))
+        in_view.append(in_full_view(instances, label))
+    iso, seen = np.asarray(isolated, bool), np.asarray(in_view, bool)
+
+    def share(hits: list[bool], mask: np.ndarray | None = None) -> float:
+        h = np.asarray(hits, bool) if mask is None else np.asarray(hits, bool)[mask]
+        return float(h.mean()) if h.size else 0.0
+
+    return RectangleAccuracy(len(hits1), share(hits1), share(hits5), int(seen.sum()), share(hits1, seen),
+                             share(hits5, seen), int(iso.sum()), share(hits1, iso), share(hits5, iso),
+                             jaw_opening is not None)
 
 
 @dataclass

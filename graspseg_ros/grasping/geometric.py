@@ -24,6 +24,12 @@ instance mask at crop resolution, ``crop.depth`` metres):
   pixel, m) exceeds ``max_width_m - width_margin_m`` (the object does not fit between the open jaws);
 * cos2 / sin2 maps = cos 2θ, sin 2θ (everywhere in the crop).
 
+**Top band.** Where no pixel of the mask fits (or none reaches the quality threshold), the maps are made again from
+the part of the mask within ``top_band_m`` of the instance's nearest surface (its 5th depth percentile,
+`top_surface_mask`): from a tilted view the mask of a box holds its side faces too, which the jaws never close on
+(they reach 1.5 cm + 9 mm below the surface), so a box 6 cm across its top could look 9 cm wide. Objects that are
+too wide at their top stay without a grasp.
+
 The quality is a geometric score, not a success probability: thresholds tuned for the net do not carry over one to
 one (a round object of radius r crop px peaks at about 1 after smoothing when r >> ``smoothing_sigma``).
 
@@ -47,7 +53,9 @@ from .grasp_maps import GraspMaps
 from .rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
 from .selection import DEFAULT_ISOLATION_PX, mask_box
 
-__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps"]
+__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask"]
+
+TOP_PERCENTILE = 5.0  # the depth percentile of an instance taken as its nearest surface (robust to stray pixels)
 
 
 class _NoNetwork(nn.Module):
@@ -177,12 +185,27 @@ def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_
                      np.full(depth.shape, math.sin(2.0 * angle), np.float32), width, float(max_width_px))
 
 
+def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np.ndarray | None:
+    """The pixels of ``mask`` whose depth lies within ``band_m`` of its nearest surface (the `TOP_PERCENTILE`-th
+    percentile of its valid depths); None when that leaves out nothing or keeps nothing (or no depth is valid)."""
+    mask = np.asarray(mask, dtype=bool)
+    depth = np.asarray(depth_m, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        valid = mask & np.isfinite(depth) & (depth > 0)
+        if not valid.any():
+            return None
+        top = valid & (depth <= np.percentile(depth[valid], TOP_PERCENTILE) + band_m)
+    kept = int(top.sum())
+    return top if 0 < kept < int(mask.sum()) else None
+
+
 class MaskGeometryDetector(GraspDetector):
     """Model-free instance grasp detector (module docstring); `detect_instance` / `detect_instances` /
     `choose_instances` as `GraspDetector`.
 
     Keywords as `GraspDetector` (crop pixels for the peak knobs, metres for the rest); ``width_margin_m`` (m, >= 0,
-    below ``max_width_m``): the chord must fit into ``max_width_m - width_margin_m``. The base is built around a
+    below ``max_width_m``): the chord must fit into ``max_width_m - width_margin_m``; ``top_band_m`` (m, >= 0; 0 =
+    off): the band of the top-band retry (module docstring). The base is built around a
     placeholder module (`_NoNetwork`, never run) with ``max_width_px`` = sqrt(2) ``crop_size``, no warm-up, no
     thread setting and no bf16: there is no network.
     """
@@ -193,7 +216,7 @@ class MaskGeometryDetector(GraspDetector):
                  jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, instance_margin: float = 0.25,
                  background: str = "plane", background_margin_m: float = 0.02, table_clearance_m: float = 0.005,
                  isolation_px: int = DEFAULT_ISOLATION_PX, clearance: GripperClearance | None = None,
-                 search_when_blocked: bool = False) -> None:
+                 search_when_blocked: bool = False, top_band_m: float = 0.03) -> None:
         super().__init__(_NoNetwork(), crop_size=crop_size, threads=None, bf16=False, clearance=clearance,
                          search_when_blocked=search_when_blocked,
                          quality_threshold=quality_threshold, top_k=top_k, nms_distance_px=nms_distance_px,
@@ -205,6 +228,9 @@ class MaskGeometryDetector(GraspDetector):
         if not (math.isfinite(width_margin_m) and 0.0 <= width_margin_m < self.max_width_m):
             raise ValueError(f"width_margin_m must be in [0, max_width_m = {self.max_width_m}) m, got {width_margin_m}")
         self.width_margin_m = float(width_margin_m)
+        if not (math.isfinite(top_band_m) and top_band_m >= 0):
+            raise ValueError(f"top_band_m must be >= 0 m, got {top_band_m}")
+        self.top_band_m = float(top_band_m)
         self.angle_smoothing_sigma = 0.0  # the angle maps are constant per crop: smoothing them changes nothing
         self.metadata = {"method": "mask_geometry"}
 
@@ -224,7 +250,15 @@ class MaskGeometryDetector(GraspDetector):
         """The geometric maps of each crop from its mask and depth (module docstring); ``batch`` is unused."""
         focal = math.sqrt(intrinsics.fx * intrinsics.fy)
         limit = self.max_width_m - self.width_margin_m
-        return [mask_grasp_maps(c.mask, c.depth, c.window.scale / focal, limit, self.max_width_px) for c in crops]
+        out = []
+        for c in crops:
+            maps = mask_grasp_maps(c.mask, c.depth, c.window.scale / focal, limit, self.max_width_px)
+            if self.top_band_m > 0 and c.mask is not None and float(maps.quality.max()) < self.quality_threshold:
+                top = top_surface_mask(c.mask, c.depth, self.top_band_m)
+                if top is not None:
+                    maps = mask_grasp_maps(top, c.depth, c.window.scale / focal, limit, self.max_width_px)
+            out.append(maps)
+        return out
 
     def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
                      rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
