@@ -12,7 +12,8 @@ Grasp candidates come from the scene geometry, per object visible in some view (
   random closing direction perpendicular to the approach; rays along the closing axis from outside the object
   towards the TCP line, over the finger area (JAW_LEVELS x JAW_LATERALS), find how far it reaches towards each jaw;
   kept when both rays on the TCP line hit it, its extent is at most ``max_opening - 2 side_clearance`` and the
-  surface normals at the outermost contacts lie within ``friction_cone_deg`` of the closing axis. The TCP is then centred between the contacts; the jaws open to contact width + ``open_margin`` (capped);
+  surface normals at the outermost contacts lie within ``friction_cone_deg`` of the closing axis. The TCP is then
+  centred between the contacts; the jaws open to contact width + ``open_margin`` (capped);
 - *perturbed*: an antipodal candidate turned about the approach by 25-90 degrees and shifted sideways (near misses);
 - *random*: a surface point, approach, depth and closing direction with no test; the jaws open to twice the
   object's larger reach from the TCP line + ``open_margin`` (capped), fully when the line misses the object.

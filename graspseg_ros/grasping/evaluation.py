@@ -174,8 +174,9 @@ _OF_LABELS: Any = object()
 def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | None = None,
                        jaw_opening: JawOpening | None = _OF_LABELS) -> RectangleAccuracy:
     """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
-    when given), of all objects, of those fully in view and of the isolated ones. ``jaw_opening``: how the predictions are widened before
-    they are compared (default: `JawOpening.of_labels`; None: scored at their own width, as before 2026-12-18)."""
+    when given), of all objects, of those fully in view and of the isolated ones. ``jaw_opening``: how the
+    predictions are widened before they are compared (default: `JawOpening.of_labels`; None: scored at their own
+    width, as before 2026-12-18)."""
     if jaw_opening is _OF_LABELS:
         jaw_opening = JawOpening.of_labels(root)
     hits1: list[bool] = []

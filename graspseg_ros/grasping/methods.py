@@ -40,9 +40,9 @@ def make_instance_detector(method: str, weights: str | Path | None = None, **kwa
 def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
     """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
     config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
-    grasp_depth_offset, max_width, width_margin, top_band, collision_check, search_when_blocked and the gripper's sizes of
-    `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError names a
-    missing parameter."""
+    grasp_depth_offset, max_width, width_margin, top_band, collision_check, search_when_blocked and the gripper's
+    sizes of `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError
+    names a missing parameter."""
     return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
                 quality_threshold=float(params["quality_threshold"]), top_k=int(params["top_k"]),
                 nms_distance_px=int(params["nms_distance_px"]),
