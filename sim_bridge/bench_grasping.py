@@ -269,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
                 checked["net"], detector)),
             "rectangle_mask_geometry": ("mask_geometry (model-free)", geometry),
             "rectangle_mask_geometry_checked_first": ("mask_geometry, the clearance-checked grasp first (the node's "
-                                                      "configuration, its unchecked grasp where it has none)",
+                                                      "configuration; where it has none, the unchecked one of "
+                                                      "mask_geometry's defaults)",
                                                       CheckedFirst(checked["mask_geometry"], geometry))})
     crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
     times = []

@@ -64,9 +64,10 @@ class MaskEdgeAngles:
 
 class CheckedFirst:
     """The grasps of ``checked`` (a detector with the open-gripper clearance check, as the grasp_detection node
-    runs), or, for an object it leaves without one, those of ``unchecked`` (the same detector without the check):
-    the best grasp known to clear its neighbours where there is one, else the best guess. The node itself skips such
-    an object (it tries another); a score per object needs an answer for every object."""
+    runs), or, for an object it leaves without one, those of ``unchecked`` (a detector of the same method without
+    the check; the benchmark's has the method's defaults, e.g. no width margin for ``mask_geometry``): the best
+    grasp known to clear its neighbours where there is one, else the best guess. The node itself skips such an
+    object (it tries another); a score per object needs an answer for every object."""
 
     def __init__(self, checked: InstanceDetector, unchecked: InstanceDetector) -> None:
         self.checked, self.unchecked = checked, unchecked
