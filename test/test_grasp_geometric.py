@@ -197,3 +197,104 @@ def test_default_predict_maps_is_the_network():
     assert len(a) == len(b) == 1
     for x, y in zip(a[0].stack(), b[0].stack()):
         np.testing.assert_array_equal(x, y)
+
+
+def test_runs_next_to_a_stop_are_cut():
+    from graspseg_ros.grasping.geometric import _row_runs
+
+    samples = np.array([[0, 1, 1, 0, 1, 1, 1, 0],
+                        [0, 1, 1, 0, 1, 1, 1, 0]], bool)
+    stops = np.zeros_like(samples)
+    stops[0, 7] = True  # just after the second run of the first row
+    length, tent, cut = _row_runs(samples, stops)
+    assert length[0].tolist() == [0, 2, 2, 0, 3, 3, 3, 0]
+    assert cut[0].tolist() == [False, False, False, False, True, True, True, False]
+    assert not cut[1].any()
+    assert not _row_runs(samples)[2].any()  # no stops: nothing is cut
+
+
+def test_closing_chords_that_end_at_the_image_border_are_cut():
+    from graspseg_ros.grasping.geometric import mask_grasp_maps, touches_unseen
+
+    mask = np.zeros((64, 64), bool)
+    mask[50:60, 10:40] = True  # 10 rows high: the short side is vertical, ...
+    unseen = np.zeros_like(mask)
+    unseen[60:] = True  # ... and the image ends just below it
+    depth = np.full(mask.shape, 0.5, np.float32)
+    vertical = mask_grasp_maps(mask, depth, 0.001, 0.08, 90.0, angle=math.pi / 2)
+    assert vertical.quality.max() > 0.5
+    cut = mask_grasp_maps(mask, depth, 0.001, 0.08, 90.0, angle=math.pi / 2, unseen=unseen)
+    assert cut.quality.max() == 0.0  # every vertical chord ends at the border: its length is a lower bound only
+    along = mask_grasp_maps(mask, depth, 0.001, 0.08, 90.0, angle=0.0, unseen=unseen)
+    assert along.quality.max() > 0.5 and np.allclose(along.cos2, 1.0)  # chords along the border are whole
+    assert touches_unseen(mask, unseen) and not touches_unseen(mask, None)
+    far = np.zeros_like(mask)
+    far[:5] = True
+    assert not touches_unseen(mask, far)
+
+
+def test_unseen_pixels_of_a_crop_window():
+    from graspseg_ros.grasping.detector import CropWindow, _unseen_pixels
+
+    assert _unseen_pixels(CropWindow(10, 10, 224, 224), (480, 640), 224) is None
+    out = _unseen_pixels(CropWindow(-10, 300, 224, 224), (480, 640), 224)
+    assert out[:, :10].all() and not out[:180, 10:].any() and out[180:].all()  # rows 480.. of the image
+    half = _unseen_pixels(CropWindow(-10, 0, 448, 224), (480, 640), 224)  # 2 image px per crop px
+    assert half[:, :5].all() and not half[:, 5:].any()
+
+
+def test_peak_quality_is_that_of_the_smoothed_map():
+    from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_quality
+
+    q = np.zeros((40, 40), np.float32)
+    q[20, 20] = 1.0  # one pixel: smoothing spreads it out
+    spot = GraspMaps(q, q, q, q, 10.0)
+    assert peak_quality(spot, 0.0) == 1.0 and peak_quality(spot, 2.0) < 0.1
+    q2 = np.zeros((40, 40), np.float32)
+    q2[5:35, 5:35] = 1.0
+    mask = np.zeros((40, 40), bool)
+    mask[0, 0] = True
+    wide = GraspMaps(q2, q2, q2, q2, 10.0)
+    assert peak_quality(wide, 2.0) > 0.99 and peak_quality(wide, 2.0, mask) < 0.01
+    assert peak_quality(wide, 2.0, np.zeros((40, 40), bool)) == -math.inf
+
+
+def test_an_object_cut_off_by_the_image_border_is_closed_along_the_border():
+    # a 6 x 8 cm box on the image's lower border: about 2 cm of its 8 cm length shows, so the visible part's short
+    # side runs across the border, but the box is 8 cm that way; across the 6 cm it shows whole
+    depth, labels = render([("box", 0.0, 0.25, 0.08, 0.06, math.pi / 2, 0.03)])
+    mask = labels == 1
+    assert mask[-1].any() and 0.01 < (mask.any(axis=1).sum() * 0.57 / INTR.fy) < 0.035
+    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    assert g and math.degrees(angle_difference(g[0].rectangle.angle, 0.0)) < 5.0
+    assert g[0].grasp.width == pytest.approx(0.06, abs=0.006)
+    # a box too wide along the border (12 cm) still gets the grasp across it, the visible extent a lower bound
+    depth, labels = render([("box", 0.0, 0.25, 0.12, 0.05, 0.0, 0.03)])
+    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    assert g and math.degrees(angle_difference(g[0].rectangle.angle, math.pi / 2)) < 5.0
+    # a 14 x 5 cm box at 20 degrees, cut by the border: along the border only the chords near its ends would fit, so
+    # the turn is not taken (every chord along the turned axis must fit); the cut chords close across the box
+    yaw = math.radians(20.0)
+    depth, labels = render([("box", 0.0, 0.25, 0.14, 0.05, yaw, 0.03)])
+    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    assert g and math.degrees(angle_difference(g[0].rectangle.angle, yaw + math.pi / 2)) < 30.0
+    # a 2.5 cm wide bar running into the border: its best chord, along the border, is whole, so nothing turns
+    depth, labels = render([("box", 0.0, 0.25, 0.12, 0.025, math.pi / 2, 0.03)])
+    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    assert g and math.degrees(angle_difference(g[0].rectangle.angle, 0.0)) < 5.0
+    assert g[0].grasp.width == pytest.approx(0.025, abs=0.005)
+
+
+def test_peak_pixel_is_where_the_smoothed_quality_peaks():
+    from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_pixel
+
+    q = np.zeros((40, 40), np.float32)
+    q[10:20, 25:35] = 1.0
+    q[30, 5] = 1.0  # a lone pixel: as high as the block before smoothing, far lower after
+    maps = GraspMaps(q, q, q, q, 10.0)
+    row, col, value = peak_pixel(maps, 2.0)
+    assert 13 <= row <= 16 and 28 <= col <= 31 and value > 0.8
+    only = np.zeros((40, 40), bool)
+    only[30, 5] = True
+    assert peak_pixel(maps, 2.0, only)[:2] == (30, 5)
+    assert peak_pixel(maps, 2.0, np.zeros((40, 40), bool)) is None

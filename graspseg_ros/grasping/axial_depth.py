@@ -52,16 +52,18 @@ def axial_depth_map(depth: np.ndarray, intrinsics: CameraIntrinsics, reference_d
     h, w = d.shape
     with np.errstate(invalid="ignore"):
         keep = (d > 0) & ((d < limit) if max_depth_m is not None else (d <= limit))
-    z = np.where(keep, d, np.float32(np.inf))  # left-out pixels land as +inf: they never lower a minimum
-    scale = np.where(keep, d, np.float32(0.0)) * np.float32(1.0 / float(reference_depth_m))
+    # only the kept pixels move (left out, they would land as +inf and never lower a minimum): with the deepest TCP
+    # as the limit that is the objects, a small part of a table-top image
+    z = d[keep]
     du, dv = _offsets(intrinsics)
-    u = np.rint(np.float32(intrinsics.cx) + du * scale)
-    v = np.rint(np.float32(intrinsics.cy) + dv * scale)
+    scale = z * np.float32(1.0 / float(reference_depth_m))
+    u = np.rint(np.float32(intrinsics.cx) + du[keep] * scale)
+    v = np.rint(np.float32(intrinsics.cy) + dv[keep] * scale)
     inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)  # always, unless the principal point is off the image
     index = v.astype(np.int64) * w + u.astype(np.int64)
     out = np.full(h * w, np.inf, np.float32)
     if inside.all():
-        np.minimum.at(out, index.reshape(-1), z.reshape(-1))
+        np.minimum.at(out, index, z)
     else:
         np.minimum.at(out, index[inside], z[inside])
     return out.reshape(h, w)

@@ -150,6 +150,7 @@ class _Crop:
     mask: np.ndarray | None  # instance mask at crop resolution
     instance_id: int = -1
     table: "_TableModel | None" = None
+    unseen: np.ndarray | None = None  # crop pixels outside the camera image (None: the window lies inside it)
 
 
 @dataclass(frozen=True)
@@ -209,6 +210,19 @@ def _resize_mask(mask: np.ndarray, size: int) -> np.ndarray:
     if mask.shape[0] == size:
         return mask.copy()
     return cv2.resize(mask.astype(np.float32), (size, size), interpolation=cv2.INTER_AREA) >= 0.5
+
+
+def _unseen_pixels(window: CropWindow, shape: tuple[int, int], size: int) -> np.ndarray | None:
+    """[size, size] bool: the crop pixels (of ``window`` resampled to ``size``) any part of which lies outside an
+    image of ``shape`` (H, W); None when the window lies inside the image."""
+    h, w = shape
+    if window.x0 >= 0 and window.y0 >= 0 and window.x0 + window.side <= w and window.y0 + window.side <= h:
+        return None
+    cols, rows = window.pixel_axes()
+    outside = (cols < 0) | (cols >= w) | (rows < 0) | (rows >= h)
+    if window.side == size:
+        return outside
+    return cv2.resize(outside.astype(np.float32), (size, size), interpolation=cv2.INTER_AREA) > 0
 
 
 def _resize_rgb(rgb: np.ndarray, size: int) -> np.ndarray:
@@ -500,7 +514,7 @@ class GraspDetector:
             if np.issubdtype(rgb.dtype, np.integer):
                 colour = colour / 255.0
         return _Crop(window, resize_depth(filled, self.crop_size), colour, _resize_mask(mask, self.crop_size),
-                     instance_id, table)
+                     instance_id, table, _unseen_pixels(window, depth.shape, self.crop_size))
 
     def masked_instance_depth(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
                               intrinsics: CameraIntrinsics) -> tuple[np.ndarray, CropWindow]:

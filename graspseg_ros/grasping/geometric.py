@@ -24,11 +24,26 @@ instance mask at crop resolution, ``crop.depth`` metres):
   pixel, m) exceeds ``max_width_m - width_margin_m`` (the object does not fit between the open jaws);
 * cos2 / sin2 maps = cos 2θ, sin 2θ (everywhere in the crop).
 
-**Top band.** Where no pixel of the mask fits (or none reaches the quality threshold), the maps are made again from
-the part of the mask within ``top_band_m`` of the instance's nearest surface (its 5th depth percentile,
+**Cut-off instances.** Where the image border cuts an instance, its mask ends at the border, not at the object's
+edge, and a closing chord that ends there (within 1 px of a crop pixel outside the image, ``_Crop.unseen``) is only
+a lower bound of the object's width. A box of which 2 cm of its 8 cm show has a visible part whose short side runs
+across the border: its best grasp would close across the border, on a width that is not the box's. So when the best
+pixel of an instance's maps (the maximum of the smoothed quality) lies on a cut chord, or no pixel reaches the
+threshold, the maps are made along the axis turned by 90 degrees, with quality 0 on cut chords
+(`MaskGeometryDetector._turn_at_border`). They are taken when they reach the threshold and every chord of the mask
+along the turned axis fits the hand; a large object cut by the border would otherwise be closed across a corner,
+where its chords are short. Otherwise the maps of the mask's own axis stay, the cut chords as lower bounds.
+Instances more than 3 px from the border (`touches_unseen`) are not affected.
+
+**Top band.** Where no pixel of the mask fits (or none reaches the quality threshold), the maps are made again
+from the part of the mask within ``top_band_m`` of the instance's nearest surface (its 5th depth percentile,
 `top_surface_mask`): from a tilted view the mask of a box holds its side faces too, which the jaws never close on
 (they reach 1.5 cm + 9 mm below the surface), so a box 6 cm across its top could look 9 cm wide. Objects that are
 too wide at their top stay without a grasp.
+
+The order: for the whole mask, then for its top band, the turned maps where the cut-off rule takes them, else the
+maps of its own axis when some pixel reaches the threshold. Only the cut-off rule looks at the smoothed quality
+(`grasp_maps.peak_pixel`): it needs to know where the best grasp will be.
 
 The quality is a geometric score, not a success probability: thresholds tuned for the net do not carry over one to
 one (a round object of radius r crop px peaks at about 1 after smoothing when r >> ``smoothing_sigma``).
@@ -49,11 +64,12 @@ from graspseg_ros.camera_model import CameraIntrinsics
 
 from .clearance import GripperClearance
 from .detector import Grasp2D3D, GraspDetector, _Crop
-from .grasp_maps import GraspMaps
+from .grasp_maps import GraspMaps, peak_pixel, peak_quality
 from .rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
 from .selection import DEFAULT_ISOLATION_PX, mask_box
 
-__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask"]
+__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask",
+           "touches_unseen"]
 
 TOP_PERCENTILE = 5.0  # the depth percentile of an instance taken as its nearest surface (robust to stray pixels)
 
@@ -79,9 +95,11 @@ def closing_axis_angle(mask: np.ndarray) -> float | None:
     return wrap_angle(math.atan2(float(short[1]), float(short[0])))
 
 
-def _row_runs(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _row_runs(samples: np.ndarray, stops: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For every True pixel of a bool [R, C] image: the length (px) of the run of True along its row that holds it,
-    and a tent (0..1] that is 1 at the run's middle and 1 / length at its end pixels; 0 on False pixels."""
+    a tent (0..1] that is 1 at the run's middle and 1 / length at its end pixels, and whether the run is **cut**:
+    the pixel just before its start or just after its end is True in ``stops`` (bool [R, C]; None: no run is cut);
+    0 / False on False pixels."""
     rows, cols = samples.shape
     padded = np.zeros((rows, cols + 2), bool)
     padded[:, 1:-1] = samples
@@ -91,6 +109,7 @@ def _row_runs(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ends = np.flatnonzero(step == -1) + 1  # first False after each run (rows are padded: runs never wrap)
     length = np.zeros(flat.size, np.float32)
     tent = np.zeros(flat.size, np.float32)
+    cut = np.zeros(flat.size, bool)
     if starts.size:
         idx = np.flatnonzero(flat)
         run = np.searchsorted(starts, idx, side="right") - 1  # the run each True pixel belongs to
@@ -98,8 +117,13 @@ def _row_runs(samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         pos = (idx - starts[run]).astype(np.float32)
         length[idx] = n
         tent[idx] = 1.0 - np.abs(pos - (n - 1.0) / 2.0) / (n / 2.0)
+        if stops is not None:
+            stop = np.zeros((rows, cols + 2), bool)
+            stop[:, 1:-1] = stops
+            stop_flat = stop.ravel()
+            cut[idx] = (stop_flat[starts - 1] | stop_flat[ends])[run]
     shape = (rows, cols + 2)
-    return length.reshape(shape)[:, 1:-1], tent.reshape(shape)[:, 1:-1]
+    return length.reshape(shape)[:, 1:-1], tent.reshape(shape)[:, 1:-1], cut.reshape(shape)[:, 1:-1]
 
 
 def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -111,22 +135,25 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
         raise ValueError(f"mask must be a 2-D [H, W] image, got shape {m.shape}")
     (vv, uu), values = _chord_values(m, angle)
     out = []
-    for v in values:
+    for v in values[:4]:
         image = np.zeros(m.shape, np.float32)
         image[vv, uu] = v
         out.append(image)
     return out[0], out[1], out[2], out[3]
 
 
-def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
+def _chord_values(m: np.ndarray, angle: float,
+                  unseen: np.ndarray | None = None) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
     """`chord_maps` at the mask's pixels only: ((rows, cols) of the True pixels of ``m`` in raster order, [closing
-    chord, closing tent, cross chord, cross tent] there, float32 each)."""
+    chord, closing tent, cross chord, cross tent, closing chord cut] there, float32 each). A closing chord is cut
+    (1) where the sample just beyond one of its ends is in ``unseen`` ([H, W] bool, pixels the camera does not see;
+    None: none is cut): the object may go on there, and the chord's length is only a lower bound."""
     h, w = m.shape
     cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
     box = mask_box(m)
     if box is None:
         empty = np.zeros(0, np.int64)
-        return (empty, empty), [np.zeros(0, np.float32) for _ in range(4)]
+        return (empty, empty), [np.zeros(0, np.float32) for _ in range(5)]
     # the turned grid covers every mask pixel (the farthest corner of the mask's box from the grid centre) with a
     # margin of 2 samples; samples beyond would all be off the mask
     box_rows, box_cols = box
@@ -140,8 +167,11 @@ def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.nda
     map_v = (cv_ + a * s + b * c).astype(np.float32)
     samples = cv2.remap(m.view(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
                         borderValue=0) > 0
-    along_len, along_tent = _row_runs(samples)
-    cross_len, cross_tent = (x.T for x in _row_runs(np.ascontiguousarray(samples.T)))
+    stops = None if unseen is None else cv2.remap(
+        np.asarray(unseen, dtype=np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0) > 0
+    along_len, along_tent, along_cut = _row_runs(samples, stops)
+    cross_len, cross_tent, _ = (x.T for x in _row_runs(np.ascontiguousarray(samples.T)))
     # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
     # only) takes the largest value of the 3 x 3 samples around it
     vv, uu = np.nonzero(m)
@@ -153,7 +183,7 @@ def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.nda
     near_r = np.clip(rows[edge, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1]), 0, top)
     near_c = np.clip(cols[edge, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1]), 0, top)
     out = []
-    for grid in (along_len, along_tent, cross_len, cross_tent):
+    for grid in (along_len, along_tent, cross_len, cross_tent, along_cut.astype(np.float32)):
         values = grid[rows, cols]
         if edge.size:
             values[edge] = grid[near_r, near_c].max(axis=1)
@@ -162,27 +192,45 @@ def _chord_values(m: np.ndarray, angle: float) -> tuple[tuple[np.ndarray, np.nda
 
 
 def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_at_1m: float, max_width_m: float,
-                    max_width_px: float) -> GraspMaps:
+                    max_width_px: float, *, angle: float | None = None,
+                    unseen: np.ndarray | None = None) -> GraspMaps:
     """The geometric maps of one crop (module docstring). mask: [S, S] bool (None or empty: all-zero maps); depth_m:
     [S, S] metres (NaN invalid); metres_per_px_at_1m: metres one crop pixel spans at Z = 1 m (window scale / f);
-    max_width_m: the largest metric chord still graspable; max_width_px: the width map's normaliser."""
+    max_width_m: the largest metric chord still graspable; max_width_px: the width map's normaliser; angle: the
+    closing axis (rad; None: `closing_axis_angle` of the mask); unseen: [S, S] bool, the crop pixels outside the
+    camera image (None: none), where a closing chord that ends within 1 px of them gets quality 0 (cut by the
+    image border, its length is only a lower bound)."""
     depth = np.asarray(depth_m, dtype=np.float32)
     zeros = np.zeros(depth.shape, np.float32)
-    angle = None if mask is None else closing_axis_angle(mask)
-    if angle is None:
+    if angle is None and mask is not None:
+        angle = closing_axis_angle(mask)
+    if mask is None or angle is None:
         return GraspMaps(zeros, zeros.copy(), zeros.copy(), zeros.copy(), max_width_px)
+    stops = None if unseen is None else cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
     # both maps are 0 off the mask: computed at the mask's pixels only
-    (vv, uu), (chord, along, _, cross) = _chord_values(np.asarray(mask, dtype=bool), angle)
+    (vv, uu), (chord, along, _, cross, cut) = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
     z = depth[vv, uu]
     with np.errstate(invalid="ignore"):
         metric = chord * z * np.float32(metres_per_px_at_1m)
-        fits = np.isfinite(z) & (z > 0) & (metric <= max_width_m)
+        fits = np.isfinite(z) & (z > 0) & (metric <= max_width_m) & (cut == 0)
     quality = zeros
     quality[vv, uu] = np.clip(np.where(fits, along * cross, 0.0).astype(np.float32), 0.0, 1.0)
     width = np.zeros(depth.shape, np.float32)
     width[vv, uu] = (chord / np.float32(max_width_px)).astype(np.float32)
     return GraspMaps(quality, np.full(depth.shape, math.cos(2.0 * angle), np.float32),
                      np.full(depth.shape, math.sin(2.0 * angle), np.float32), width, float(max_width_px))
+
+
+def touches_unseen(mask: np.ndarray, unseen: np.ndarray | None, margin_px: int = 3) -> bool:
+    """True when a pixel of ``mask`` lies within ``margin_px`` px of ``unseen`` (both [S, S] bool; None: nothing
+    unseen): the instance is cut off by the image border. With the default margin no closing chord of a mask that
+    does not touch is cut (`mask_grasp_maps` cuts chords ending within 1 px of ``unseen``, a sample beyond the end
+    lies within 1.5 px of it)."""
+    if unseen is None or not np.any(unseen):
+        return False
+    size = 2 * int(margin_px) + 1
+    near = cv2.dilate(np.asarray(unseen, np.uint8), np.ones((size, size), np.uint8)) > 0
+    return bool(np.any(near & np.asarray(mask, bool)))
 
 
 def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np.ndarray | None:
@@ -249,16 +297,56 @@ class MaskGeometryDetector(GraspDetector):
                      intrinsics: CameraIntrinsics) -> list[GraspMaps]:
         """The geometric maps of each crop from its mask and depth (module docstring); ``batch`` is unused."""
         focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        return [self._crop_maps(c, c.window.scale / focal) for c in crops]
+
+    def _crop_maps(self, crop: _Crop, metres_per_px_at_1m: float) -> GraspMaps:
+        """The maps of one crop (module docstring, "Cut-off instances" and "Top band"): for the whole mask, then its
+        top band, the maps along the turned axis where `_turn_at_border` takes them, else those of its own axis when
+        their quality reaches the threshold somewhere; else the last maps made."""
         limit = self.max_width_m - self.width_margin_m
-        out = []
-        for c in crops:
-            maps = mask_grasp_maps(c.mask, c.depth, c.window.scale / focal, limit, self.max_width_px)
-            if self.top_band_m > 0 and c.mask is not None and float(maps.quality.max()) < self.quality_threshold:
-                top = top_surface_mask(c.mask, c.depth, self.top_band_m)
-                if top is not None:
-                    maps = mask_grasp_maps(top, c.depth, c.window.scale / focal, limit, self.max_width_px)
-            out.append(maps)
-        return out
+        cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
+        maps = mask_grasp_maps(crop.mask, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
+        if crop.mask is None:
+            return maps
+        for k in range(2):
+            if k == 1:  # the top band, made only when needed
+                top = top_surface_mask(crop.mask, crop.depth, self.top_band_m) if self.top_band_m > 0 else None
+                if top is None:
+                    return maps
+                maps = mask_grasp_maps(top, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
+            mask = crop.mask if k == 0 else top
+            if cut_off:
+                turned = self._turn_at_border(crop, mask, maps, metres_per_px_at_1m, limit)
+                if turned is not None:
+                    return turned
+            if float(maps.quality.max()) >= self.quality_threshold:  # as `_peaks` tests first: no smoothing
+                return maps
+        return maps
+
+    def _turn_at_border(self, crop: _Crop, mask: np.ndarray, own: GraspMaps, metres_per_px_at_1m: float,
+                        limit: float) -> GraspMaps | None:
+        """For an instance cut off by the image border (``mask``: its whole mask or its top band, ``own``: the maps
+        on that mask's own axis): the maps along the axis turned by 90 degrees, when the best pixel of ``own`` (its
+        smoothed quality's maximum; any pixel when none reaches the threshold) lies on a cut closing chord and every
+        chord of ``mask`` along the turned axis is whole and fits; else None."""
+        peak = peak_pixel(own, self.smoothing_sigma, crop.mask)
+        angle = closing_axis_angle(mask)
+        if peak is None or angle is None:
+            return None
+        if peak[2] >= self.quality_threshold:
+            whole = mask_grasp_maps(mask, crop.depth, metres_per_px_at_1m, limit, self.max_width_px,
+                                    angle=angle, unseen=crop.unseen)
+            row, col = peak[0], peak[1]
+            if not (mask[row, col] and whole.quality[row, col] == 0 and own.quality[row, col] > 0):
+                return None  # the best grasp's chord is whole (or not on this mask): nothing to turn away from
+        turned = mask_grasp_maps(mask, crop.depth, metres_per_px_at_1m, limit, self.max_width_px,
+                                 angle=wrap_angle(angle + math.pi / 2.0), unseen=crop.unseen)
+        if peak_quality(turned, self.smoothing_sigma, crop.mask) < self.quality_threshold:
+            return None
+        chord_m = turned.width[mask] * np.float32(self.max_width_px * metres_per_px_at_1m) * crop.depth[mask]
+        with np.errstate(invalid="ignore"):
+            fits = not bool(np.any(chord_m > limit))  # NaN depth never rules it out
+        return turned if fits else None
 
     def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
                      rgb: np.ndarray | None = None) -> list[Grasp2D3D]:

@@ -158,6 +158,26 @@ def smooth_maps(maps: GraspMaps, quality_sigma: float = 2.0, angle_sigma: float 
                      _blur(_finite(maps.sin2), angle_sigma), width_s.astype(np.float32), maps.max_width_px)
 
 
+def peak_pixel(maps: GraspMaps, quality_sigma: float = 2.0,
+               mask: np.ndarray | None = None) -> tuple[int, int, float] | None:
+    """(row, column, value) of the highest value of the quality map smoothed as `detect_grasps` smooths it, among the
+    pixels of ``mask`` ([H, W] bool) when given: `detect_grasps` finds a peak only when the value reaches its
+    threshold. None for an empty mask."""
+    q = _blur(_finite(maps.quality), quality_sigma)
+    if mask is not None:
+        q = np.where(np.asarray(mask, bool), q, -np.inf)
+    index = int(np.argmax(q))
+    row, col = divmod(index, q.shape[1])
+    value = float(q.flat[index])
+    return None if value == -np.inf else (row, col, value)
+
+
+def peak_quality(maps: GraspMaps, quality_sigma: float = 2.0, mask: np.ndarray | None = None) -> float:
+    """The value of `peak_pixel` (-inf for an empty mask)."""
+    peak = peak_pixel(maps, quality_sigma, mask)
+    return -np.inf if peak is None else peak[2]
+
+
 def smoothing_reach_px(sigma: float) -> int:
     """How far (px) `smooth_maps`' Gaussian of ``sigma`` reaches: OpenCV's kernel for float images has the side
     round(8 sigma + 1) | 1."""
