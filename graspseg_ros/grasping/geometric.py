@@ -327,8 +327,9 @@ class MaskGeometryDetector(GraspDetector):
                         limit: float) -> GraspMaps | None:
         """For an instance cut off by the image border (``mask``: its whole mask or its top band, ``own``: the maps
         on that mask's own axis): the maps along the axis turned by 90 degrees, when the best pixel of ``own`` (its
-        smoothed quality's maximum; any pixel when none reaches the threshold) lies on a cut closing chord and every
-        chord of ``mask`` along the turned axis is whole and fits; else None."""
+        smoothed quality's maximum; any pixel when none reaches the threshold) lies on a cut closing chord, and the
+        turned maps (quality 0 on their own cut chords) reach the threshold and every chord of ``mask`` along the
+        turned axis fits; else None."""
         peak = peak_pixel(own, self.smoothing_sigma, crop.mask)
         angle = closing_axis_angle(mask)
         if peak is None or angle is None:
