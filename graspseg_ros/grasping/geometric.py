@@ -305,23 +305,28 @@ class MaskGeometryDetector(GraspDetector):
         their quality reaches the threshold somewhere; else the last maps made."""
         limit = self.max_width_m - self.width_margin_m
         cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
+
+        def chosen(mask: np.ndarray, own: GraspMaps) -> GraspMaps | None:
+            """The turned maps of ``mask`` where `_turn_at_border` takes them, else ``own`` (its maps on its own
+            axis) when some pixel reaches the threshold (as `_peaks` tests first: no smoothing), else None."""
+            if cut_off:
+                turned = self._turn_at_border(crop, mask, own, metres_per_px_at_1m, limit)
+                if turned is not None:
+                    return turned
+            return own if float(own.quality.max()) >= self.quality_threshold else None
+
         maps = mask_grasp_maps(crop.mask, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
         if crop.mask is None:
             return maps
-        for k in range(2):
-            if k == 1:  # the top band, made only when needed
-                top = top_surface_mask(crop.mask, crop.depth, self.top_band_m) if self.top_band_m > 0 else None
-                if top is None:
-                    return maps
-                maps = mask_grasp_maps(top, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
-            mask = crop.mask if k == 0 else top
-            if cut_off:
-                turned = self._turn_at_border(crop, mask, maps, metres_per_px_at_1m, limit)
-                if turned is not None:
-                    return turned
-            if float(maps.quality.max()) >= self.quality_threshold:  # as `_peaks` tests first: no smoothing
-                return maps
-        return maps
+        found = chosen(crop.mask, maps)
+        if found is not None:
+            return found
+        top = top_surface_mask(crop.mask, crop.depth, self.top_band_m) if self.top_band_m > 0 else None
+        if top is None:
+            return maps
+        top_maps = mask_grasp_maps(top, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
+        found = chosen(top, top_maps)
+        return top_maps if found is None else found
 
     def _turn_at_border(self, crop: _Crop, mask: np.ndarray, own: GraspMaps, metres_per_px_at_1m: float,
                         limit: float) -> GraspMaps | None:
