@@ -11,6 +11,8 @@ Depth images hold the optical-frame Z (not the ray length) in metres; invalid pi
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +66,12 @@ class CameraIntrinsics:
         sx, sy = width / self.width, height / self.height
         return CameraIntrinsics(int(width), int(height), self.fx * sx, self.fy * sy,
                                 (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5)
+
+    @property
+    def focal_px(self) -> float:
+        """One focal length (px) for sizes that do not depend on direction: sqrt(fx fy), the geometric mean (a
+        metric size s at depth Z spans about s * focal_px / Z px)."""
+        return math.sqrt(self.fx * self.fy)
 
     def matrix(self) -> np.ndarray:
         """The 3x3 camera matrix K (float64)."""

@@ -142,7 +142,7 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     """The prisms of each grasp on the axial map at ``reference_m``: the slices of both open fingers
     (`GripperClearance.finger_slices`, each on both sides), then the palm (the last). Returns centres (N, K, 2), axes
     (N, 2), half sizes along / across the closing axis (N, K) map px and the depth each part must reach (N, K)."""
-    f = math.sqrt(intrinsics.fx * intrinsics.fy)
+    f = intrinsics.focal_px
     n = len(rects)
     centre_image = np.array([[r.u, r.v] for r in rects], np.float64).reshape(n, 2)
     centre = to_axial_map(centre_image, tcp_depths, intrinsics, reference_m)  # the TCP's lateral position
@@ -341,7 +341,7 @@ def fit_by_rotation(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspR
     must stay within ``max_width_m``; the first turn with clear footprints wins. Returns (rectangle, width m; the
     rectangle's quality scaled by 1 - |offset| / 180 degrees) or None. All turns are checked in one batch
     (`turned_grasps`, `grippers_fit`)."""
-    f = math.sqrt(intrinsics.fx * intrinsics.fy)
+    f = intrinsics.focal_px
     turned = turned_grasps(rect, tcp_depth_m, mask, f, max_width_m, offsets_deg)
     if not turned:
         return None

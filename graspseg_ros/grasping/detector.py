@@ -585,7 +585,7 @@ class GraspDetector:
             if math.isfinite(table_depth):
                 tcp_depth = max(min(tcp_depth, table_depth - self.table_clearance_m), surface)
         quality = float(rect_crop.quality)
-        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        focal = intrinsics.focal_px
         if self.label_open_margin_m > 0:  # the net predicts the jaw opening of its labels: report the contact width
             width_px = max(width_px - self.label_open_margin_m * focal / tcp_depth, 1.0)
         height_px = self.jaw_size_m * focal / tcp_depth
@@ -658,7 +658,7 @@ class GraspDetector:
         image = prepare_depth(depth)
         fits = grippers_fit(image, intrinsics, [g.rectangle for g in flat], [float(g.grasp.position[2]) for g in flat],
                             [g.width_m for g in flat], self.clearance)
-        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        focal = intrinsics.focal_px
         masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
         turns: dict[int, list[tuple[GraspRectangle, float]]] = {}  # index in flat -> its turns, in order
         for k, g in enumerate(flat):
@@ -705,7 +705,7 @@ class GraspDetector:
         if not empty:
             return per_crop
         assert self.clearance is not None
-        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        focal = intrinsics.focal_px
         widest = self.max_fitting_width_m()
         tried: list[tuple[int, GraspRectangle, float, float]] = []  # (crop index, rectangle, TCP depth, surface)
         for j in empty:

@@ -107,7 +107,7 @@ class JawOpening:
         if not (math.isfinite(depth) and depth > 0):
             return rect
         opening = min(float(prediction.grasp.width) + self.margin_m, self.max_m)
-        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        focal = intrinsics.focal_px
         return dataclasses.replace(rect, width=opening * focal / depth)
 
 

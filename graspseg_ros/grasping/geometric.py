@@ -296,7 +296,7 @@ class MaskGeometryDetector(GraspDetector):
     def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
                      intrinsics: CameraIntrinsics) -> list[GraspMaps]:
         """The geometric maps of each crop from its mask and depth (module docstring); ``batch`` is unused."""
-        focal = math.sqrt(intrinsics.fx * intrinsics.fy)
+        focal = intrinsics.focal_px
         return [self._crop_maps(c, c.window.scale / focal) for c in crops]
 
     def _crop_maps(self, crop: _Crop, metres_per_px_at_1m: float) -> GraspMaps:

@@ -121,7 +121,7 @@ class InstanceSpecificDetector:
     def _turned(self, g: Grasp2D3D, mask: np.ndarray, depth: DepthLike, intr: CameraIntrinsics) -> Grasp2D3D | None:
         rect = monozone.optimise_angle(g.rectangle, mask, step_deg=self.config.gco_step_deg)
         tcp = float(g.grasp.position[2])
-        f = math.sqrt(intr.fx * intr.fy)
+        f = intr.focal_px
         chord = mask_chord_px(mask, rect.u, rect.v, rect.axis())
         if chord > 0:
             rect = dataclasses.replace(rect, width=chord)
@@ -146,7 +146,7 @@ class InstanceSpecificDetector:
 
     def _refined(self, g: Grasp2D3D, mask: np.ndarray, intr: CameraIntrinsics) -> Grasp2D3D:
         tcp = float(g.grasp.position[2])
-        f = math.sqrt(intr.fx * intr.fy)
+        f = intr.focal_px
         margin_px = self.config.calibration_margin_m * f / tcp
         rect = monozone.refine_width(g.rectangle, mask, margin_px)
         limit = self.detector.max_fitting_width_m()

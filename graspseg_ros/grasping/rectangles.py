@@ -248,7 +248,7 @@ def grasp_to_rectangle(grasp: Grasp3D, intr: CameraIntrinsics, jaw_size_m: float
     d = e2 - e1
     width_px = float(np.linalg.norm(d))
     angle = math.atan2(d[1], d[0]) if width_px > 1e-9 else _closing_angle_fallback(intr, centre, closing)
-    height_px = jaw_size_m * math.sqrt(intr.fx * intr.fy) / float(centre[2])
+    height_px = jaw_size_m * intr.focal_px / float(centre[2])
     return GraspRectangle(float(uv[0]), float(uv[1]), wrap_angle(angle), width_px, float(height_px),
                           float(grasp.quality))
 
