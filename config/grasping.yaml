@@ -5,7 +5,8 @@ grasp_detection:
     #   docs/grasping.md) | net (the grasp net, weights below). mask_geometry is the default until the net
     #   meets its targets; it needs instances (mode scene falls back to instances with an error).
     method: mask_geometry
-    weights: ""                  # net only; '' = the shipped weights/grasp_net.pt (see weights/README.md);
+    weights: ""                  # net only; '' = the shipped weights/grasp_net_dense.pt (see weights/README.md);
+                                 #   grasp_net.pt: the same net before its fine-tuning on dense labels;
                                  #   grasp_net_lite.pt: 2.5x faster in float32, fewer of its grasps hold
     mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera

@@ -27,14 +27,14 @@ from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, imag
                                         remember)
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
-from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS, detector_settings, make_instance_detector
 from graspseg_ros.grasping.selection import instance_boxes
 from graspseg_ros.precision import precision_name
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {
     "method": "mask_geometry",  # net (grasp net) | mask_geometry (model-free, from the instance masks)
-    "weights": "",  # net only; '' = the shipped weights/grasp_net.pt
+    "weights": "",  # net only; '' = the shipped weights/grasp_net_dense.pt
     "mode": "instances",  # instances (per segmented instance) | scene (whole image, net only)
     "instance_order": "isolated_first",  # isolated_first | closest_to_camera: order of the instances processed
     "max_instances": 12,  # at most this many instances per frame (in instance_order)
@@ -89,7 +89,7 @@ class GraspDetectionNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
         self.pub_markers = self.create_publisher(MarkerArray, contract.GRASP_MARKERS, 5)
         self.pub_overlay = self.create_publisher(Image, contract.GRASP_OVERLAY, 5)
-        source = (f" ({v['weights'] or 'shipped grasp_net.pt'}, {precision_name(self.detector.bf16)})"
+        source = (f" ({v['weights'] or 'shipped ' + DEFAULT_WEIGHTS}, {precision_name(self.detector.bf16)})"
                   if v["method"] == "net" else "")
         self.get_logger().info(f"grasp_detection ready: method {v['method']}{source}, {self.mode} mode")
 

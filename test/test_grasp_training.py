@@ -94,3 +94,35 @@ def test_distillation_smoke_run_trains_a_smaller_student(tmp_path, capsys, one_b
     assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--channels", "8", "0", "32", "64"]) == 2
     assert "invalid net size" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_init_fine_tunes_from_a_trained_checkpoint(tmp_path, capsys, one_box_grasp_labels):
+    one_box_grasp_labels(tmp_path / "train")
+    common = ["--train", str(tmp_path / "train"), "--val", str(tmp_path / "missing"), "--batch", "2",
+              "--crop-size", "64", "--threads", "1", "--no-progress", "--steps", "1"]
+    small = ["--channels", "8", "16", "32", "64", "--num-residual", "3"]
+    start = tmp_path / "start.pt"
+    assert train_main(common + ["--out", str(start)] + small) == 0
+    # a learning rate too small to move the weights: the fine-tuned net is the starting one, of the starting size
+    tuned = tmp_path / "tuned.pt"
+    assert train_main(common + ["--out", str(tuned), "--init", str(start), "--lr", "1e-12"]) == 0
+    fresh = tmp_path / "fresh.pt"
+    assert train_main(common + ["--out", str(fresh), "--lr", "1e-12"] + small + ["--seed", "1"]) == 0
+    start_model, tuned_model, fresh_model = (load_model(p)[0] for p in (start, tuned, fresh))
+    assert tuned_model.config == start_model.config
+    assert load_model(tuned)[1]["init"] == str(start)
+
+    def conv_weights(model):
+        return [t for name, t in model.state_dict().items() if name.endswith("weight") and t.dim() == 4]
+
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(conv_weights(start_model), conv_weights(tuned_model)))
+    assert not all(torch.allclose(a, b, atol=1e-6) for a, b in zip(conv_weights(start_model),
+                                                                    conv_weights(fresh_model)))
+    capsys.readouterr()
+    # refused before any data is read: another size, another angle coding, a missing file
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--init", str(start), "--num-residual", "5"]) == 2
+    assert "another size" in capsys.readouterr().err
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--init", str(start), "--angle-bins", "0"]) == 2
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--init", str(tmp_path / "none.pt")]) == 2
+    assert "cannot load the starting weights" in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()

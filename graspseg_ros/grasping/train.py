@@ -14,6 +14,9 @@ the checkpoint with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` con
 A smaller net: ``--channels`` / ``--num-residual`` set its size; ``--teacher`` (a trained checkpoint) adds
 `distill.grasp_distillation_loss` against the teacher's maps on the same augmented crops, weighted by
 ``--distill-weight``, to the label loss (weighted by ``--label-weight``).
+
+Fine-tuning: ``--init`` (a trained checkpoint) starts from its weights and its net size instead of a random net, with a
+fresh optimiser and learning-rate schedule (step 0); ``--resume`` of the same run still takes ``<out>.last.pt``.
 """
 from __future__ import annotations
 
@@ -158,6 +161,20 @@ def evaluate_detector(model: GraspNet, root: Path, crop_size: int, max_views: in
     return {"top1": result.top1, "top5": result.top5, "objects": float(result.objects)}
 
 
+def load_trained(path: Path, what: str, angle_bins: int) -> GraspNet | None:
+    """The grasp net checkpoint at ``path`` (``what`` names it in messages); None, with the reason on stderr, when it
+    cannot be loaded or codes the angle with other than ``angle_bins`` classes."""
+    try:
+        model, _ = load_model(path)
+    except (OSError, ValueError) as exc:
+        print(f"cannot load {what} {path}: {exc}", file=sys.stderr)
+        return None
+    if model.config.angle_bins != angle_bins:
+        print(f"{what} has {model.config.angle_bins} angle classes, --angle-bins is {angle_bins}", file=sys.stderr)
+        return None
+    return model
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train", type=Path, nargs="+", default=[Path("data/grasps/train")],
@@ -176,13 +193,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quality-loss", choices=QUALITY_LOSSES, default="bce")
     parser.add_argument("--positive-weight", type=float, default=1.0,
                         help="weight of the grasp pixels in the bce quality loss")
-    parser.add_argument("--channels", type=int, nargs=4, default=list(GraspNetConfig.channels),
-                        metavar=("FULL", "HALF", "QUARTER", "EIGHTH"),
-                        help="channels of the net's four resolution levels (default: %(default)s)")
-    parser.add_argument("--num-residual", type=int, default=GraspNetConfig.num_residual,
-                        help="residual blocks at 1/8 resolution (default: %(default)s)")
+    parser.add_argument("--channels", type=int, nargs=4, default=None, metavar=("FULL", "HALF", "QUARTER", "EIGHTH"),
+                        help="channels of the net's four resolution levels (default: "
+                             f"{' '.join(map(str, GraspNetConfig.channels))}, or those of --init)")
+    parser.add_argument("--num-residual", type=int, default=None,
+                        help=f"residual blocks at 1/8 resolution (default: {GraspNetConfig.num_residual}, or that of "
+                             "--init)")
     parser.add_argument("--teacher", type=Path, default=None,
                         help="trained grasp net checkpoint to distil from (its maps are extra dense targets)")
+    parser.add_argument("--init", type=Path, default=None,
+                        help="trained grasp net checkpoint to start from (its weights and size; a fresh optimiser "
+                             "and schedule): fine-tuning")
     parser.add_argument("--distill-weight", type=float, default=1.0, help="weight of the distillation loss")
     parser.add_argument("--label-weight", type=float, default=1.0, help="weight of the loss against the labels")
     parser.add_argument("--eval-every", type=int, default=250)
@@ -205,23 +226,32 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     teacher = None
     if args.teacher is not None:
-        try:
-            teacher_model, _ = load_model(args.teacher)
-        except (OSError, ValueError) as exc:
-            print(f"cannot load the teacher {args.teacher}: {exc}", file=sys.stderr)
-            return 2
-        if teacher_model.config.angle_bins != args.angle_bins:
-            print(f"the teacher has {teacher_model.config.angle_bins} angle classes, --angle-bins is "
-                  f"{args.angle_bins}", file=sys.stderr)
+        teacher_model = load_trained(args.teacher, "the teacher", args.angle_bins)
+        if teacher_model is None:
             return 2
         teacher = inference_copy(teacher_model, channels_last=False)  # BatchNorm folded, eval mode, float32
     try:
-        config = GraspNetConfig(channels=tuple(args.channels), num_residual=args.num_residual,
-                                angle_bins=args.angle_bins)
+        config = GraspNetConfig(channels=tuple(args.channels or GraspNetConfig.channels),
+                                num_residual=GraspNetConfig.num_residual if args.num_residual is None
+                                else args.num_residual, angle_bins=args.angle_bins)
     except ValueError as exc:
         print(f"invalid net size: {exc}", file=sys.stderr)
         return 2
     model = GraspNet(config)
+    if args.init is not None:
+        start = load_trained(args.init, "the starting weights", args.angle_bins)
+        if start is None:
+            return 2
+        model = start
+        asked = [(args.channels is not None and tuple(args.channels) != model.config.channels),
+                 (args.num_residual is not None and args.num_residual != model.config.num_residual)]
+        if any(asked):
+            print(f"the starting weights have channels {list(model.config.channels)} and "
+                  f"{model.config.num_residual} residual blocks; --channels / --num-residual ask for another size",
+                  file=sys.stderr)
+            return 2
+        config = model.config
+        model.train()
     started = time.monotonic()
     samples = load_training_samples(args.train, args.crop_size, limit=args.limit)
     if not samples:
@@ -266,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                 "val_data": str(args.val) if validate else None,
                 "quality_loss": args.quality_loss, "positive_weight": args.positive_weight, "seed": args.seed,
                 "teacher": None if args.teacher is None else str(args.teacher),
+                "init": None if args.init is None else str(args.init),
                 "distill_weight": args.distill_weight if args.teacher is not None else 0.0,
                 "label_weight": args.label_weight,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}

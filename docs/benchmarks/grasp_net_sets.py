@@ -1,0 +1,57 @@
+"""Rectangle top-1 / top-5 of grasp net checkpoints on several label sets (kept script; docs/benchmarks.md,
+"2026-12-18 (evening): the grasp net fine-tuned on densely labelled training views").
+
+For every ``--weights`` file and every ``--labels`` set: the net alone (instance mode, float32, predictions widened
+to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
+clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
+config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp).
+
+    .venv/bin/python docs/benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
+        --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", type=Path, nargs="+", required=True, help="grasp net checkpoints")
+    parser.add_argument("--labels", type=Path, nargs="+", required=True, help="labelled held-out sets")
+    parser.add_argument("--no-checked", action="store_true", help="only the net alone")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+
+    from graspseg_ros.grasping.evaluation import CheckedFirst, rectangle_accuracy
+    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+    from graspseg_ros.paths import configured_parameters
+
+    node = configured_parameters("grasping.yaml", "grasp_detection")
+    node.update(threads=args.threads, precision="fp32")
+    rows = []
+    for weights in args.weights:
+        plain = make_instance_detector("net", weights=weights, threads=args.threads, bf16="fp32", warmup_runs=1)
+        variants = {"net": plain}
+        if not args.no_checked:
+            checked = make_instance_detector("net", weights=weights, **detector_settings(node))
+            variants["net, checked first"] = CheckedFirst(checked, plain)
+        for labels in args.labels:
+            for name, detector in variants.items():
+                r = rectangle_accuracy(detector, labels).to_dict()
+                rows.append({"weights": str(weights), "labels": str(labels), "variant": name, **r})
+                print(f"{str(weights):40s} {labels.name:16s} {name:20s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+                      f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})"
+                      f"  isolated {100 * r['isolated_top1']:5.1f} % ({r['isolated_objects']})  objects "
+                      f"{r['objects']}", flush=True)
+    if args.json:
+        args.json.write_text(json.dumps({"command": " ".join(sys.argv), "rows": rows}, indent=1, sort_keys=True)
+                             + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
