@@ -12,7 +12,6 @@ Depth images hold the optical-frame Z (not the ray length) in metres; invalid pi
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 
 import numpy as np

@@ -4,7 +4,8 @@
 For every ``--weights`` file and every ``--labels`` set: the net alone (instance mode, float32, predictions widened
 to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
 clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
-config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp).
+config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp). Then
+the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step).
 
     .venv/bin/python docs/benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
         --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]
@@ -47,10 +48,35 @@ def main(argv: list[str] | None = None) -> int:
                       f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})"
                       f"  isolated {100 * r['isolated_top1']:5.1f} % ({r['isolated_objects']})  objects "
                       f"{r['objects']}", flush=True)
+    pooled = pooled_rows(rows, [labels for labels in args.labels if labels.name != "val_densest"])
+    for r in pooled:
+        print(f"{r['weights']:40s} {'pooled test sets':16s} {r['variant']:20s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+              f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})  cut off "
+              f"{100 * r['cut_off_top1']:5.1f} % ({r['objects'] - r['in_view_objects']})  objects {r['objects']}")
     if args.json:
-        args.json.write_text(json.dumps({"command": " ".join(sys.argv), "rows": rows}, indent=1, sort_keys=True)
-                             + "\n")
+        args.json.write_text(json.dumps({"command": " ".join(sys.argv), "rows": rows, "pooled": pooled}, indent=1,
+                                        sort_keys=True) + "\n")
     return 0
+
+
+def pooled_rows(rows: list[dict], sets: list[Path]) -> list[dict]:
+    """Per (weights, variant): top-1 / top-5 over all objects of ``sets`` together (each set weighted by its objects),
+    and of the objects fully in view and cut off by the border."""
+    names = {str(s) for s in sets}
+    out = []
+    for key in dict.fromkeys((r["weights"], r["variant"]) for r in rows):
+        chosen = [r for r in rows if (r["weights"], r["variant"]) == key and r["labels"] in names]
+        n = sum(r["objects"] for r in chosen)
+        n_view = sum(r["in_view_objects"] for r in chosen)
+        if not n:
+            continue
+        hits = {k: sum(r[k] * r["objects"] for r in chosen) for k in ("top1", "top5")}
+        view_hits = sum(r["in_view_top1"] * r["in_view_objects"] for r in chosen)
+        out.append({"weights": key[0], "variant": key[1], "sets": sorted(names), "objects": n,
+                    "in_view_objects": n_view, "top1": hits["top1"] / n, "top5": hits["top5"] / n,
+                    "in_view_top1": view_hits / n_view if n_view else 0.0,
+                    "cut_off_top1": (hits["top1"] - view_hits) / (n - n_view) if n > n_view else 0.0})
+    return out
 
 
 if __name__ == "__main__":

@@ -237,21 +237,19 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"invalid net size: {exc}", file=sys.stderr)
         return 2
-    model = GraspNet(config)
-    if args.init is not None:
-        start = load_trained(args.init, "the starting weights", args.angle_bins)
-        if start is None:
+    if args.init is None:
+        model = GraspNet(config)
+    else:  # its size, unless --channels / --num-residual ask for another one (run_training sets train mode)
+        model = load_trained(args.init, "the starting weights", args.angle_bins)
+        if model is None:
             return 2
-        model = start
-        asked = [(args.channels is not None and tuple(args.channels) != model.config.channels),
-                 (args.num_residual is not None and args.num_residual != model.config.num_residual)]
-        if any(asked):
+        if ((args.channels is not None and tuple(args.channels) != model.config.channels)
+                or (args.num_residual is not None and args.num_residual != model.config.num_residual)):
             print(f"the starting weights have channels {list(model.config.channels)} and "
                   f"{model.config.num_residual} residual blocks; --channels / --num-residual ask for another size",
                   file=sys.stderr)
             return 2
         config = model.config
-        model.train()
     started = time.monotonic()
     samples = load_training_samples(args.train, args.crop_size, limit=args.limit)
     if not samples:
