@@ -8,6 +8,8 @@ grasp_detection:
     weights: ""                  # net only; '' = the shipped weights/grasp_net_dense.pt (see weights/README.md);
                                  #   grasp_net.pt: the same net before its fine-tuning on dense labels;
                                  #   grasp_net_lite.pt: 2.5x faster in float32, fewer of its grasps hold
+                                 #   grasp_net_lite_dense.pt: that small net distilled from grasp_net_dense.pt,
+                                 #   as fast, 92.3 % top-1 against the default's 94.9 %
     mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera
     max_instances: 12

@@ -16,14 +16,13 @@ from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS
 from graspseg_ros.grasping.model import load_model
 from graspseg_ros.paths import weights_file
 
-# name -> (channels per level, residual blocks, distilled from)
-SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None),
-           "grasp_net_dense.pt": ((16, 32, 64, 96), 5, None),  # grasp_net.pt fine-tuned on dense labels
-           "grasp_net_lite.pt": ((8, 16, 32, 64), 3, "weights/grasp_net.pt"),
+# name -> (channels per level, residual blocks, distilled from, fine-tuned from)
+SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None, None),
+           # grasp_net.pt fine-tuned on dense labels
+           "grasp_net_dense.pt": ((16, 32, 64, 96), 5, None, "weights/grasp_net.pt"),
+           "grasp_net_lite.pt": ((8, 16, 32, 64), 3, "weights/grasp_net.pt", None),
            # grasp_net_lite.pt distilled again, from grasp_net_dense.pt on the dense training labels
-           "grasp_net_lite_dense.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_dense.pt")}
-# name -> the shipped file it was fine-tuned from
-INIT = {"grasp_net_dense.pt": "weights/grasp_net.pt", "grasp_net_lite_dense.pt": "weights/grasp_net_lite.pt"}
+           "grasp_net_lite_dense.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_dense.pt", "weights/grasp_net_lite.pt")}
 INTRINSICS = CameraIntrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
 
 
@@ -45,15 +44,15 @@ def lone_box(turn_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_grasp_weights(name):
-    channels, residual, teacher = SHIPPED[name]
+    channels, residual, teacher, init = SHIPPED[name]
     path = weights_file(name)
     assert set(torch.load(path, weights_only=True)) == {"state_dict", "config", "metadata"}
     model, meta = load_model(path)
     assert model.config.channels == channels and model.config.num_residual == residual
     assert model.config.angle_bins == 12 and meta["crop_size"] == 224 and meta["steps"] > 0
     assert meta.get("teacher") == teacher and meta["label_open_margin_m"] == pytest.approx(0.02)
-    assert meta.get("init") == INIT.get(name)
-    if name in INIT:
+    assert meta.get("init") == init
+    if init is not None:
         assert meta["train_data"] == ["data/grasps/train_densest"]
     detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32")
     right = []
