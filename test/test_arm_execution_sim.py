@@ -72,8 +72,25 @@ def box_grasp(sim: SimClient) -> tuple[Grasp, object]:
     return grasp, obj
 
 
-def latest_q(joints):
-    return np.array(joints[-1].position)
+def stamp_s(msg: JointState) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def settled_arm_q(executor, joints, span_s=0.5, tol=2e-3, timeout=30.0):
+    """The arm's seven joints once they have stayed within ``tol`` rad over the last ``span_s`` s of fresh /joint_states.
+
+    The list's last entry alone can be a stale message from before the previous goal ended, or one taken while the arm
+    is still easing into its rest pose; either makes a later comparison fail for motion the test did not cause.
+    """
+    def at_rest() -> bool:
+        if len(joints) < 2 or stamp_s(joints[-1]) - stamp_s(joints[0]) < span_s:
+            return False
+        recent = np.array([m.position[:7] for m in joints if stamp_s(m) >= stamp_s(joints[-1]) - span_s])
+        return bool(np.max(np.ptp(recent, axis=0)) < tol)
+
+    joints.clear()
+    assert spin_until(None, at_rest, timeout, executor), "the arm did not come to rest"
+    return np.array(joints[-1].position[:7])
 
 
 def test_pick_a_box_and_drop_it_in_the_bin(cell):
@@ -118,12 +135,11 @@ def test_bad_goals_fail_cleanly_and_leave_the_arm(cell, case, reason):
     elif case == "stale":
         grasp.header.frame_id = contract.CAMERA_OPTICAL_FRAME
         grasp.header.stamp = time_msg(0.001)
-    before = latest_q(joints)
+    before = settled_arm_q(executor, joints)
     result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp), timeout=60.0)
     assert not result.success and result.failure_reason == reason, (result.failure_reason, result.message)
-    joints.clear()
-    assert spin_until(None, lambda: len(joints) > 3, 10.0, executor)
-    assert np.max(np.abs(latest_q(joints)[:7] - before[:7])) < 0.01
+    after = settled_arm_q(executor, joints)
+    assert np.max(np.abs(after - before)) < 0.01, (before, after)
     assert graph.is_running()
 
 
