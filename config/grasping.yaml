@@ -34,6 +34,8 @@ grasp_detection:
     finger_width: 0.024          # m, a finger across the closing axis
     palm_length: 0.20            # m, the palm's footprint along the closing axis
     palm_width: 0.048            # m, the palm's footprint across it
+    test_time_flips: 1           # net only: 1 | 2: the net also sees each crop mirrored left-right and the maps are
+                                 #   averaged back (2x the net's time) | 4: + mirrored top-bottom and turned 180 deg
     threads: 2
     precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
     max_image_pixels: 12582912

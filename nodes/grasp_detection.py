@@ -55,6 +55,7 @@ PARAMETERS: dict[str, Any] = {
     "finger_width": 0.024,  # m, a finger across the closing axis
     "palm_length": 0.20,  # m, the palm along the closing axis
     "palm_width": 0.048,  # m, the palm across it
+    "test_time_flips": 1,  # net only: 1 | 2 (also the crops mirrored left-right, maps averaged) | 4 (+ top-bottom)
     "threads": 2,
     "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
     "max_image_pixels": 4096 * 3072,

@@ -5,7 +5,8 @@
    top-5 = the best / any of the 5 best predictions matches a physically validated successful rectangle of that
    object (IoU > 0.25, angle difference < 30 degrees), object-wise; each prediction widened to the jaw opening the
    labels would have used for it; also over the objects fully in view and over the isolated ones
-   (`graspseg_ros.grasping.evaluation`).
+   (`graspseg_ros.grasping.evaluation`). ``--test-time-flips`` sets the net's test-time mirroring here and in 2.-4.
+   (`graspseg_ros.grasping.flip_average`; default: the node's).
 2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net on
    at most ``--max-instances`` instances in policy order, as the grasp_detection node -> mask matching ->
    isolated-first selection) picks one grasp per scene, which the floating Panda hand
@@ -216,6 +217,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
     parser.add_argument("--no-rectangle", action="store_true",
                         help="skip the rectangle metric and the label consistency (no labelled set needed)")
+    parser.add_argument("--test-time-flips", type=int, default=None, choices=[1, 2, 4],
+                        help="the net's test-time mirroring, everywhere the net runs (default: the node's "
+                             "test_time_flips in config/grasping.yaml)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     limit_blas_threads(1)  # as the nodes (graspseg_ros.cpu_threads)
@@ -230,11 +234,14 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
 
     net_path = resolve_weights(args.weights, DEFAULT_GRASP_WEIGHTS)
-    detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3,
-                             bf16=args.precision)  # the rectangle metric's: the grasp stage alone, no clearance
     # the physical trials and the latency run the detectors as the grasp_detection node does (config/grasping.yaml)
     node_params = configured_parameters("grasping.yaml", "grasp_detection")
     node_params.update(threads=args.threads, precision=args.precision)
+    if args.test_time_flips is not None:
+        node_params["test_time_flips"] = args.test_time_flips
+    flips = int(node_params["test_time_flips"])
+    detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
+                             test_time_flips=flips)  # the rectangle metric's: the grasp stage alone, no clearance
     if args.no_collision_check:
         node_params["collision_check"] = False
     max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
@@ -253,10 +260,12 @@ def main(argv: list[str] | None = None) -> int:
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},
                      "cpu": cpu_summary(), "threads": args.threads,
+                     "test_time_flips": detector.test_time_flips,
                      "pipeline": {"collision_check": bool(node_params["collision_check"]),
                                   "max_instances": max_instances,
                                   "width_margin_m": float(node_params["width_margin"])}}
-    print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads", flush=True)
+    print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads, grasp net test-time flips "
+          f"{flips}", flush=True)
     with_gco = MaskEdgeAngles(detector)
     geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
     if not args.no_rectangle:

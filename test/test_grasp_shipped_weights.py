@@ -42,8 +42,8 @@ def lone_box(turn_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return depth, labels, narrow
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED))
-def test_shipped_grasp_weights(name):
+@pytest.mark.parametrize("name, flips", [(name, 1) for name in sorted(SHIPPED)] + [(DEFAULT_WEIGHTS, 2)])
+def test_shipped_grasp_weights(name, flips):
     channels, residual, teacher, init = SHIPPED[name]
     path = weights_file(name)
     assert set(torch.load(path, weights_only=True)) == {"state_dict", "config", "metadata"}
@@ -54,7 +54,7 @@ def test_shipped_grasp_weights(name):
     assert meta.get("init") == init
     if init is not None:
         assert meta["train_data"] == ["data/grasps/train_densest"]
-    detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32")
+    detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32", test_time_flips=flips)
     right = []
     for turn in range(0, 180, 15):
         depth, labels, narrow = lone_box(float(turn))

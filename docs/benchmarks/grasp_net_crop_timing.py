@@ -5,7 +5,9 @@ same minutes: ``--rounds`` rounds, each running every checkpoint ``--calls`` tim
 `GraspDetector.run_network` (what the detector and `graspseg-bench-grasping`'s per-crop figure time) and keeping the
 fastest call of the round. Printed: the median of those per checkpoint, the median of the per-round ratios to the
 first checkpoint and, on the objects of held-out labelled views (``--labels``, ground-truth instances), how often each
-net's top-1 grasp matches the first's by the rectangle metric, and both nets' rectangle top-1.
+net's top-1 grasp matches the first's by the rectangle metric, and both nets' rectangle top-1. ``--flips 1 2`` times
+every checkpoint at each test-time mirror count (`graspseg_ros.grasping.flip_average`; the first checkpoint at the
+first count is the reference).
 
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python docs/benchmarks/grasp_net_crop_timing.py \
         weights/grasp_net.pt weights/grasp_net_lite.pt --labels data/grasps/test
@@ -52,13 +54,16 @@ def main() -> int:
     parser.add_argument("--calls", type=int, default=4)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--labels", type=Path, default=None, help="labelled views for the agreement check")
+    parser.add_argument("--flips", type=int, nargs="+", default=[1], help="test-time mirror counts (1, 2, 4)")
     args = parser.parse_args()
     from graspseg_ros.cpu_threads import limit_blas_threads
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.precision import cpu_summary
 
     limit_blas_threads(1)
-    detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32") for w in args.weights]
+    names = [f"{w}" + ("" if f == 1 else f", flips {f}") for w in args.weights for f in args.flips]
+    detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32", test_time_flips=f)
+                 for w in args.weights for f in args.flips]
     crop = torch.zeros(1, 1, 224, 224)
     best: list[list[float]] = [[] for _ in detectors]
     for _ in range(args.rounds):
@@ -70,13 +75,13 @@ def main() -> int:
                 calls.append(1e3 * (time.perf_counter() - started))
             times.append(min(calls))
     print(f"{cpu_summary()}, {args.threads} threads, float32, {args.rounds} rounds x {args.calls} calls")
-    for path, detector, times in zip(args.weights, detectors, best):
+    for path, detector, times in zip(names, detectors, best):
         ratio = statistics.median(t / r for t, r in zip(times, best[0]))
         params = sum(p.numel() for p in detector.model.parameters())
         print(f"{path}: {params / 1e6:.2f} M parameters, {statistics.median(times):.1f} ms per crop (median of the "
               f"rounds' fastest call), {ratio:.2f} x the first")
     if args.labels is not None:
-        for path, detector in zip(args.weights[1:], detectors[1:]):
+        for path, detector in zip(names[1:], detectors[1:]):
             objects, agree, hits_ref, hits_other = top1_agreement(args.labels, detectors[0], detector)
             print(f"{path} on the {objects} objects of {args.labels}: its top-1 grasp matches the first's (IoU > "
                   f"0.25, < 30 deg) for {agree} ({100 * agree / max(objects, 1):.1f} %); rectangle top-1 "

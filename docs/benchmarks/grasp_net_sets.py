@@ -5,7 +5,8 @@ For every ``--weights`` file and every ``--labels`` set: the net alone (instance
 to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
 clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
 config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp). Then
-the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step).
+the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step). ``--flips 1 2``
+scores each variant also with the crops mirrored at test time (`graspseg_ros.grasping.flip_average`).
 
     .venv/bin/python docs/benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
         --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]
@@ -23,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", type=Path, nargs="+", required=True, help="grasp net checkpoints")
     parser.add_argument("--labels", type=Path, nargs="+", required=True, help="labelled held-out sets")
     parser.add_argument("--no-checked", action="store_true", help="only the net alone")
+    parser.add_argument("--flips", type=int, nargs="+", default=[1],
+                        help="test-time mirror counts to score (1, 2, 4: the detector's test_time_flips)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
@@ -35,22 +38,27 @@ def main(argv: list[str] | None = None) -> int:
     node.update(threads=args.threads, precision="fp32")
     rows = []
     for weights in args.weights:
-        plain = make_instance_detector("net", weights=weights, threads=args.threads, bf16="fp32", warmup_runs=1)
-        variants = {"net": plain}
-        if not args.no_checked:
-            checked = make_instance_detector("net", weights=weights, **detector_settings(node))
-            variants["net, checked first"] = CheckedFirst(checked, plain)
+        variants = {}
+        for flips in args.flips:
+            suffix = "" if flips == 1 else f", flips {flips}"
+            plain = make_instance_detector("net", weights=weights, threads=args.threads, bf16="fp32", warmup_runs=1,
+                                           test_time_flips=flips)
+            variants["net" + suffix] = plain
+            if not args.no_checked:
+                checked = make_instance_detector("net", weights=weights,
+                                                 **dict(detector_settings(node), test_time_flips=flips))
+                variants["net, checked first" + suffix] = CheckedFirst(checked, plain)
         for labels in args.labels:
             for name, detector in variants.items():
                 r = rectangle_accuracy(detector, labels).to_dict()
                 rows.append({"weights": str(weights), "labels": str(labels), "variant": name, **r})
-                print(f"{str(weights):40s} {labels.name:16s} {name:20s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+                print(f"{str(weights):40s} {labels.name:16s} {name:30s} top-1 {100 * r['top1']:5.1f} %  top-5 "
                       f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})"
                       f"  isolated {100 * r['isolated_top1']:5.1f} % ({r['isolated_objects']})  objects "
                       f"{r['objects']}", flush=True)
     pooled = pooled_rows(rows, [labels for labels in args.labels if labels.name != "val_densest"])
     for r in pooled:
-        print(f"{r['weights']:40s} {'pooled test sets':16s} {r['variant']:20s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+        print(f"{r['weights']:40s} {'pooled test sets':16s} {r['variant']:30s} top-1 {100 * r['top1']:5.1f} %  top-5 "
               f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})  cut off "
               f"{100 * r['cut_off_top1']:5.1f} % ({r['objects'] - r['in_view_objects']})  objects {r['objects']}")
     if args.json:

@@ -23,7 +23,9 @@ Pipeline of one call:
      the instance's median depth. The window is centred on the instance's bounding box and has the side
      ``max(crop_size, (1 + 2 instance_margin) * longest box side)``.
 2. network: `predict_maps`, by default `run_network` (BatchNorm folded, channels-last, bf16 weights where the CPU has
-   native bf16, `graspseg_ros.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits.
+   native bf16, `graspseg_ros.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. With
+   ``test_time_flips`` 2 or 4 the net also sees each crop mirrored, and the maps are averaged back
+   (`flip_average`; 2x / 4x the net's cost).
    `geometric.MaskGeometryDetector` replaces it by maps computed from the instance masks.
 3. postprocess: `grasp_maps.detect_grasps` on each crop's maps (Gaussian smoothing ``smoothing_sigma`` of quality and
    angle, peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only
@@ -71,6 +73,7 @@ from graspseg_ros.precision import use_bf16
 
 from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
 from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_depth, turned_grasps
+from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
@@ -307,8 +310,9 @@ class GraspDetector:
     max_width_m: cap on the 3D opening. label_open_margin_m: how much wider than the contact width the jaw openings
     of the net's labels were (None: the checkpoint metadata's ``label_open_margin_m``, else 0); subtracted, at the
     TCP depth, from the predicted width so that ``Grasp.width`` is the contact width, as `mask_geometry` gives it
-    and the pick planner (which adds its own open margin) and the mask matching expect. Further keywords: see the
-    module docstring.
+    and the pick planner (which adds its own open margin) and the mask matching expect. test_time_flips: 1 (the
+    crops alone), 2 or 4 (also mirrored, maps averaged back; `flip_average`). Further keywords: see the module
+    docstring.
     """
 
     def __init__(self, model_or_path: str | Path | nn.Module, crop_size: int = 224, threads: int | None = 2,
@@ -320,8 +324,9 @@ class GraspDetector:
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
                  max_width_px: float | None = None, warmup_runs: int = 1,
                  clearance: GripperClearance | None = None, label_open_margin_m: float | None = None,
-                 search_when_blocked: bool = False) -> None:
+                 search_when_blocked: bool = False, test_time_flips: int = 1) -> None:
         self.metadata: dict = {}
+        self.test_time_flips = check_flips(test_time_flips)
         self.clearance = clearance
         self.search_when_blocked = bool(search_when_blocked)
         if isinstance(model_or_path, (str, Path)):
@@ -428,11 +433,18 @@ class GraspDetector:
     def run_network(self, batch: torch.Tensor) -> list[GraspMaps]:
         """Net on a normalised batch ``[B, C, S, S]``: one `grasp_maps.GraspMaps` per crop (quality in [0, 1],
         width / ``max_width_px``)."""
-        x = batch.to(self._cast).contiguous(memory_format=torch.channels_last)
+        flips = self.test_time_flips
+        x = (flipped_batch(batch, flips) if flips > 1 else batch).to(self._cast)
+        x = x.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self._autocast):
             out = self._net(x)
-        quality = torch.sigmoid(out[0].float())[:, 0].numpy()
-        cos2, sin2, width = (t.float()[:, 0].numpy() for t in out[1:4])
+            if flips > 1:
+                merged = merge_flipped(*out[:4], flips, angle_logits=getattr(out, "angle_logits", None))
+        if flips > 1:
+            quality, cos2, sin2, width = (t.numpy() for t in merged)
+        else:
+            quality = torch.sigmoid(out[0].float())[:, 0].numpy()
+            cos2, sin2, width = (t.float()[:, 0].numpy() for t in out[1:4])
         return [GraspMaps(quality[i], cos2[i], sin2[i], width[i], self.max_width_px) for i in range(len(quality))]
 
     def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
