@@ -438,13 +438,11 @@ class GraspDetector:
         x = x.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self._autocast):
             out = self._net(x)
-            if flips > 1:
-                merged = merge_flipped(*out[:4], flips, angle_logits=getattr(out, "angle_logits", None))
         if flips > 1:
-            quality, cos2, sin2, width = (t.numpy() for t in merged)
+            maps = merge_flipped(*out[:4], flips, angle_logits=getattr(out, "angle_logits", None))
         else:
-            quality = torch.sigmoid(out[0].float())[:, 0].numpy()
-            cos2, sin2, width = (t.float()[:, 0].numpy() for t in out[1:4])
+            maps = (torch.sigmoid(out[0].float())[:, 0], *(t.float()[:, 0] for t in out[1:4]))
+        quality, cos2, sin2, width = (t.numpy() for t in maps)
         return [GraspMaps(quality[i], cos2[i], sin2[i], width[i], self.max_width_px) for i in range(len(quality))]
 
     def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
