@@ -195,20 +195,22 @@ def matrix_to_quaternion(rotation: np.ndarray) -> np.ndarray:
     R = np.asarray(rotation, dtype=np.float64)
     if R.shape != (3, 3):
         raise ValueError(f"rotation matrix must be 3x3, got {R.shape}")
-    trace = np.trace(R)
+    # plain floats: this runs once per grasp, where numpy's per-call overhead would dominate
+    rows = R.tolist()
+    trace = rows[0][0] + rows[1][1] + rows[2][2]
     if trace > 0:
-        s = 2.0 * np.sqrt(trace + 1.0)
-        q = np.array([(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s])
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(rows[2][1] - rows[1][2]) / s, (rows[0][2] - rows[2][0]) / s, (rows[1][0] - rows[0][1]) / s, 0.25 * s]
     else:
         i = int(np.argmax(np.diag(R)))
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-12))
-        q = np.empty(4)
+        s = 2.0 * math.sqrt(max(1.0 + rows[i][i] - rows[j][j] - rows[k][k], 1e-12))
+        q = [0.0] * 4
         q[i] = 0.25 * s
-        q[j] = (R[j, i] + R[i, j]) / s
-        q[k] = (R[k, i] + R[i, k]) / s
-        q[3] = (R[k, j] - R[j, k]) / s
-    q /= np.linalg.norm(q)
+        q[j] = (rows[j][i] + rows[i][j]) / s
+        q[k] = (rows[k][i] + rows[i][k]) / s
+        q[3] = (rows[k][j] - rows[j][k]) / s
+    q = np.array(q) / math.sqrt(sum(x * x for x in q))
     return q if q[3] >= 0 else -q
 
 

@@ -124,3 +124,17 @@ def test_transform_points_and_quaternions() -> None:
         transform_points(np.zeros((3, 2)), t, q)
     with pytest.raises(ValueError):
         quaternion_to_matrix([0.0, 0.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_matrix_to_quaternion_of_half_turns_and_near_half_turns(axis) -> None:
+    """Rotations whose trace is <= 0 (the branch on the largest diagonal entry): half turns about each axis and
+    turns of 170 degrees about a tilted axis come back as the same rotation, w >= 0, unit length."""
+    q = np.zeros(4)
+    q[axis] = 1.0  # a half turn: w = 0
+    for quat in (q, np.r_[np.sin(np.radians(85.0)) * np.roll([0.8, 0.6, 0.0], axis), np.cos(np.radians(85.0))]):
+        quat = quat / np.linalg.norm(quat)
+        back = matrix_to_quaternion(quaternion_to_matrix(quat))
+        assert back[3] >= 0 and abs(np.linalg.norm(back) - 1.0) < 1e-12
+        np.testing.assert_allclose(quaternion_to_matrix(back), quaternion_to_matrix(quat), atol=1e-12)
+

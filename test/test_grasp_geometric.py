@@ -298,3 +298,78 @@ def test_peak_pixel_is_where_the_smoothed_quality_peaks():
     only[30, 5] = True
     assert peak_pixel(maps, 2.0, only)[:2] == (30, 5)
     assert peak_pixel(maps, 2.0, np.zeros((40, 40), bool)) is None
+
+
+def _square_grid_chords(mask: np.ndarray, angle: float, unseen: np.ndarray | None) -> dict[str, np.ndarray]:
+    """The chord maps sampled on the whole square turned grid around the crop centre (the grid `_chord_values` used
+    before it was cut to the mask), per mask pixel in raster order: along / cross run length, tent and the cut flag.
+    Written out here as an independent reference: a run is a maximal stretch of samples on the mask along a grid
+    row (along) or column (cross)."""
+    h, w = mask.shape
+    cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)
+    half = int(math.ceil(math.hypot(w, h))) + 2
+    c, s = math.cos(angle), math.sin(angle)
+    steps = np.arange(-half, half + 1, dtype=np.float32)
+    a, b = steps[None, :], steps[:, None]
+    map_u = (cu + a * c - b * s).astype(np.float32)
+    map_v = (cv_ + a * s + b * c).astype(np.float32)
+
+    def sample(image: np.ndarray) -> np.ndarray:
+        import cv2
+        return cv2.remap(image.astype(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=0) > 0
+
+    grid = sample(mask)
+    stops = sample(unseen) if unseen is not None else np.zeros_like(grid)
+
+    def runs(g: np.ndarray, st: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        length, tent, cut = np.zeros(g.shape), np.zeros(g.shape), np.zeros(g.shape)
+        for r in np.flatnonzero(g.any(axis=1)):
+            edges = np.flatnonzero(np.diff(np.r_[0, g[r].astype(int), 0]))
+            for c0, c1 in zip(edges[0::2], edges[1::2]):  # the run is columns c0 .. c1 - 1
+                n = c1 - c0
+                length[r, c0:c1] = n
+                tent[r, c0:c1] = 1.0 - np.abs(np.arange(n) - (n - 1) / 2.0) / (n / 2.0)
+                cut[r, c0:c1] = float((c0 > 0 and st[r, c0 - 1]) or (c1 < g.shape[1] and st[r, c1]))
+        return length, tent, cut
+
+    along = runs(grid, stops)
+    cross = [x.T for x in runs(grid.T, stops.T)]
+    vv, uu = np.nonzero(mask)
+    du, dv = uu - cu, vv - cv_
+    cols = np.rint(du * c + dv * s).astype(int) + half
+    rows = np.rint(-du * s + dv * c).astype(int) + half
+    out = {}
+    for name, g in (("along", along[0]), ("along_tent", along[1]), ("cross", cross[0]), ("cross_tent", cross[1]),
+                    ("cut", along[2])):
+        values = g[rows, cols].copy()
+        for i in np.flatnonzero(~grid[rows, cols]):  # nearest sample off the mask: the best of the 3 x 3 around it
+            values[i] = g[rows[i] - 1:rows[i] + 2, cols[i] - 1:cols[i] + 2].max()
+        out[name] = values
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_chord_values_on_the_mask_grid_equal_those_of_the_whole_turned_grid(seed):
+    """The turned grid cut to the mask's own samples (plus 2 on each side) gives every mask pixel the runs, tents and
+    cuts of the square grid around the whole crop: off-centre blobs, several angles, with and without unseen
+    pixels."""
+    import cv2
+
+    from graspseg_ros.grasping.geometric import _chord_values
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((90, 110), np.uint8)
+    for _ in range(4):  # a lumpy, off-centre blob, at places one sample wide
+        centre = (int(rng.integers(12, 60)), int(rng.integers(15, 50)))
+        axes = (int(rng.integers(3, 20)), int(rng.integers(1, 12)))
+        cv2.ellipse(mask, centre, axes, float(rng.uniform(0, 180)), 0, 360, 1, -1)
+    mask = mask.astype(bool)
+    unseen = np.zeros(mask.shape, bool)
+    unseen[:, :16] = True  # the crop's left columns lie outside the image
+    for angle in np.r_[0.0, math.pi / 4, rng.uniform(-math.pi / 2, math.pi / 2, size=14)]:
+        for stops in (None, unseen):
+            (vv, uu), values = _chord_values(mask, float(angle), stops)
+            np.testing.assert_array_equal(np.stack([vv, uu]), np.stack(np.nonzero(mask)))
+            ref = _square_grid_chords(mask, float(angle), stops)
+            for name, got in zip(("along", "along_tent", "cross", "cross_tent", "cut"), values):
+                np.testing.assert_allclose(got, ref[name], rtol=0, atol=1e-6, err_msg=f"{name} at {angle:.3f} rad")

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from graspseg_ros.camera_model import CameraIntrinsics, matrix_to_quaternion
+from graspseg_ros.camera_model import CameraIntrinsics, matrix_to_quaternion, project
 from graspseg_ros.grasping.rectangles import (Grasp3D, GraspRectangle, angle_difference, best_match,
                                               convex_intersection_area, grasp_to_rectangle, rectangle_iou,
                                               rectangle_match, rectangle_to_grasp, rectangles_from_array,
@@ -154,3 +154,25 @@ def test_transform_grasp() -> None:
     np.testing.assert_allclose(out.position, [1.0, 2.1, 3.5], atol=1e-12)
     np.testing.assert_allclose(out.rotation()[:, 1], [0.0, 1.0, 0.0], atol=1e-12)
     assert out.width == g.width
+
+
+def test_rectangle_to_grasp_along_the_optical_axis_by_default() -> None:
+    """The default approach (the optical axis, taken on a shortcut) gives what the same approach given as any other
+    vector along +z gives, and inverts grasp_to_rectangle; the closing axis points along +angle."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        rect = GraspRectangle(rng.uniform(50, 590), rng.uniform(50, 430), rng.uniform(-math.pi / 2, math.pi / 2),
+                              rng.uniform(5, 120), 10.0, rng.uniform(0, 1))
+        depth = float(rng.uniform(0.3, 0.9))
+        g = rectangle_to_grasp(rect, depth, INTR)
+        for approach in (np.array([0.0, 0.0, 2.0]), [0.0, 0.0, 1.0]):
+            other = rectangle_to_grasp(rect, depth, INTR, approach=approach)
+            np.testing.assert_allclose(other.as_array(), g.as_array(), atol=1e-12)
+            assert other.width == pytest.approx(g.width, abs=1e-12)
+        np.testing.assert_allclose(g.rotation()[:, 2], [0.0, 0.0, 1.0], atol=1e-12)
+        assert g.quality == rect.quality
+        back = grasp_to_rectangle(g, INTR, jaw_size_m=rect.height * depth / INTR.focal_px)
+        assert (back.u, back.v, back.width) == pytest.approx((rect.u, rect.v, rect.width), abs=1e-6)
+        assert math.degrees(angle_difference(back.angle, rect.angle)) < 1e-6
+        ahead = project((g.position + 1e-3 * g.rotation()[:, 1])[None], INTR)[0] - [rect.u, rect.v]
+        assert ahead @ [math.cos(rect.angle), math.sin(rect.angle)] > 0

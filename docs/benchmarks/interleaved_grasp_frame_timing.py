@@ -13,6 +13,10 @@ old code run in the same minutes. This script
     git worktree add /tmp/old_tree <commit>
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python docs/benchmarks/interleaved_grasp_frame_timing.py --old-src /tmp/old_tree
 
+``--node-config`` runs both stages as the nodes are configured (config/segmentation.yaml, config/grasping.yaml) instead
+of the fixed detector settings of the 2026-12-17 comparison (which predate the 1.5 cm width margin and the chord
+search).
+
 The old tree must have the same detector and matching API as used here (commit f52cca9 or later).
 """
 from __future__ import annotations
@@ -41,12 +45,21 @@ data = dict(np.load(sys.argv[2]))
 fx, fy, cx, cy, w, h = data["intr"]
 intr = CameraIntrinsics(int(w), int(h), fx, fy, cx, cy)
 n = sum(1 for k in data if k.startswith("depth_"))
-det = make_instance_detector("mask_geometry", crop_size=224, quality_threshold=0.3, top_k=5, nms_distance_px=10,
-                             grasp_depth_offset_m=0.015, max_width_m=0.08, width_margin_m=0.02,
-                             clearance=GripperClearance(open_margin_m=0.02, max_opening_m=0.08, finger_length_m=0.045))
+max_instances = 12
+if sys.argv[3] == "node":  # the grasp_detection node's configuration, as each tree's config/grasping.yaml has it
+    from graspseg_ros.grasping.methods import detector_settings
+    from graspseg_ros.paths import configured_parameters
+    params = configured_parameters("grasping.yaml", "grasp_detection")
+    det = make_instance_detector("mask_geometry", **detector_settings(params))
+    max_instances = int(params["max_instances"])
+else:  # the configuration of the 2026-12-17 comparison
+    det = make_instance_detector("mask_geometry", crop_size=224, quality_threshold=0.3, top_k=5, nms_distance_px=10,
+                                 grasp_depth_offset_m=0.015, max_width_m=0.08, width_margin_m=0.02,
+                                 clearance=GripperClearance(open_margin_m=0.02, max_opening_m=0.08,
+                                                            finger_length_m=0.045))
 def frame(s):
     depth, labels = data[f"depth_{s}"], data[f"labels_{s}"]
-    ids = det.choose_instances(labels, depth, "isolated_first")[:12]
+    ids = det.choose_instances(labels, depth, "isolated_first")[:max_instances]
     per = det.detect_instances(depth, labels, intr, ids) if ids else {}
     grasps = [g for i in ids for g in per.get(i, [])]
     assignment = match_by_mask(grasps, labels) if grasps else []
@@ -67,21 +80,27 @@ print(json.dumps({"median_ms": float(np.median(times)), "frames": record}))
 '''
 
 
-def render_views(scenes: int, seed: int, out: Path) -> None:
+def render_views(scenes: int, seed: int, out: Path, node_config: bool = False) -> None:
     sys.path.insert(0, str(HERE))
     import numpy as np
 
     from graspseg_ros.camera_model import backproject
     from graspseg_ros.cpu_threads import limit_blas_threads
-    from graspseg_ros.paths import resolve_weights
+    from graspseg_ros.paths import configured_parameters, resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
+    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
     from graspseg_ros.segmentation.table_plane import TablePlaneConfig
     from sim_bridge.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
     limit_blas_threads(1)
-    segmenter = FastUOISSegmenter(str(resolve_weights("", DEFAULT_WEIGHTS)), clustering=TUNED_CLUSTERING,
-                                  label_upsampling="depth", threads=2, warmup_runs=1, table_plane=TablePlaneConfig())
+    if node_config:  # the segmentation node's configuration (config/segmentation.yaml)
+        params = configured_parameters("segmentation.yaml", "segmentation")
+        segmenter = FastUOISSegmenter(str(resolve_weights(params["weights"], DEFAULT_WEIGHTS)), warmup_runs=1,
+                                      **segmenter_settings(params))
+    else:
+        segmenter = FastUOISSegmenter(str(resolve_weights("", DEFAULT_WEIGHTS)), clustering=TUNED_CLUSTERING,
+                                      label_upsampling="depth", threads=2, warmup_runs=1,
+                                      table_plane=TablePlaneConfig())
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
                                             shard_size=1))
     arrays = {}
@@ -119,21 +138,27 @@ def main() -> int:
     parser.add_argument("--scenes", type=int, default=30)
     parser.add_argument("--seed", type=int, default=600)
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--node-config", action="store_true",
+                        help="segment with config/segmentation.yaml and detect with config/grasping.yaml (each tree "
+                             "its own; the node's max_instances) instead of the fixed configuration of the 2026-12-17 "
+                             "comparison")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         views = Path(tmp) / "views.npz"
-        render_views(args.scenes, args.seed, views)
+        render_views(args.scenes, args.seed, views, args.node_config)
         medians: dict[str, list[float]] = {"old": [], "new": []}
         frames = {}
         for _ in range(args.rounds):
             for name, src in (("old", args.old_src), ("new", args.new_src)):
-                out = subprocess.run([sys.executable, "-c", WORKER, str(src), str(views)], check=True,
+                out = subprocess.run([sys.executable, "-c", WORKER, str(src), str(views),
+                                      "node" if args.node_config else "fixed"], check=True,
                                      capture_output=True, text=True).stdout
                 result = json.loads(out.strip().splitlines()[-1])
                 medians[name].append(result["median_ms"])
                 frames[name] = result["frames"]
     same = sum(close(a, b) for a, b in zip(frames["old"], frames["new"]))
-    print(f"{args.scenes} views (seed {args.seed}), detection + matching per frame, median ms per round:")
+    config = "the nodes' configuration" if args.node_config else "the 2026-12-17 configuration"
+    print(f"{args.scenes} views (seed {args.seed}, {config}), detection + matching per frame, median ms per round:")
     for name in ("old", "new"):
         print(f"  {name}: " + ", ".join(f"{m:.1f}" for m in medians[name]))
     ratios = [o / n for o, n in zip(medians["old"], medians["new"])]

@@ -123,9 +123,12 @@ def chord_candidate_arrays(mask: np.ndarray, angles: Sequence[float], spacing_px
                         borderValue=0)
     padded = np.zeros((samples.shape[0], samples.shape[1] + 2), np.int8)
     padded[:, 1:-1] = samples > 0
-    step = np.diff(padded, axis=1)
-    rows, starts = np.nonzero(step == 1)  # the first sample of each run, row by row
-    ends = np.nonzero(step == -1)[1]  # one past its last, in the same order (rows are padded: runs never wrap)
+    width = padded.shape[1] - 1
+    # run starts (+1) and ends (-1, one past the run's last sample) alternate in raster order: rows are padded, so
+    # runs never wrap and every start is followed by its own end
+    changes = np.flatnonzero(np.diff(padded, axis=1))
+    rows, starts = np.divmod(changes[0::2], width)  # the first sample of each run, row by row
+    ends = changes[1::2] % width
     length = (ends - starts).astype(np.float64)
     keep = (length >= min_chord_px) & (length <= max_chord_px)
     if not keep.any():

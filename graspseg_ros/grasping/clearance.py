@@ -30,7 +30,7 @@ from graspseg_ros.camera_model import CameraIntrinsics
 
 from .axial_depth import axial_depth_map, from_axial_map, to_axial_map
 from .footprints import FootprintDepth
-from .rectangles import GraspRectangle
+from .rectangles import GraspRectangle, wrap_angle
 from .selection import mask_box
 
 
@@ -328,9 +328,11 @@ def turned_grasps(rect: GraspRectangle, tcp_depth_m: float, mask: np.ndarray, fo
     chords = mask_chords_px(mask, rect.u - mask_origin[0], rect.v - mask_origin[1],
                             np.stack([np.cos(angles), np.sin(angles)], axis=1))
     widths = chords * tcp_depth_m / focal_px
-    return [(GraspRectangle(rect.u, rect.v, float(angles[i]), float(chords[i]), rect.height,
-                            rect.quality * (1.0 - abs(offsets_deg[i]) / 180.0)).normalized(), float(widths[i]))
-            for i in range(len(offsets_deg)) if chords[i] > 0 and widths[i] <= max_width_m]
+    # plain floats: numpy scalars cost more than the rest of a turn here
+    return [(GraspRectangle(rect.u, rect.v, wrap_angle(angle), chord, rect.height,
+                            rect.quality * (1.0 - abs(offset) / 180.0)), width)
+            for offset, angle, chord, width in zip(offsets_deg, angles.tolist(), chords.tolist(), widths.tolist())
+            if chord > 0 and width <= max_width_m]
 
 
 def fit_by_rotation(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,

@@ -578,11 +578,13 @@ class GraspDetector:
         return np.where(count > 0, middle.astype(np.float64), np.nan)
 
     def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
-                  intrinsics: CameraIntrinsics) -> Grasp2D3D | None:
+                  intrinsics: CameraIntrinsics, surface: float | None = None) -> Grasp2D3D | None:
+        """The grasp of a crop rectangle; ``surface``: its `_surface_depth` when the caller has it already."""
         window = crop.window
         u, v = window.to_full(rect_crop.u, rect_crop.v)
         width_px = rect_crop.width * window.scale
-        surface = self._surface_depth(depth, u, v, labels, crop.instance_id)
+        if surface is None:
+            surface = self._surface_depth(depth, u, v, labels, crop.instance_id)
         if not math.isfinite(surface):
             cu, cv_ = int(round(rect_crop.u)), int(round(rect_crop.v))
             fallback = float(crop.depth[min(max(cv_, 0), self.crop_size - 1), min(max(cu, 0), self.crop_size - 1)])
@@ -611,8 +613,13 @@ class GraspDetector:
         results = []
         for crop, m in zip(crops, maps):
             rects = self._peaks(m, crop.mask)
-            results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics) for r in rects)
-                            if g is not None])
+            if not rects:
+                results.append([])
+                continue
+            centres = np.array([crop.window.to_full(r.u, r.v) for r in rects], np.float64)  # (N, 2) image u, v
+            surfaces = self._surface_depths(depth, centres[:, 0], centres[:, 1], labels, crop.instance_id)
+            results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics, float(z))
+                                        for r, z in zip(rects, surfaces)) if g is not None])
         if self.clearance is not None:
             results = self._fit_all(results, depth, labels, intrinsics, boxes, crops)
         return results

@@ -104,24 +104,25 @@ def _row_runs(samples: np.ndarray, stops: np.ndarray | None = None) -> tuple[np.
     padded = np.zeros((rows, cols + 2), bool)
     padded[:, 1:-1] = samples
     flat = padded.ravel()
-    step = np.diff(flat.view(np.int8))
-    starts = np.flatnonzero(step == 1) + 1
-    ends = np.flatnonzero(step == -1) + 1  # first False after each run (rows are padded: runs never wrap)
+    # each run's start (+1 step) and end (-1 step: the first False after it) alternate in raster order, as rows are
+    # padded and runs never wrap
+    changes = np.flatnonzero(np.diff(flat.view(np.int8))) + 1
+    starts, ends = changes[0::2], changes[1::2]
     length = np.zeros(flat.size, np.float32)
     tent = np.zeros(flat.size, np.float32)
     cut = np.zeros(flat.size, bool)
     if starts.size:
-        idx = np.flatnonzero(flat)
-        run = np.searchsorted(starts, idx, side="right") - 1  # the run each True pixel belongs to
-        n = (ends - starts)[run].astype(np.float32)
-        pos = (idx - starts[run]).astype(np.float32)
+        idx = np.flatnonzero(flat)  # the True pixels in raster order: the runs one after the other
+        runs = ends - starts
+        n = np.repeat(runs.astype(np.float32), runs)  # per True pixel: the length of its run
+        pos = (np.arange(idx.size) - np.repeat(np.cumsum(runs) - runs, runs)).astype(np.float32)  # place in it
         length[idx] = n
         tent[idx] = 1.0 - np.abs(pos - (n - 1.0) / 2.0) / (n / 2.0)
         if stops is not None:
             stop = np.zeros((rows, cols + 2), bool)
             stop[:, 1:-1] = stops
             stop_flat = stop.ravel()
-            cut[idx] = (stop_flat[starts - 1] | stop_flat[ends])[run]
+            cut[idx] = np.repeat(stop_flat[starts - 1] | stop_flat[ends], runs)
     shape = (rows, cols + 2)
     return length.reshape(shape)[:, 1:-1], tent.reshape(shape)[:, 1:-1], cut.reshape(shape)[:, 1:-1]
 
@@ -154,15 +155,24 @@ def _chord_values(m: np.ndarray, angle: float,
     if box is None:
         empty = np.zeros(0, np.int64)
         return (empty, empty), [np.zeros(0, np.float32) for _ in range(5)]
-    # the turned grid covers every mask pixel (the farthest corner of the mask's box from the grid centre) with a
-    # margin of 2 samples; samples beyond would all be off the mask
     box_rows, box_cols = box
-    reach = math.hypot(max(abs(box_cols.start - cu), abs(box_cols.stop - 1 - cu)),
-                       max(abs(box_rows.start - cv_), abs(box_rows.stop - 1 - cv_)))
-    half = int(math.ceil(reach)) + 2
+    vv, uu = np.nonzero(m[box])  # raster order, as np.nonzero(m): every True pixel lies in the box
+    vv += box_rows.start
+    uu += box_cols.start
     c, s = math.cos(angle), math.sin(angle)
-    steps = np.arange(-half, half + 1, dtype=np.float32)
-    a, b = steps[None, :], steps[:, None]  # a along the axis (columns), b across (rows)
+    du, dv = uu - cu, vv - cv_
+    # the turned grid: samples at whole steps a along the axis (columns) and b across it (rows) from the grid centre
+    # (cu, cv_), the nearest sample of each mask pixel at (rint(along), rint(across)). It spans the mask's nearest
+    # samples and 2 more on each side: a sample that lands on the mask lies within 1 step of a mask pixel's nearest
+    # sample, so every run of on-mask samples, the off-mask sample past each of its ends (where `_row_runs` looks for
+    # a cut) and the 3 x 3 samples around each mask pixel's nearest one lie inside; samples beyond would all be off
+    # the mask, and the runs are those of an unbounded grid
+    near_a = np.rint(du * c + dv * s).astype(np.int64)
+    near_b = np.rint(-du * s + dv * c).astype(np.int64)
+    a0, b0 = int(near_a.min()) - 2, int(near_b.min()) - 2
+    steps_a = np.arange(a0, int(near_a.max()) + 3, dtype=np.float32)
+    steps_b = np.arange(b0, int(near_b.max()) + 3, dtype=np.float32)
+    a, b = steps_a[None, :], steps_b[:, None]
     map_u = (cu + a * c - b * s).astype(np.float32)
     map_v = (cv_ + a * s + b * c).astype(np.float32)
     samples = cv2.remap(m.view(np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
@@ -174,14 +184,10 @@ def _chord_values(m: np.ndarray, angle: float,
     cross_len, cross_tent, _ = (x.T for x in _row_runs(np.ascontiguousarray(samples.T)))
     # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
     # only) takes the largest value of the 3 x 3 samples around it
-    vv, uu = np.nonzero(m)
-    du, dv = uu - cu, vv - cv_
-    top = 2 * half
-    cols = np.clip(np.rint(du * c + dv * s).astype(np.int64) + half, 0, top)
-    rows = np.clip(np.rint(-du * s + dv * c).astype(np.int64) + half, 0, top)
+    cols, rows = near_a - a0, near_b - b0
     edge = np.flatnonzero(~samples[rows, cols])
-    near_r = np.clip(rows[edge, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1]), 0, top)
-    near_c = np.clip(cols[edge, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1]), 0, top)
+    near_r = rows[edge, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1])
+    near_c = cols[edge, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1])
     out = []
     for grid in (along_len, along_tent, cross_len, cross_tent, along_cut.astype(np.float32)):
         values = grid[rows, cols]

@@ -18,7 +18,7 @@ direction, +y the closing axis, x = y cross z; ``width`` is the pad opening (m).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -70,7 +70,7 @@ class GraspRectangle:
 
     def normalized(self) -> "GraspRectangle":
         """The same rectangle with the angle in [-pi/2, pi/2)."""
-        return replace(self, angle=wrap_angle(self.angle))
+        return GraspRectangle(self.u, self.v, wrap_angle(self.angle), self.width, self.height, self.quality)
 
     def corners(self) -> np.ndarray:
         """(4, 2) corners (u, v) in order around the outline (positive shoelace area in (u, v)): corners 0 and 3 are
@@ -208,12 +208,12 @@ class Grasp3D:
     def __post_init__(self) -> None:
         pos = np.asarray(self.position, dtype=float).reshape(-1)
         quat = np.asarray(self.quaternion, dtype=float).reshape(-1)
-        if pos.shape != (3,) or quat.shape != (4,) or not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat))):
+        if pos.shape != (3,) or quat.shape != (4,) or not (np.isfinite(pos).all() and np.isfinite(quat).all()):
             raise ValueError(f"Grasp3D needs a finite 3-vector and quaternion, got {self.position}, {self.quaternion}")
         if not (math.isfinite(self.width) and self.width >= 0):
             raise ValueError(f"grasp width must be finite and >= 0 m, got {self.width}")
         object.__setattr__(self, "position", pos)
-        object.__setattr__(self, "quaternion", quat / np.linalg.norm(quat))
+        object.__setattr__(self, "quaternion", quat / math.sqrt(quat.dot(quat)))  # as np.linalg.norm computes it
 
     def rotation(self) -> np.ndarray:
         """3x3 rotation of the grasp frame (columns x, y = closing axis, z = approach) in the camera frame."""
@@ -260,22 +260,6 @@ def _closing_angle_fallback(intr: CameraIntrinsics, centre: np.ndarray, closing:
     return math.atan2(d[1], d[0])
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b of two 3-vectors (np.cross's arithmetic without its general-shape overhead)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _closest_on_line_to_ray(origin: np.ndarray, direction: np.ndarray, ray: np.ndarray) -> float:
-    """Parameter s of the point origin + s * direction (unit) closest to the line t * ray through the camera."""
-    r = ray / np.linalg.norm(ray)
-    b = float(direction @ r)
-    denom = 1.0 - b * b
-    if denom < 1e-12:
-        raise ValueError("the grasp's closing axis points along a viewing ray; its width cannot be recovered")
-    w0 = origin
-    return float((b * (w0 @ r) - (w0 @ direction)) / denom)
-
-
 def rectangle_to_grasp(rect: GraspRectangle, depth: float, intr: CameraIntrinsics,
                        approach: Sequence[float] = (0.0, 0.0, 1.0)) -> Grasp3D:
     """The 3D grasp (camera frame) of an image rectangle whose TCP lies at optical depth ``depth`` (m).
@@ -291,33 +275,65 @@ def rectangle_to_grasp(rect: GraspRectangle, depth: float, intr: CameraIntrinsic
     """
     if not (math.isfinite(depth) and depth > 0):
         raise ValueError(f"grasp depth must be a finite Z > 0 m, got {depth}")
-    z_axis = np.asarray(approach, dtype=float).reshape(-1)
-    if z_axis.shape != (3,) or not np.all(np.isfinite(z_axis)) or np.linalg.norm(z_axis) < 1e-9:
-        raise ValueError(f"approach must be a non-zero 3-vector, got {approach}")
-    z_axis = z_axis / np.linalg.norm(z_axis)
-    ray_c = np.array([(rect.u - intr.cx) / intr.fx, (rect.v - intr.cy) / intr.fy, 1.0])
-    centre = ray_c * depth
+    # plain floats below: this runs once per grasp, where numpy's per-call overhead on 3-vectors would dominate
+    if isinstance(approach, tuple) and approach == (0.0, 0.0, 1.0):
+        z: tuple[float, float, float] = approach
+    else:
+        z_axis = np.asarray(approach, dtype=float).reshape(-1)
+        if z_axis.shape != (3,) or not np.all(np.isfinite(z_axis)) or np.linalg.norm(z_axis) < 1e-9:
+            raise ValueError(f"approach must be a non-zero 3-vector, got {approach}")
+        z_axis = z_axis / np.linalg.norm(z_axis)
+        z = (float(z_axis[0]), float(z_axis[1]), float(z_axis[2]))
+    fx, fy, cx, cy = float(intr.fx), float(intr.fy), float(intr.cx), float(intr.cy)
+    ray_c = ((rect.u - cx) / fx, (rect.v - cy) / fy, 1.0)
+    centre = (ray_c[0] * depth, ray_c[1] * depth, ray_c[2] * depth)
     du, dv = math.cos(rect.angle), math.sin(rect.angle)
-    ray_2 = np.array([(rect.u + du - intr.cx) / intr.fx, (rect.v + dv - intr.cy) / intr.fy, 1.0])
-    normal = _cross(ray_c, ray_2)
-    y_axis = _cross(normal, z_axis)
-    norm = np.linalg.norm(y_axis)
+    ray_2 = ((rect.u + du - cx) / fx, (rect.v + dv - cy) / fy, 1.0)
+    y_axis = _cross3(_cross3(ray_c, ray_2), z)
+    norm = _norm3(y_axis)
     if norm < 1e-9:
         raise ValueError("the approach is perpendicular to the plane of the rectangle's axis; no closing axis")
-    y_axis /= norm
+    y_axis = (y_axis[0] / norm, y_axis[1] / norm, y_axis[2] / norm)
     # sign: the image of centre + y must move along +angle
-    ahead = centre + y_axis * 1e-3 * depth
-    if ahead[2] <= 0 or (_project_point(intr, ahead) - np.array([rect.u, rect.v])) @ np.array([du, dv]) < 0:
-        y_axis = -y_axis
-    x_axis = _cross(y_axis, z_axis)
-    quat = matrix_to_quaternion(np.column_stack([x_axis, y_axis, z_axis]))
+    ahead = tuple(c + y * 1e-3 * depth for c, y in zip(centre, y_axis))
+    if ahead[2] <= 0:
+        flip = True
+    else:
+        if ahead[2] <= 1e-9:
+            raise ValueError(f"point {list(ahead)} is not in front of the camera (Z <= 0)")
+        flip = ((fx * ahead[0] / ahead[2] + cx) - rect.u) * du + ((fy * ahead[1] / ahead[2] + cy) - rect.v) * dv < 0
+    if flip:
+        y_axis = (-y_axis[0], -y_axis[1], -y_axis[2])
+    x_axis = _cross3(y_axis, z)
+    quat = matrix_to_quaternion(np.array([x_axis, y_axis, z]).T)
     half = rect.width / 2.0
     ends = []
     for sign in (-1.0, 1.0):
-        ray = np.array([(rect.u + sign * half * du - intr.cx) / intr.fx,
-                        (rect.v + sign * half * dv - intr.cy) / intr.fy, 1.0])
+        ray = ((rect.u + sign * half * du - cx) / fx, (rect.v + sign * half * dv - cy) / fy, 1.0)
         ends.append(_closest_on_line_to_ray(centre, y_axis, ray))
-    return Grasp3D(centre, quat, float(abs(ends[1] - ends[0])), float(rect.quality))
+    return Grasp3D(np.array(centre), quat, float(abs(ends[1] - ends[0])), float(rect.quality))
+
+
+def _cross3(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _norm3(a: tuple[float, float, float]) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def _closest_on_line_to_ray(origin: tuple[float, float, float], direction: tuple[float, float, float],
+                             ray: tuple[float, float, float]) -> float:
+    """Parameter s of the point origin + s * direction (unit) closest to the line t * ray through the camera."""
+    n = _norm3(ray)
+    r = (ray[0] / n, ray[1] / n, ray[2] / n)
+    b = direction[0] * r[0] + direction[1] * r[1] + direction[2] * r[2]
+    denom = 1.0 - b * b
+    if denom < 1e-12:
+        raise ValueError("the grasp's closing axis points along a viewing ray; its width cannot be recovered")
+    w0r = origin[0] * r[0] + origin[1] * r[1] + origin[2] * r[2]
+    w0d = origin[0] * direction[0] + origin[1] * direction[1] + origin[2] * direction[2]
+    return float((b * w0r - w0d) / denom)
 
 
 def transform_grasp(grasp: Grasp3D, position: Sequence[float], quaternion: Sequence[float]) -> Grasp3D:
