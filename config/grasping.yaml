@@ -38,6 +38,9 @@ grasp_detection:
                                  #   averaged back (2x the net's time) | 4: + mirrored top-bottom and turned 180 deg
     threads: 2
     precision: auto              # auto (bf16 where the CPU has native bf16: AVX512-BF16 / AMX; else fp32) | bf16 | fp32
+    network_graph: auto          # net only: auto: in float32 the crops one by one, the net's encoder a oneDNN-fused
+                                 #   graph (15-20 % faster per crop, the same maps; docs/grasping.md) | fused | eager
+                                 #   (the batch at once)
     max_image_pixels: 12582912
     publish_overlay: true
 object_grasp_matching:

@@ -7,9 +7,10 @@ shape; the first two calls profile and compile the partitions, so warm it up bef
 
 Measured on the 2-core AVX2 development CPU without native bf16 (2026-12-17): the segmentation U-Net at 224x160 ran
 32.8 ms per forward pass against 43.9 ms eager (40 interleaved passes each; a frozen trace without the fusion: 38.3
-ms), outputs equal to 7e-6. The graph is built in under 2 s. It is not a general speed-up: the grasp net's trunk
+ms), outputs equal to 7e-6. The graph is built in under 2 s. It is not a general speed-up: the whole grasp net
 (BatchNorm folded, residual blocks, transposed convolutions) ran 5x *slower* fused (145 against 30 ms per 224x224
-crop, a one-off check), so only the segmenter uses it.
+crop, a one-off check); its encoder alone, without the transposed convolutions, runs faster fused and is what the
+grasp detector fuses (`graspseg_ros.grasping.net_graph`).
 
 Limits, all checked by the callers: float32 only (no autocast), one input shape (tracing records the shape-dependent
 branches, e.g. the U-Net's padding, for that shape), a module that will not change afterwards (the weights are

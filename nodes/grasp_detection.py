@@ -58,6 +58,7 @@ PARAMETERS: dict[str, Any] = {
     "test_time_flips": 1,  # net only: 1 | 2 (also the crops mirrored left-right, maps averaged) | 4 (+ top-bottom)
     "threads": 2,
     "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
+    "network_graph": "auto",  # net only: auto (float32: crop by crop, the encoder a oneDNN-fused graph) | fused | eager
     "max_image_pixels": 4096 * 3072,
     "publish_overlay": True,
 }
@@ -90,8 +91,10 @@ class GraspDetectionNode(Node):
         self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
         self.pub_markers = self.create_publisher(MarkerArray, contract.GRASP_MARKERS, 5)
         self.pub_overlay = self.create_publisher(Image, contract.GRASP_OVERLAY, 5)
-        source = (f" ({v['weights'] or 'shipped ' + DEFAULT_WEIGHTS}, {precision_name(self.detector.bf16)})"
-                  if v["method"] == "net" else "")
+        if v["method"] == "net" and self.detector.network_graph_note:
+            self.get_logger().warning(self.detector.network_graph_note)
+        source = (f" ({v['weights'] or 'shipped ' + DEFAULT_WEIGHTS}, {precision_name(self.detector.bf16)}, "
+                  f"{self.detector.network_graph_used} graph)" if v["method"] == "net" else "")
         self.get_logger().info(f"grasp_detection ready: method {v['method']}{source}, {self.mode} mode")
 
     # --------------------------------------------------------------------------------------------- input

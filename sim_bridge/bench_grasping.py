@@ -220,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test-time-flips", type=int, default=None, choices=[1, 2, 4],
                         help="the net's test-time mirroring, everywhere the net runs (default: the node's "
                              "test_time_flips in config/grasping.yaml)")
+    parser.add_argument("--network-graph", default=None, choices=["auto", "fused", "eager"],
+                        help="how the net runs, everywhere it runs (default: the node's network_graph in "
+                             "config/grasping.yaml)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     limit_blas_threads(1)  # as the nodes (graspseg_ros.cpu_threads)
@@ -239,9 +242,12 @@ def main(argv: list[str] | None = None) -> int:
     node_params.update(threads=args.threads, precision=args.precision)
     if args.test_time_flips is not None:
         node_params["test_time_flips"] = args.test_time_flips
+    if args.network_graph is not None:
+        node_params["network_graph"] = args.network_graph
     flips = int(node_params["test_time_flips"])
     detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
-                             test_time_flips=flips)  # the rectangle metric's: the grasp stage alone, no clearance
+                             test_time_flips=flips, network_graph=str(node_params["network_graph"])
+                             )  # the rectangle metric's: the grasp stage alone, no clearance
     if args.no_collision_check:
         node_params["collision_check"] = False
     max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
@@ -260,12 +266,12 @@ def main(argv: list[str] | None = None) -> int:
                      "precision": {"segmentation": precision_name(segmenter.bf16),
                                    "grasp_net": precision_name(detector.bf16)},
                      "cpu": cpu_summary(), "threads": args.threads,
-                     "test_time_flips": detector.test_time_flips,
+                     "test_time_flips": detector.test_time_flips, "network_graph": detector.network_graph_used,
                      "pipeline": {"collision_check": bool(node_params["collision_check"]),
                                   "max_instances": max_instances,
                                   "width_margin_m": float(node_params["width_margin"])}}
     print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads, grasp net test-time flips "
-          f"{flips}", flush=True)
+          f"{flips}, {detector.network_graph_used} graph", flush=True)
     with_gco = MaskEdgeAngles(detector)
     geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
     if not args.no_rectangle:

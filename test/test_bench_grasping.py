@@ -37,9 +37,11 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert figures["weights"]["segmentation"].endswith("fast_uois_lowres.pt")
     assert figures["net_ms_per_crop"]["n"] == 30
     assert figures["test_time_flips"] == 1  # config/grasping.yaml's
+    assert figures["network_graph"] == "fused"  # config/grasping.yaml's auto, in float32
     assert bench_main(["--no-rectangle", "--scenes", "0", "--top1-scenes", "0", "--threads", "1", "--precision",
-                       "fp32", "--test-time-flips", "2", "--json", str(out)]) == 0
-    assert json.loads(out.read_text())["test_time_flips"] == 2
+                       "fp32", "--test-time-flips", "2", "--network-graph", "eager", "--json", str(out)]) == 0
+    figures = json.loads(out.read_text())
+    assert figures["test_time_flips"] == 2 and figures["network_graph"] == "eager"
 
 
 def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tmp_path):

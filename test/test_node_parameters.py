@@ -87,3 +87,5 @@ def test_the_benchmarks_build_the_segmenter_and_detector_of_the_config_files(mon
     assert det["clearance"] is not None and det["crop_size"] == 224
     assert detector_settings(dict(grasping, collision_check=False))["clearance"] is None
     assert det["test_time_flips"] == 1 and detector_settings(dict(grasping, test_time_flips=2))["test_time_flips"] == 2
+    assert det["network_graph"] == "auto"
+    assert detector_settings(dict(grasping, network_graph="eager"))["network_graph"] == "eager"

@@ -7,7 +7,8 @@ fastest call of the round. Printed: the median of those per checkpoint, the medi
 first checkpoint and, on the objects of held-out labelled views (``--labels``, ground-truth instances), how often each
 net's top-1 grasp matches the first's by the rectangle metric, and both nets' rectangle top-1. ``--flips 1 2`` times
 every checkpoint at each test-time mirror count (`graspseg_ros.grasping.flip_average`; the first checkpoint at the
-first count is the reference).
+first count is the reference). ``--graphs eager fused`` times each also in each way of running the net (the
+detector's ``network_graph``; default: auto), ``--batch 6`` a batch of 6 crops per call (printed per crop).
 
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python docs/benchmarks/grasp_net_crop_timing.py \
         weights/grasp_net.pt weights/grasp_net_lite.pt --labels data/grasps/test
@@ -55,31 +56,38 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--labels", type=Path, default=None, help="labelled views for the agreement check")
     parser.add_argument("--flips", type=int, nargs="+", default=[1], help="test-time mirror counts (1, 2, 4)")
+    parser.add_argument("--graphs", nargs="+", default=["auto"], choices=["auto", "fused", "eager"],
+                        help="network_graph settings of the detector")
+    parser.add_argument("--batch", type=int, default=1, help="crops per call (the figures are per crop)")
     args = parser.parse_args()
     from graspseg_ros.cpu_threads import limit_blas_threads
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.precision import cpu_summary
 
     limit_blas_threads(1)
-    names = [f"{w}" + ("" if f == 1 else f", flips {f}") for w in args.weights for f in args.flips]
-    detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32", test_time_flips=f)
-                 for w in args.weights for f in args.flips]
-    crop = torch.zeros(1, 1, 224, 224)
+    names = [f"{w}" + ("" if f == 1 else f", flips {f}") + ("" if len(args.graphs) == 1 else f", {g} graph")
+             for w in args.weights for f in args.flips for g in args.graphs]
+    detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32", test_time_flips=f,
+                               network_graph=g) for w in args.weights for f in args.flips for g in args.graphs]
+    crop = torch.zeros(args.batch, 1, 224, 224)
     best: list[list[float]] = [[] for _ in detectors]
+    every: list[list[float]] = [[] for _ in detectors]
     for _ in range(args.rounds):
-        for times, detector in zip(best, detectors):
+        for times, all_calls, detector in zip(best, every, detectors):
             calls = []
             for _ in range(args.calls):
                 started = time.perf_counter()
                 detector.run_network(crop)
-                calls.append(1e3 * (time.perf_counter() - started))
+                calls.append(1e3 * (time.perf_counter() - started) / args.batch)
             times.append(min(calls))
-    print(f"{cpu_summary()}, {args.threads} threads, float32, {args.rounds} rounds x {args.calls} calls")
-    for path, detector, times in zip(names, detectors, best):
+            all_calls.extend(calls)
+    print(f"{cpu_summary()}, {args.threads} threads, float32, {args.rounds} rounds x {args.calls} calls of "
+          f"{args.batch} crop(s), graphs used: {[d.network_graph_used for d in detectors]}")
+    for path, detector, times, all_calls in zip(names, detectors, best, every):
         ratio = statistics.median(t / r for t, r in zip(times, best[0]))
         params = sum(p.numel() for p in detector.model.parameters())
         print(f"{path}: {params / 1e6:.2f} M parameters, {statistics.median(times):.1f} ms per crop (median of the "
-              f"rounds' fastest call), {ratio:.2f} x the first")
+              f"rounds' fastest call; of all calls {statistics.median(all_calls):.1f}), {ratio:.2f} x the first")
     if args.labels is not None:
         for path, detector in zip(names[1:], detectors[1:]):
             objects, agree, hits_ref, hits_other = top1_agreement(args.labels, detectors[0], detector)

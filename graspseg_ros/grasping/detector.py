@@ -76,6 +76,7 @@ from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_d
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
+from .net_graph import NETWORK_GRAPHS, PerCropFusedNet
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
 from .selection import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
                         order_instances)
@@ -311,8 +312,9 @@ class GraspDetector:
     of the net's labels were (None: the checkpoint metadata's ``label_open_margin_m``, else 0); subtracted, at the
     TCP depth, from the predicted width so that ``Grasp.width`` is the contact width, as `mask_geometry` gives it
     and the pick planner (which adds its own open margin) and the mask matching expect. test_time_flips: 1 (the
-    crops alone), 2 or 4 (also mirrored, maps averaged back; `flip_average`). Further keywords: see the module
-    docstring.
+    crops alone), 2 or 4 (also mirrored, maps averaged back; `flip_average`). network_graph: 'auto' (default),
+    'fused' or 'eager', how the net runs (`_use_network_graph`, `net_graph`; the maps are the same).
+    ``network_graph_used`` says which one runs. Further keywords: see the module docstring.
     """
 
     def __init__(self, model_or_path: str | Path | nn.Module, crop_size: int = 224, threads: int | None = 2,
@@ -324,9 +326,12 @@ class GraspDetector:
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
                  max_width_px: float | None = None, warmup_runs: int = 1,
                  clearance: GripperClearance | None = None, label_open_margin_m: float | None = None,
-                 search_when_blocked: bool = False, test_time_flips: int = 1) -> None:
+                 search_when_blocked: bool = False, test_time_flips: int = 1, network_graph: str = "auto") -> None:
         self.metadata: dict = {}
         self.test_time_flips = check_flips(test_time_flips)
+        if network_graph not in NETWORK_GRAPHS:
+            raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
+        from_checkpoint = isinstance(model_or_path, (str, Path))
         self.clearance = clearance
         self.search_when_blocked = bool(search_when_blocked)
         if isinstance(model_or_path, (str, Path)):
@@ -355,6 +360,7 @@ class GraspDetector:
             self.max_width_px = float(max_width_px)
             self._net, self._cast, self._autocast = self.model, torch.float32, self.bf16
         self.crop_size = int(crop_size)
+        self._use_network_graph(network_graph, from_checkpoint)
         self.quality_threshold = float(quality_threshold)
         self.top_k = int(top_k)
         self.nms_distance_px = int(nms_distance_px)
@@ -378,6 +384,29 @@ class GraspDetector:
         self.last_timings: dict[str, float] = {}
         for _ in range(max(int(warmup_runs), 0)):
             self.run_network(torch.zeros(1, self.in_channels, self.crop_size, self.crop_size))
+
+    def _use_network_graph(self, network_graph: str, from_checkpoint: bool) -> None:
+        """'fused': the net crop by crop with a fused encoder (`net_graph.PerCropFusedNet`; ValueError where it cannot
+        be); 'auto': that for weights loaded from a checkpoint in float32, else (or where it cannot be built) the
+        batch at once; 'eager': the batch at once. Sets ``network_graph_used`` and ``network_graph_note`` (why 'auto'
+        fell back, if it did)."""
+        self.network_graph_used = "eager"
+        self.network_graph_note = ""
+        if network_graph == "eager" or (network_graph == "auto" and not from_checkpoint):
+            return
+        if network_graph == "auto" and self.bf16:
+            self.network_graph_note = "bf16 inference: the fused graph runs float32 only; running the batch eagerly"
+            return
+        if self.bf16:
+            raise ValueError("network_graph 'fused' runs float32 only; use bf16=False or network_graph 'eager'/'auto'")
+        try:
+            self._net = PerCropFusedNet(self._net, self.crop_size)  # type: ignore[arg-type]
+            self.network_graph_used = "fused"
+        except Exception as exc:  # the eager net computes the same maps, only slower
+            if network_graph == "fused":
+                raise
+            self.network_graph_note = (f"fused graph unavailable ({type(exc).__name__}: {exc}); running the batch "
+                                       f"eagerly")
 
     @staticmethod
     def _check_params(crop_size: int, quality_threshold: float, top_k: int, nms_distance_px: int,

@@ -21,7 +21,7 @@ from .geometric import MaskGeometryDetector
 DETECTION_METHODS: tuple[str, ...] = ("net", "mask_geometry")
 DEFAULT_WEIGHTS = "grasp_net_dense.pt"  # weights/README.md
 NET_ONLY_KEYWORDS = frozenset({"threads", "bf16", "warmup_runs", "max_width_px", "scene_mode",
-                               "test_time_flips"})
+                               "test_time_flips", "network_graph"})
 GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m", "top_band_m"})
 
 
@@ -41,8 +41,8 @@ def make_instance_detector(method: str, weights: str | Path | None = None, **kwa
 def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
     """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
     config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
-    grasp_depth_offset, max_width, width_margin, top_band, collision_check, search_when_blocked, test_time_flips and
-    the gripper's sizes of `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError
+    grasp_depth_offset, max_width, width_margin, top_band, collision_check, search_when_blocked, test_time_flips,
+    network_graph and the gripper's sizes of `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError
     names a missing parameter."""
     return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
                 quality_threshold=float(params["quality_threshold"]), top_k=int(params["top_k"]),
@@ -50,7 +50,7 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
                 grasp_depth_offset_m=float(params["grasp_depth_offset"]), max_width_m=float(params["max_width"]),
                 width_margin_m=float(params["width_margin"]), top_band_m=float(params["top_band"]),
                 search_when_blocked=bool(params["search_when_blocked"]),
-                test_time_flips=int(params["test_time_flips"]),
+                test_time_flips=int(params["test_time_flips"]), network_graph=str(params["network_graph"]),
                 clearance=gripper_clearance_from(params)
                 if params["collision_check"] else None)
 

@@ -218,10 +218,22 @@ class GraspNet(nn.Module):
         pad_h, pad_w = (-height) % m, (-width) % m
         if pad_h or pad_w:
             x = F.pad(x, (0, pad_w, 0, pad_h))
+        out = self.decode(*self.encode(x))
+        if pad_h or pad_w:
+            out = out[..., :height, :width]
+        return self.named_output(out)
+
+    def encode(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The encoder on an input whose H and W are multiples of `GraspNetConfig.multiple` (`forward` pads to that):
+        (the residual blocks' output at 1/8 of the resolution, and the stem's, first and second downsampling's
+        features for the skips)."""
         f0 = self.stem(x)
         f1 = self.down1(f0)
         f2 = self.down2(f1)
-        y = self.residual(self.down3(f2))
+        return self.residual(self.down3(f2)), f0, f1, f2
+
+    def decode(self, y: Tensor, f0: Tensor, f1: Tensor, f2: Tensor) -> Tensor:
+        """The decoder and the 1x1 heads on `encode`'s output: all head channels ``[B, outputs, H, W]`` float32."""
         y = self.up3(y)
         if self.config.skips:
             y = y + f2
@@ -233,9 +245,10 @@ class GraspNet(nn.Module):
             y = y + f0
         y = self.refine(y)
         with torch.autocast(device_type=y.device.type, enabled=False):
-            out = self.heads(y.float())
-        if pad_h or pad_w:
-            out = out[..., :height, :width]
+            return self.heads(y.float())
+
+    def named_output(self, out: Tensor) -> GraspNetOutput | BinnedGraspNetOutput:
+        """`decode`'s head channels as the named maps of `forward`."""
         if self.config.angle_bins:
             return binned_output(out[:, :1], out[:, 1:-1], out[:, -1:])
         q, c, s, w = out.split(1, dim=1)

@@ -1,0 +1,66 @@
+"""The grasp net run crop by crop with its encoder as a oneDNN-fused graph (``network_graph`` 'fused' / 'auto').
+
+`PerCropFusedNet` wraps the inference copy of a `model.GraspNet` (BatchNorm folded, float32, channels-last): the
+encoder (stem, the three downsampling convolutions, the residual blocks) becomes the frozen, fused TorchScript graph
+of `graspseg_ros.fused_graph.fuse_for_cpu` for one ``[1, C, S, S]`` crop; the decoder (transposed convolutions,
+skips, refinement, heads) runs eagerly, since oneDNN's graph of the transposed convolutions is slow (the whole net
+fused ran 5x slower, `fused_graph`'s docstring). A batch is run one crop at a time, which on its own is faster on a
+CPU with small caches than the batch at once.
+
+Measured on the 2-core AVX2 EPYC without native bf16 (2026-12-24, a one-off script on 6 random crops, medians of 30
+calls, three alternating rounds): per crop of a batch of 6, `grasp_net_dense.pt` 19.5-20.0 ms as one batch, 16.8-17.0
+ms one crop at a time, 15.5-15.7 ms crop by crop with the fused encoder; `grasp_net_lite_dense.pt` 7.7-8.4, 6.3-6.5
+and 5.0-5.1 ms. The maps were identical to the bit in all three ways. docs/benchmarks.md ("2026-12-24") has the
+benchmarks' figures.
+
+Limits (checked here): a float32 `GraspNet` (no bf16 autocast), a crop side that is a multiple of
+`model.GraspNetConfig.multiple` (no padding). Inputs of another shape than ``[B, C, S, S]`` run through the net itself,
+as one batch. The graph is built in about a second (trace, freeze and `fused_graph.PROFILING_RUNS` calls).
+"""
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from graspseg_ros.fused_graph import fuse_for_cpu
+
+from .model import BinnedGraspNetOutput, GraspNet, GraspNetConfig, GraspNetOutput
+
+NETWORK_GRAPHS = ("auto", "fused", "eager")
+
+
+class _Encoder(nn.Module):
+    def __init__(self, net: GraspNet) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        return self.net.encode(x)
+
+
+class PerCropFusedNet(nn.Module):
+    """``forward(x [B, C, S, S]) -> GraspNetOutput | BinnedGraspNetOutput`` of ``net`` (module docstring; other input
+    shapes: ``net(x)``).
+    ValueError for a net that is not a float32 `GraspNet` or a side that is not a multiple of 8; whatever tracing
+    raises passes through."""
+
+    def __init__(self, net: GraspNet, crop_size: int) -> None:
+        super().__init__()
+        if not isinstance(net, GraspNet):
+            raise ValueError(f"the fused graph needs a GraspNet, got {type(net).__name__}")
+        if int(crop_size) != crop_size or crop_size % GraspNetConfig.multiple:
+            raise ValueError(f"the fused graph needs a crop side that is a multiple of {GraspNetConfig.multiple} px, "
+                             f"got {crop_size}")
+        dtypes = {p.dtype for p in net.parameters()}
+        if dtypes != {torch.float32}:
+            raise ValueError(f"the fused graph runs float32 only, the net has {sorted(map(str, dtypes))}")
+        self.net = net.eval()
+        self.shape = (net.config.in_channels, int(crop_size), int(crop_size))
+        example = torch.zeros(1, *self.shape).contiguous(memory_format=torch.channels_last)
+        self.encoder = fuse_for_cpu(_Encoder(self.net), example)
+
+    def forward(self, x: Tensor) -> GraspNetOutput | BinnedGraspNetOutput:
+        if x.dim() != 4 or tuple(x.shape[1:]) != self.shape:  # not the graph's crops: the net as it is
+            return self.net(x)
+        heads = [self.net.decode(*self.encoder(x[i:i + 1])) for i in range(x.shape[0])]
+        return self.net.named_output(heads[0] if len(heads) == 1 else torch.cat(heads))
