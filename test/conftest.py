@@ -149,3 +149,13 @@ def one_box_grasp_labels(tmp_path: Any) -> Any:
                                             random_per_object=random))
         return out
     return make
+
+
+@pytest.fixture
+def restore_torch_threads() -> Iterator[None]:
+    """Put torch's intra-op thread count back after a test (detectors set it)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    yield
+    torch.set_num_threads(previous)

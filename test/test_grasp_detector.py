@@ -18,11 +18,7 @@ BOX_TOP_Z = 0.57
 TINY = GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 def scene(boxes):

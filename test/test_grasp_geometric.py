@@ -18,11 +18,7 @@ INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
 TABLE_Z = 0.6  # camera looking straight down at the table
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 def _rays() -> tuple[np.ndarray, np.ndarray]:

@@ -12,11 +12,7 @@ from graspseg_ros.grasping.net_graph import PerCropFusedNet
 SMALL = dict(channels=(4, 8, 8, 16), num_residual=1)
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 def _trained_looking(config: GraspNetConfig, seed: int) -> GraspNet:

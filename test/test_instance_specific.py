@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from graspseg_ros.grasping.clearance import GripperClearance
 from graspseg_ros.grasping.instance_specific import InstanceSpecificDetector, ISGDConfig
@@ -19,11 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import fro
 from test_grasp_geometric import INTR, pixel_of, render  # noqa: E402  (the same ray caster)
 
 
-@pytest.fixture(autouse=True)
-def _threads():
-    previous = torch.get_num_threads()
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 def isgd(**config) -> InstanceSpecificDetector:
