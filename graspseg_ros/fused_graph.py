@@ -22,11 +22,37 @@ but work; their deprecation warnings are silenced here.
 from __future__ import annotations
 
 import warnings
+from typing import Callable
 
 import torch
 from torch import nn
 
 PROFILING_RUNS = 3  # calls after which the fused partitions are compiled and in use (2 measured, 1 spare)
+NETWORK_GRAPHS = ("auto", "fused", "eager")  # a net's ``network_graph`` setting (the segmenter, the grasp detector)
+
+
+def check_network_graph(network_graph: str, bf16: bool) -> None:
+    """ValueError for an unknown ``network_graph`` and for 'fused' with bf16 inference (the graph is float32 only)."""
+    if network_graph not in NETWORK_GRAPHS:
+        raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
+    if network_graph == "fused" and bf16:
+        raise ValueError("network_graph 'fused' runs float32 only; use bf16=False or network_graph 'eager'/'auto'")
+
+
+def choose_network_graph(network_graph: str, eligible: bool, build: Callable[[], nn.Module]
+                         ) -> tuple[nn.Module | None, str]:
+    """The module ``build`` makes (a fused graph) where ``network_graph`` asks for one: always for 'fused' (whatever
+    ``build`` raises passes through), for 'auto' when ``eligible`` (the caller's rule, e.g. float32 weights from a
+    checkpoint); never for 'eager'. Returns (that module or None: run eagerly, a note on why 'auto' fell back when
+    ``build`` failed, else '')."""
+    if network_graph == "eager" or (network_graph == "auto" and not eligible):
+        return None, ""
+    try:
+        return build(), ""
+    except Exception as exc:  # any tracing failure: the eager module computes the same, only slower
+        if network_graph == "fused":
+            raise
+        return None, f"fused graph unavailable ({type(exc).__name__}: {exc}); running eagerly"
 
 
 def fuse_for_cpu(module: nn.Module, example: torch.Tensor) -> torch.jit.ScriptModule:

@@ -189,6 +189,7 @@ def rectangle_figures(results: dict, labels: Path, detectors: dict) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from graspseg_ros.fused_graph import NETWORK_GRAPHS
     from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -220,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--test-time-flips", type=int, default=None, choices=[1, 2, 4],
                         help="the net's test-time mirroring, everywhere the net runs (default: the node's "
                              "test_time_flips in config/grasping.yaml)")
-    parser.add_argument("--network-graph", default=None, choices=["auto", "fused", "eager"],
+    parser.add_argument("--network-graph", default=None, choices=NETWORK_GRAPHS,
                         help="how the net runs, everywhere it runs (default: the node's network_graph in "
                              "config/grasping.yaml)")
     parser.add_argument("--json", type=Path)

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from graspseg_ros.cpu_threads import limit_blas_threads
-from graspseg_ros.segmentation.segmenter import NETWORK_GRAPHS
+from graspseg_ros.fused_graph import NETWORK_GRAPHS
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from sim_bridge.bench import write_figures
 

@@ -49,6 +49,8 @@ def top1_agreement(labels: Path, reference, other) -> tuple[int, int, int, int]:
 
 
 def main() -> int:
+    from graspseg_ros.fused_graph import NETWORK_GRAPHS
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("weights", nargs="+", type=Path, help="checkpoints; the first is the reference")
     parser.add_argument("--rounds", type=int, default=20)
@@ -56,7 +58,7 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--labels", type=Path, default=None, help="labelled views for the agreement check")
     parser.add_argument("--flips", type=int, nargs="+", default=[1], help="test-time mirror counts (1, 2, 4)")
-    parser.add_argument("--graphs", nargs="+", default=["auto"], choices=["auto", "fused", "eager"],
+    parser.add_argument("--graphs", nargs="+", default=["auto"], choices=NETWORK_GRAPHS,
                         help="network_graph settings of the detector")
     parser.add_argument("--batch", type=int, default=1, help="crops per call (the figures are per crop)")
     args = parser.parse_args()

@@ -69,6 +69,7 @@ import torch
 from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.fused_graph import check_network_graph, choose_network_graph
 from graspseg_ros.precision import use_bf16
 
 from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
@@ -76,7 +77,7 @@ from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_d
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
-from .net_graph import NETWORK_GRAPHS, PerCropFusedNet
+from .net_graph import PerCropFusedNet
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
 from .selection import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
                         order_instances)
@@ -329,8 +330,6 @@ class GraspDetector:
                  search_when_blocked: bool = False, test_time_flips: int = 1, network_graph: str = "auto") -> None:
         self.metadata: dict = {}
         self.test_time_flips = check_flips(test_time_flips)
-        if network_graph not in NETWORK_GRAPHS:
-            raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
         from_checkpoint = isinstance(model_or_path, (str, Path))
         self.clearance = clearance
         self.search_when_blocked = bool(search_when_blocked)
@@ -388,25 +387,17 @@ class GraspDetector:
     def _use_network_graph(self, network_graph: str, from_checkpoint: bool) -> None:
         """'fused': the net crop by crop with a fused encoder (`net_graph.PerCropFusedNet`; ValueError where it cannot
         be); 'auto': that for weights loaded from a checkpoint in float32, else (or where it cannot be built) the
-        batch at once; 'eager': the batch at once. Sets ``network_graph_used`` and ``network_graph_note`` (why 'auto'
-        fell back, if it did)."""
-        self.network_graph_used = "eager"
-        self.network_graph_note = ""
-        if network_graph == "eager" or (network_graph == "auto" and not from_checkpoint):
-            return
-        if network_graph == "auto" and self.bf16:
+        batch at once; 'eager': the batch at once (`fused_graph.choose_network_graph`). Sets ``network_graph_used``
+        and ``network_graph_note`` (why 'auto' runs eagerly for a checkpoint, if it does)."""
+        check_network_graph(network_graph, self.bf16)
+        graph, self.network_graph_note = choose_network_graph(
+            network_graph, from_checkpoint and not self.bf16,
+            lambda: PerCropFusedNet(self._net, self.crop_size))  # type: ignore[arg-type]
+        if network_graph == "auto" and from_checkpoint and self.bf16:
             self.network_graph_note = "bf16 inference: the fused graph runs float32 only; running the batch eagerly"
-            return
-        if self.bf16:
-            raise ValueError("network_graph 'fused' runs float32 only; use bf16=False or network_graph 'eager'/'auto'")
-        try:
-            self._net = PerCropFusedNet(self._net, self.crop_size)  # type: ignore[arg-type]
-            self.network_graph_used = "fused"
-        except Exception as exc:  # the eager net computes the same maps, only slower
-            if network_graph == "fused":
-                raise
-            self.network_graph_note = (f"fused graph unavailable ({type(exc).__name__}: {exc}); running the batch "
-                                       f"eagerly")
+        if graph is not None:
+            self._net = graph
+        self.network_graph_used = "eager" if graph is None else "fused"
 
     @staticmethod
     def _check_params(crop_size: int, quality_threshold: float, top_k: int, nms_distance_px: int,
@@ -574,16 +565,11 @@ class GraspDetector:
         return lab
 
     # ------------------------------------------------------------------------------------------------ postprocess
-    def _surface_depth(self, depth: np.ndarray, u: float, v: float, labels: np.ndarray | None,
-                       instance_id: int) -> float:
-        """Median valid depth in the ``depth_window_px`` square around (u, v); with ``labels``, of the pixels of
-        ``instance_id`` only. NaN when there are none."""
-        return float(self._surface_depths(depth, np.array([u]), np.array([v]), labels, instance_id)[0])
-
     def _surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray | None,
                         instance_id: int) -> np.ndarray:
-        """`_surface_depth` at many pixels at once: (N,) metres (the median in the depth's own precision, as
-        `numpy.median` of the valid values), NaN where none is valid."""
+        """The surface depth at each pixel (us[i], vs[i]): (N,) metres, the median valid depth in the
+        ``depth_window_px`` square around it (in the depth's own precision, as `numpy.median` of the valid values);
+        with ``labels``, of the pixels of ``instance_id`` only; NaN where none is valid."""
         n = len(us)
         if n == 0:
             return np.zeros(0)
@@ -606,14 +592,12 @@ class GraspDetector:
         middle = np.where(count % 2 == 1, low, (low + high) / np.asarray(2, ordered.dtype))
         return np.where(count > 0, middle.astype(np.float64), np.nan)
 
-    def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, labels: np.ndarray | None,
-                  intrinsics: CameraIntrinsics, surface: float | None = None) -> Grasp2D3D | None:
-        """The grasp of a crop rectangle; ``surface``: its `_surface_depth` when the caller has it already."""
+    def _to_grasp(self, rect_crop: GraspRectangle, crop: _Crop, depth: np.ndarray, intrinsics: CameraIntrinsics,
+                  surface: float) -> Grasp2D3D | None:
+        """The grasp of a crop rectangle whose centre's surface depth (`_surface_depths`) is ``surface``."""
         window = crop.window
         u, v = window.to_full(rect_crop.u, rect_crop.v)
         width_px = rect_crop.width * window.scale
-        if surface is None:
-            surface = self._surface_depth(depth, u, v, labels, crop.instance_id)
         if not math.isfinite(surface):
             cu, cv_ = int(round(rect_crop.u)), int(round(rect_crop.v))
             fallback = float(crop.depth[min(max(cv_, 0), self.crop_size - 1), min(max(cu, 0), self.crop_size - 1)])
@@ -647,7 +631,7 @@ class GraspDetector:
                 continue
             centres = np.array([crop.window.to_full(r.u, r.v) for r in rects], np.float64)  # (N, 2) image u, v
             surfaces = self._surface_depths(depth, centres[:, 0], centres[:, 1], labels, crop.instance_id)
-            results.append([g for g in (self._to_grasp(r, crop, depth, labels, intrinsics, float(z))
+            results.append([g for g in (self._to_grasp(r, crop, depth, intrinsics, float(z))
                                         for r, z in zip(rects, surfaces)) if g is not None])
         if self.clearance is not None:
             results = self._fit_all(results, depth, labels, intrinsics, boxes, crops)

@@ -26,9 +26,6 @@ from graspseg_ros.fused_graph import fuse_for_cpu
 
 from .model import BinnedGraspNetOutput, GraspNet, GraspNetConfig, GraspNetOutput
 
-NETWORK_GRAPHS = ("auto", "fused", "eager")
-
-
 class _Encoder(nn.Module):
     def __init__(self, net: GraspNet) -> None:
         super().__init__()

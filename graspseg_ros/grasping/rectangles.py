@@ -299,9 +299,8 @@ def rectangle_to_grasp(rect: GraspRectangle, depth: float, intr: CameraIntrinsic
     if ahead[2] <= 0:
         flip = True
     else:
-        if ahead[2] <= 1e-9:
-            raise ValueError(f"point {list(ahead)} is not in front of the camera (Z <= 0)")
-        flip = ((fx * ahead[0] / ahead[2] + cx) - rect.u) * du + ((fy * ahead[1] / ahead[2] + cy) - rect.v) * dv < 0
+        pu, pv = _project_point(intr, np.array(ahead))
+        flip = (pu - rect.u) * du + (pv - rect.v) * dv < 0
     if flip:
         y_axis = (-y_axis[0], -y_axis[1], -y_axis[2])
     x_axis = _cross3(y_axis, z)

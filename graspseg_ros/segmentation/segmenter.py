@@ -42,7 +42,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from graspseg_ros.fused_graph import fuse_for_cpu
+from graspseg_ros.fused_graph import check_network_graph, choose_network_graph, fuse_for_cpu
 from graspseg_ros.precision import use_bf16
 
 from .clustering import ClusteringConfig, cluster_with_info
@@ -55,7 +55,6 @@ DEFAULT_WEIGHTS = "fast_uois_lowres.pt"  # the shipped checkpoint the node and t
 DEFAULT_INFERENCE_SIZE = (320, 240)
 DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
 LABEL_UPSAMPLING = ("nearest", "depth")
-NETWORK_GRAPHS = ("auto", "fused", "eager")
 
 
 @dataclass
@@ -124,8 +123,6 @@ class FastUOISSegmenter:
                  resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest",
                  table_plane: TablePlaneConfig | None = None, network_graph: str = "auto") -> None:
         metadata: dict = {}
-        if network_graph not in NETWORK_GRAPHS:
-            raise ValueError(f"network_graph must be one of {NETWORK_GRAPHS}, got {network_graph!r}")
         from_checkpoint = isinstance(model, (str, Path))
         if from_checkpoint:
             model, metadata = load_model(model)
@@ -150,8 +147,7 @@ class FastUOISSegmenter:
         self.inference_size = (int(inference_size[0]), int(inference_size[1]))
         self.metadata = metadata
         self.bf16 = use_bf16(bf16)
-        if network_graph == "fused" and self.bf16:
-            raise ValueError("network_graph 'fused' runs float32 only; use bf16=False or network_graph 'eager'/'auto'")
+        check_network_graph(network_graph, self.bf16)
         self.resize_mode = resize_mode
         self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
@@ -167,22 +163,13 @@ class FastUOISSegmenter:
         # right, which costs accuracy near that border (docs/segmentation.md)
         multiple = model.config.multiple
         self.padded = bool(self.inference_size[0] % multiple or self.inference_size[1] % multiple)
-        self._net: nn.Module = self.model
-        self.network_graph_used = "eager"
-        self.network_graph_note = ""  # why 'auto' fell back to eager, if it did
-        if network_graph == "fused" or (network_graph == "auto" and from_checkpoint and not self.bf16):
-            width, height = self.inference_size
-            example = torch.zeros(1, model.config.in_channels, height, width).contiguous(
-                memory_format=torch.channels_last)
-            try:
-                self._net = fuse_for_cpu(self.model, example)
-                self.network_graph_used = "fused"
-            except Exception as exc:  # any tracing failure: the eager module computes the same, only slower
-                if network_graph == "fused":
-                    raise
-                self.network_graph_note = f"fused graph unavailable ({type(exc).__name__}: {exc}); running eagerly"
+        width, height = self.inference_size
+        graph, self.network_graph_note = choose_network_graph(  # the note: why 'auto' fell back to eager, if it did
+            network_graph, from_checkpoint and not self.bf16, lambda: fuse_for_cpu(self.model, torch.zeros(
+                1, model.config.in_channels, height, width).contiguous(memory_format=torch.channels_last)))
+        self._net: nn.Module = self.model if graph is None else graph
+        self.network_graph_used = "eager" if graph is None else "fused"
         for _ in range(max(int(warmup_runs), 0)):
-            width, height = self.inference_size
             self._forward(np.zeros((height, width, 3), dtype=np.float32))
 
     def _forward(self, xyz_small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
