@@ -5,11 +5,13 @@ grasp_detection:
     #   docs/grasping.md) | net (the grasp net, weights below). mask_geometry is the default until the net
     #   meets its targets; it needs instances (mode scene falls back to instances with an error).
     method: mask_geometry
-    weights: ""                  # net only; '' = the shipped weights/grasp_net_dense.pt (see weights/README.md);
-                                 #   grasp_net.pt: the same net before its fine-tuning on dense labels;
+    weights: ""                  # net only; '' = the shipped weights/grasp_net_context.pt (see weights/README.md):
+                                 #   it also sees the neighbours' depth and the image border (95.6 % top-1);
+                                 #   grasp_net_dense.pt: the same net without them (94.9 %);
+                                 #   grasp_net.pt: that net before its fine-tuning on dense labels;
                                  #   grasp_net_lite.pt: 2.5x faster in float32, fewer of its grasps hold
                                  #   grasp_net_lite_dense.pt: that small net distilled from grasp_net_dense.pt,
-                                 #   as fast, 92.3 % top-1 against the default's 94.9 %
+                                 #   as fast, 92.3 % top-1
     mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera
     max_instances: 12

@@ -34,7 +34,7 @@ from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {
     "method": "mask_geometry",  # net (grasp net) | mask_geometry (model-free, from the instance masks)
-    "weights": "",  # net only; '' = the shipped weights/grasp_net_dense.pt
+    "weights": "",  # net only; '' = the shipped weights/grasp_net_context.pt
     "mode": "instances",  # instances (per segmented instance) | scene (whole image, net only)
     "instance_order": "isolated_first",  # isolated_first | closest_to_camera: order of the instances processed
     "max_instances": 12,  # at most this many instances per frame (in instance_order)

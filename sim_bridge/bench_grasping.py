@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net_dense.pt)")
+    parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net_context.pt)")
     parser.add_argument("--segmentation-weights", default="",
                         help="default: the segmentation node's (config/segmentation.yaml; '' there = "
                              "weights/fast_uois_lowres.pt)")

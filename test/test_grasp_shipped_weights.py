@@ -22,7 +22,10 @@ SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None, None),
            "grasp_net_dense.pt": ((16, 32, 64, 96), 5, None, "weights/grasp_net.pt"),
            "grasp_net_lite.pt": ((8, 16, 32, 64), 3, "weights/grasp_net.pt", None),
            # grasp_net_lite.pt distilled again, from grasp_net_dense.pt on the dense training labels
-           "grasp_net_lite_dense.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_dense.pt", "weights/grasp_net_lite.pt")}
+           "grasp_net_lite_dense.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_dense.pt", "weights/grasp_net_lite.pt"),
+           # grasp_net_dense.pt widened by the two context channels and fine-tuned with them
+           "grasp_net_context.pt": ((16, 32, 64, 96), 5, None, "weights/grasp_net_dense.pt")}
+CONTEXT = {"grasp_net_context.pt"}
 INTRINSICS = CameraIntrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
 
 
@@ -52,6 +55,7 @@ def test_shipped_grasp_weights(name, flips):
     assert model.config.angle_bins == 12 and meta["crop_size"] == 224 and meta["steps"] > 0
     assert meta.get("teacher") == teacher and meta["label_open_margin_m"] == pytest.approx(0.02)
     assert meta.get("init") == init
+    assert model.config.context_channels == (2 if name in CONTEXT else 0)
     if init is not None:
         assert meta["train_data"] == ["data/grasps/train_densest"]
     detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32", test_time_flips=flips)
@@ -72,3 +76,51 @@ def test_shipped_grasp_weights(name, flips):
 
 def test_the_default_is_shipped():
     assert DEFAULT_WEIGHTS in SHIPPED and weights_file(DEFAULT_WEIGHTS).exists()
+
+
+def box_beside_a_block(turn_deg: float, block_side_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 3.5 x 3.5 cm box 5 cm tall at the image centre (it fits the hand both ways), turned by ``turn_deg``, and a
+    block 4 x 10 cm, 12 cm tall, 1 cm beside it in the direction ``turn_deg + block_side_deg`` (0 or 90), too close
+    for a finger between them; the labels (box 1, block 2) and the unit vector (u, v) towards the block."""
+    depth = np.full((480, 640), 0.70, np.float32)
+    labels = np.zeros((480, 640), np.uint16)
+    scale = 615.0 / 0.65
+    cv2.fillPoly(labels, [np.round(cv2.boxPoints(((319.5, 239.5), (0.035 * scale, 0.035 * scale), turn_deg)))
+                          .astype(np.int32)], 1)
+    depth[labels == 1] = 0.65
+    direction = math.radians(turn_deg + block_side_deg)
+    towards = np.array([math.cos(direction), math.sin(direction)])
+    offset = (0.035 / 2 + 0.01 + 0.02) * scale
+    centre = (319.5 + offset * towards[0], 239.5 + offset * towards[1])
+    block = np.zeros_like(labels)
+    cv2.fillPoly(block, [np.round(cv2.boxPoints((centre, (0.04 * scale, 0.10 * scale), turn_deg + block_side_deg)))
+                         .astype(np.int32)], 1)
+    labels[block == 1] = 2
+    depth[block == 1] = 0.58
+    return depth, labels, towards
+
+
+def closings_towards_the_block(name: str) -> tuple[int, int]:
+    """(top grasps of the box closing within 45 degrees of the block's direction, scenes with a grasp) over 6 turns
+    and both sides of the block."""
+    detector = GraspDetector(weights_file(name), threads=1, warmup_runs=0, bf16="fp32")
+    towards, found = 0, 0
+    for turn in range(0, 90, 15):
+        for side in (0.0, 90.0):
+            depth, labels, direction = box_beside_a_block(float(turn), side)
+            grasps = detector.detect_instances(depth, labels, INTRINSICS, [1])[1]
+            if grasps:
+                found += 1
+                best = grasps[0].rectangle
+                towards += abs(math.cos(best.angle) * direction[0] + math.sin(best.angle) * direction[1]) > 0.7071
+    return towards, found
+
+
+def test_the_context_net_closes_away_from_a_close_neighbour():
+    """What the context channels are for: the net sees the block beside the masked box and keeps its fingers out of
+    the 1 cm gap. The net it was fine-tuned from, which sees the box alone, closes into the gap about half the
+    time (a square box looks the same both ways)."""
+    towards, found = closings_towards_the_block("grasp_net_context.pt")
+    assert found == 12 and towards <= 1, (towards, found)
+    plain_towards, plain_found = closings_towards_the_block("grasp_net_dense.pt")
+    assert plain_towards >= 4, (plain_towards, plain_found)

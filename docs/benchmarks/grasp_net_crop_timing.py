@@ -71,11 +71,11 @@ def main() -> int:
              for w in args.weights for f in args.flips for g in args.graphs]
     detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32", test_time_flips=f,
                                network_graph=g) for w in args.weights for f in args.flips for g in args.graphs]
-    crop = torch.zeros(args.batch, 1, 224, 224)
+    crops = [torch.zeros(args.batch, d.in_channels, 224, 224) for d in detectors]  # a context net takes 3 channels
     best: list[list[float]] = [[] for _ in detectors]
     every: list[list[float]] = [[] for _ in detectors]
     for _ in range(args.rounds):
-        for times, all_calls, detector in zip(best, every, detectors):
+        for times, all_calls, detector, crop in zip(best, every, detectors, crops):
             calls = []
             for _ in range(args.calls):
                 started = time.perf_counter()

@@ -21,7 +21,9 @@ Pipeline of one call:
      (``background='plane'``); with too few such pixels (fewer than 30) or ``background='median'`` their median
      depth; with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the instance get
      the instance's median depth. The window is centred on the instance's bounding box and has the side
-     ``max(crop_size, (1 + 2 instance_margin) * longest box side)``.
+     ``max(crop_size, (1 + 2 instance_margin) * longest box side)``. A net with context channels
+     (``GraspNetConfig.context_channels``) also gets the other instances' depth in the window and the window's pixels
+     outside the image, as two more channels (`context`); in scene mode both are empty.
 2. network: `predict_maps`, by default `run_network` (BatchNorm folded, channels-last, bf16 weights where the CPU has
    native bf16, `graspseg_ros.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. With
    ``test_time_flips`` 2 or 4 the net also sees each crop mirrored, and the maps are averaged back
@@ -74,6 +76,7 @@ from graspseg_ros.precision import use_bf16
 
 from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
 from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_depth, turned_grasps
+from .context import context_tensor
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from .model import GraspNet, inference_copy, load_model, prepare_depth_input
@@ -156,6 +159,19 @@ class _Crop:
     instance_id: int = -1
     table: "_TableModel | None" = None
     unseen: np.ndarray | None = None  # crop pixels outside the camera image (None: the window lies inside it)
+    neighbours: np.ndarray | None = None  # other instances' depth at crop resolution (NaN elsewhere; context nets)
+
+
+@dataclass(frozen=True)
+class InstanceInput:
+    """The pieces of one instance's net input at crop resolution: the masked depth (m, the fitted table outside the
+    instance), its window, the other instances' depth (m, NaN elsewhere; None when not asked for) and the crop
+    pixels outside the image (bool; None when the window lies inside it)."""
+
+    depth: np.ndarray
+    window: CropWindow
+    neighbours: np.ndarray | None
+    unseen: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -346,8 +362,11 @@ class GraspDetector:
             torch.set_num_threads(int(threads))
         self.model = model_or_path.eval()
         self.bf16 = use_bf16(bf16)
+        config = getattr(self.model, "config", None)
+        self.rgb_input = int(getattr(config, "in_channels", 1)) == 4
+        self.context_channels = int(getattr(config, "context_channels", 0))
         if isinstance(self.model, GraspNet):
-            self.in_channels = self.model.config.in_channels
+            self.in_channels = self.model.config.input_channels
             self.max_width_px = float(self.model.config.max_width_px if max_width_px is None else max_width_px)
             self._net: nn.Module = inference_copy(self.model, torch.bfloat16 if self.bf16 else torch.float32)
             self._cast = torch.bfloat16 if self.bf16 else torch.float32
@@ -355,7 +374,7 @@ class GraspDetector:
         else:
             if max_width_px is None:
                 raise ValueError("max_width_px must be given for a model that is not a GraspNet")
-            self.in_channels = int(getattr(getattr(self.model, "config", None), "in_channels", 1))
+            self.in_channels = int(getattr(config, "in_channels", 1)) + self.context_channels
             self.max_width_px = float(max_width_px)
             self._net, self._cast, self._autocast = self.model, torch.float32, self.bf16
         self.crop_size = int(crop_size)
@@ -440,7 +459,7 @@ class GraspDetector:
         return depth.astype(np.float32, copy=False)
 
     def _check_rgb(self, rgb: np.ndarray | None, shape: tuple[int, int]) -> np.ndarray | None:
-        if self.in_channels == 1:
+        if not self.rgb_input:
             return None
         if rgb is None:
             raise ValueError("this grasp net takes RGB-D input: pass rgb [H, W, 3]")
@@ -473,7 +492,11 @@ class GraspDetector:
         return self.run_network(batch)
 
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
-        return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
+        if not self.context_channels:
+            return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
+        return torch.cat([torch.cat([prepare_depth_input(c.depth, c.rgb), context_tensor(c.depth, c.neighbours,
+                                                                                         c.unseen)], dim=1)
+                          for c in crops], dim=0)
 
     # ------------------------------------------------------------------------------------------------ crops
     def scene_windows(self, width: int, height: int) -> list[CropWindow]:
@@ -521,9 +544,11 @@ class GraspDetector:
         return CropWindow(int(round(cx - (side - 1) / 2.0)), int(round(cy - (side - 1) / 2.0)), side, self.crop_size)
 
     def _instance_crop(self, depth: np.ndarray, labels: np.ndarray, rgb: np.ndarray | None,
-                       instance_id: int, boxes: dict[int, tuple[slice, slice]] | None = None) -> _Crop | None:
+                       instance_id: int, boxes: dict[int, tuple[slice, slice]] | None = None,
+                       neighbours: bool | None = None) -> _Crop | None:
         """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp).
-        ``boxes``: `selection.instance_boxes` of ``labels``, when the caller has them."""
+        ``boxes``: `selection.instance_boxes` of ``labels``, when the caller has them. ``neighbours``: also resample
+        the other instances' depth (default: when the net takes context channels)."""
         window = self._window_around(self._instance_box(labels, instance_id, boxes))
         d = _window_slice(depth, window, np.nan)
         lab = _window_slice(labels, window, -1)
@@ -543,19 +568,29 @@ class GraspDetector:
             colour = _resize_rgb(c, self.crop_size)
             if np.issubdtype(rgb.dtype, np.integer):
                 colour = colour / 255.0
+        others = None
+        if self.context_channels if neighbours is None else neighbours:
+            others = resize_depth(np.where((lab > 0) & ~mask, d, np.float32(np.nan)), self.crop_size)
         return _Crop(window, resize_depth(filled, self.crop_size), colour, _resize_mask(mask, self.crop_size),
-                     instance_id, table, _unseen_pixels(window, depth.shape, self.crop_size))
+                     instance_id, table, _unseen_pixels(window, depth.shape, self.crop_size), others)
 
     def masked_instance_depth(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
                               intrinsics: CameraIntrinsics) -> tuple[np.ndarray, CropWindow]:
         """The crop the net sees for one instance (``crop_size`` squared, metres, before normalisation) and its
         window: the instance's depth, everything else the fitted table."""
+        crop = self.instance_net_input(depth_m, labels, instance_id, intrinsics, neighbours=False)
+        return crop.depth, crop.window
+
+    def instance_net_input(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
+                           intrinsics: CameraIntrinsics, neighbours: bool = True) -> InstanceInput:
+        """What the net's channels are made of for one instance (`InstanceInput`; ``neighbours=False``: without the
+        other instances' depth). ValueError when the instance is not in ``labels`` or has no valid depth."""
         depth = self._check_depth(depth_m, intrinsics)
         lab = self._check_labels(labels, depth.shape)
-        crop = self._instance_crop(depth, lab, None, int(instance_id))
+        crop = self._instance_crop(depth, lab, None, int(instance_id), neighbours=neighbours)
         if crop is None:
             raise ValueError(f"instance {instance_id} has no valid depth")
-        return crop.depth, crop.window
+        return InstanceInput(crop.depth, crop.window, crop.neighbours, crop.unseen)
 
     @staticmethod
     def _check_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -19,7 +19,7 @@ from .detector import GraspDetector
 from .geometric import MaskGeometryDetector
 
 DETECTION_METHODS: tuple[str, ...] = ("net", "mask_geometry")
-DEFAULT_WEIGHTS = "grasp_net_dense.pt"  # weights/README.md
+DEFAULT_WEIGHTS = "grasp_net_context.pt"  # weights/README.md
 NET_ONLY_KEYWORDS = frozenset({"threads", "bf16", "warmup_runs", "max_width_px", "scene_mode",
                                "test_time_flips", "network_graph"})
 GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m", "top_band_m"})
@@ -27,7 +27,7 @@ GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m", "top_band_m"})
 
 def make_instance_detector(method: str, weights: str | Path | None = None, **kwargs: Any) -> GraspDetector:
     """The detector of ``method`` (one of `DETECTION_METHODS`). ``weights``: the net's checkpoint for ``'net'``
-    (None or '': the shipped ``grasp_net_dense.pt``; a bare file name: that shipped file; see
+    (None or '': the shipped ``grasp_net_context.pt``; a bare file name: that shipped file; see
     `graspseg_ros.paths.resolve_weights`); ignored by ``'mask_geometry'``.
     ``kwargs``: detector settings (see the module docstring). ValueError for an unknown method."""
     if method not in DETECTION_METHODS:

@@ -6,6 +6,8 @@ Input ``[B, C, H, W]`` float32, C = 1 (depth) or 4 (depth + RGB), built by `prep
   (NaN / inf / <= 0) set to 0, i.e. to the median height. The net therefore sees relative depth in metres (objects on
   a table come out negative: closer to the camera than the typical pixel) and is independent of the camera height.
 * RGB channels (C = 4 only): colour in [0, 1] minus 0.5.
+* context channels (``context_channels`` = 2, after the others): the neighbours' depth and the crop pixels outside
+  the image (`graspseg_ros.grasping.context`).
 
 Output, all at the input resolution (`GraspNetOutput`):
 
@@ -59,10 +61,12 @@ from graspseg_ros.segmentation.model import count_parameters
 __all__ = [
     "CHECKPOINT_KEYS", "CheckpointError", "GraspNet", "GraspNetConfig", "GraspNetOutput", "LossTerms",
     "count_parameters", "grasp_loss", "inference_copy", "load_model", "normalise_depth", "prepare_depth_input",
-    "quality_logits", "save_model", "QUALITY_LOSSES", "binned_output", "BinnedGraspNetOutput",
+    "quality_logits", "save_model", "QUALITY_LOSSES", "binned_output", "BinnedGraspNetOutput", "valid_median",
+    "CONTEXT_CHANNELS",
 ]
 
 HEAD_NAMES = ("quality", "cos2", "sin2", "width")
+CONTEXT_CHANNELS = (0, 2)  # allowed values of GraspNetConfig.context_channels
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,8 @@ class GraspNetConfig:
     """Size of the grasp net.
 
     in_channels: 1 (depth) or 4 (depth + RGB).
+    context_channels: 0, or 2 more input channels after those: the neighbours' depth and the pixels outside the image
+        (`graspseg_ros.grasping.context`); the net takes ``input_channels`` = in_channels + context_channels.
     channels: channels of the full-resolution level and of the three downsampled levels (1/2, 1/4, 1/8).
     num_residual: residual blocks at 1/8 resolution (GR-ConvNet: 5).
     skips: additive encoder -> decoder skip connections at 1/4, 1/2 and full resolution.
@@ -84,10 +90,13 @@ class GraspNetConfig:
     skips: bool = True
     max_width_px: float = 150.0
     angle_bins: int = 0
+    context_channels: int = 0
 
     def __post_init__(self) -> None:
         if self.in_channels not in (1, 4):
             raise ValueError(f"in_channels must be 1 (depth) or 4 (RGB-D), got {self.in_channels!r}")
+        if self.context_channels not in CONTEXT_CHANNELS or isinstance(self.context_channels, bool):
+            raise ValueError(f"context_channels must be one of {CONTEXT_CHANNELS}, got {self.context_channels!r}")
         chans = tuple(self.channels)
         if len(chans) != 4 or any(not isinstance(c, int) or isinstance(c, bool) or c < 1 for c in chans):
             raise ValueError(f"channels must be 4 positive ints (full, 1/2, 1/4, 1/8 resolution), "
@@ -104,6 +113,11 @@ class GraspNetConfig:
                              f"{self.angle_bins!r}")
 
     multiple = 8  # H and W are padded to a multiple of 2 ** 3
+
+    @property
+    def input_channels(self) -> int:
+        """Channels of the net's input: depth (+ RGB) + context."""
+        return self.in_channels + self.context_channels
 
     def to_dict(self) -> dict[str, Any]:
         """Plain dict (lists, not tuples) for a checkpoint."""
@@ -190,7 +204,7 @@ class GraspNet(nn.Module):
         super().__init__()
         self.config = config
         c0, c1, c2, c3 = config.channels
-        self.stem = _conv_bn_relu(config.in_channels, c0)
+        self.stem = _conv_bn_relu(config.input_channels, c0)
         self.down1 = _conv_bn_relu(c0, c1, stride=2)
         self.down2 = _conv_bn_relu(c1, c2, stride=2)
         self.down3 = _conv_bn_relu(c2, c3, stride=2)
@@ -211,8 +225,8 @@ class GraspNet(nn.Module):
             self.heads.bias[0] = -2.0  # untrained quality ~ sigmoid(-2) = 0.12: mostly "no grasp", like the labels
 
     def forward(self, x: Tensor) -> GraspNetOutput | BinnedGraspNetOutput:
-        if x.dim() != 4 or x.shape[1] != self.config.in_channels:
-            raise ValueError(f"expected input [B, {self.config.in_channels}, H, W], got {tuple(x.shape)}")
+        if x.dim() != 4 or x.shape[1] != self.config.input_channels:
+            raise ValueError(f"expected input [B, {self.config.input_channels}, H, W], got {tuple(x.shape)}")
         height, width = x.shape[-2:]
         m = GraspNetConfig.multiple
         pad_h, pad_w = (-height) % m, (-width) % m
@@ -267,6 +281,14 @@ def binned_output(quality: Tensor, angle_logits: Tensor, width: Tensor) -> Binne
 # ----------------------------------------------------------------------------------------------------------------
 # Input
 # ----------------------------------------------------------------------------------------------------------------
+
+
+def valid_median(depth_m: np.ndarray) -> float | None:
+    """The median of a depth crop's valid pixels (finite, > 0; float32 arithmetic); None when it has none. The value
+    `normalise_depth` subtracts."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    valid = np.isfinite(d) & (d > 0)
+    return float(np.median(d[valid])) if valid.any() else None
 
 
 def normalise_depth(depth_m: np.ndarray) -> np.ndarray:

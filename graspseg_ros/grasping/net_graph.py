@@ -52,7 +52,7 @@ class PerCropFusedNet(nn.Module):
         if dtypes != {torch.float32}:
             raise ValueError(f"the fused graph runs float32 only, the net has {sorted(map(str, dtypes))}")
         self.net = net.eval()
-        self.shape = (net.config.in_channels, int(crop_size), int(crop_size))
+        self.shape = (net.config.input_channels, int(crop_size), int(crop_size))
         example = torch.zeros(1, *self.shape).contiguous(memory_format=torch.channels_last)
         self.encoder = fuse_for_cpu(_Encoder(self.net), example)
 

@@ -15,6 +15,10 @@ A smaller net: ``--channels`` / ``--num-residual`` set its size; ``--teacher`` (
 `distill.grasp_distillation_loss` against the teacher's maps on the same augmented crops, weighted by
 ``--distill-weight``, to the label loss (weighted by ``--label-weight``).
 
+Context: ``--context`` trains a net with the two context channels of `graspseg_ros.grasping.context` (the other
+instances' depth in the crop, the crop pixels outside the image); with ``--init`` of a net without them, the net is
+widened with zero weights on the new channels, so training starts from its maps.
+
 Fine-tuning: ``--init`` (a trained checkpoint) starts from its weights and its net size instead of a random net, with a
 fresh optimiser and learning-rate schedule (step 0); ``--resume`` of the same run still takes ``<out>.last.pt``.
 """
@@ -32,6 +36,7 @@ import numpy as np
 import torch
 
 from graspseg_ros.cpu_threads import limit_blas_threads
+from graspseg_ros.grasping.context import context_input, with_context
 from graspseg_ros.grasping.detector import CropWindow, GraspDetector
 from graspseg_ros.grasping.distill import grasp_distillation_loss
 from graspseg_ros.grasping.evaluation import rectangle_accuracy
@@ -50,6 +55,13 @@ BEST_KEY = "best_val_top1"  # metadata key of the best validation top-1 rectangl
 class Sample:
     depth: np.ndarray  # crop_size^2 float16 metres (before normalisation)
     rectangles: np.ndarray  # (G, 5) successful rectangles in crop pixels
+    neighbours: np.ndarray | None = None  # crop_size^2 float16 metres, the other instances' depth (NaN elsewhere)
+    unseen: np.ndarray | None = None  # crop_size^2 bool, the crop pixels outside the image (None: none)
+
+    def context(self) -> np.ndarray:
+        """The [2, S, S] context channels of the sample (`context.context_input`)."""
+        neighbours = None if self.neighbours is None else self.neighbours.astype(np.float32)
+        return context_input(self.depth.astype(np.float32), neighbours, self.unseen)
 
 
 def to_crop(rects: np.ndarray, window: CropWindow) -> np.ndarray:
@@ -62,8 +74,10 @@ def to_crop(rects: np.ndarray, window: CropWindow) -> np.ndarray:
     return out
 
 
-def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int | None = None) -> list[Sample]:
-    """One sample per (view, object with at least ``min_successes`` visible successful trials)."""
+def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int | None = None,
+                 context: bool = False) -> list[Sample]:
+    """One sample per (view, object with at least ``min_successes`` visible successful trials); ``context``: with
+    the neighbours' depth and the unseen pixels of the crop (for a net with context channels)."""
     helper = GraspDetector(GraspNet(GraspNetConfig()), crop_size=crop_size, threads=None, warmup_runs=0)
     samples: list[Sample] = []
     for shard, count in list_shards(root):
@@ -76,55 +90,64 @@ def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int 
                 if keep.sum() < min_successes or not np.any(view.instances == label):
                     continue
                 try:
-                    crop, window = helper.masked_instance_depth(view.depth, view.instances.astype(np.int32),
-                                                                int(label), intr)
+                    crop = helper.instance_net_input(view.depth, view.instances.astype(np.int32), int(label), intr,
+                                                     neighbours=context)
                 except ValueError:
                     continue
-                samples.append(Sample(crop.astype(np.float16), to_crop(labels.rectangles[keep], window)))
+                samples.append(Sample(crop.depth.astype(np.float16), to_crop(labels.rectangles[keep], crop.window),
+                                      None if crop.neighbours is None else crop.neighbours.astype(np.float16),
+                                      crop.unseen if context else None))
                 if limit is not None and len(samples) >= limit:
                     return samples
     return samples
 
 
 def symmetry(depth: np.ndarray, rects: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Apply symmetry k (0..7) of the square to a (S, S) depth crop and its (G, 5) rectangles (u, v, angle, w, h).
+    """Apply symmetry k (0..7) of the square to a (S, S) depth crop (or a (C, S, S) stack of channels, each
+    transformed alike) and its (G, 5) rectangles (u, v, angle, w, h).
 
     Bit 0 transposes (u <-> v, theta -> pi/2 - theta), bit 1 flips the columns (u -> S - 1 - u, theta -> pi - theta),
     bit 2 the rows (v -> S - 1 - v, theta -> -theta), in that order. Widths and heights do not change.
     """
-    size = depth.shape[0]
-    if depth.shape != (size, size):
-        raise ValueError(f"symmetry needs a square crop, got {depth.shape}")
+    size = depth.shape[-1]
+    if depth.ndim not in (2, 3) or depth.shape[-2:] != (size, size):
+        raise ValueError(f"symmetry needs a square crop (S, S) or channels (C, S, S), got {depth.shape}")
     d, r = depth, np.array(rects, dtype=np.float32, copy=True).reshape(-1, 5)
     if k & 1:
-        d = d.T
+        d = d.swapaxes(-1, -2)
         r[:, [0, 1]] = r[:, [1, 0]]
         r[:, 2] = np.pi / 2 - r[:, 2]
     if k & 2:
-        d = d[:, ::-1]
+        d = d[..., :, ::-1]
         r[:, 0] = size - 1 - r[:, 0]
         r[:, 2] = np.pi - r[:, 2]
     if k & 4:
-        d = d[::-1, :]
+        d = d[..., ::-1, :]
         r[:, 1] = size - 1 - r[:, 1]
         r[:, 2] = -r[:, 2]
     return np.ascontiguousarray(d), r
 
 
 def make_batch(samples: list[Sample], indices: np.ndarray, crop_size: int, max_width_px: float,
-               rng: np.random.Generator, angle_bins: int = 0) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
-    """Network input [B, 1, S, S] and targets (quality, cos 2θ, sin 2θ, width: [B, 1, S, S] each; with
-    ``angle_bins`` also the angle classes [B, k, S, S]) of randomly transformed samples."""
+               rng: np.random.Generator, angle_bins: int = 0,
+               context: bool = False) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+    """Network input [B, 1, S, S] ([B, 3, S, S] with ``context``: the depth and the two context channels) and
+    targets (quality, cos 2θ, sin 2θ, width: [B, 1, S, S] each; with ``angle_bins`` also the angle classes
+    [B, k, S, S]) of randomly transformed samples."""
     xs, ys, classes = [], [], []
     for i in indices:
         sample = samples[int(i)]
-        depth, rects = symmetry(sample.depth.astype(np.float32), sample.rectangles, int(rng.integers(8)))
+        k = int(rng.integers(8))
+        depth, rects = symmetry(sample.depth.astype(np.float32), sample.rectangles, k)
         truths = rectangles_from_array(rects)
-        xs.append(normalise_depth(depth))
+        channels = [normalise_depth(depth)[None]]
+        if context:
+            channels.append(symmetry(sample.context(), sample.rectangles[:0], k)[0])
+        xs.append(np.concatenate(channels) if context else channels[0])
         ys.append(encode_grasp_maps(truths, (crop_size, crop_size), max_width_px).stack())
         if angle_bins:
             classes.append(encode_angle_classes(truths, (crop_size, crop_size), angle_bins))
-    x = torch.from_numpy(np.stack(xs)[:, None].astype(np.float32))
+    x = torch.from_numpy(np.stack(xs).astype(np.float32))
     y = torch.from_numpy(np.stack(ys).astype(np.float32))
     targets = (y[:, 0:1], y[:, 1:2], y[:, 2:3], y[:, 3:4])
     if angle_bins:
@@ -132,14 +155,15 @@ def make_batch(samples: list[Sample], indices: np.ndarray, crop_size: int, max_w
     return x, targets
 
 
-def load_training_samples(roots: Sequence[Path], crop_size: int, limit: int | None = None) -> list[Sample]:
+def load_training_samples(roots: Sequence[Path], crop_size: int, limit: int | None = None,
+                          context: bool = False) -> list[Sample]:
     """`load_samples` of every folder in ``roots`` (at most ``limit`` samples in all)."""
     samples: list[Sample] = []
     for root in roots:
         left = None if limit is None else limit - len(samples)
         if left is not None and left <= 0:
             break
-        samples.extend(load_samples(root, crop_size, limit=left))
+        samples.extend(load_samples(root, crop_size, limit=left, context=context))
     return samples
 
 
@@ -204,6 +228,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--init", type=Path, default=None,
                         help="trained grasp net checkpoint to start from (its weights and size; a fresh optimiser "
                              "and schedule): fine-tuning")
+    parser.add_argument("--context", action="store_true",
+                        help="a net with the two context channels (the neighbours' depth, the pixels outside the "
+                             "image; graspseg_ros.grasping.context); with --init, the starting net widened by zero "
+                             "weights on them")
     parser.add_argument("--distill-weight", type=float, default=1.0, help="weight of the distillation loss")
     parser.add_argument("--label-weight", type=float, default=1.0, help="weight of the loss against the labels")
     parser.add_argument("--eval-every", type=int, default=250)
@@ -233,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = GraspNetConfig(channels=tuple(args.channels or GraspNetConfig.channels),
                                 num_residual=GraspNetConfig.num_residual if args.num_residual is None
-                                else args.num_residual, angle_bins=args.angle_bins)
+                                else args.num_residual, angle_bins=args.angle_bins,
+                                context_channels=2 if args.context else 0)
     except ValueError as exc:
         print(f"invalid net size: {exc}", file=sys.stderr)
         return 2
@@ -249,9 +278,25 @@ def main(argv: list[str] | None = None) -> int:
                   f"{model.config.num_residual} residual blocks; --channels / --num-residual ask for another size",
                   file=sys.stderr)
             return 2
+        if args.context and not model.config.context_channels:
+            model = with_context(model)
         config = model.config
+    state = TrainingState()
+    last_path = last_checkpoint_path(args.out)
+    if args.resume and last_path.exists():
+        model, meta = load_model(last_path)
+        config = model.config
+        state = TrainingState.from_metadata(meta, BEST_KEY)
+        print(f"resumed from {last_path} at step {state.step}")
+    if args.context != bool(config.context_channels):
+        print(f"the net has {config.context_channels} context channels, --context is {args.context}",
+              file=sys.stderr)
+        return 2
+    if teacher is not None and teacher.config.context_channels:
+        print("the teacher must be a net without context channels", file=sys.stderr)
+        return 2
     started = time.monotonic()
-    samples = load_training_samples(args.train, args.crop_size, limit=args.limit)
+    samples = load_training_samples(args.train, args.crop_size, limit=args.limit, context=args.context)
     if not samples:
         print(f"no training samples with successful grasps under {[str(r) for r in args.train]}", file=sys.stderr)
         return 1
@@ -260,18 +305,11 @@ def main(argv: list[str] | None = None) -> int:
     validate = args.val.is_dir()
     if not validate:
         print(f"no validation set at {args.val}: the last checkpoint is kept", file=sys.stderr)
-    state = TrainingState()
-    last_path = last_checkpoint_path(args.out)
-    if args.resume and last_path.exists():
-        model, meta = load_model(last_path)
-        config = model.config
-        state = TrainingState.from_metadata(meta, BEST_KEY)
-        print(f"resumed from {last_path} at step {state.step}")
     optimizer = torch.optim.Adam(model.parameters(), lr=args.lr)
 
     def batch_loss() -> tuple[torch.Tensor, dict[str, float]]:
         x, target = make_batch(samples, rng.integers(0, len(samples), args.batch), args.crop_size,
-                               config.max_width_px, rng, config.angle_bins)
+                               config.max_width_px, rng, config.angle_bins, context=args.context)
         pred = model(x)
         terms = grasp_loss(pred, target, quality_loss=args.quality_loss, positive_weight=args.positive_weight)
         logged = {name: float(value.detach()) for name, value in terms._asdict().items()
@@ -279,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         if teacher is None:
             return terms.total, logged
         with torch.no_grad():
-            teacher_maps = teacher(x)
+            teacher_maps = teacher(x[:, :teacher.config.input_channels])  # the teacher sees no context
         distilled = grasp_distillation_loss(pred, teacher_maps)
         logged.update({f"distill_{name}": float(value.detach()) for name, value in distilled._asdict().items()})
         return args.label_weight * terms.total + args.distill_weight * distilled.total, logged
@@ -296,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
                 "teacher": None if args.teacher is None else str(args.teacher),
                 "init": None if args.init is None else str(args.init),
                 "distill_weight": args.distill_weight if args.teacher is not None else 0.0,
-                "label_weight": args.label_weight,
+                "label_weight": args.label_weight, "context_channels": config.context_channels,
                 "command": "graspseg-train-grasps " + " ".join(argv if argv is not None else sys.argv[1:])}
 
     settings = LoopSettings(steps=args.steps, lr=args.lr, out=args.out, score_key="top1", best_key=BEST_KEY,
