@@ -7,6 +7,8 @@ clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection 
 config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp). Then
 the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step). ``--flips 1 2``
 scores each variant also with the crops mirrored at test time (`graspseg_ros.grasping.flip_average`).
+``--context-zeroed`` also scores a net with context channels (`graspseg_ros.grasping.context`) with those channels
+set to 0 at test time: the same net told that there are no neighbours and no image border (an ablation).
 
     .venv/bin/python docs/benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
         --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]
@@ -26,6 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-checked", action="store_true", help="only the net alone")
     parser.add_argument("--flips", type=int, nargs="+", default=[1],
                         help="test-time mirror counts to score (1, 2, 4: the detector's test_time_flips)")
+    parser.add_argument("--context-zeroed", action="store_true",
+                        help="also score context nets with their context channels zeroed")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
@@ -48,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
                 checked = make_instance_detector("net", weights=weights,
                                                  **dict(detector_settings(node), test_time_flips=flips))
                 variants["net, checked first" + suffix] = CheckedFirst(checked, plain)
+            if args.context_zeroed and plain.context_channels:
+                variants["net, context zeroed" + suffix] = context_zeroed(weights, args.threads, flips)
         for labels in args.labels:
             for name, detector in variants.items():
                 r = rectangle_accuracy(detector, labels).to_dict()
@@ -65,6 +71,20 @@ def main(argv: list[str] | None = None) -> int:
         args.json.write_text(json.dumps({"command": " ".join(sys.argv), "rows": rows, "pooled": pooled}, indent=1,
                                         sort_keys=True) + "\n")
     return 0
+
+
+def context_zeroed(weights: Path, threads: int, flips: int):
+    """A detector of the checkpoint ``weights`` (a net with context channels) that feeds it zeros in those
+    channels."""
+    from graspseg_ros.grasping.detector import GraspDetector
+
+    class ContextZeroed(GraspDetector):
+        def predict_maps(self, crops, batch, intrinsics):
+            batch = batch.clone()
+            batch[:, -self.context_channels:] = 0.0
+            return super().predict_maps(crops, batch, intrinsics)
+
+    return ContextZeroed(weights, threads=threads, bf16="fp32", warmup_runs=1, test_time_flips=flips)
 
 
 def pooled_rows(rows: list[dict], sets: list[Path]) -> list[dict]:
