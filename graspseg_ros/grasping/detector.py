@@ -494,9 +494,9 @@ class GraspDetector:
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
         if not self.context_channels:
             return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
-        return torch.cat([torch.cat([prepare_depth_input(c.depth, c.rgb), context_tensor(c.depth, c.neighbours,
-                                                                                         c.unseen)], dim=1)
-                          for c in crops], dim=0)
+        inputs = [torch.cat([prepare_depth_input(c.depth, c.rgb), context_tensor(c.depth, c.neighbours, c.unseen)],
+                            dim=1) for c in crops]
+        return torch.cat(inputs, dim=0)
 
     # ------------------------------------------------------------------------------------------------ crops
     def scene_windows(self, width: int, height: int) -> list[CropWindow]:
@@ -569,7 +569,7 @@ class GraspDetector:
             if np.issubdtype(rgb.dtype, np.integer):
                 colour = colour / 255.0
         others = None
-        if self.context_channels if neighbours is None else neighbours:
+        if (bool(self.context_channels) if neighbours is None else neighbours):  # the other instances' pixels only
             others = resize_depth(np.where((lab > 0) & ~mask, d, np.float32(np.nan)), self.crop_size)
         return _Crop(window, resize_depth(filled, self.crop_size), colour, _resize_mask(mask, self.crop_size),
                      instance_id, table, _unseen_pixels(window, depth.shape, self.crop_size), others)
