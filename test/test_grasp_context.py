@@ -166,8 +166,15 @@ def test_context_training_widens_the_starting_net(tmp_path, capsys, one_box_gras
     assert train_main(common + ["--out", str(fresh), "--context"] + small) == 0
     assert load_model(fresh)[0].config.context_channels == 2
     capsys.readouterr()
-    # a context net cannot be fine-tuned as one without, nor serve as the teacher
+    # a context net teaches a context student (all channels), a net without context one with them (its channels)
+    student = tmp_path / "student.pt"
+    assert train_main(common + ["--out", str(student), "--teacher", str(tuned), "--context"] + small) == 0
+    assert train_main(common + ["--out", str(student), "--teacher", str(start), "--context"] + small) == 0
+    assert load_model(student)[0].config.context_channels == 2
+    capsys.readouterr()
+    # a context net can be neither fine-tuned as one without nor teach one without
     assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--init", str(tuned)]) == 2
     assert "context channels" in capsys.readouterr().err
-    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--teacher", str(tuned), "--context"] + small) == 2
+    assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--teacher", str(tuned)] + small) == 2
+    assert "needs a student" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()

@@ -17,7 +17,8 @@ A smaller net: ``--channels`` / ``--num-residual`` set its size; ``--teacher`` (
 
 Context: ``--context`` trains a net with the two context channels of `graspseg_ros.grasping.context` (the other
 instances' depth in the crop, the crop pixels outside the image); with ``--init`` of a net without them, the net is
-widened with zero weights on the new channels, so training starts from its maps.
+widened with zero weights on the new channels, so training starts from its maps. A ``--teacher`` without context
+channels sees only the depth (and RGB) channels; one with them needs a student with them.
 
 Fine-tuning: ``--init`` (a trained checkpoint) starts from its weights and its net size instead of a random net, with a
 fresh optimiser and learning-rate schedule (step 0); ``--resume`` of the same run still takes ``<out>.last.pt``.
@@ -292,8 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"the net has {config.context_channels} context channels, --context is {args.context}",
               file=sys.stderr)
         return 2
-    if teacher is not None and teacher.config.context_channels:
-        print("the teacher must be a net without context channels", file=sys.stderr)
+    if teacher is not None and teacher.config.context_channels and not config.context_channels:
+        print("a teacher with context channels needs a student with them (--context)", file=sys.stderr)
         return 2
     started = time.monotonic()
     samples = load_training_samples(args.train, args.crop_size, limit=args.limit, context=args.context)
@@ -317,7 +318,8 @@ def main(argv: list[str] | None = None) -> int:
         if teacher is None:
             return terms.total, logged
         with torch.no_grad():
-            teacher_maps = teacher(x[:, :teacher.config.input_channels])  # the teacher sees no context
+            # a teacher without context channels sees the depth (and RGB) only
+            teacher_maps = teacher(x if teacher.config.context_channels else x[:, :teacher.config.input_channels])
         distilled = grasp_distillation_loss(pred, teacher_maps)
         logged.update({f"distill_{name}": float(value.detach()) for name, value in distilled._asdict().items()})
         return args.label_weight * terms.total + args.distill_weight * distilled.total, logged
