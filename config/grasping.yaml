@@ -11,7 +11,9 @@ grasp_detection:
                                  #   grasp_net.pt: that net before its fine-tuning on dense labels;
                                  #   grasp_net_lite.pt: 2.5x faster in float32, fewer of its grasps hold
                                  #   grasp_net_lite_dense.pt: that small net distilled from grasp_net_dense.pt,
-                                 #   as fast, 92.3 % top-1
+                                 #   as fast, 92.3 % top-1;
+                                 #   grasp_net_lite_context.pt: the small net with context, 95.3 % at 7.3 ms per
+                                 #   crop (not yet tried physically)
     mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera
     max_instances: 12

@@ -24,8 +24,11 @@ SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None, None),
            # grasp_net_lite.pt distilled again, from grasp_net_dense.pt on the dense training labels
            "grasp_net_lite_dense.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_dense.pt", "weights/grasp_net_lite.pt"),
            # grasp_net_dense.pt widened by the two context channels and fine-tuned with them
-           "grasp_net_context.pt": ((16, 32, 64, 96), 5, None, "weights/grasp_net_dense.pt")}
-CONTEXT = {"grasp_net_context.pt"}
+           "grasp_net_context.pt": ((16, 32, 64, 96), 5, None, "weights/grasp_net_dense.pt"),
+           # grasp_net_lite_dense.pt widened the same way and distilled from grasp_net_context.pt
+           "grasp_net_lite_context.pt": ((8, 16, 32, 64), 3, "weights/grasp_net_context.pt",
+                                         "weights/grasp_net_lite_dense.pt")}
+CONTEXT = {"grasp_net_context.pt", "grasp_net_lite_context.pt"}
 INTRINSICS = CameraIntrinsics(640, 480, 615.0, 615.0, 319.5, 239.5)
 
 
