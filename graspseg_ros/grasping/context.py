@@ -14,7 +14,8 @@ The depth channel stays as it was, so a net trained without context is the same 
 channels: `with_context` widens one that way, and fine-tuning starts from exactly its maps.
 
 Where no other instances are known (MCIGP's instance-specific detection keeps only the target) the neighbours
-channel is 0 and a context net sees a lone object; in scene mode both channels are 0. `grasp_net_context.pt` was trained this way (weights/README.md).
+channel is 0 and a context net sees a lone object; in scene mode both channels are 0. `grasp_net_context.pt` and
+`grasp_net_lite_context.pt` are such nets (weights/README.md).
 """
 from __future__ import annotations
 
