@@ -9,7 +9,8 @@ from torch import nn
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.context import UNSEEN_VALUE, context_input, with_context
 from graspseg_ros.grasping.detector import GraspDetector
-from graspseg_ros.grasping.model import GraspNet, GraspNetConfig, load_model, normalise_depth, save_model
+from graspseg_ros.grasping.model import (GraspNet, GraspNetConfig, load_model, normalise_depth, prepare_depth_input,
+                                         save_model, valid_median)
 from graspseg_ros.grasping.train import Sample, make_batch, symmetry
 from graspseg_ros.grasping.train import main as train_main
 
@@ -36,6 +37,25 @@ def test_neighbours_share_the_depth_channels_median_and_unseen_pixels_are_flagge
         context_input(depth, neighbours[:4], None)
     with pytest.raises(ValueError, match="unseen"):
         context_input(depth, None, unseen[:, :4])
+
+
+def test_a_median_passed_in_is_the_one_both_channels_subtract():
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.5, 0.7, (16, 16)).astype(np.float32)
+    depth[0, :5] = np.nan
+    neighbours = np.where(rng.random((16, 16)) < 0.3, 0.55, np.nan).astype(np.float32)
+    median = valid_median(depth)
+    # the caller's median (the detector computes it once per crop) gives exactly what each computes on its own
+    assert np.array_equal(normalise_depth(depth, median), normalise_depth(depth))
+    assert np.array_equal(context_input(depth, neighbours, None, median), context_input(depth, neighbours, None))
+    assert np.array_equal(prepare_depth_input(depth, None, median).numpy(), prepare_depth_input(depth).numpy())
+    # and it is the one used
+    shifted = context_input(depth, neighbours, None, median + 0.01)
+    there = np.isfinite(neighbours)
+    assert np.allclose(shifted[0][there], context_input(depth, neighbours, None)[0][there] - 0.01, atol=1e-6)
+    assert np.allclose(normalise_depth(depth, median + 0.01)[1:], normalise_depth(depth)[1:] - 0.01, atol=1e-6)
+    with pytest.raises(ValueError, match="one crop"):
+        prepare_depth_input(np.stack([depth, depth]), None, median)
 
 
 def test_config_counts_the_context_channels_and_old_configs_load_without_them(tmp_path):

@@ -30,12 +30,14 @@ from .model import CONTEXT_CHANNELS, GraspNet, valid_median
 UNSEEN_VALUE = 0.1  # the unseen channel's value outside the image: a 10 cm step in the depth channel's units (m)
 
 
-def context_input(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: np.ndarray | None) -> np.ndarray:
+def context_input(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: np.ndarray | None,
+                  median: float | None = None) -> np.ndarray:
     """The two context channels ``[2, S, S]`` float32 of one crop (module docstring).
 
     depth_m: the crop the depth channel is made of (``[S, S]`` m, NaN invalid), for its median; neighbours_m: the
     other instances' depth at crop resolution (NaN / <= 0 where there is none; None: no neighbours known); unseen:
-    bool ``[S, S]``, the crop pixels outside the image (None: none).
+    bool ``[S, S]``, the crop pixels outside the image (None: none); median: ``depth_m``'s `model.valid_median`
+    where the caller has it already (None: computed here when needed).
     """
     d = np.asarray(depth_m, np.float32)
     if d.ndim != 2:
@@ -47,7 +49,8 @@ def context_input(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: 
             raise ValueError(f"neighbour depth {nb.shape} does not match the depth crop {d.shape}")
         there = np.isfinite(nb) & (nb > 0)
         if there.any():
-            median = valid_median(d)
+            if median is None:
+                median = valid_median(d)
             if median is not None:
                 out[0][there] = nb[there] - np.float32(median)
     if unseen is not None:
@@ -58,9 +61,10 @@ def context_input(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: 
     return out
 
 
-def context_tensor(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: np.ndarray | None) -> Tensor:
+def context_tensor(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: np.ndarray | None,
+                   median: float | None = None) -> Tensor:
     """`context_input` as a ``[1, 2, S, S]`` tensor, to concatenate after `model.prepare_depth_input`'s channels."""
-    return torch.from_numpy(context_input(depth_m, neighbours_m, unseen))[None]
+    return torch.from_numpy(context_input(depth_m, neighbours_m, unseen, median))[None]
 
 
 def with_context(model: GraspNet, context_channels: int = 2) -> GraspNet:

@@ -79,7 +79,7 @@ from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_d
 from .context import context_tensor
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
-from .model import GraspNet, inference_copy, load_model, prepare_depth_input
+from .model import GraspNet, inference_copy, load_model, prepare_depth_input, valid_median
 from .net_graph import PerCropFusedNet
 from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
 from .selection import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
@@ -494,8 +494,11 @@ class GraspDetector:
     def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
         if not self.context_channels:
             return torch.cat([prepare_depth_input(c.depth, c.rgb) for c in crops], dim=0)
-        inputs = [torch.cat([prepare_depth_input(c.depth, c.rgb), context_tensor(c.depth, c.neighbours, c.unseen)],
-                            dim=1) for c in crops]
+        inputs = []
+        for c in crops:
+            median = valid_median(c.depth)  # once for both the depth and the neighbours channel
+            inputs.append(torch.cat([prepare_depth_input(c.depth, c.rgb, median),
+                                     context_tensor(c.depth, c.neighbours, c.unseen, median)], dim=1))
         return torch.cat(inputs, dim=0)
 
     # ------------------------------------------------------------------------------------------------ crops

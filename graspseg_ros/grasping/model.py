@@ -291,10 +291,11 @@ def valid_median(depth_m: np.ndarray) -> float | None:
     return float(np.median(d[valid])) if valid.any() else None
 
 
-def normalise_depth(depth_m: np.ndarray) -> np.ndarray:
+def normalise_depth(depth_m: np.ndarray, median: float | None = None) -> np.ndarray:
     """Depth crop ``[H, W]`` (m, NaN / inf / <= 0 invalid) -> float32 depth minus its valid median, invalid -> 0.
 
-    An all-invalid crop gives all zeros.
+    An all-invalid crop gives all zeros. ``median``: the crop's `valid_median`, where the caller has it already (the
+    context channels need it too); None computes it.
     """
     d = np.asarray(depth_m, dtype=np.float32)
     if d.ndim != 2:
@@ -302,21 +303,24 @@ def normalise_depth(depth_m: np.ndarray) -> np.ndarray:
     valid = np.isfinite(d) & (d > 0)
     if not valid.any():
         return np.zeros(d.shape, dtype=np.float32)
-    median = np.float32(np.median(d[valid]))
-    return np.where(valid, d - median, np.float32(0.0)).astype(np.float32)
+    centre = np.float32(np.median(d[valid]) if median is None else median)
+    return np.where(valid, d - centre, np.float32(0.0)).astype(np.float32)
 
 
-def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None) -> Tensor:
+def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None,
+                        median: float | None = None) -> Tensor:
     """Network input ``[1, C, H, W]`` float32 from a depth crop ``[H, W]`` (m) and optionally an RGB crop.
 
-    Depth: `normalise_depth` (minus the valid median, invalid -> 0). RGB ``[H, W, 3]`` uint8 (0..255) or float
+    Depth: `normalise_depth` (minus the valid median, invalid -> 0; ``median`` as there). RGB ``[H, W, 3]`` uint8 (0..255) or float
     (0..1): scaled to [0, 1] and shifted by -0.5; gives C = 4 (depth first). Also accepts a batch of depth crops
     ``[B, H, W]`` (without RGB).
     """
     d = np.asarray(depth_m)
     if d.ndim == 3 and rgb is None:
+        if median is not None:
+            raise ValueError("median is for one crop; a batch of crops takes none")
         return torch.cat([prepare_depth_input(crop) for crop in d], dim=0)
-    depth = torch.from_numpy(normalise_depth(d))[None, None]
+    depth = torch.from_numpy(normalise_depth(d, median))[None, None]
     if rgb is None:
         return depth
     colour = np.asarray(rgb)

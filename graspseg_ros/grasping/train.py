@@ -43,7 +43,7 @@ from graspseg_ros.grasping.distill import grasp_distillation_loss
 from graspseg_ros.grasping.evaluation import rectangle_accuracy
 from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_maps, load_grasp_view
 from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, inference_copy,
-                                         load_model, normalise_depth, save_model)
+                                         load_model, normalise_depth, save_model, valid_median)
 from graspseg_ros.grasping.rectangles import rectangles_from_array
 from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
 from graspseg_ros.signals import exit_on_sigterm
@@ -59,10 +59,11 @@ class Sample:
     neighbours: np.ndarray | None = None  # crop_size^2 float16 metres, the other instances' depth (NaN elsewhere)
     unseen: np.ndarray | None = None  # crop_size^2 bool, the crop pixels outside the image (None: none)
 
-    def context(self) -> np.ndarray:
-        """The [2, S, S] context channels of the sample (`context.context_input`)."""
+    def context(self, median: float | None = None) -> np.ndarray:
+        """The [2, S, S] context channels of the sample (`context.context_input`; ``median``: its depth's
+        `model.valid_median`, if known)."""
         neighbours = None if self.neighbours is None else self.neighbours.astype(np.float32)
-        return context_input(self.depth.astype(np.float32), neighbours, self.unseen)
+        return context_input(self.depth.astype(np.float32), neighbours, self.unseen, median)
 
 
 def to_crop(rects: np.ndarray, window: CropWindow) -> np.ndarray:
@@ -141,9 +142,10 @@ def make_batch(samples: list[Sample], indices: np.ndarray, crop_size: int, max_w
         k = int(rng.integers(8))
         depth, rects = symmetry(sample.depth.astype(np.float32), sample.rectangles, k)
         truths = rectangles_from_array(rects)
-        channels = [normalise_depth(depth)[None]]
+        median = valid_median(depth)
+        channels = [normalise_depth(depth, median)[None]]
         if context:
-            channels.append(symmetry(sample.context(), sample.rectangles[:0], k)[0])
+            channels.append(symmetry(sample.context(median), sample.rectangles[:0], k)[0])
         xs.append(np.concatenate(channels) if context else channels[0])
         ys.append(encode_grasp_maps(truths, (crop_size, crop_size), max_width_px).stack())
         if angle_bins:
