@@ -53,7 +53,6 @@ from graspseg_ros.grasping.clearance import gripper_clearance_from
 from graspseg_ros.grasping.detector import Grasp2D3D
 from graspseg_ros.grasping.instance_specific import InstanceSpecificDetector, ISGDConfig
 from graspseg_ros.grasping.methods import make_instance_detector
-from graspseg_ros.grasping.model import prepare_depth_input
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 ALIGNMENTS = ("depth", "quality", "none")
@@ -271,7 +270,7 @@ class MonozoneViewAlignmentNode(Node):
         size = net.crop_size
         resized = cv2.resize(np.nan_to_num(crop, nan=0.0), (size, size), interpolation=cv2.INTER_AREA)
         resized[resized <= 0] = np.nan
-        quality = net.run_network(prepare_depth_input(resized, None))[0].quality
+        quality = net.quality_map(resized)  # a context net gets empty context channels, as in scene mode
         full = np.zeros(depth.shape, np.float32)
         full[y0:y1, x0:x1] = cv2.resize(quality, (x1 - x0, y1 - y0), interpolation=cv2.INTER_LINEAR)
         return monozone.q_mva_target(full, window)

@@ -198,3 +198,21 @@ def test_context_training_widens_the_starting_net(tmp_path, capsys, one_box_gras
     assert train_main(common + ["--out", str(tmp_path / "x.pt"), "--teacher", str(tuned)] + small) == 2
     assert "needs a student" in capsys.readouterr().err
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_quality_map_of_a_crop_gives_a_context_net_empty_context_channels():
+    torch.manual_seed(1)
+    depth = np.full((64, 64), 0.7, np.float32)
+    depth[20:40, 24:36] = 0.64
+    depth[0, :8] = np.nan
+    for config in (GraspNetConfig(context_channels=2, **SMALL), GraspNetConfig(**SMALL)):
+        recorder = _Recorder(GraspNet(config))
+        detector = GraspDetector(recorder, crop_size=64, threads=1, max_width_px=150.0, warmup_runs=0)
+        quality = detector.quality_map(depth)
+        x = recorder.inputs[-1]
+        assert x.shape == (1, config.input_channels, 64, 64) and quality.shape == (64, 64)
+        assert np.array_equal(x[0, 0].numpy(), normalise_depth(depth)) and not x[0, 1:].any()
+        assert np.allclose(quality, detector.run_network(x)[0].quality)
+        assert 0.0 <= quality.min() and quality.max() <= 1.0
+    with pytest.raises(ValueError, match="64 x 64"):
+        detector.quality_map(depth[:32])

@@ -75,6 +75,12 @@ def test_shipped_grasp_weights(name, flips):
             right.append(turn)
     # grasp_net.pt: 10 of the 12 turns (not 60 and 75 degrees), grasp_net_lite.pt 11 (not 75)
     assert len(right) >= 9, (name, right)
+    # the quality map of the centre crop (the monozone node's Q-MVA; a context net gets empty context channels)
+    # peaks on the box
+    depth, labels, _ = lone_box(30.0)
+    quality = detector.quality_map(depth[128:352, 208:432])
+    row, col = np.unravel_index(int(np.argmax(quality)), quality.shape)
+    assert labels[128 + row, 208 + col] == 1, (name, row, col)
 
 
 def test_the_default_is_shipped():

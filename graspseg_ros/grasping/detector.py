@@ -42,6 +42,11 @@ Pipeline of one call:
      rectangle's angle in the image plane, width (m) = width (px) * Z_tcp / f (`rectangles.rectangle_to_grasp`, the
      inverse of the `rectangles.grasp_to_rectangle` the labels come from), capped at ``max_width_m``;
    * the rectangle's height (jaw size, px) = ``jaw_size_m`` * sqrt(fx fy) / Z_tcp, as in `grasp_to_rectangle`;
+   * with ``refine_width`` (instance mode, the ``net`` method of the node), a grasp wider than its instance mask's
+     chord along the closing axis through its centre gets that chord as its width (`_refined_widths`; MCIGP's width
+     refinement without its re-centring): the net's width is an estimate, the chord is what lies between the jaws
+     (the arm still opens by its own margin beyond it), and the matching's contact rule (`matching.match_by_mask`)
+     then finds the jaws on the instance;
    * with ``clearance`` (a `clearance.GripperClearance`), a grasp whose open fingers or palm would meet a surface on the
      way down (the full depth image under their footprints, `clearance.gripper_fits`) is turned about its centre
      (instance mode, `clearance.fit_by_rotation`: 15..90 degrees, the opening re-measured on the instance mask) until
@@ -75,7 +80,7 @@ from graspseg_ros.fused_graph import check_network_graph, choose_network_graph
 from graspseg_ros.precision import use_bf16
 
 from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
-from .clearance import ClearanceDepth, GripperClearance, grippers_fit, prepare_depth, turned_grasps
+from .clearance import ClearanceDepth, GripperClearance, grippers_fit, mask_chords_px, prepare_depth, turned_grasps
 from .context import context_tensor
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
@@ -343,12 +348,14 @@ class GraspDetector:
                  table_clearance_m: float = 0.005, isolation_px: int = DEFAULT_ISOLATION_PX,
                  max_width_px: float | None = None, warmup_runs: int = 1,
                  clearance: GripperClearance | None = None, label_open_margin_m: float | None = None,
-                 search_when_blocked: bool = False, test_time_flips: int = 1, network_graph: str = "auto") -> None:
+                 search_when_blocked: bool = False, test_time_flips: int = 1, network_graph: str = "auto",
+                 refine_width: bool = False) -> None:
         self.metadata: dict = {}
         self.test_time_flips = check_flips(test_time_flips)
         from_checkpoint = isinstance(model_or_path, (str, Path))
         self.clearance = clearance
         self.search_when_blocked = bool(search_when_blocked)
+        self.refine_width = bool(refine_width)
         if isinstance(model_or_path, (str, Path)):
             model_or_path, self.metadata = load_model(model_or_path)
         if not isinstance(model_or_path, nn.Module):
@@ -671,9 +678,37 @@ class GraspDetector:
             surfaces = self._surface_depths(depth, centres[:, 0], centres[:, 1], labels, crop.instance_id)
             results.append([g for g in (self._to_grasp(r, crop, depth, intrinsics, float(z))
                                         for r, z in zip(rects, surfaces)) if g is not None])
+        if self.refine_width and labels is not None:
+            results = [self._refined_widths(gs, labels, intrinsics, boxes) for gs in results]
         if self.clearance is not None:
             results = self._fit_all(results, depth, labels, intrinsics, boxes, crops)
         return results
+
+    def _refined_widths(self, grasps: Sequence[Grasp2D3D], labels: np.ndarray, intrinsics: CameraIntrinsics,
+                        boxes: dict[int, tuple[slice, slice]] | None = None) -> list[Grasp2D3D]:
+        """``refine_width``: each instance grasp whose width is wider than its instance mask's chord along the closing
+        axis through its centre (`clearance.mask_chords_px`) gets that chord as its width (the rectangle's and the 3D
+        grasp's, at the same TCP depth); the others, and grasps without an instance, are kept as they are."""
+        out: list[Grasp2D3D] = []
+        masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
+        for g in grasps:
+            if g.instance_id < 0:
+                out.append(g)
+                continue
+            if g.instance_id not in masks:
+                masks[g.instance_id] = self._local_mask(labels, g.instance_id, boxes)
+            mask, origin = masks[g.instance_id]
+            rect = g.rectangle
+            chord = float(mask_chords_px(mask, rect.u - origin[0], rect.v - origin[1], rect.axis()[None])[0])
+            if not 0.0 < chord < rect.width:
+                out.append(g)
+                continue
+            narrower = dataclasses.replace(rect, width=chord)
+            grasp = rectangle_to_grasp(narrower, float(g.grasp.position[2]), intrinsics)
+            if grasp.width > self.max_width_m:
+                grasp = dataclasses.replace(grasp, width=self.max_width_m)
+            out.append(Grasp2D3D(narrower, g.quality, grasp, g.surface_depth_m, g.instance_id))
+        return out
 
     def _peaks(self, maps: GraspMaps, mask: np.ndarray | None) -> list[GraspRectangle]:
         """`grasp_maps.detect_grasps` on one crop's maps (crop pixels). With an instance mask only the part of the
@@ -843,6 +878,19 @@ class GraspDetector:
         return kept
 
     # ------------------------------------------------------------------------------------------------ public
+    def quality_map(self, depth_crop_m: np.ndarray) -> np.ndarray:
+        """The net's quality map ``[S, S]`` (0..1) of one depth crop already at ``crop_size`` (m; NaN / <= 0
+        invalid), built as in scene mode: a context net's two context channels are 0. For callers that want the
+        map itself (MCIGP's Q-MVA in the monozone node). ValueError for a crop of another size, or for an RGB-D net
+        (it needs the colour crop)."""
+        d = np.asarray(depth_crop_m, np.float32)
+        if d.shape != (self.crop_size, self.crop_size):
+            raise ValueError(f"the depth crop must be {self.crop_size} x {self.crop_size}, got shape {d.shape}")
+        if self.rgb_input:
+            raise ValueError("an RGB-D grasp net needs the colour crop; quality_map takes depth only")
+        crop = _Crop(CropWindow(0, 0, self.crop_size, self.crop_size), d, None, None)
+        return self.run_network(self._batch([crop]))[0].quality
+
     def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
                      rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
         """Grasps in the whole scene (``scene_mode`` windows), best first, at most ``top_k``."""
