@@ -2,18 +2,19 @@
 grasp_detection:
   ros__parameters:
     # method: mask_geometry (model-free: jaws across the narrow side of each instance mask, at its middle;
-    #   docs/grasping.md) | net (the grasp net, weights below). mask_geometry is the default until the net
-    #   meets its targets; it needs instances (mode scene falls back to instances with an error).
+    #   docs/grasping.md) | net (the grasp net, weights below). mask_geometry is the default: its pipeline
+    #   takes two thirds of the net's time per frame (103 against 153 ms in one run) and its selected grasps
+    #   held as often (57 against 56 of 60 held-out scenes, docs/benchmarks.md); it needs instances (mode scene
+    #   falls back to instances with an error).
     method: mask_geometry
-    weights: ""                  # net only; '' = the shipped weights/grasp_net_context.pt (see weights/README.md):
-                                 #   it also sees the neighbours' depth and the image border (95.6 % top-1);
-                                 #   grasp_net_dense.pt: the same net without them (94.9 %);
+    weights: ""                  # net only; '' = the shipped weights/grasp_net_lite_context.pt (weights/README.md):
+                                 #   the small net that also sees the neighbours' depth and the image border,
+                                 #   95.3 % top-1 at 7.3 ms per crop;
+                                 #   grasp_net_context.pt: the larger net with context, 95.6 %, 2.4x its time;
+                                 #   grasp_net_dense.pt: the larger net without context (94.9 %);
                                  #   grasp_net.pt: that net before its fine-tuning on dense labels;
-                                 #   grasp_net_lite.pt: 2.5x faster in float32, fewer of its grasps hold
-                                 #   grasp_net_lite_dense.pt: that small net distilled from grasp_net_dense.pt,
-                                 #   as fast, 92.3 % top-1;
-                                 #   grasp_net_lite_context.pt: the small net with context, 95.3 % at 7.3 ms per
-                                 #   crop (not yet tried physically)
+                                 #   grasp_net_lite.pt, grasp_net_lite_dense.pt: the small net without context
+                                 #   (the second distilled from grasp_net_dense.pt, 92.3 % top-1)
     mode: instances              # instances (each segmented instance cut out) | scene (whole image, net only)
     instance_order: isolated_first  # isolated_first | closest_to_camera
     max_instances: 12
@@ -31,6 +32,9 @@ grasp_detection:
     collision_check: true        # drop grasps whose open fingers / palm would meet a surface on the way down
     search_when_blocked: true    # with collision_check, an instance left without a grasp gets the best of its
                                  #   mask's chords (every 15 degrees) that the open gripper fits down to
+    refine_width: true           # net only, mode instances: a grasp wider than its instance mask's chord along its
+                                 #   closing axis gets the chord as its width (the net's width is an estimate;
+                                 #   the arm still opens open_margin beyond it); false: the net's width as it is
     open_margin: 0.02            # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
     finger_length: 0.036         # m from the TCP up to the palm's underside (pybullet_data's Panda meshes)
     finger_thickness: 0.020      # m, a finger along the closing axis at its tip (pybullet_data's Panda meshes)

@@ -34,7 +34,7 @@ from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {
     "method": "mask_geometry",  # net (grasp net) | mask_geometry (model-free, from the instance masks)
-    "weights": "",  # net only; '' = the shipped weights/grasp_net_context.pt
+    "weights": "",  # net only; '' = the shipped weights/grasp_net_lite_context.pt
     "mode": "instances",  # instances (per segmented instance) | scene (whole image, net only)
     "instance_order": "isolated_first",  # isolated_first | closest_to_camera: order of the instances processed
     "max_instances": 12,  # at most this many instances per frame (in instance_order)
@@ -48,6 +48,7 @@ PARAMETERS: dict[str, Any] = {
     "top_band": 0.03,  # m, mask_geometry only: too wide as a whole, the mask within this of its top is tried (0: off)
     "collision_check": True,  # drop grasps whose open fingers / palm would meet a surface (depth image check)
     "search_when_blocked": True,  # then give an instance left without a grasp the best fitting chord of its mask
+    "refine_width": True,  # net only, instances: a grasp wider than its mask's chord under it gets the chord's width
     "open_margin": 0.02,  # m the arm opens beyond the grasp width (arm.yaml pick.open_margin)
     "finger_length": 0.036,  # m from the TCP up to the palm's underside
     "finger_thickness": 0.020,  # m, a finger along the closing axis at its tip (the Panda finger flares upwards)

@@ -193,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.precision import PRECISIONS, cpu_summary, precision_name
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", default="", help="grasp net checkpoint (default: weights/grasp_net_context.pt)")
+    parser.add_argument("--weights", default="",
+                        help="grasp net checkpoint (default: weights/grasp_net_lite_context.pt)")
     parser.add_argument("--segmentation-weights", default="",
                         help="default: the segmentation node's (config/segmentation.yaml; '' there = "
                              "weights/fast_uois_lowres.pt)")
@@ -210,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-instances", type=int, default=None,
                         help="instances per view the detector runs on, in policy order (default: the node's "
                              "max_instances in config/grasping.yaml)")
+    parser.add_argument("--no-refine-width", action="store_true",
+                        help="the net's grasps in the physical trials and the latency keep the net's width (the "
+                             "node's refine_width off; the figures recorded before 2026-12-24 evening)")
     parser.add_argument("--no-collision-check", action="store_true",
                         help="physical trials and latency without the node's open-gripper clearance check (the "
                              "figures recorded before 2026-12-17 night)")
@@ -251,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
                              )  # the rectangle metric's: the grasp stage alone, no clearance
     if args.no_collision_check:
         node_params["collision_check"] = False
+    if args.no_refine_width:
+        node_params["refine_width"] = False
     max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
     pipeline_methods = args.physical_methods if args.scenes > 0 else []
     pipeline_detectors = {method: make_instance_detector(method, net_path, warmup_runs=3,
@@ -270,7 +276,8 @@ def main(argv: list[str] | None = None) -> int:
                      "test_time_flips": detector.test_time_flips, "network_graph": detector.network_graph_used,
                      "pipeline": {"collision_check": bool(node_params["collision_check"]),
                                   "max_instances": max_instances,
-                                  "width_margin_m": float(node_params["width_margin"])}}
+                                  "width_margin_m": float(node_params["width_margin"]),
+                                  "refine_width": bool(node_params["refine_width"])}}
     print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads, grasp net test-time flips "
           f"{flips}, {detector.network_graph_used} graph", flush=True)
     with_gco = MaskEdgeAngles(detector)

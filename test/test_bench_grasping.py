@@ -33,7 +33,7 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert "rectangle" not in figures and figures["labels"] is None
     assert figures["precision"] == {"segmentation": "fp32", "grasp_net": "fp32"} and "bf16" in figures["cpu"]
     # the nets it ran: the defaults, config/segmentation.yaml's weights ('' = the shipped low-resolution net)
-    assert figures["weights"]["grasp_net"].endswith("grasp_net_context.pt")
+    assert figures["weights"]["grasp_net"].endswith("grasp_net_lite_context.pt")
     assert figures["weights"]["segmentation"].endswith("fast_uois_lowres.pt")
     assert figures["net_ms_per_crop"]["n"] == 30
     assert figures["test_time_flips"] == 1  # config/grasping.yaml's
@@ -42,6 +42,10 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
                        "fp32", "--test-time-flips", "2", "--network-graph", "eager", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
     assert figures["test_time_flips"] == 2 and figures["network_graph"] == "eager"
+    assert figures["pipeline"]["refine_width"] is True  # config/grasping.yaml's
+    assert bench_main(["--no-rectangle", "--scenes", "0", "--top1-scenes", "0", "--threads", "1", "--precision",
+                       "fp32", "--no-refine-width", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["pipeline"]["refine_width"] is False
 
 
 def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tmp_path):
@@ -49,7 +53,8 @@ def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tm
     assert bench_main(["--no-rectangle", "--scenes", "1", "--top1-scenes", "0", "--physical-methods", "mask_geometry",
                        "--threads", "1", "--precision", "fp32", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
-    assert figures["pipeline"] == {"collision_check": True, "max_instances": 12, "width_margin_m": 0.015}
+    assert figures["pipeline"] == {"collision_check": True, "max_instances": 12, "width_margin_m": 0.015,
+                                   "refine_width": True}
     trials = figures["physical_mask_geometry"]
     assert trials["scenes"] == 1 and sum(trials["outcomes"].values()) == 1
     latency = trials["latency_ms"]

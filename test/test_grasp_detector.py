@@ -330,3 +330,32 @@ def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
                 for i, gs in per_instance.items()}
     with_boxes = flat(det.detect_instances(depth, labels, INTR, order, boxes=boxes))
     assert with_boxes == flat(det.detect_instances(depth, labels, INTR, order)) and any(with_boxes.values())
+
+
+def test_refine_width_cuts_a_grasp_wider_than_its_mask_to_the_chord_and_the_matching_then_takes_it():
+    from graspseg_ros.grasping.matching import match_by_mask
+    from graspseg_ros.grasping.methods import make_instance_detector
+
+    depth, labels = scene([(120, 100, 40, 40, BOX_TOP_Z), (200, 100, 30, 60, BOX_TOP_Z)])
+    results = {}
+    for refine in (False, True):
+        det = detector(refine_width=refine)
+        windows = {i: det.masked_instance_depth(depth, labels, i, INTR)[1] for i in (1, 2)}
+        # instance 1: 70 px across a 40 px box (too wide); instance 2: 20 px across a 30 px box (narrower: kept)
+        peaks = {0: [crop_coords(windows[1], 139.5, 119.5) + (0.9, 0.0, 70.0)],
+                 1: [crop_coords(windows[2], 214.5, 129.5) + (0.9, 0.0, 20.0)]}
+        patch_network(det, lambda i: hand_made_maps(224, peaks[i]))
+        results[refine] = det.detect_instances(depth, labels, INTR, [1, 2])
+    (raw1,), (raw2,) = results[False][1], results[False][2]
+    (cut1,), (kept2,) = results[True][1], results[True][2]
+    assert raw1.rectangle.width == pytest.approx(70.0, abs=1.0)
+    assert cut1.rectangle.width == pytest.approx(40.0, abs=1.5)  # the box's chord through the centre
+    tcp = float(cut1.grasp.position[2])
+    assert cut1.width_m == pytest.approx(cut1.rectangle.width * tcp / INTR.fx, rel=1e-6)
+    assert cut1.rectangle.center == pytest.approx(raw1.rectangle.center) and cut1.quality == raw1.quality
+    np.testing.assert_allclose(cut1.grasp.position, raw1.grasp.position)
+    assert kept2.rectangle.width == raw2.rectangle.width == pytest.approx(20.0, abs=1.0)
+    # the mask rule puts the raw grasp's contacts 15 px off the box; the cut one's on its edges
+    assert match_by_mask([raw1, cut1, kept2], labels) == [-1, 1, 2]
+    # a net-only knob: mask_geometry (widths from the mask already) takes it without using it
+    assert not make_instance_detector("mask_geometry", refine_width=True).refine_width

@@ -19,15 +19,15 @@ from .detector import GraspDetector
 from .geometric import MaskGeometryDetector
 
 DETECTION_METHODS: tuple[str, ...] = ("net", "mask_geometry")
-DEFAULT_WEIGHTS = "grasp_net_context.pt"  # weights/README.md
+DEFAULT_WEIGHTS = "grasp_net_lite_context.pt"  # weights/README.md
 NET_ONLY_KEYWORDS = frozenset({"threads", "bf16", "warmup_runs", "max_width_px", "scene_mode",
-                               "test_time_flips", "network_graph"})
+                               "test_time_flips", "network_graph", "refine_width"})
 GEOMETRY_ONLY_KEYWORDS = frozenset({"width_margin_m", "top_band_m"})
 
 
 def make_instance_detector(method: str, weights: str | Path | None = None, **kwargs: Any) -> GraspDetector:
     """The detector of ``method`` (one of `DETECTION_METHODS`). ``weights``: the net's checkpoint for ``'net'``
-    (None or '': the shipped ``grasp_net_context.pt``; a bare file name: that shipped file; see
+    (None or '': the shipped ``grasp_net_lite_context.pt``; a bare file name: that shipped file; see
     `graspseg_ros.paths.resolve_weights`); ignored by ``'mask_geometry'``.
     ``kwargs``: detector settings (see the module docstring). ValueError for an unknown method."""
     if method not in DETECTION_METHODS:
@@ -42,8 +42,8 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
     """`make_instance_detector` keywords from the ``grasp_detection`` node's parameters (the names of
     config/grasping.yaml: crop_size, threads, precision, quality_threshold, top_k, nms_distance_px,
     grasp_depth_offset, max_width, width_margin, top_band, collision_check, search_when_blocked, test_time_flips,
-    network_graph and the gripper's sizes of `clearance.GRIPPER_PARAMETERS`), so that the node and the benchmark build the same detector. KeyError
-    names a missing parameter."""
+    network_graph, refine_width and the gripper's sizes of `clearance.GRIPPER_PARAMETERS`), so that the node and the
+    benchmark build the same detector. KeyError names a missing parameter."""
     return dict(crop_size=int(params["crop_size"]), threads=int(params["threads"]), bf16=str(params["precision"]),
                 quality_threshold=float(params["quality_threshold"]), top_k=int(params["top_k"]),
                 nms_distance_px=int(params["nms_distance_px"]),
@@ -51,6 +51,7 @@ def detector_settings(params: Mapping[str, Any]) -> dict[str, Any]:
                 width_margin_m=float(params["width_margin"]), top_band_m=float(params["top_band"]),
                 search_when_blocked=bool(params["search_when_blocked"]),
                 test_time_flips=int(params["test_time_flips"]), network_graph=str(params["network_graph"]),
+                refine_width=bool(params["refine_width"]),
                 clearance=gripper_clearance_from(params)
                 if params["collision_check"] else None)
 
