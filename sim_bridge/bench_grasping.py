@@ -16,7 +16,9 @@
    depend on which grasps the labelling happened to try.
 4. Latency per stage (median, p90) at 640x480, the views of 2. processed back to back: segmentation (from the depth
    image), grasp detection, matching + selection, with the detectors configured as the grasp_detection node
-   (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop.
+   (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop. With 2., the
+   host's speed reference (`HOST_REFERENCE_WEIGHTS` on one crop, timed before and after the pipelines) and each
+   pipeline's median total in units of it (``total_per_reference_crop``), which compares across the host's hours.
 
 Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
 (`evaluation.MaskEdgeAngles`), the model-free ``mask_geometry`` detector (with ``--physical-methods`` also on the same
@@ -34,6 +36,25 @@ import numpy as np
 
 from graspseg_ros.cpu_threads import limit_blas_threads
 from sim_bridge.bench import write_figures
+
+
+# The host's speed reference: this net on one 224 x 224 crop, timed in every run with physical trials. The host is
+# shared and its speed varies by 1.3-2 x from hour to hour; a pipeline's total over the reference's time in the same
+# run is a figure that compares across hours (docs/benchmarks.md)
+HOST_REFERENCE_WEIGHTS = "grasp_net_context.pt"
+
+
+def crop_times(detector, runs: int = 30) -> list[float]:
+    """ms of ``runs`` calls of the detector's net on one all-zero crop."""
+    import torch
+
+    crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        detector.run_network(crop)
+        times.append(1e3 * (time.perf_counter() - t))
+    return times
 
 
 def stats(values: list[float]) -> dict[str, float]:
@@ -232,8 +253,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     limit_blas_threads(1)  # as the nodes (graspseg_ros.cpu_threads)
 
-    import torch
-
     from graspseg_ros.grasping.detector import GraspDetector
     from graspseg_ros.grasping.evaluation import CheckedFirst, MaskEdgeAngles
     from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
@@ -295,13 +314,7 @@ def main(argv: list[str] | None = None) -> int:
                                                       "configuration; where it has none, the unchecked one of "
                                                       "mask_geometry's defaults)",
                                                       CheckedFirst(checked["mask_geometry"], geometry))})
-    crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
-    times = []
-    for _ in range(30):
-        t = time.perf_counter()
-        detector.run_network(crop)
-        times.append(1e3 * (time.perf_counter() - t))
-    per_crop = results["net_ms_per_crop"] = stats(times)
+    per_crop = results["net_ms_per_crop"] = stats(crop_times(detector))
     print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {per_crop['median']:.1f} ms median "
           f"({per_crop['p90']:.1f} p90)", flush=True)
     if args.top1_scenes > 0:
@@ -310,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
+    if pipeline_methods:  # the host's speed reference, timed before and after the pipelines (docs/benchmarks.md)
+        reference_path = resolve_weights(HOST_REFERENCE_WEIGHTS, HOST_REFERENCE_WEIGHTS)
+        reference = detector if Path(reference_path) == Path(net_path) else GraspDetector(
+            str(reference_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
+            network_graph=str(node_params["network_graph"]))
+        reference_times = crop_times(reference)
     for method in pipeline_methods:
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
             segmenter, pipeline_detectors[method], args.scenes, args.seed, args.policy, max_instances)
@@ -318,6 +337,17 @@ def main(argv: list[str] | None = None) -> int:
               f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")
         print(f"[{method}] latency at 640x480 (median / p90 ms): " + ", ".join(
             f"{k} {v['median']:.1f} / {v['p90']:.1f}" for k, v in lat.items()), flush=True)
+    if pipeline_methods:
+        reference_times += crop_times(reference)
+        ref = stats(reference_times)
+        results["host_reference"] = {"weights": str(reference_path), "ms_per_crop": ref}
+        print(f"host speed reference ({Path(reference_path).name} on one crop, before and after the pipelines): "
+              f"{ref['median']:.1f} ms median", flush=True)
+        for method in pipeline_methods:
+            ph = results["physical" if method == "net" else f"physical_{method}"]
+            ph["total_per_reference_crop"] = ph["latency_ms"]["total"]["median"] / ref["median"]
+            print(f"[{method}] pipeline total per frame = {ph['total_per_reference_crop']:.2f} reference crops",
+                  flush=True)
     write_figures(args.json, results)
     return 0
 

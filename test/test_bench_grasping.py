@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from sim_bridge.bench_grasping import main as bench_main
 
 
@@ -36,6 +38,7 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert figures["weights"]["grasp_net"].endswith("grasp_net_lite_context.pt")
     assert figures["weights"]["segmentation"].endswith("fast_uois_lowres.pt")
     assert figures["net_ms_per_crop"]["n"] == 30
+    assert "host_reference" not in figures  # timed with the physical trials only
     assert figures["test_time_flips"] == 1  # config/grasping.yaml's
     assert figures["network_graph"] == "fused"  # config/grasping.yaml's auto, in float32
     assert bench_main(["--no-rectangle", "--scenes", "0", "--top1-scenes", "0", "--threads", "1", "--precision",
@@ -57,6 +60,11 @@ def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tm
                                    "refine_width": True}
     trials = figures["physical_mask_geometry"]
     assert trials["scenes"] == 1 and sum(trials["outcomes"].values()) == 1
+    # the host's speed reference, timed before and after the pipeline, and the total in units of it
+    reference = figures["host_reference"]
+    assert reference["weights"].endswith("grasp_net_context.pt") and reference["ms_per_crop"]["n"] == 60
+    assert trials["total_per_reference_crop"] == pytest.approx(
+        trials["latency_ms"]["total"]["median"] / reference["ms_per_crop"]["median"])
     latency = trials["latency_ms"]
     assert set(latency) == {"segmentation", "grasp_detection", "matching", "total"}
     assert all(v["n"] == 1 and v["median"] > 0 for v in latency.values())
