@@ -1,10 +1,11 @@
-"""monozone_view_alignment through topics in the sim: D-MVA moves the camera onto the shallowest object and the
-instance-specific grasp lands on the object at the aligned view's centre."""
+"""monozone_view_alignment through topics in the sim: D-MVA (and Q-MVA, on the default grasp net's quality map) moves
+the camera onto an object and the instance-specific grasp lands on the object at the aligned view's centre."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 from geometry_msgs.msg import PoseStamped
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
@@ -19,8 +20,11 @@ OVERRIDES = {"sim_bridge": {"scene": {"num_objects": 1}, "camera": {"width": 320
              "monozone_view_alignment": {"monozone_size": 112}}
 
 
-def test_alignment_moves_the_camera_and_grasps_the_centre_object(domain_id, tmp_path, launch_graph):
-    with launch_graph("monozone", domain_id, OVERRIDES, tmp_path / "logs", "mva_test") as s:
+@pytest.mark.parametrize("alignment", ["depth", "quality"])
+def test_alignment_moves_the_camera_and_grasps_the_centre_object(alignment, domain_id, tmp_path, launch_graph):
+    overrides = {**OVERRIDES, "monozone_view_alignment": {**OVERRIDES["monozone_view_alignment"],
+                                                          "alignment": alignment}}
+    with launch_graph("monozone", domain_id, overrides, tmp_path / "logs", "mva_test") as s:
         got: dict[str, list] = {"selected": [], "objects": [], "pose": [], "gt": []}
         best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         s.node.create_subscription(Grasp, contract.GRASP_SELECTED, got["selected"].append, 5)
@@ -38,6 +42,7 @@ def test_alignment_moves_the_camera_and_grasps_the_centre_object(domain_id, tmp_
         assert response.success, response.message
         stamp = float(response.message.rsplit(" ", 1)[-1])
         assert "global move 1" in response.message
+        assert alignment == "depth" or "quality" in response.message  # Q-MVA's move on the quality map
 
         def of_stamp(key: str) -> list:
             return [m for m in got[key] if math.isclose(time_seconds(m.header.stamp), stamp, abs_tol=2e-6)]
