@@ -311,9 +311,9 @@ def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None,
                         median: float | None = None) -> Tensor:
     """Network input ``[1, C, H, W]`` float32 from a depth crop ``[H, W]`` (m) and optionally an RGB crop.
 
-    Depth: `normalise_depth` (minus the valid median, invalid -> 0; ``median`` as there). RGB ``[H, W, 3]`` uint8 (0..255) or float
-    (0..1): scaled to [0, 1] and shifted by -0.5; gives C = 4 (depth first). Also accepts a batch of depth crops
-    ``[B, H, W]`` (without RGB).
+    Depth: `normalise_depth` (minus the valid median, invalid -> 0; ``median`` as there). RGB ``[H, W, 3]`` uint8
+    (0..255) or float (0..1): scaled to [0, 1] and shifted by -0.5; gives C = 4 (depth first). Also accepts a batch
+    of depth crops ``[B, H, W]`` (without RGB, without ``median``).
     """
     d = np.asarray(depth_m)
     if d.ndim == 3 and rgb is None:
