@@ -80,7 +80,7 @@ from graspseg_ros.fused_graph import check_network_graph, choose_network_graph
 from graspseg_ros.precision import use_bf16
 
 from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
-from .clearance import ClearanceDepth, GripperClearance, grippers_fit, mask_chords_px, prepare_depth, turned_grasps
+from .clearance import ClearanceDepth, GripperClearance, grippers_fit, mask_chord_px, prepare_depth, turned_grasps
 from .context import context_tensor
 from .flip_average import check_flips, flipped_batch, merge_flipped
 from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
@@ -687,7 +687,7 @@ class GraspDetector:
     def _refined_widths(self, grasps: Sequence[Grasp2D3D], labels: np.ndarray, intrinsics: CameraIntrinsics,
                         boxes: dict[int, tuple[slice, slice]] | None = None) -> list[Grasp2D3D]:
         """``refine_width``: each instance grasp whose width is wider than its instance mask's chord along the closing
-        axis through its centre (`clearance.mask_chords_px`) gets that chord as its width (the rectangle's and the 3D
+        axis through its centre (`clearance.mask_chord_px`) gets that chord as its width (the rectangle's and the 3D
         grasp's, at the same TCP depth); the others, and grasps without an instance, are kept as they are."""
         out: list[Grasp2D3D] = []
         masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
@@ -699,7 +699,7 @@ class GraspDetector:
                 masks[g.instance_id] = self._local_mask(labels, g.instance_id, boxes)
             mask, origin = masks[g.instance_id]
             rect = g.rectangle
-            chord = float(mask_chords_px(mask, rect.u - origin[0], rect.v - origin[1], rect.axis()[None])[0])
+            chord = mask_chord_px(mask, rect.u - origin[0], rect.v - origin[1], rect.axis())
             if not 0.0 < chord < rect.width:
                 out.append(g)
                 continue
