@@ -7,7 +7,7 @@ PY := $(VENV_ABS)/bin/python
 DEPS_STAMP := $(VENV)/.stamp-deps
 IFACE_STAMP := $(VENV)/.stamp-interfaces
 PKG_STAMP := $(VENV)/.stamp-package
-PKG_SOURCES := setup.py setup.cfg package.xml $(shell find graspseg_ros nodes sim_bridge config resource weights -type f \
+PKG_SOURCES := setup.py setup.cfg package.xml $(shell find graspseg_ros nodes sim_bridge benchmarks config resource weights -type f \
                  -not -name '*.pyc' -not -path '*/__pycache__/*' 2>/dev/null)
 IFACE_SOURCES := scripts/build_interfaces.sh $(shell find msg_defs -type f 2>/dev/null)
 PYTEST_ARGS ?=
@@ -34,7 +34,7 @@ demo: setup
 	$(VENV_ABS)/bin/graspseg-demo
 
 test: setup
-	$(PY) -m pyflakes graspseg_ros nodes sim_bridge test
+	$(PY) -m pyflakes graspseg_ros nodes sim_bridge benchmarks test
 	$(VENV_ABS)/bin/pytest $(PYTEST_ARGS)
 
 bench: setup

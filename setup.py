@@ -6,7 +6,7 @@ Makefile does) puts the same console scripts in the venv's `bin/` and the config
 """
 from glob import glob
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 PACKAGE = "graspseg_ros"
 
@@ -23,18 +23,18 @@ NODE_ENTRY_POINTS = [
 
 # Tools that are not ROS nodes.
 TOOL_ENTRY_POINTS = [
-    "graspseg-launch = graspseg_ros.launcher:main",
-    "graspseg-demo = graspseg_ros.declutter_demo:main",
+    "graspseg-launch = graspseg_ros.launch.launcher:main",
+    "graspseg-demo = graspseg_ros.tasks.declutter.demo:main",
     "graspseg-snapshot = graspseg_nodes.snapshot_demo:main",
-    "graspseg-bench-declutter = graspseg_ros.bench_declutter:main",
-    "graspseg-bench-sim = sim_bridge.bench:main",
-    "graspseg-bench-ik = graspseg_ros.bench_ik:main",
-    "graspseg-gen-uois = sim_bridge.uois_data:main",
+    "graspseg-bench-declutter = graspseg_benchmarks.declutter:main",
+    "graspseg-bench-sim = graspseg_benchmarks.sim:main",
+    "graspseg-bench-ik = graspseg_benchmarks.ik:main",
+    "graspseg-gen-uois = sim_bridge.datasets.uois:main",
     "graspseg-train-uois = graspseg_ros.segmentation.train:main",
-    "graspseg-bench-segmentation = sim_bridge.bench_segmentation:main",
-    "graspseg-gen-grasps = sim_bridge.grasp_labels:main",
+    "graspseg-bench-segmentation = graspseg_benchmarks.segmentation:main",
+    "graspseg-gen-grasps = sim_bridge.datasets.grasp_labels:main",
     "graspseg-train-grasps = graspseg_ros.grasping.train:main",
-    "graspseg-bench-grasping = sim_bridge.bench_grasping:main",
+    "graspseg-bench-grasping = graspseg_benchmarks.grasping:main",
 ]
 
 setup(
@@ -43,8 +43,9 @@ setup(
     description="Unseen-object segmentation and grasping as a ROS 2 node graph with a pybullet sim bridge",
     license="BSD-3-Clause",
     python_requires=">=3.11",
-    packages=["graspseg_ros", "graspseg_ros.segmentation", "graspseg_ros.grasping", "graspseg_nodes", "sim_bridge"],
-    package_dir={"graspseg_nodes": "nodes"},
+    packages=(find_packages(include=["graspseg_ros", "graspseg_ros.*", "sim_bridge", "sim_bridge.*"])
+              + ["graspseg_nodes", "graspseg_benchmarks"]),
+    package_dir={"graspseg_nodes": "nodes", "graspseg_benchmarks": "benchmarks"},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -14,7 +14,7 @@ nodes:
     params: [grasping.yaml]
   - name: object_grasp_matching
     executable: object_grasp_matching
-    params: [grasping.yaml]
+    params: [object_grasp_matching.yaml]
   - name: arm_execution
     executable: arm_execution
     params: [arm.yaml]

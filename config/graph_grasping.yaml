@@ -14,5 +14,5 @@ nodes:
     required: true
   - name: object_grasp_matching
     executable: object_grasp_matching
-    params: [grasping.yaml]
+    params: [object_grasp_matching.yaml]
     required: true

@@ -51,10 +51,3 @@ grasp_detection:
                                  #   (the batch at once)
     max_image_pixels: 12582912
     publish_overlay: true
-object_grasp_matching:
-  ros__parameters:
-    strategy: mask               # mask | keypoint (IoU > 0.4 with the object box, closest centre) | detector
-    policy: isolated_first       # isolated_first | closest_to_camera | best_quality
-    keypoint_iou_threshold: 0.4
-    contact_tolerance_px: 6
-    max_image_pixels: 12582912

@@ -45,6 +45,14 @@ DEPTH_ENCODING = "32FC1"  # metres, NaN where invalid (16UC1 millimetres, 0 = in
 DEPTH_ENCODINGS_ACCEPTED = ("32FC1", "16UC1", "mono16")
 INSTANCE_ENCODING = "mono16"  # 0 = not an object, 1..K instances
 
+# The registry stages each node runs (`graspseg_ros.registry`): the node's parameters STAGE.method and STAGE.FIELD.
+NODE_STAGES: dict[str, tuple[str, ...]] = {
+    "segmentation": ("segmentation",),
+    "grasp_detection": ("grasp_detection",),
+    "object_grasp_matching": ("matching", "selection"),
+    "monozone_view_alignment": ("view_alignment", "grasp_detection"),
+}
+
 # Topics, services and actions of the sim bridge (the camera + robot side of the graph).
 COLOR_IMAGE = "/camera/color/image_raw"
 DEPTH_IMAGE = "/camera/depth/image_raw"

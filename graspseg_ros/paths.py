@@ -71,6 +71,23 @@ def configured_parameters(file_name: str, node: str) -> dict[str, Any]:
     raise ValueError(f"{path} has no '{node}: ros__parameters:' or '/**: ros__parameters:' section")
 
 
+def flatten_parameters(tree: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested parameter dicts as flat dotted names (what a params file's nesting means to ROS)."""
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(flatten_parameters(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def node_parameters(node: str) -> dict[str, Any]:
+    """The flat parameters ``<config_dir>/<node>.yaml`` gives node ``node`` (what the launcher starts it with), so a
+    benchmark builds the node's stages as the node does: ``registry.choice(stage, node_parameters(node))``."""
+    return flatten_parameters(configured_parameters(f"{node}.yaml", node))
+
+
 def weights_file(name: str) -> Path:
     """An installed model file: `<prefix>/share/graspseg_ros/weights/<name>` (pip or colcon), else the source tree's
     `weights/<name>`. FileNotFoundError lists every place looked at."""

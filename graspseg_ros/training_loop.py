@@ -11,7 +11,7 @@ and a ``save(path, metadata)`` that writes a checkpoint. What the loop does:
 * every ``eval_every`` steps and at the last step: ``evaluate()``, an entry in the history, the checkpoint kept at
   ``out`` when ``score_key`` improved, and ``<out>.last.pt`` (to resume from) either way;
 * a wall-time limit (``minutes``; 0 = none), after which ``<out>.last.pt`` is written and the loop returns;
-* on Ctrl-C (or SIGTERM with `graspseg_ros.signals.exit_on_sigterm`) ``<out>.last.pt`` is written before the
+* on Ctrl-C (or SIGTERM with `graspseg_ros.runtime.signals.exit_on_sigterm`) ``<out>.last.pt`` is written before the
   interruption goes on.
 
 Without ``evaluate`` the checkpoint at ``out`` is the last one. `TrainingState` is what a resume needs; it lives in

@@ -1,5 +1,7 @@
-"""Debug images shared by nodes and tools: depth colouring, instance colouring and overlays (RGB, uint8)."""
+"""Debug images shared by nodes and tools: depth and instance colouring, overlays, grasp rectangles (RGB uint8)."""
 from __future__ import annotations
+
+from typing import Any, Sequence
 
 import cv2
 import numpy as np
@@ -43,3 +45,38 @@ def instance_overlay(background_rgb: np.ndarray, labels: np.ndarray, alpha: floa
     edges = cv2.morphologyEx(labels.astype(np.uint16), cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)) > 0
     out[edges & mask] = 255
     return out
+
+
+def draw_grasp(rgb: np.ndarray, rect: Any, colour: tuple[int, int, int] = (0, 255, 0), *,
+               jaw_colour: tuple[int, int, int] | None = None, jaw_thickness: int = 3,
+               side_thickness: int = 1) -> np.ndarray:
+    """A copy of the RGB uint8 ``[H, W, 3]`` image with the grasp rectangle ``rect`` (a
+    `graspseg_ros.grasping.rectangles.GraspRectangle`: centre, closing-axis angle, width along it, height = jaw
+    size, px) drawn: the two jaw sides (across the closing axis) ``jaw_thickness`` px in ``jaw_colour`` (default
+    ``colour``), the other two ``side_thickness`` px in ``colour``."""
+    arr = np.asarray(rgb)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise ValueError(f"draw_grasp needs an RGB uint8 (H, W, 3) image, got {arr.dtype} {arr.shape}")
+    if jaw_thickness < 1 or side_thickness < 1:
+        raise ValueError(f"line thicknesses must be >= 1 px, got {jaw_thickness}, {side_thickness}")
+    corners = [tuple(int(round(c)) for c in p) for p in rect.corners()]
+    side = tuple(int(c) for c in colour)
+    jaw = side if jaw_colour is None else tuple(int(c) for c in jaw_colour)
+    out = arr.copy()
+    for i, j, col, thickness in ((0, 1, side, side_thickness), (3, 2, side, side_thickness),
+                                 (0, 3, jaw, jaw_thickness), (1, 2, jaw, jaw_thickness)):
+        cv2.line(out, corners[i], corners[j], col, int(thickness), cv2.LINE_8)
+    return out
+
+
+def grasp_overlay(depth_m: np.ndarray, labels: np.ndarray | None, rects: Sequence[Any]) -> np.ndarray:
+    """Grasp rectangles (jaws red, the opening's sides green; the first, the best, drawn thicker) over the coloured
+    depth and, when given, the instances."""
+    image = colourise_depth(depth_m)
+    if labels is not None:
+        image = instance_overlay(image, labels, alpha=0.35)
+    for rank, rect in enumerate(rects):
+        thickness = 2 if rank == 0 else 1
+        image = draw_grasp(image, rect, (0, 255, 0), jaw_colour=(255, 0, 0), jaw_thickness=thickness,
+                           side_thickness=thickness)
+    return image

@@ -3,7 +3,7 @@
 Serves the ``ExecuteGrasp`` action (``/arm/execute_grasp``), the ``MoveCamera`` action (``/arm/move_camera``) and a
 go-home service (``/arm/go_home``); drives the arm through ``/arm/joint_trajectory`` and the gripper through
 ``/gripper/command``, watching ``/joint_states`` and ``/gripper/state``. The geometry lives in
-:mod:`graspseg_ros.pick_planning` / :mod:`graspseg_ros.kinematics`; this node sequences the stages, checks each
+:mod:`graspseg_ros.arm.pick_planning` / :mod:`graspseg_ros.arm.kinematics`; this node sequences the stages, checks each
 against the measured state and reports.
 
 Time: waits are measured on the stamps of ``/joint_states`` (simulation time in the sim, wall time on a robot), with a
@@ -33,11 +33,11 @@ from graspseg_interfaces.msg import GripperCommand, GripperState, SimObjectArray
 from graspseg_nodes.runner import declare_parameters, run_node
 from graspseg_nodes.conversions import header, pose_arrays, pose_stamped_msg, time_seconds
 from graspseg_ros import contract
-from graspseg_ros.grasp_scores import footprint_scores
-from graspseg_ros.kinematics import Pose, RobotKinematics
-from graspseg_ros.pick_planning import (PickConfig, StagePlan, Workspace, check_grasp, lifted, plan_approach, plan_camera_move, plan_home, plan_lift, plan_line,
+from graspseg_ros.arm.grasp_scores import footprint_scores
+from graspseg_ros.arm.kinematics import Pose, RobotKinematics
+from graspseg_ros.arm.pick_planning import (PickConfig, StagePlan, Workspace, check_grasp, lifted, plan_approach, plan_camera_move, plan_home, plan_lift, plan_line,
                                         plan_reachable_pregrasp, plan_tilts, plan_to_bin, release_object)
-from graspseg_ros.trajectories import JointPath
+from graspseg_ros.arm.trajectories import JointPath
 
 R = ExecuteGrasp.Result
 

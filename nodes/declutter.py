@@ -7,11 +7,11 @@ answer for that capture's stamp (``/segmentation/instances`` -> ``/grasps/candid
 kinematics code: the methods are the other nodes' parameters (``segmentation.seeding``, ``grasp_detection.method``,
 ``object_grasp_matching.strategy`` / ``policy``), read back through their parameter services and recorded.
 
-Stop conditions and regions: `graspseg_ros.declutter`. The sim's ground truth (``/sim/ground_truth/objects`` and
+Stop conditions and regions: `graspseg_ros.tasks.declutter.rules`. The sim's ground truth (``/sim/ground_truth/objects`` and
 ``/sim/ground_truth/instances``, evaluation only, ``use_ground_truth``) counts objects on the table / in the bin and
 names the object each grasp was aimed at; it never steers the loop.
 
-Output: one run folder (``output_dir``/``run_name``) written by `graspseg_ros.declutter_report` after every episode:
+Output: one run folder (``output_dir``/``run_name``) written by `graspseg_ros.tasks.declutter.report` after every episode:
 summary.json, attempts.csv, summary.md, per-attempt images, a contact sheet and plots. The node exits when all
 episodes are done (``exit_when_done``): code 0, or 1 when an episode ended because a node stopped answering.
 """
@@ -45,17 +45,17 @@ from graspseg_nodes.conversions import (depth_image_metres, image_array, match_s
 from graspseg_nodes.runner import SPIN_PERIOD_S, InterruptOnStop, declare_parameters
 from graspseg_ros import contract
 from graspseg_ros.camera_model import transform_points
-from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
+from graspseg_ros.tasks.declutter.rules import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, GRASPABLE_WIDTH, NO_RETRY_FAILURES,
                                     PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP,
                                     STOP_NODE_FAILURE, STOP_TABLE_CLEAR,
                                     EpisodeLimits, EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
                                     footprint_width, object_view_targets, perception_stop_reason, pulled_back,
                                     scenario_from, still_ruled_out)
-from graspseg_ros.declutter_report import (AttemptRecord, EpisodeRecord, draw_grasp,
+from graspseg_ros.tasks.declutter.report import (AttemptRecord, EpisodeRecord, draw_grasp,
                                            save_attempt_images, write_run_folder)
 
 PARAMETERS: dict[str, Any] = {
-    "scenario": "mid",            # mid | high | dense | packed | pile (graspseg_ros.declutter.SCENARIOS)
+    "scenario": "mid",            # mid | high | dense | packed | pile (graspseg_ros.tasks.declutter.rules.SCENARIOS)
     "scene_type": "",             # '' = the scenario's
     "num_objects": 0,             # 0 = the scenario's
     "split": "",                  # '' = the scenario's (test)

@@ -28,8 +28,8 @@ from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, imag
 from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_ros import contract
 from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS, detector_settings, make_instance_detector
-from graspseg_ros.grasping.selection import instance_boxes
-from graspseg_ros.precision import precision_name
+from graspseg_ros.instances import instance_boxes
+from graspseg_ros.runtime.precision import precision_name
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 PARAMETERS: dict[str, Any] = {

@@ -12,7 +12,7 @@ On ``/monozone/align_and_detect`` (std_srvs/Trigger) it runs one alignment + det
    net predicts inside the monozone (equation 5); ``alignment: none``: no move at all (the fixed view; the target is
    then the minimum-depth object, not the image centre);
 4. **ISGD** on the final capture's instances (``/segmentation/instances`` of that stamp):
-   `graspseg_ros.grasping.instance_specific` (cross-prompted segmentation, masked detection, grasp candidate
+   `graspseg_ros.mcigp.isgd` (cross-prompted segmentation, masked detection, grasp candidate
    optimisation, jaw-side depth filter, shallowest grasp, width refinement);
 5. publishes ``/grasps/per_object`` (the target with its grasps; empty when nothing is on the table),
    ``/grasps/selected`` and ``/grasps/selected_pose`` with the final capture's header (the same topics and types as
@@ -47,11 +47,12 @@ from graspseg_interfaces.msg import Grasp, ObjectGrasps, ObjectGraspsArray
 from graspseg_nodes.conversions import (InputError, depth_frame, grasp_msg, image_array, image_msg, match_stamp,
                                         pose_arrays, pose_msg, printed_stamp, remember)
 from graspseg_nodes.runner import declare_parameters, run_node
-from graspseg_ros import contract, monozone
+from graspseg_ros import contract
+from graspseg_ros.mcigp import monozone
 from graspseg_ros.camera_model import CameraIntrinsics, backproject, transform_points
 from graspseg_ros.grasping.clearance import gripper_clearance_from
 from graspseg_ros.grasping.detector import Grasp2D3D
-from graspseg_ros.grasping.instance_specific import InstanceSpecificDetector, ISGDConfig
+from graspseg_ros.mcigp.isgd import InstanceSpecificDetector, ISGDConfig
 from graspseg_ros.grasping.methods import make_instance_detector
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
@@ -404,7 +405,7 @@ class MonozoneViewAlignmentNode(Node):
 
     def _publish_debug(self, header: Any, depth: np.ndarray, labels: np.ndarray | None, result: Any,
                        views: list[np.ndarray]) -> None:
-        from graspseg_ros.declutter_report import draw_grasp
+        from graspseg_ros.tasks.declutter.report import draw_grasp
 
         panels = list(views)
         final = colourise_depth(depth)

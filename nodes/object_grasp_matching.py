@@ -1,12 +1,11 @@
 """ROS 2 node ``object_grasp_matching``: grasp candidates -> objects, and the one grasp to execute.
 
 Subscribes ``/grasps/candidates``, ``/segmentation/instances`` and the depth + CameraInfo (for 3D centroids);
-frames are paired by stamp. The assignment ``strategy`` is ``mask`` (centre and both jaw contacts on the instance,
-jaws clear of other instances), ``keypoint`` (the keypoint paper's rule: rectangle IoU with the object box over 0.4,
-closest object centre) or ``detector`` (keep the instance id the detector gave). Publishes ``/grasps/per_object``
-(ObjectGraspsArray, best grasp first per object) and, by the selection ``policy`` (isolated_first,
-closest_to_camera, best_quality), ``/grasps/selected`` (Grasp) and ``/grasps/selected_pose`` (PoseStamped). An
-empty scene gives an empty, well-formed ObjectGraspsArray and no selection.
+frames are paired by stamp. Runs the ``matching`` stage (``matching.method``: the object each grasp is on) and the
+``selection`` stage (``selection.method``: the grasp to execute) of `graspseg_ros.perception.pipeline`. Publishes
+``/grasps/per_object`` (ObjectGraspsArray, best grasp first per object), ``/grasps/selected`` (Grasp) and
+``/grasps/selected_pose`` (PoseStamped). An empty scene gives an empty, well-formed ObjectGraspsArray and no
+selection.
 """
 from __future__ import annotations
 
@@ -21,34 +20,24 @@ from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
 from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, remember
-from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
+from graspseg_nodes.io_settings import ImageInputConfig
+from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
 from graspseg_ros import contract
-from graspseg_ros.grasping.matching import boxes_from_labels, match_by_keypoint_rule, match_by_mask, summarise_objects
-from graspseg_ros.grasping.selection import POLICIES, instance_boxes, select_grasp
+from graspseg_ros.node_settings import NodeSettings
+from graspseg_ros.perception.frame import Frame
+from graspseg_ros.perception.pipeline import PerceptionPipeline
+from graspseg_ros.settings import describe
 
-STRATEGIES = ("mask", "keypoint", "detector")
-
-PARAMETERS: dict[str, Any] = {
-    "strategy": "mask",
-    "policy": "isolated_first",
-    "keypoint_iou_threshold": 0.4,
-    "contact_tolerance_px": 6,
-    "max_image_pixels": 4096 * 3072,
-}
+SETTINGS = NodeSettings(stages=("matching", "selection"), configs={"": ImageInputConfig})
 
 
 class ObjectGraspMatchingNode(Node):
     def __init__(self) -> None:
         super().__init__("object_grasp_matching")
-        v = declare_parameters(self, PARAMETERS)
-        if v["strategy"] not in STRATEGIES:
-            raise ValueError(f"strategy must be one of {STRATEGIES}, got {v['strategy']!r}")
-        if v["policy"] not in POLICIES:
-            raise ValueError(f"policy must be one of {POLICIES}, got {v['policy']!r}")
-        self.strategy, self.policy = v["strategy"], v["policy"]
-        self.iou_threshold = float(v["keypoint_iou_threshold"])
-        self.contact_tolerance = int(v["contact_tolerance_px"])
-        self.max_pixels = int(v["max_image_pixels"])
+        v = declare_settings(self, SETTINGS.infos())
+        matching, selection = SETTINGS.choice("matching", v), SETTINGS.choice("selection", v)
+        self.pipeline = PerceptionPipeline(None, None, matching.build(), selection.build())
+        self.max_pixels = SETTINGS.config("", v).max_image_pixels
         self._info: CameraInfo | None = None
         self._stores: dict[str, OrderedDict[float, Any]] = {k: OrderedDict() for k in ("grasps", "labels", "depth")}
         self._warn = ThrottledWarnings(self)
@@ -60,7 +49,8 @@ class ObjectGraspMatchingNode(Node):
         self.pub_objects = self.create_publisher(ObjectGraspsArray, contract.GRASPS_PER_OBJECT, 5)
         self.pub_selected = self.create_publisher(Grasp, contract.GRASP_SELECTED, 5)
         self.pub_selected_pose = self.create_publisher(PoseStamped, contract.GRASP_SELECTED_POSE, 5)
-        self.get_logger().info(f"object_grasp_matching ready: {self.strategy} matching, {self.policy} selection")
+        self.get_logger().info(f"object_grasp_matching ready: {describe(matching.method, matching.config)} matching, "
+                               f"{describe(selection.method, selection.config)} selection")
 
     def _on_info(self, msg: CameraInfo) -> None:
         first = self._info is None
@@ -87,15 +77,6 @@ class ObjectGraspMatchingNode(Node):
         except Exception as exc:  # a frame must never take the node down
             self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
 
-    def assign(self, candidates: list, labels: np.ndarray, boxes: dict | None = None) -> list[int]:
-        """Instance id per candidate by the node's strategy (-1: none); ``boxes``: `instance_boxes` of ``labels``."""
-        if self.strategy == "mask":
-            return match_by_mask(candidates, labels, contact_tolerance_px=self.contact_tolerance, boxes=boxes)
-        if self.strategy == "keypoint":
-            return match_by_keypoint_rule(candidates, boxes_from_labels(labels), iou_threshold=self.iou_threshold)
-        known = set(np.unique(labels).tolist()) - {0}
-        return [c.instance_id if c.instance_id in known else -1 for c in candidates]
-
     def process(self, grasps: GraspArray, labels_msg: Image, depth: Image) -> ObjectGraspsArray:
         """Match, summarise, select and publish one frame; returns the per-object message."""
         metres, intr = depth_frame(depth, self._info, self.max_pixels)
@@ -106,9 +87,7 @@ class ObjectGraspMatchingNode(Node):
         if labels.shape != metres.shape:
             raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
         candidates = [grasp_candidate(g) for g in grasps.grasps]
-        boxes = instance_boxes(labels)
-        assignment = self.assign(candidates, labels, boxes) if candidates else []
-        objects = summarise_objects(labels, metres, intr, candidates, assignment, boxes=boxes)
+        objects = self.pipeline.match(Frame(metres, intr), labels, candidates)
         out = ObjectGraspsArray(header=grasps.header)
         for obj in objects:
             x, y, w, h = obj.bbox
@@ -122,7 +101,7 @@ class ObjectGraspMatchingNode(Node):
                 entry.grasps.append(c.msg)
             out.objects.append(entry)
         self.pub_objects.publish(out)
-        choice = select_grasp(objects, self.policy)
+        choice = self.pipeline.select(objects)
         if choice is not None:
             msg = choice.grasp.msg
             self.pub_selected.publish(msg)

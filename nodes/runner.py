@@ -6,14 +6,17 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Self
+from typing import Any, Callable, Self, Sequence
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
-from graspseg_ros.cpu_threads import limit_blas_threads
+from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from graspseg_ros.settings import SettingInfo
 
 
 SPIN_PERIOD_S = 0.1  # s: the longest an executor turn waits, so a stop request is seen within this time
@@ -69,7 +72,7 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
     callbacks need one); ``cleanup`` runs after the context and the executor have stopped, before the node is
     destroyed. A stop requested while the factory runs ends the node as soon as it is built.
     """
-    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.cpu_threads)
+    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.runtime.cpu_threads)
     with StopRequest() as stop:
         rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
         node: Node | None = None
@@ -100,9 +103,34 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
     return 0
 
 
+_ARRAY_TYPES = {bool: ParameterType.PARAMETER_BOOL_ARRAY, int: ParameterType.PARAMETER_INTEGER_ARRAY,
+                float: ParameterType.PARAMETER_DOUBLE_ARRAY, str: ParameterType.PARAMETER_STRING_ARRAY}
+_SCALAR_TYPES = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+                 float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+
+
+def declare_settings(node: Node, infos: Sequence[SettingInfo]) -> dict[str, Any]:
+    """Declare each setting of ``infos`` (`graspseg_ros.node_settings.NodeSettings.infos`) as a parameter with its
+    default, type and help line, and return the values in effect (defaults overridden by params files and
+    --ros-args), lists as tuples. A double parameter also takes an integer value (``1`` for ``1.0``)."""
+    values: dict[str, Any] = {}
+    for info in infos:
+        kind = _ARRAY_TYPES[info.item] if info.item is not None else _SCALAR_TYPES[info.kind]
+        choices = f" One of: {', '.join(map(str, info.choices))}." if info.choices else ""
+        descriptor = ParameterDescriptor(name=info.name, type=kind, description=info.help + choices,
+                                         dynamic_typing=info.kind is float)
+        default = list(info.default) if info.item is not None else info.default
+        if info.item is not None and not default:  # an empty list has no type of its own: declare the type
+            node.declare_parameter(info.name, Parameter.Type(kind), descriptor)
+        else:
+            node.declare_parameter(info.name, default, descriptor)
+        value = node.get_parameter_or(info.name, Parameter(info.name, value=[])).value
+        values[info.name] = tuple(value) if info.item is not None else value
+    return values
+
+
 def declare_parameters(node: Node, parameters: dict[str, Any]) -> dict[str, Any]:
-    """Declare every (name, default) of ``parameters`` on ``node`` and return the values in effect (defaults
-    overridden by params files / --ros-args)."""
+    """Declare every (name, default) of ``parameters`` on ``node`` and return the values in effect."""
     for name, default in parameters.items():
         node.declare_parameter(name, default)
     return {name: node.get_parameter(name).value for name in parameters}

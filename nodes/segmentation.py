@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Any
 
 import numpy as np
 from rclpy.node import Node
@@ -18,61 +17,31 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from graspseg_interfaces.srv import SegmentDepth
-from graspseg_nodes.runner import ThrottledWarnings, declare_parameters, run_node
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
+from graspseg_nodes.io_settings import ImageNodeConfig
+from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
 from graspseg_ros import contract
-from graspseg_ros.camera_model import backproject
-from graspseg_ros.paths import resolve_weights
-from graspseg_ros.precision import precision_name
-from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-from graspseg_ros.segmentation.segmenter import (DEFAULT_WEIGHTS, FastUOISSegmenter, SegmentationResult,
-                                                 segmenter_settings)
-from graspseg_ros.segmentation.table_plane import TablePlaneConfig
+from graspseg_ros.node_settings import NodeSettings
+from graspseg_ros.perception.frame import Frame
+from graspseg_ros.segmentation.segmenter import SegmentationResult
+from graspseg_ros.settings import describe
 from graspseg_ros.visualization import colourise_depth, instance_overlay
 
 
-PARAMETERS: dict[str, Any] = {
-    "weights": "",  # '' = the shipped weights/fast_uois_lowres.pt; a bare shipped name (fast_uois.pt) or a path
-    "inference_width": 0,  # px; 0 = the checkpoint's size (metadata inference_size, else input_size)
-    "inference_height": 0,
-    "kernel_size": 13,  # k of the adaptive seeding's max-pooling
-    # clustering: TUNED_CLUSTERING (chosen on validation views; the paper's values in docs/segmentation.md)
-    "sigma": TUNED_CLUSTERING.sigma,  # m, mean-shift bandwidth (the paper: 0.02)
-    "merge_radius": TUNED_CLUSTERING.merge_radius,  # m: modes closer than this are one instance (the paper: 0.05)
-    "seeding": "adaptive",  # adaptive | distance | random (the baselines)
-    "seed_spacing": TUNED_CLUSTERING.seed_spacing,  # m: seeds closer than this in vote space are dropped (paper: 0)
-    "density_spread": TUNED_CLUSTERING.density_spread,  # m: unsteady votes leave the density (the paper: 0)
-    "unsteady_weight": TUNED_CLUSTERING.unsteady_weight,  # weight of unsteady votes in the density (0 = left out)
-    "min_cluster_fraction": 500.0 / (640 * 480),  # clusters smaller than this share of the image are dropped
-    "label_upsampling": "depth",  # depth (near label borders: the nearest working pixel in 3D) | nearest
-    # object pixels within table_margin_m of the table plane (RANSAC on the net's table pixels) become background
-    "table_margin_m": TablePlaneConfig.margin_m,  # m; 0 = off (the paper has no such step)
-    "table_inlier_m": TablePlaneConfig.inlier_m,  # m, RANSAC inlier threshold
-    "table_ransac_iterations": TablePlaneConfig.iterations,
-    "threads": 2,
-    "precision": "auto",  # auto (bf16 only where the CPU has native bf16) | bf16 | fp32
-    "network_graph": "auto",  # auto (oneDNN-fused graph in float32, else eager) | fused | eager
-    "max_image_pixels": 4096 * 3072,
-    "publish_overlay": True,
-}
+SETTINGS = NodeSettings(stages=("segmentation",), configs={"": ImageNodeConfig})
 
 
 class SegmentationNode(Node):
     def __init__(self) -> None:
         super().__init__("segmentation")
-        v = declare_parameters(self, PARAMETERS)
-        path = str(resolve_weights(v["weights"], DEFAULT_WEIGHTS))
+        v = declare_settings(self, SETTINGS.infos())
+        choice = SETTINGS.choice("segmentation", v)
+        io = SETTINGS.config("", v)
         started = time.monotonic()
-        self.segmenter = FastUOISSegmenter(path, **segmenter_settings(v))
-        if self.segmenter.network_graph_note:
-            self.get_logger().warning(self.segmenter.network_graph_note)
-        if self.segmenter.padded:
-            width, height = self.segmenter.inference_size
-            self.get_logger().warning(
-                f"inference size {width}x{height} is not a multiple of {self.segmenter.model.config.multiple}: the "
-                f"network pads it, which costs accuracy at the border (docs/segmentation.md)")
-        self.max_pixels = int(v["max_image_pixels"])
-        self.publish_overlay = bool(v["publish_overlay"])
+        self.segmenter = choice.build()
+        for note in getattr(self.segmenter, "notes", ()):
+            self.get_logger().warning(note)
+        self.max_pixels, self.publish_overlay = io.max_image_pixels, io.publish_overlay
         self._info: CameraInfo | None = None
         self._color: Image | None = None
         self._warn = ThrottledWarnings(self)
@@ -84,11 +53,8 @@ class SegmentationNode(Node):
         self.pub_instances = self.create_publisher(Image, contract.SEG_INSTANCES, 5)
         self.pub_overlay = self.create_publisher(Image, contract.SEG_OVERLAY, 5)
         self.create_service(SegmentDepth, contract.SEGMENT_SERVICE, self._on_request)
-        self.get_logger().info(f"segmentation ready: {path} at {self.segmenter.inference_size[0]}x"
-                               f"{self.segmenter.inference_size[1]} in {precision_name(self.segmenter.bf16)}, "
-                               f"{v['seeding']} seeding, k={v['kernel_size']}, table margin "
-                               f"{1e3 * float(v['table_margin_m']):.1f} mm, {self.segmenter.network_graph_used} graph "
-                               f"(loaded in {time.monotonic() - started:.1f} s)")
+        self.get_logger().info(f"segmentation ready: {describe(choice.method, choice.config)}; "
+                               f"{getattr(self.segmenter, 'summary', '')} (loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:
         first = self._info is None
@@ -103,7 +69,7 @@ class SegmentationNode(Node):
     def segment(self, depth: Image, info: CameraInfo | None) -> tuple[Image, SegmentationResult, np.ndarray]:
         """Instances of one depth frame as a mono16 image with the depth's header; raises InputError."""
         metres, intr = depth_frame(depth, info, self.max_pixels)
-        result = self.segmenter.segment(backproject(metres, intr))
+        result = self.segmenter.segment_frame(Frame(metres, intr))
         return image_msg(result.labels, contract.INSTANCE_ENCODING, depth.header), result, metres
 
     def _on_depth(self, msg: Image) -> None:

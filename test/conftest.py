@@ -104,7 +104,7 @@ def _launched(graph_name: str, domain_id: int, overrides: dict | None = None, lo
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from graspseg_ros.launcher import GraphProcess
+    from graspseg_ros.launch.launcher import GraphProcess
 
     graph = GraphProcess().start(graph_name, domain_id=domain_id, overrides=overrides, log_dir=log_dir)
     context = rclpy.Context()
@@ -132,7 +132,7 @@ def one_box_grasp_labels(tmp_path: Any) -> Any:
     """Factory: ``make(out, scenes=2, width=160, height=120, seed=1, antipodal=6, perturbed=2, random=2)`` labels
     scenes of one box (4 x 7 x 5 cm) lying alone on the table with the floating hand, one view each, and returns
     ``out`` (a grasp label set, docs/grasp_labels.md)."""
-    from sim_bridge.grasp_labels import CandidateParams, GraspSceneRandomization, generate
+    from sim_bridge.datasets.grasp_labels import CandidateParams, GraspSceneRandomization, generate
     from sim_bridge.objects import box_urdf
 
     objects = tmp_path / "one_box_objects"

@@ -16,7 +16,7 @@ from graspseg_interfaces.msg import Grasp
 from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import pose_arrays, pose_msg, time_msg
 from graspseg_ros import contract
-from graspseg_ros.kinematics import Pose
+from graspseg_ros.arm.kinematics import Pose
 
 BOX = (0.04, 0.06, 0.05)  # full size (m); the jaws close along the 4 cm side
 BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)

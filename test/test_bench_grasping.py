@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from sim_bridge.bench_grasping import main as bench_main
+from graspseg_benchmarks.grasping import main as bench_main
 
 
 def test_rectangle_figures_for_the_net_and_the_model_free_baseline(tmp_path, one_box_grasp_labels):

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from graspseg_ros.precision import use_bf16
-from sim_bridge.bench_segmentation import main as bench_main
+from graspseg_ros.runtime.precision import use_bf16
+from graspseg_benchmarks.segmentation import main as bench_main
 
 MODES = ("adaptive", "adaptive_spaced", "adaptive_tuned", "tuned_depth", "node_default", "distance_300",
          "distance_300_spaced", "distance_300_tuned", "random_300")

@@ -1,4 +1,4 @@
-"""graspseg_ros.cpu_threads: numpy's OpenBLAS is found in the process maps and its thread count changed at run time."""
+"""graspseg_ros.runtime.cpu_threads: numpy's OpenBLAS is found in the process maps and its thread count changed at run time."""
 from __future__ import annotations
 
 import json
@@ -8,11 +8,11 @@ import sys
 
 import pytest
 
-from graspseg_ros.cpu_threads import _openblas_libraries, limit_blas_threads
+from graspseg_ros.runtime.cpu_threads import _openblas_libraries, limit_blas_threads
 
 PROBE = """
 import json, sys
-from graspseg_ros.cpu_threads import blas_threads, limit_blas_threads
+from graspseg_ros.runtime.cpu_threads import blas_threads, limit_blas_threads
 before = blas_threads()
 changed = limit_blas_threads(int(sys.argv[1]))
 print(json.dumps({"before": before, "changed": changed, "after": blas_threads()}))

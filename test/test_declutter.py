@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspseg_ros.bench_declutter import Methods, graph_overrides, parse_methods, run_declutter
-from graspseg_ros.declutter import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
+from graspseg_benchmarks.declutter import Methods, graph_overrides, parse_methods, run_declutter
+from graspseg_ros.tasks.declutter.rules import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
                                     STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
                                     NO_RETRY_FAILURES, PILE_DEPENDENT_FAILURES, PLANNING_FAILURES,
                                     EpisodeTracker, Scenario, WorldBox,
@@ -49,8 +49,8 @@ def test_planning_failures_count_as_attempts_but_do_not_end_the_episode_by_defau
 
 
 def test_an_object_left_in_the_hand_ends_the_episode_at_once() -> None:
-    from graspseg_ros.declutter import STOP_OBJECT_IN_HAND, STUCK_IN_HAND
-    from graspseg_ros.declutter_report import ARM_FAILURE_REASONS, STOP_REASONS
+    from graspseg_ros.tasks.declutter.rules import STOP_OBJECT_IN_HAND, STUCK_IN_HAND
+    from graspseg_ros.tasks.declutter.report import ARM_FAILURE_REASONS, STOP_REASONS
 
     tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=3), num_objects=10)
     tracker.record(True)
@@ -61,7 +61,7 @@ def test_an_object_left_in_the_hand_ends_the_episode_at_once() -> None:
 
 
 def test_the_release_tries_each_remedy_in_turn_while_a_finger_still_touches() -> None:
-    from graspseg_ros.pick_planning import release_object
+    from graspseg_ros.arm.pick_planning import release_object
 
     def arm(touching: list[bool]):
         calls: list[str] = []
@@ -87,8 +87,8 @@ def test_the_release_tries_each_remedy_in_turn_while_a_finger_still_touches() ->
 
 
 def test_the_tilts_turn_the_hand_about_its_tcp_and_come_back() -> None:
-    from graspseg_ros.kinematics import RobotKinematics
-    from graspseg_ros.pick_planning import plan_tilts, plan_to_bin, PickConfig
+    from graspseg_ros.arm.kinematics import RobotKinematics
+    from graspseg_ros.arm.pick_planning import plan_tilts, plan_to_bin, PickConfig
     from sim_bridge.robots import build_robot_description
 
     description = build_robot_description("panda")
@@ -106,13 +106,13 @@ def test_the_tilts_turn_the_hand_about_its_tcp_and_come_back() -> None:
 
 
 def test_planning_failure_names_match_the_arm() -> None:
-    from graspseg_ros import pick_planning
+    from graspseg_ros.arm import pick_planning
 
     assert set(PLANNING_FAILURES) == {pick_planning.REASON_NO_IK, pick_planning.REASON_UNREACHABLE}
 
 
 def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() -> None:
-    from graspseg_ros.declutter_report import ARM_FAILURE_REASONS
+    from graspseg_ros.tasks.declutter.report import ARM_FAILURE_REASONS
 
     assert set(NO_RETRY_FAILURES) == set(PLANNING_FAILURES) | {"collision_on_approach"}
     assert set(NO_RETRY_FAILURES) <= set(ARM_FAILURE_REASONS)
@@ -125,8 +125,8 @@ def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() 
 
 
 def test_a_grasp_past_the_top_down_reach_is_reached_leaning_back() -> None:
-    from graspseg_ros.kinematics import RobotKinematics
-    from graspseg_ros.pick_planning import (PickConfig, plan_approach, plan_reachable_pregrasp, plan_to_pregrasp,
+    from graspseg_ros.arm.kinematics import RobotKinematics
+    from graspseg_ros.arm.pick_planning import (PickConfig, plan_approach, plan_reachable_pregrasp, plan_to_pregrasp,
                                             reach_tilts, top_down_pose)
     from sim_bridge.robots import build_robot_description
 
@@ -309,7 +309,7 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
 
 
 def test_node_dying_mid_episode_ends_it_with_a_failure_record(tmp_path: Path, domain_id: int) -> None:
-    from graspseg_ros.launcher import GraphProcess
+    from graspseg_ros.launch.launcher import GraphProcess
 
     overrides = graph_overrides(Scenario("pile", "packed", 4, split="train", object_source="primitives", seed=5),
                                 Methods(), 1, tmp_path, "dies", save_images=False,
@@ -348,7 +348,7 @@ def test_episode_with_monozone_view_alignment_goes_through_the_alignment_node(tm
 
 
 def test_footprint_width_of_boxes_in_any_pose() -> None:
-    from graspseg_ros.declutter import footprint_width
+    from graspseg_ros.tasks.declutter.rules import footprint_width
 
     lo, hi = (-0.02, -0.06, -0.015), (0.02, 0.06, 0.015)  # a 4 x 12 x 3 cm box
     assert footprint_width(lo, hi, (0.5, 0, 0.015), (0, 0, 0, 1)) == pytest.approx(0.04, abs=1e-4)
@@ -388,7 +388,7 @@ def test_benchmark_unwinds_on_sigterm(tmp_path, monkeypatch):
     ending the process with the graph's nodes left running."""
     import time
 
-    from graspseg_ros import bench_declutter
+    from graspseg_benchmarks import declutter as bench_declutter
 
     cleaned: list[bool] = []
 

@@ -1,4 +1,4 @@
-"""Tests of graspseg_ros.declutter_report: records, metric arithmetic, run folder, benchmark report, drawing."""
+"""Tests of graspseg_ros.tasks.declutter.report: records, metric arithmetic, run folder, benchmark report, drawing."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from graspseg_ros.declutter_report import (
+from graspseg_ros.tasks.declutter.report import (
     AttemptRecord,
     EpisodeRecord,
     attempt_caption,

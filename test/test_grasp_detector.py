@@ -317,7 +317,7 @@ def test_peak_search_around_the_mask_equals_the_whole_crop():
 
 
 def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
-    from graspseg_ros.grasping.selection import instance_boxes
+    from graspseg_ros.instances import instance_boxes
 
     depth, labels = scene([(60, 60, 30, 50, BOX_TOP_Z), (200, 100, 40, 40, 0.58)])
     det = detector()
@@ -333,7 +333,7 @@ def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
 
 
 def test_refine_width_cuts_a_grasp_wider_than_its_mask_to_the_chord_and_the_matching_then_takes_it():
-    from graspseg_ros.grasping.matching import match_by_mask
+    from graspseg_ros.matching.assignment import match_by_mask
     from graspseg_ros.grasping.methods import make_instance_detector
 
     depth, labels = scene([(120, 100, 40, 40, BOX_TOP_Z), (200, 100, 30, 60, BOX_TOP_Z)])

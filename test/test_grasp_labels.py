@@ -1,5 +1,5 @@
 """Tests of the floating gripper's grasp trial and the grasp label generator (sim_bridge.floating_gripper,
-sim_bridge.grasp_labels) on a one-box world: a 4 x 8 x 5 cm box standing on the table."""
+sim_bridge.datasets.grasp_labels) on a one-box world: a 4 x 8 x 5 cm box standing on the table."""
 from __future__ import annotations
 
 import json
@@ -13,9 +13,9 @@ import pytest
 from graspseg_ros.camera_model import CameraIntrinsics, matrix_to_quaternion, quaternion_to_matrix
 from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels, load_grasp_view, view_grasp_maps
 from graspseg_ros.grasping.rectangles import Grasp3D, GraspRectangle, grasp_to_rectangle, rectangle_to_grasp
-from graspseg_ros.segmentation_data import list_shards
+from graspseg_ros.segmentation.data import list_shards
 from sim_bridge.floating_gripper import OUTCOMES, FloatingGripper, GraspTester
-from sim_bridge.grasp_labels import (ANTIPODAL, PERTURBED, RANDOM, CandidateParams, GenerationParams,
+from sim_bridge.datasets.grasp_labels import (ANTIPODAL, PERTURBED, RANDOM, CandidateParams, GenerationParams,
                                      GraspSceneRandomization, generate, main, object_candidates, raise_above_table)
 from sim_bridge.objects import box_urdf
 from sim_bridge.scene import reset_world
@@ -232,7 +232,7 @@ def test_stored_labels_are_consistent(labelled: Path) -> None:
 
 def test_manifest_counts(labelled: Path) -> None:
     info = json.loads((labelled / "manifest.json").read_text())
-    assert info["complete"] and info["generator"] == "sim_bridge.grasp_labels"
+    assert info["complete"] and info["generator"] == "sim_bridge.datasets.grasp_labels"
     assert info["num_views"] == 4 and [s["file"] for s in info["shards"]] == ["shard_00000.npz", "shard_00001.npz"]
     totals = info["totals"]
     assert totals["scenes"] == 2 and totals["views"] == 4 and totals["objects"] == 2

@@ -10,7 +10,7 @@ import pytest
 from graspseg_ros.grasping.grasp_maps import (GraspLabels, GraspMaps, detect_grasps, encode_grasp_maps, find_peaks,
                                               grasp_view_from_npz, rectangle_mask, smooth_maps, view_grasp_maps)
 from graspseg_ros.grasping.rectangles import GraspRectangle, angle_difference
-from graspseg_ros.segmentation_data import write_npz_atomic
+from graspseg_ros.segmentation.data import write_npz_atomic
 
 SHAPE = (240, 320)
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from graspseg_ros.camera_model import CameraIntrinsics, backproject
-from graspseg_ros.grasping.matching import (box_iou, box_rectangle, boxes_from_labels, jaw_contacts,
+from graspseg_ros.matching.assignment import (box_iou, box_rectangle, boxes_from_labels, jaw_contacts,
                                             jaw_footprints, match_by_keypoint_rule, match_by_mask,
                                             summarise_objects)
 from graspseg_ros.grasping.rectangles import GraspRectangle
-from graspseg_ros.grasping.selection import (instance_boxes, instance_stats, is_isolated, order_instances,
-                                             select_grasp)
+from graspseg_ros.instances import instance_boxes, instance_stats, is_isolated, order_instances
+from graspseg_ros.matching.selection import select_grasp
 
 INTR = CameraIntrinsics.realsense_d435(160, 120)
 
@@ -219,7 +219,7 @@ def test_order_and_selection_policies():
 
 
 def test_percentile_linear_is_numpys_default_percentile():
-    from graspseg_ros.grasping.selection import percentile_linear
+    from graspseg_ros.instances import percentile_linear
 
     rng = np.random.default_rng(2)
     for n in (1, 2, 3, 10, 257):

@@ -13,7 +13,7 @@ from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray
 from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import pose_arrays, time_seconds
 from graspseg_ros import contract
-from graspseg_ros.kinematics import Pose
+from graspseg_ros.arm.kinematics import Pose
 
 OVERRIDES = {"sim_bridge": {"capture_rate": 0.0, "scene.num_objects": 4, "scene.type": "packed",
                             "scene.split": "test", "scene.source": "primitives", "scene.settle_time": 1.0},

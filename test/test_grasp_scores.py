@@ -1,4 +1,4 @@
-"""graspseg_ros.grasp_scores: top-down footprints and the OS / OE scores of the three-stage paper (section III)."""
+"""graspseg_ros.arm.grasp_scores: top-down footprints and the OS / OE scores of the three-stage paper (section III)."""
 from __future__ import annotations
 
 import math
@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from graspseg_ros.grasp_scores import (box_surface_points, convex_hull_2d, footprint_anisotropy, footprint_mask,
+from graspseg_ros.arm.grasp_scores import (box_surface_points, convex_hull_2d, footprint_anisotropy, footprint_mask,
                                        footprint_scores, footprint_scores_from_poses, major_orientation,
                                        object_points_world, orientation_score, overlap_score, top_down_footprint,
                                        wrap_angle_difference)
-from graspseg_ros.kinematics import Pose
+from graspseg_ros.arm.kinematics import Pose
 
 BOX = box_surface_points((0.05, 0.025, 0.02))  # a 10 x 5 x 4 cm box (2:1 footprint), centred on its frame
 RESTING = Pose.from_xyz_rpy((0.5, 0.1, 0.02), (0.0, 0.0, 0.0))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from graspseg_ros.grasping.clearance import GripperClearance
-from graspseg_ros.grasping.instance_specific import InstanceSpecificDetector, ISGDConfig
+from graspseg_ros.mcigp.isgd import InstanceSpecificDetector, ISGDConfig
 from graspseg_ros.grasping.methods import make_instance_detector
 from graspseg_ros.grasping.rectangles import angle_difference
 

@@ -1,4 +1,4 @@
-"""graspseg_ros.kinematics: Pose algebra, FK against pybullet, IK accuracy/success, top-down symmetry, hand-eye."""
+"""graspseg_ros.arm.kinematics: Pose algebra, FK against pybullet, IK accuracy/success, top-down symmetry, hand-eye."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from graspseg_ros.kinematics import IKResult, Pose, RobotKinematics, interpolate_pose, rotation_about_z
+from graspseg_ros.arm.kinematics import IKResult, Pose, RobotKinematics, interpolate_pose, rotation_about_z
 from sim_bridge.robots import ROBOT_KINDS, build_robot_description
 from sim_bridge.scene import SceneConfig
 from sim_bridge.simulation import CameraMount, SimConfig, Simulation

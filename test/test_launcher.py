@@ -1,7 +1,7 @@
-"""Tests of graspseg_ros.launcher (graph validation, CLI, supervision, Fast DDS profile).
+"""Tests of graspseg_ros.launch.launcher (graph validation, CLI, supervision, Fast DDS profile).
 
 Processes are started from fixture scripts under test/fixtures/ (absolute paths), so no
-installation is needed; the CLI runs as `python -m graspseg_ros.launcher` from the repo
+installation is needed; the CLI runs as `python -m graspseg_ros.launch.launcher` from the repo
 root with PYTHONPATH pointing at it.
 """
 from __future__ import annotations
@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from graspseg_ros import launcher
-from graspseg_ros.launcher import (
+from graspseg_ros.launch import launcher
+from graspseg_ros.launch.launcher import (
     Graph,
     GraphError,
     GraphProcess,
@@ -70,7 +70,7 @@ def _dummy(name: str, *args: object, **extra: object) -> dict:
 
 
 def _cli(*args: str, **kwargs: object) -> list[str]:
-    return [sys.executable, "-m", "graspseg_ros.launcher", *args]
+    return [sys.executable, "-m", "graspseg_ros.launch.launcher", *args]
 
 
 def _run_cli(*args: str, timeout: float = 30.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:

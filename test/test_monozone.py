@@ -1,4 +1,4 @@
-"""MCIGP helpers (graspseg_ros.monozone) on small synthetic scenes: 640 x 480, fx = fy = 600, table 0.6 m away."""
+"""MCIGP helpers (graspseg_ros.mcigp.monozone) on small synthetic scenes: 640 x 480, fx = fy = 600, table 0.6 m away."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from graspseg_ros import monozone as mz
+from graspseg_ros.mcigp import monozone as mz
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.rectangles import GraspRectangle, angle_difference
 

@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from graspseg_ros import precision
+from graspseg_ros.runtime import precision
 from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig

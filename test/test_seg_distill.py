@@ -9,7 +9,7 @@ import torch
 from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
 from graspseg_ros.segmentation.model import OBJECT, SegmentationUNet, UNetConfig, load_model, save_model
 from graspseg_ros.segmentation.train import main as train_main
-from sim_bridge.uois_data import generate
+from sim_bridge.datasets.uois import generate
 
 TEACHER = UNetConfig(base_channels=8, depth=2, groups=2, max_channels=16)
 

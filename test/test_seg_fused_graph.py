@@ -1,4 +1,4 @@
-"""The segmenter's oneDNN-fused network graph (graspseg_ros.fused_graph): same outputs as the eager net, chosen only
+"""The segmenter's oneDNN-fused network graph (graspseg_ros.runtime.fused_graph): same outputs as the eager net, chosen only
 where it is safe (a checkpoint loaded here, float32), refused or skipped otherwise."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import graspseg_ros.segmentation.segmenter as segmenter_module
-from graspseg_ros.fused_graph import fuse_for_cpu
+from graspseg_ros.runtime.fused_graph import fuse_for_cpu
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, save_model
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 

@@ -13,7 +13,7 @@ from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import load_model
 from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
-from sim_bridge.bench_segmentation import render_views
+from graspseg_benchmarks.segmentation import render_views
 
 # name -> (channels per level, training size, working size, floor on the mean overlap F over the 3 scenes below). The
 # nets score 0.86-0.93 on average over 100 held-out scenes with the node's pipeline; three scenes of 1-25 objects vary

@@ -10,7 +10,7 @@ import torch
 from graspseg_ros.segmentation.model import load_model
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 from graspseg_ros.segmentation.train import main as train_main
-from sim_bridge.uois_data import generate
+from sim_bridge.datasets.uois import generate
 
 
 def test_training_smoke_run_writes_a_loadable_checkpoint(tmp_path, capsys):

@@ -1,4 +1,4 @@
-"""graspseg_ros.trajectories: joint moves, straight Cartesian lines resolved by IK, concatenation."""
+"""graspseg_ros.arm.trajectories: joint moves, straight Cartesian lines resolved by IK, concatenation."""
 from __future__ import annotations
 
 import math
@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from graspseg_ros.kinematics import Pose, RobotKinematics, rotation_about_z
-from graspseg_ros.trajectories import JointPath, PathError, cartesian_line, concatenate, joint_move, move_duration
+from graspseg_ros.arm.kinematics import Pose, RobotKinematics, rotation_about_z
+from graspseg_ros.arm.trajectories import JointPath, PathError, cartesian_line, concatenate, joint_move, move_duration
 from sim_bridge.robots import ROBOT_KINDS, build_robot_description
 
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])

@@ -1,4 +1,4 @@
-"""Tests of the UOIS training-data generator (sim_bridge.uois_data) and its reader (graspseg_ros.segmentation_data)."""
+"""Tests of the UOIS training-data generator (sim_bridge.datasets.uois) and its reader (graspseg_ros.segmentation.data)."""
 from __future__ import annotations
 
 import json
@@ -10,11 +10,11 @@ import torch
 
 from graspseg_ros.camera_model import CameraIntrinsics, backproject
 from graspseg_ros.depth_noise import DepthNoiseParams
-from graspseg_ros.segmentation_data import (BACKGROUND, OBJECT, TABLE, UOISDataset, augment_depth, augment_xyz,
+from graspseg_ros.segmentation.data import (BACKGROUND, OBJECT, TABLE, UOISDataset, augment_depth, augment_xyz,
                                             centre_offsets, decode_depth, encode_depth, list_shards, load_view,
                                             noisy_xyz, semantic_labels, write_npz_atomic)
 from sim_bridge.objects import split_of
-from sim_bridge.uois_data import GenerationParams, SceneRandomization, generate, main
+from sim_bridge.datasets.uois import GenerationParams, SceneRandomization, generate, main
 
 TINY = dict(num_scenes=2, views_per_scene=2, width=96, height=72, seed=5, shard_size=2, split="train",
             randomization=SceneRandomization(num_objects=(1, 3), settle_time=1.0), progress=False)

@@ -12,14 +12,14 @@ from pathlib import Path
 
 import pytest
 
-from graspseg_ros.signals import exit_on_sigterm
-from sim_bridge.worker_pool import die_with_parent
+from graspseg_ros.runtime.signals import exit_on_sigterm
+from sim_bridge.datasets.worker_pool import die_with_parent
 
 ROOT = Path(__file__).resolve().parents[1]
 
 PARENT = textwrap.dedent("""
     import sys, time
-    from sim_bridge.worker_pool import exit_on_sigterm, spawn_pool
+    from sim_bridge.datasets.worker_pool import exit_on_sigterm, spawn_pool
     exit_on_sigterm()
     with spawn_pool(2, time.sleep, (0.0,)) as pool:
         pool.map(time.sleep, [0.0, 0.0])

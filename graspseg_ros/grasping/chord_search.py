@@ -26,7 +26,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .selection import mask_box
+from graspseg_ros.instances import mask_box
 
 __all__ = ["ChordCandidate", "SEARCH_ANGLES_DEG", "chord_candidate_arrays", "chord_candidates", "edge_closing_axes"]
 

@@ -28,10 +28,10 @@ import numpy as np
 
 from graspseg_ros.camera_model import CameraIntrinsics
 
-from .axial_depth import axial_depth_map, from_axial_map, to_axial_map
-from .footprints import FootprintDepth
-from .rectangles import GraspRectangle, wrap_angle
-from .selection import mask_box
+from graspseg_ros.grasping.axial_depth import axial_depth_map, from_axial_map, to_axial_map
+from graspseg_ros.grasping.footprints import FootprintDepth
+from graspseg_ros.grasping.rectangles import GraspRectangle, wrap_angle
+from graspseg_ros.instances import mask_box
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .model import CONTEXT_CHANNELS, GraspNet, valid_median
+from graspseg_ros.grasping.model import CONTEXT_CHANNELS, GraspNet, valid_median
 
 UNSEEN_VALUE = 0.1  # the unseen channel's value outside the image: a 10 cm step in the depth channel's units (m)
 

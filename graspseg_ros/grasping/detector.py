@@ -25,7 +25,7 @@ Pipeline of one call:
      (``GraspNetConfig.context_channels``) also gets the other instances' depth in the window and the window's pixels
      outside the image, as two more channels (`context`); in scene mode both are empty.
 2. network: `predict_maps`, by default `run_network` (BatchNorm folded, channels-last, bf16 weights where the CPU has
-   native bf16, `graspseg_ros.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. With
+   native bf16, `graspseg_ros.runtime.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. With
    ``test_time_flips`` 2 or 4 the net also sees each crop mirrored, and the maps are averaged back
    (`flip_average`; 2x / 4x the net's cost).
    `geometric.MaskGeometryDetector` replaces it by maps computed from the instance masks.
@@ -76,19 +76,19 @@ import torch
 from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
-from graspseg_ros.fused_graph import check_network_graph, choose_network_graph
-from graspseg_ros.precision import use_bf16
+from graspseg_ros.runtime.fused_graph import check_network_graph, choose_network_graph
+from graspseg_ros.runtime.precision import use_bf16
 
-from .chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
-from .clearance import ClearanceDepth, GripperClearance, grippers_fit, mask_chord_px, prepare_depth, turned_grasps
-from .context import context_tensor
-from .flip_average import check_flips, flipped_batch, merge_flipped
-from .grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
-from .model import GraspNet, inference_copy, load_model, prepare_depth_input, valid_median
-from .net_graph import PerCropFusedNet
-from .rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
-from .selection import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
-                        order_instances)
+from graspseg_ros.grasping.chord_search import SEARCH_ANGLES_DEG, chord_candidate_arrays, edge_closing_axes
+from graspseg_ros.grasping.clearance import ClearanceDepth, GripperClearance, grippers_fit, mask_chord_px, prepare_depth, turned_grasps
+from graspseg_ros.grasping.context import context_tensor
+from graspseg_ros.grasping.flip_average import check_flips, flipped_batch, merge_flipped
+from graspseg_ros.grasping.grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
+from graspseg_ros.grasping.model import GraspNet, inference_copy, load_model, prepare_depth_input, valid_median
+from graspseg_ros.grasping.net_graph import PerCropFusedNet
+from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, Grasp3D, GraspRectangle, rectangle_to_grasp
+from graspseg_ros.instances import (DEFAULT_ISOLATION_PX, check_labels, instance_boxes, instance_stats, mask_box,
+                                    order_instances)
 
 SCENE_MODES = ("centre", "tiles")
 BACKGROUND_MODES = ("plane", "median")
@@ -328,7 +328,7 @@ class GraspDetector:
     model_or_path: a `GraspNet`, a checkpoint path (`model.load_model`) or any module returning the four maps
     (quality logits, cos 2θ, sin 2θ, width / max_width_px; then ``max_width_px`` must be given). crop_size: net input
     side (px). threads: torch intra-op threads to set (None: leave). bf16: bf16 inference: True / 'bf16', False /
-    'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.precision`). quality_threshold,
+    'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.runtime.precision`). quality_threshold,
     top_k, nms_distance_px, smoothing_sigma: peak detection on the smoothed quality map (crop pixels).
     max_width_m: cap on the 3D opening. label_open_margin_m: how much wider than the contact width the jaw openings
     of the net's labels were (None: the checkpoint metadata's ``label_open_margin_m``, else 0); subtracted, at the
@@ -535,7 +535,7 @@ class GraspDetector:
     @staticmethod
     def _instance_box(labels: np.ndarray, instance_id: int,
                       boxes: dict[int, tuple[slice, slice]] | None) -> tuple[int, int, int, int]:
-        """(x, y, w, h) of the instance's pixels, from ``boxes`` (`selection.instance_boxes`) when given."""
+        """(x, y, w, h) of the instance's pixels, from ``boxes`` (`instances.instance_boxes`) when given."""
         if boxes is not None:
             if instance_id not in boxes:
                 raise ValueError(f"instance {instance_id} is not in the label image")
@@ -557,7 +557,7 @@ class GraspDetector:
                        instance_id: int, boxes: dict[int, tuple[slice, slice]] | None = None,
                        neighbours: bool | None = None) -> _Crop | None:
         """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp).
-        ``boxes``: `selection.instance_boxes` of ``labels``, when the caller has them. ``neighbours``: also resample
+        ``boxes``: `instances.instance_boxes` of ``labels``, when the caller has them. ``neighbours``: also resample
         the other instances' depth (default: when the net takes context channels)."""
         window = self._window_around(self._instance_box(labels, instance_id, boxes))
         d = _window_slice(depth, window, np.nan)
@@ -917,7 +917,7 @@ class GraspDetector:
                          instance_ids: Sequence[int] | None = None, rgb: np.ndarray | None = None, *,
                          boxes: dict[int, tuple[slice, slice]] | None = None) -> dict[int, list[Grasp2D3D]]:
         """`detect_instance` for several instances in one network batch: {id: grasps}. ``instance_ids`` None: all
-        instances, in `choose_instances` order. ``boxes``: `selection.instance_boxes` of ``labels`` when the caller
+        instances, in `choose_instances` order. ``boxes``: `instances.instance_boxes` of ``labels`` when the caller
         has them already (one pass over the image less)."""
         t0 = time.perf_counter()
         depth = self._check_depth(depth_m, intrinsics)
@@ -944,8 +944,8 @@ class GraspDetector:
     def choose_instances(self, labels: np.ndarray, depth_m: np.ndarray, policy: str = "isolated_first", *,
                          boxes: dict[int, tuple[slice, slice]] | None = None) -> list[int]:
         """Instance ids in the order to try them: 'isolated_first' (isolated instances, then the others, each
-        closest to the camera first; Fast UOIS) or 'closest_to_camera' (`selection.order_instances`). ``boxes``:
-        `selection.instance_boxes` of ``labels`` when the caller has them already."""
+        closest to the camera first; Fast UOIS) or 'closest_to_camera' (`instances.order_instances`). ``boxes``:
+        `instances.instance_boxes` of ``labels`` when the caller has them already."""
         lab = check_labels(labels)
         return order_instances(instance_stats(lab, depth_m, self.isolation_px, boxes=boxes), policy)
 

@@ -13,7 +13,7 @@ beyond it). Each prediction is therefore scored as the rectangle of the opening 
 (`JawOpening`, read from the labels' manifest), as Cornell's and Jacquard's rectangles are the open gripper's.
 Two subsets are also counted apart: objects fully in view (no mask pixel on the image border: a cut-off object's
 visible part need not show how it lies), and isolated objects (no other instance within
-`selection.DEFAULT_ISOLATION_PX` px); one-object data sets such as Cornell and Jacquard hold objects that are both.
+`instances.DEFAULT_ISOLATION_PX` px); one-object data sets such as Cornell and Jacquard hold objects that are both.
 """
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ import numpy as np
 from graspseg_ros.grasping.grasp_maps import load_grasp_view
 from graspseg_ros.grasping.rectangles import (GraspRectangle, rectangle_match, rectangle_to_grasp,
                                               rectangles_from_array)
-from graspseg_ros.grasping.selection import is_isolated
-from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
+from graspseg_ros.instances import is_isolated
+from graspseg_ros.segmentation.data import MANIFEST_NAME, list_shards
 
 LOG = logging.getLogger(__name__)
 
@@ -50,7 +50,7 @@ class MaskEdgeAngles:
         self.detector, self.step_deg = detector, float(step_deg)
 
     def detect_instance(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int, intrinsics) -> list:
-        from graspseg_ros.monozone import optimise_angle
+        from graspseg_ros.mcigp.monozone import optimise_angle
 
         mask = np.asarray(labels) == int(instance_id)
         out = []

@@ -24,7 +24,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from .grasp_maps import angle_bin_centres
+from graspseg_ros.grasping.grasp_maps import angle_bin_centres
 
 __all__ = ["FLIP_COUNTS", "MergedMaps", "check_flips", "flipped_batch", "merge_flipped"]
 

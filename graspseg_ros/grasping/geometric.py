@@ -62,11 +62,11 @@ from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
 
-from .clearance import GripperClearance
-from .detector import Grasp2D3D, GraspDetector, _Crop
-from .grasp_maps import GraspMaps, peak_pixel, peak_quality
-from .rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
-from .selection import DEFAULT_ISOLATION_PX, mask_box
+from graspseg_ros.grasping.clearance import GripperClearance
+from graspseg_ros.grasping.detector import Grasp2D3D, GraspDetector, _Crop
+from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_pixel, peak_quality
+from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
+from graspseg_ros.instances import DEFAULT_ISOLATION_PX, mask_box
 
 __all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask",
            "touches_unseen"]

@@ -16,8 +16,8 @@ likewise, the width is averaged over the nearby pixels where it is positive (sig
 threshold are kept greedily from the best down with a minimum distance between them (non-maximum suppression), top
 k; each becomes a rectangle with angle 0.5 atan2(sin2, cos2) and width = width map * max_width_px at the peak.
 
-Stored labels: :class:`GraspLabels` reads the per-view grasp arrays of the shards that ``sim_bridge.grasp_labels``
-writes (the shards are UOIS shards as well, see graspseg_ros.segmentation_data, with these extra members).
+Stored labels: :class:`GraspLabels` reads the per-view grasp arrays of the shards that ``sim_bridge.datasets.grasp_labels``
+writes (the shards are UOIS shards as well, see graspseg_ros.segmentation.data, with these extra members).
 """
 from __future__ import annotations
 
@@ -328,7 +328,7 @@ class GraspLabels:
 
 @dataclass
 class GraspView:
-    """One stored view: ``view`` (graspseg_ros.segmentation_data.UOISView: depth, instances, semantic, intrinsics,
+    """One stored view: ``view`` (graspseg_ros.segmentation.data.UOISView: depth, instances, semantic, intrinsics,
     camera pose, object keys, meta), its grasp ``labels`` and ``object_poses`` (K, 7) float64, the world pose
     (x, y, z, qx, qy, qz, qw) of each object when the view was rendered (label k is row k - 1)."""
 
@@ -339,7 +339,7 @@ class GraspView:
 
 def grasp_view_from_npz(npz: Mapping[str, np.ndarray], index: int) -> GraspView:
     """View ``index`` of an opened grasp shard (``np.load`` result)."""
-    from graspseg_ros.segmentation_data import view_from_npz
+    from graspseg_ros.segmentation.data import view_from_npz
 
     return GraspView(view_from_npz(npz, index), GraspLabels.from_npz(npz, index),
                      np.asarray(npz[f"object_poses_{int(index):04d}"], dtype=np.float64))

@@ -14,9 +14,9 @@ from typing import Any, Mapping
 
 from graspseg_ros.paths import resolve_weights
 
-from .clearance import gripper_clearance_from
-from .detector import GraspDetector
-from .geometric import MaskGeometryDetector
+from graspseg_ros.grasping.clearance import gripper_clearance_from
+from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.grasping.geometric import MaskGeometryDetector
 
 DETECTION_METHODS: tuple[str, ...] = ("net", "mask_geometry")
 DEFAULT_WEIGHTS = "grasp_net_lite_context.pt"  # weights/README.md

@@ -2,7 +2,7 @@
 
 `PerCropFusedNet` wraps the inference copy of a `model.GraspNet` (BatchNorm folded, float32, channels-last): the
 encoder (stem, the three downsampling convolutions, the residual blocks) becomes the frozen, fused TorchScript graph
-of `graspseg_ros.fused_graph.fuse_for_cpu` for one ``[1, C, S, S]`` crop; the decoder (transposed convolutions,
+of `graspseg_ros.runtime.fused_graph.fuse_for_cpu` for one ``[1, C, S, S]`` crop; the decoder (transposed convolutions,
 skips, refinement, heads) runs eagerly, since oneDNN's graph of the transposed convolutions is slow (the whole net
 fused ran 5x slower, `fused_graph`'s docstring). A batch is run one crop at a time, which on its own is faster on a
 CPU with small caches than the batch at once.
@@ -22,9 +22,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from graspseg_ros.fused_graph import fuse_for_cpu
+from graspseg_ros.runtime.fused_graph import fuse_for_cpu
 
-from .model import BinnedGraspNetOutput, GraspNet, GraspNetConfig, GraspNetOutput
+from graspseg_ros.grasping.model import BinnedGraspNetOutput, GraspNet, GraspNetConfig, GraspNetOutput
 
 class _Encoder(nn.Module):
     def __init__(self, net: GraspNet) -> None:

@@ -36,7 +36,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from graspseg_ros.cpu_threads import limit_blas_threads
+from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.grasping.context import context_input, with_context
 from graspseg_ros.grasping.detector import CropWindow, GraspDetector
 from graspseg_ros.grasping.distill import grasp_distillation_loss
@@ -45,8 +45,8 @@ from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_
 from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, inference_copy,
                                          load_model, normalise_depth, save_model, valid_median)
 from graspseg_ros.grasping.rectangles import rectangles_from_array
-from graspseg_ros.segmentation_data import MANIFEST_NAME, list_shards
-from graspseg_ros.signals import exit_on_sigterm
+from graspseg_ros.segmentation.data import MANIFEST_NAME, list_shards
+from graspseg_ros.runtime.signals import exit_on_sigterm
 from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
 
 BEST_KEY = "best_val_top1"  # metadata key of the best validation top-1 rectangle accuracy

@@ -4,13 +4,13 @@ Modules: `model` (network, checkpoints, input preparation), `clustering` (adapti
 Gaussian mean shift), `postprocess` (mask clean-up), `segmenter` (the whole pipeline), `losses` (training),
 `metrics` (UOIS overlap / boundary P/R/F).
 """
-from .clustering import ClusteringConfig, adaptive_seeds, cluster, distance_seeds, mean_shift, merge_modes, \
+from graspseg_ros.segmentation.clustering import ClusteringConfig, adaptive_seeds, cluster, distance_seeds, mean_shift, merge_modes, \
     random_seeds
 from graspseg_ros.checkpoints import CheckpointError
 
-from .model import SegmentationUNet, UNetConfig, load_model, save_model
-from .postprocess import PostprocessConfig, postprocess
-from .segmenter import FastUOISSegmenter, SegmentationResult, Segmenter
+from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, load_model, save_model
+from graspseg_ros.segmentation.postprocess import PostprocessConfig, postprocess
+from graspseg_ros.segmentation.segmenter import FastUOISSegmenter, SegmentationResult, Segmenter
 
 __all__ = [
     "CheckpointError", "ClusteringConfig", "FastUOISSegmenter", "PostprocessConfig", "SegmentationResult",

@@ -42,7 +42,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from .clustering import adaptive_seeds, mean_shift, planar_offset_norm
+from graspseg_ros.segmentation.clustering import adaptive_seeds, mean_shift, planar_offset_norm
 
 DEFAULT_WEIGHTS = (3.0, 5.0, 1.0, 1.0)
 LOSS_NAMES = ("semantic", "offset", "clustering", "separation")

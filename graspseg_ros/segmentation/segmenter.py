@@ -5,8 +5,8 @@
 1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest by
    default), NaN -> 0;
 2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native bf16
-   (`graspseg_ros.precision`), else in float32, there as a oneDNN-fused graph for the working size
-   (``network_graph``, `graspseg_ros.fused_graph`: 25 % faster, same outputs);
+   (`graspseg_ros.runtime.precision`), else in float32, there as a oneDNN-fused graph for the working size
+   (``network_graph``, `graspseg_ros.runtime.fused_graph`: 25 % faster, same outputs);
    semantic = argmax of the logits, foreground = object class on valid pixels;
 3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
 4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
@@ -28,7 +28,7 @@ run on one network output.
 Threads: on a shared 2-core machine start the process with ``OMP_WAIT_POLICY=PASSIVE`` (before torch is imported).
 With the default spin-waiting OpenMP, a 2-thread forward pass was measured 20x slower (960 ms instead of 43 ms at
 320x240) while another process kept both cores busy; with PASSIVE it ran as fast as 1 thread. Keep numpy's OpenBLAS
-on one thread too (`graspseg_ros.cpu_threads.limit_blas_threads`, called by the nodes and the benchmarks): its
+on one thread too (`graspseg_ros.runtime.cpu_threads.limit_blas_threads`, called by the nodes and the benchmarks): its
 spinning workers cost the node's pipeline 20-40 % per frame.
 """
 from __future__ import annotations
@@ -42,14 +42,14 @@ import numpy as np
 import torch
 from torch import nn
 
-from graspseg_ros.fused_graph import check_network_graph, choose_network_graph, fuse_for_cpu
-from graspseg_ros.precision import use_bf16
+from graspseg_ros.runtime.fused_graph import check_network_graph, choose_network_graph, fuse_for_cpu
+from graspseg_ros.runtime.precision import use_bf16
 
-from .clustering import ClusteringConfig, cluster_with_info
-from .model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input, resize_cloud,
+from graspseg_ros.segmentation.clustering import ClusteringConfig, cluster_with_info
+from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input, resize_cloud,
                     valid_mask)
-from .postprocess import PostprocessConfig, postprocess, relabel_sequential, resize_labels, upsample_labels_by_depth
-from .table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
+from graspseg_ros.segmentation.postprocess import PostprocessConfig, postprocess, relabel_sequential, resize_labels, upsample_labels_by_depth
+from graspseg_ros.segmentation.table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
 
 DEFAULT_WEIGHTS = "fast_uois_lowres.pt"  # the shipped checkpoint the node and the benchmarks use by default
 DEFAULT_INFERENCE_SIZE = (320, 240)
@@ -106,11 +106,11 @@ class FastUOISSegmenter:
     the checkpoint metadata's 'inference_size' (a recommended working size) or else its 'input_size' (the training
     size) if present, else 320 x 240. clustering / postprocessing: configs.
     threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net:
-    True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.precision`).
+    True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.runtime.precision`).
     min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
     passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
     docstring). table_plane: step 5 of the module docstring (None or a zero margin: off).
-    network_graph: how the net runs: 'eager' (the module itself), 'fused' (`graspseg_ros.fused_graph.fuse_for_cpu` for
+    network_graph: how the net runs: 'eager' (the module itself), 'fused' (`graspseg_ros.runtime.fused_graph.fuse_for_cpu` for
     the working size; float32 only) or 'auto' = fused when the model was loaded here from a checkpoint and runs in
     float32, else eager (a module passed in may still be trained, and its weights would be copied into the graph).
     ``network_graph_used`` says which one runs.
@@ -263,6 +263,27 @@ class FastUOISSegmenter:
                    "postprocess": info["postprocess_ms"] + (t4 - t3) * 1e3, "total": (t4 - t0) * 1e3}
         counts = {k: int(info[k]) for k in ("num_votes", "num_seeds", "num_modes")}
         return SegmentationResult(labels, semantic, timings, num, counts)
+
+    @property
+    def notes(self) -> list[str]:
+        """Warnings about how the segmenter runs (a fused graph that fell back to eager, a padded working size)."""
+        out = [self.network_graph_note] if self.network_graph_note else []
+        if self.padded:
+            width, height = self.inference_size
+            out.append(f"inference size {width}x{height} is not a multiple of {self.model.config.multiple}: the "
+                       f"network pads it, which costs accuracy at the border (docs/segmentation.md)")
+        return out
+
+    @property
+    def summary(self) -> str:
+        from graspseg_ros.runtime.precision import precision_name
+
+        return (f"{self.inference_size[0]}x{self.inference_size[1]} in {precision_name(self.bf16)}, "
+                f"{self.network_graph_used} graph")
+
+    def segment_frame(self, frame: Any) -> SegmentationResult:
+        """Segment a `graspseg_ros.perception.frame.Frame` (its depth back-projected with its intrinsics)."""
+        return self.segment(frame.cloud())
 
 
 def segmenter_settings(params: Mapping[str, Any]) -> dict[str, Any]:

@@ -28,14 +28,14 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import ConcatDataset
 
-from graspseg_ros.cpu_threads import limit_blas_threads
+from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
 from graspseg_ros.segmentation.losses import LossConfig, total_loss
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, count_parameters, load_model, save_model
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
-from graspseg_ros.segmentation_data import UOISDataset
-from graspseg_ros.signals import exit_on_sigterm
+from graspseg_ros.segmentation.data import UOISDataset
+from graspseg_ros.runtime.signals import exit_on_sigterm
 from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
 
 BEST_KEY = "best_val_f"  # metadata key of the best validation overlap F

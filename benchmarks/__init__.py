@@ -1,0 +1,1 @@
+"""Benchmark commands of graspseg_ros (installed as `graspseg_benchmarks`)."""

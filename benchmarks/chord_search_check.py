@@ -1,0 +1,134 @@
+"""What the chord search (`search_when_blocked`) changes in the grasp_detection node's `mask_geometry` grasps (kept
+script).
+
+1. Scattered objects: scenes of ``--scattered-objects`` graspable test-split objects dropped over the default spawn
+   area (seeds 100, 101, ...), one capture each from the eye-in-hand camera at the observation pose, ground-truth
+   instance masks (so that segmentation errors do not enter). Every object with at least 150 visible pixels gets the
+   top-1 grasp of the node's detector with the search off and on, each tried with the floating Panda hand in that
+   scene (approach, close, lift, shake; `sim_bridge.floating_gripper.GraspTester`). Tallied per variant: the trial
+   outcomes and ``no_grasp`` (the detector gave the object none).
+2. Piles: the declutter benchmark's high-clutter scenes (50 graspable test-split objects, seeds 0, 1, ...), the first
+   12 instances in isolated-first order (the node's max_instances): how many have a grasp, and the detection time per
+   frame (median and p90 of 3 runs per frame per variant, the variants alternated).
+
+    .venv/bin/python benchmarks/chord_search_check.py [--scattered-scenes 8] [--pile-scenes 6] [--json out.json]
+
+``--compare KEY=A,B`` compares two values of another config/grasping.yaml parameter instead (the variants named
+``KEY=A`` and ``KEY=B``), the rest as configured; e.g. ``--compare width_margin=0.02,0.015``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def build_and_capture(sim, num_objects: int, seed: int):
+    """A pile of ``num_objects`` graspable test-split objects (seed ``seed``) in ``sim`` (None: a new simulation)
+    and one capture from the eye-in-hand camera at the observation pose: (sim, capture)."""
+    from graspseg_ros.tasks.declutter.rules import GRASPABLE_REST_WIDTH
+    from sim_bridge.scene import SceneConfig
+    from sim_bridge.simulation import SimConfig, Simulation
+
+    scene = SceneConfig(scene_type="pile", num_objects=num_objects, seed=seed, source="mixed", split="test",
+                        max_rest_width=GRASPABLE_REST_WIDTH)
+    if sim is None:
+        sim = Simulation(SimConfig(scene=scene))
+    else:
+        sim.reset(scene)
+    return sim, sim.capture()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scattered-scenes", type=int, default=8)
+    parser.add_argument("--scattered-objects", type=int, default=12)
+    parser.add_argument("--pile-scenes", type=int, default=6)
+    parser.add_argument("--json", default="")
+    parser.add_argument("--compare", default="", help="KEY=A,B: two values of a grasping.yaml parameter")
+    args = parser.parse_args(argv)
+
+    from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+
+    limit_blas_threads(1)  # as the nodes
+    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+    from graspseg_ros.arm.kinematics import Pose
+    from graspseg_ros.paths import configured_parameters
+    from graspseg_benchmarks.grasping import trial_opening
+    from graspseg_benchmarks.sim import write_figures
+    from sim_bridge.floating_gripper import GraspTester
+
+    params = configured_parameters("grasping.yaml", "grasp_detection")
+    if args.compare:
+        key, _, values = args.compare.partition("=")
+        if key not in params or len(values.split(",")) != 2:
+            parser.error(f"--compare wants KEY=A,B with KEY a grasp_detection parameter, got {args.compare!r}")
+        kind = type(params[key])
+        settings = {f"{key}={v}": {key: (v.lower() == "true") if kind is bool else kind(v)} for v in values.split(",")}
+    else:
+        settings = {"search_off": {"search_when_blocked": False}, "search_on": {"search_when_blocked": True}}
+    variants = {name: make_instance_detector("mask_geometry", **detector_settings(dict(params, **change)))
+                for name, change in settings.items()}
+    max_instances = int(params["max_instances"])
+    results: dict = {"scattered": {name: {"objects": 0, "outcomes": {}} for name in variants},
+                     "piles": {name: {"instances": 0, "with_grasp": 0, "ms": []} for name in variants}}
+    t0 = time.perf_counter()
+    sim = None
+    try:
+        for k in range(args.scattered_scenes):
+            sim, cap = build_and_capture(sim, args.scattered_objects, 100 + k)
+            depth, labels, intr = cap.depth, cap.instances.astype(np.int32), cap.intrinsics
+            body_of = {o.label: o.body_id for o in sim.objects}
+            ids = [int(i) for i in np.unique(labels) if i in body_of and (labels == i).sum() >= 150]
+            camera = Pose(cap.position, cap.quaternion_xyzw)
+            tester = GraspTester(sim.client)
+            try:
+                for name, det in variants.items():
+                    tally = results["scattered"][name]
+                    grasps = det.detect_instances(depth, labels, intr, ids)
+                    for i in ids:
+                        tally["objects"] += 1
+                        if not grasps[i]:
+                            outcome = "no_grasp"
+                        else:
+                            g = grasps[i][0]
+                            pose = camera @ Pose(g.position, g.quaternion)
+                            outcome = tester.test(pose.position, pose.quaternion, trial_opening(g),
+                                                  target_body=body_of[i]).outcome
+                        tally["outcomes"][outcome] = tally["outcomes"].get(outcome, 0) + 1
+            finally:
+                tester.close()
+            print(f"scattered scene {k}: {results['scattered']}", file=sys.stderr, flush=True)
+        for k in range(args.pile_scenes):
+            sim, cap = build_and_capture(sim, 50, k)
+            depth, labels, intr = cap.depth, cap.instances.astype(np.int32), cap.intrinsics
+            ids = next(iter(variants.values())).choose_instances(labels, depth)[:max_instances]
+            for rep in range(3):
+                for name, det in variants.items():
+                    t = time.perf_counter()
+                    grasps = det.detect_instances(depth, labels, intr, ids)
+                    results["piles"][name]["ms"].append(1e3 * (time.perf_counter() - t))
+                    if rep == 0:
+                        results["piles"][name]["instances"] += len(ids)
+                        results["piles"][name]["with_grasp"] += sum(bool(v) for v in grasps.values())
+    finally:
+        if sim is not None:
+            sim.close()
+    for name, tally in results["scattered"].items():
+        tally["held"] = tally["outcomes"].get("success", 0)
+    for name, pile in results["piles"].items():
+        ms = np.asarray(pile.pop("ms"), float) if pile["ms"] else np.array([np.nan])
+        pile["detection_ms"] = {"median": float(np.median(ms)), "p90": float(np.percentile(ms, 90))}
+    results.update(scattered_scenes=args.scattered_scenes, scattered_objects=args.scattered_objects,
+                   pile_scenes=args.pile_scenes, wall_s=time.perf_counter() - t0)
+    print(json.dumps(results, indent=1))
+    write_figures(Path(args.json) if args.json else None, results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""Rectangle top-1 / top-5 of grasp net checkpoints on several label sets (kept script; docs/benchmarks.md,
+"2026-12-18 (evening): the grasp net fine-tuned on densely labelled training views").
+
+For every ``--weights`` file and every ``--labels`` set: the net alone (instance mode, float32, predictions widened
+to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
+clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
+config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp). Then
+the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step). ``--flips 1 2``
+scores each variant also with the crops mirrored at test time (`graspseg_ros.grasping.flip_average`).
+``--context-zeroed`` also scores a net with context channels (`graspseg_ros.grasping.context`) with those channels
+set to 0 at test time: the same net told that there are no neighbours and no image border (an ablation).
+
+    .venv/bin/python benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
+        --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", type=Path, nargs="+", required=True, help="grasp net checkpoints")
+    parser.add_argument("--labels", type=Path, nargs="+", required=True, help="labelled held-out sets")
+    parser.add_argument("--no-checked", action="store_true", help="only the net alone")
+    parser.add_argument("--flips", type=int, nargs="+", default=[1],
+                        help="test-time mirror counts to score (1, 2, 4: the detector's test_time_flips)")
+    parser.add_argument("--context-zeroed", action="store_true",
+                        help="also score context nets with their context channels zeroed")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+
+    from graspseg_ros.grasping.evaluation import CheckedFirst, rectangle_accuracy
+    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
+    from graspseg_ros.paths import configured_parameters
+
+    node = configured_parameters("grasping.yaml", "grasp_detection")
+    node.update(threads=args.threads, precision="fp32")
+    rows = []
+    for weights in args.weights:
+        variants = {}
+        for flips in args.flips:
+            suffix = "" if flips == 1 else f", flips {flips}"
+            plain = make_instance_detector("net", weights=weights, threads=args.threads, bf16="fp32", warmup_runs=1,
+                                           test_time_flips=flips)
+            variants["net" + suffix] = plain
+            if not args.no_checked:
+                checked = make_instance_detector("net", weights=weights,
+                                                 **dict(detector_settings(node), test_time_flips=flips))
+                variants["net, checked first" + suffix] = CheckedFirst(checked, plain)
+            if args.context_zeroed and plain.context_channels:
+                variants["net, context zeroed" + suffix] = context_zeroed(weights, args.threads, flips)
+        for labels in args.labels:
+            for name, detector in variants.items():
+                r = rectangle_accuracy(detector, labels).to_dict()
+                rows.append({"weights": str(weights), "labels": str(labels), "variant": name, **r})
+                print(f"{str(weights):40s} {labels.name:16s} {name:30s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+                      f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})"
+                      f"  isolated {100 * r['isolated_top1']:5.1f} % ({r['isolated_objects']})  objects "
+                      f"{r['objects']}", flush=True)
+    pooled = pooled_rows(rows, [labels for labels in args.labels if labels.name != "val_densest"])
+    for r in pooled:
+        print(f"{r['weights']:40s} {'pooled test sets':16s} {r['variant']:30s} top-1 {100 * r['top1']:5.1f} %  top-5 "
+              f"{100 * r['top5']:5.1f} %  in view {100 * r['in_view_top1']:5.1f} % ({r['in_view_objects']})  cut off "
+              f"{100 * r['cut_off_top1']:5.1f} % ({r['objects'] - r['in_view_objects']})  objects {r['objects']}")
+    if args.json:
+        args.json.write_text(json.dumps({"command": " ".join(sys.argv), "rows": rows, "pooled": pooled}, indent=1,
+                                        sort_keys=True) + "\n")
+    return 0
+
+
+def context_zeroed(weights: Path, threads: int, flips: int):
+    """A detector of the checkpoint ``weights`` (a net with context channels) that feeds it zeros in those
+    channels."""
+    from graspseg_ros.grasping.detector import GraspDetector
+
+    class ContextZeroed(GraspDetector):
+        def predict_maps(self, crops, batch, intrinsics):
+            batch = batch.clone()
+            batch[:, -self.context_channels:] = 0.0
+            return super().predict_maps(crops, batch, intrinsics)
+
+    return ContextZeroed(weights, threads=threads, bf16="fp32", warmup_runs=1, test_time_flips=flips)
+
+
+def pooled_rows(rows: list[dict], sets: list[Path]) -> list[dict]:
+    """Per (weights, variant): top-1 / top-5 over all objects of ``sets`` together (each set weighted by its objects),
+    and of the objects fully in view and cut off by the border."""
+    names = {str(s) for s in sets}
+    out = []
+    for key in dict.fromkeys((r["weights"], r["variant"]) for r in rows):
+        chosen = [r for r in rows if (r["weights"], r["variant"]) == key and r["labels"] in names]
+        n = sum(r["objects"] for r in chosen)
+        n_view = sum(r["in_view_objects"] for r in chosen)
+        if not n:
+            continue
+        hits = {k: sum(r[k] * r["objects"] for r in chosen) for k in ("top1", "top5")}
+        view_hits = sum(r["in_view_top1"] * r["in_view_objects"] for r in chosen)
+        out.append({"weights": key[0], "variant": key[1], "sets": sorted(names), "objects": n,
+                    "in_view_objects": n_view, "top1": hits["top1"] / n, "top5": hits["top5"] / n,
+                    "in_view_top1": view_hits / n_view if n_view else 0.0,
+                    "cut_off_top1": (hits["top1"] - view_hits) / (n - n_view) if n > n_view else 0.0})
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())

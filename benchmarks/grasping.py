@@ -1,0 +1,357 @@
+"""`graspseg-bench-grasping`: grasp detection on held-out objects (prints figures; not a test).
+
+1. Rectangle accuracy: on labelled views of test-split objects (``graspseg-gen-grasps --split test``), the grasp net
+   runs on each object's instance-masked depth (ground-truth instances, so this isolates the grasp stage); top-1 /
+   top-5 = the best / any of the 5 best predictions matches a physically validated successful rectangle of that
+   object (IoU > 0.25, angle difference < 30 degrees), object-wise; each prediction widened to the jaw opening the
+   labels would have used for it; also over the objects fully in view and over the isolated ones
+   (`graspseg_ros.grasping.evaluation`). ``--test-time-flips`` sets the net's test-time mirroring here and in 2.-4.
+   (`graspseg_ros.grasping.flip_average`; default: the node's).
+2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net on
+   at most ``--max-instances`` instances in policy order, as the grasp_detection node -> mask matching ->
+   isolated-first selection) picks one grasp per scene, which the floating Panda hand
+   then tries in that scene (approach, close, lift, shake).
+3. Physical top-1: per object of fresh held-out scenes (ground-truth instance), the top-1 grasp is tried with the
+   floating hand; success = that object held through lift and shake. Unlike the rectangle metric this does not
+   depend on which grasps the labelling happened to try.
+4. Latency per stage (median, p90) at 640x480, the views of 2. processed back to back: segmentation (from the depth
+   image), grasp detection, matching + selection, with the detectors configured as the grasp_detection node
+   (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop. With 2., the
+   host's speed reference (`HOST_REFERENCE_WEIGHTS` on one crop, timed before and after the pipelines) and each
+   pipeline's median total in units of it (``total_per_reference_crop``), which compares across the host's hours.
+
+Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
+(`evaluation.MaskEdgeAngles`), the model-free ``mask_geometry`` detector (with ``--physical-methods`` also on the same
+scenes), and both with the node's clearance check, falling back to the unchecked detector for an object the check
+leaves without a grasp (`evaluation.CheckedFirst`).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from graspseg_benchmarks.sim import write_figures
+
+
+# The host's speed reference: this net on one 224 x 224 crop, timed in every run with physical trials. The host is
+# shared and its speed varies by 1.3-2 x from hour to hour; a pipeline's total over the reference's time in the same
+# run is a figure that compares across hours (docs/benchmarks.md)
+HOST_REFERENCE_WEIGHTS = "grasp_net_context.pt"
+
+
+def crop_times(detector, runs: int = 30) -> list[float]:
+    """ms of ``runs`` calls of the detector's net on one all-zero crop."""
+    import torch
+
+    crop = torch.zeros(1, detector.in_channels, detector.crop_size, detector.crop_size)
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        detector.run_network(crop)
+        times.append(1e3 * (time.perf_counter() - t))
+    return times
+
+
+def stats(values: list[float]) -> dict[str, float]:
+    arr = np.asarray(values, float) if values else np.array([np.nan])
+    return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90)), "n": len(values)}
+
+
+def trial_opening(grasp) -> float:
+    """The pre-grasp opening (m) a trial of ``grasp`` uses: its width + the pick planner's 2 cm margin, at most the
+    hand's 8 cm."""
+    return min(grasp.width_m + 0.02, 0.08)
+
+
+def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
+    """The selected grasp of each of ``scenes`` fresh held-out scenes tried with the floating hand. Three passes: the
+    scenes are built and rendered; the perception pipeline runs on the views back to back, as the nodes run on a
+    stream of frames, each stage timed (segmentation from the depth image, back-projection included; the
+    grasp_detection node's frame; the object_grasp_matching node's frame with selection); then each scene is built
+    again (scenes are deterministic in (seed, scene)) and its selected grasp tried."""
+    from graspseg_ros.camera_model import backproject
+    from graspseg_ros.matching.assignment import match_by_mask, summarise_objects
+    from graspseg_ros.instances import instance_boxes
+    from graspseg_ros.matching.selection import select_grasp
+    from graspseg_ros.arm.kinematics import Pose
+    from sim_bridge.floating_gripper import GraspTester
+    from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
+
+    order = "isolated_first" if policy == "best_quality" else policy  # instance order (the node's instance_order)
+    labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
+                                            shard_size=1))
+    intr = labeler.intrinsics
+    outcomes: dict[str, int] = {}
+    timings: dict[str, list[float]] = {"segmentation": [], "grasp_detection": [], "matching": [], "total": []}
+    successes = 0
+    try:
+        captures = []
+        for scene in range(scenes):
+            rng = scene_rng(seed, scene)
+            world, objects, _ = labeler._build_scene(rng)
+            (view,) = labeler._render_views(rng, world, objects)
+            captures.append(view["capture"])
+        choices = []
+        for cap in captures:
+            t0 = time.perf_counter()
+            labels = segmenter.segment(backproject(cap.depth, intr)).labels.astype(np.int32)
+            t1 = time.perf_counter()
+            # the grasp_detection node's frame (nodes/grasp_detection.py: detect)
+            boxes = instance_boxes(labels)
+            ids = detector.choose_instances(labels, cap.depth, order, boxes=boxes)[:max_instances]
+            per_instance = detector.detect_instances(cap.depth, labels, intr, ids, boxes=boxes) if ids else {}
+            grasps = [g for i in ids for g in per_instance.get(i, [])]
+            t2 = time.perf_counter()
+            # the object_grasp_matching node's (a separate process: it finds the instance boxes again)
+            boxes = instance_boxes(labels)
+            assignment = match_by_mask(grasps, labels, boxes=boxes) if grasps else []
+            choices.append(select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment, boxes=boxes),
+                                        policy))
+            t3 = time.perf_counter()
+            for key, dt in (("segmentation", t1 - t0), ("grasp_detection", t2 - t1), ("matching", t3 - t2),
+                            ("total", t3 - t0)):
+                timings[key].append(1e3 * dt)
+        for scene, (cap, choice) in enumerate(zip(captures, choices)):
+            if choice is None:
+                outcomes["no_grasp"] = outcomes.get("no_grasp", 0) + 1
+                continue
+            labeler._build_scene(scene_rng(seed, scene))
+            g = choice.grasp
+            world_pose = Pose(cap.position, cap.quaternion_xyzw) @ Pose(g.position, g.quaternion)
+            tester = GraspTester(labeler.client)
+            try:
+                result = tester.test(world_pose.position, world_pose.quaternion, trial_opening(g))
+            finally:
+                tester.close()
+            outcomes[result.outcome] = outcomes.get(result.outcome, 0) + 1
+            successes += bool(result.success)
+    finally:
+        labeler.close()
+    return {"scenes": scenes, "success_rate": successes / max(scenes, 1), "outcomes": outcomes,
+            "latency_ms": {k: stats(v) for k, v in timings.items()}}
+
+
+def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int = 2) -> dict:
+    """Per object, the top-1 grasp of each detector (ground-truth instance, as the rectangle metric) tried with the
+    floating hand in fresh held-out scenes of test-split objects; success = that object lifted and held through the
+    shake. {method: {objects, success_rate, outcomes}}."""
+    from graspseg_ros.arm.kinematics import Pose
+    from sim_bridge.floating_gripper import GraspTester
+    from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
+
+    labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=views_per_scene, seed=seed,
+                                            split="test", shard_size=views_per_scene))
+    tally = {name: {"objects": 0, "successes": 0, "outcomes": {}} for name in detectors}
+    try:
+        for scene in range(scenes):
+            rng = scene_rng(seed, scene)
+            world, objects, _ = labeler._build_scene(rng)
+            views = labeler._render_views(rng, world, objects)
+            body_of = {o.label: o.body_id for o in objects}
+            tester = GraspTester(labeler.client)
+            try:
+                for view in views:
+                    cap, instances = view["capture"], view["instances"].astype(np.int32)
+                    camera = Pose(cap.position, cap.quaternion_xyzw)
+                    for label in np.flatnonzero(view["counts"] >= labeler._min_pixels()):
+                        if label == 0 or label not in body_of:
+                            continue
+                        for name, det in detectors.items():
+                            t = tally[name]
+                            t["objects"] += 1
+                            try:
+                                grasps = det.detect_instance(cap.depth, instances, int(label), labeler.intrinsics)
+                            except ValueError:
+                                grasps = []
+                            if not grasps:
+                                t["outcomes"]["no_grasp"] = t["outcomes"].get("no_grasp", 0) + 1
+                                continue
+                            g = grasps[0]
+                            pose = camera @ Pose(g.position, g.quaternion)
+                            result = tester.test(pose.position, pose.quaternion, trial_opening(g),
+                                                 target_body=body_of[int(label)])
+                            t["outcomes"][result.outcome] = t["outcomes"].get(result.outcome, 0) + 1
+                            t["successes"] += bool(result.success)
+            finally:
+                tester.close()
+    finally:
+        labeler.close()
+    return {name: {"objects": t["objects"], "success_rate": t["successes"] / max(t["objects"], 1),
+                   "outcomes": t["outcomes"]} for name, t in tally.items()}
+
+
+def _rectangle_line(r: dict) -> str:
+    return (f"top-1 {100 * r['top1']:.1f} %, top-5 {100 * r['top5']:.1f} % (fully in view: "
+            f"{100 * r['in_view_top1']:.1f} / {100 * r['in_view_top5']:.1f} % of {r['in_view_objects']}; isolated: "
+            f"{100 * r['isolated_top1']:.1f} / {100 * r['isolated_top5']:.1f} % of {r['isolated_objects']})")
+
+
+def rectangle_figures(results: dict, labels: Path, detectors: dict) -> None:
+    """The rectangle metric of ``detectors`` (result key -> (what it is, detector); the first is the headline
+    ``rectangle``) and the labels' own consistency on ``labels``, into ``results`` (and printed)."""
+    from graspseg_ros.grasping.evaluation import label_consistency, rectangle_accuracy
+
+    for k, (key, (what, detector)) in enumerate(detectors.items()):
+        t0 = time.perf_counter()
+        r = results[key] = rectangle_accuracy(detector, labels).to_dict()
+        if k == 0:
+            print(f"rectangle metric on {r['objects']} held-out objects ({what}): {_rectangle_line(r)} "
+                  f"({time.perf_counter() - t0:.0f} s)", flush=True)
+            c = results["label_consistency"] = label_consistency(labels).to_dict()
+            print(f"  the labels themselves: a random real successful grasp of an object matches another of its "
+                  f"successes {100 * c['random']:.1f} %, the best one {100 * c['best']:.1f} % ({c['single']} of "
+                  f"{c['objects']} objects have one success only)", flush=True)
+        else:
+            print(f"  {what}: {_rectangle_line(r)}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from graspseg_ros.runtime.fused_graph import NETWORK_GRAPHS
+    from graspseg_ros.runtime.precision import PRECISIONS, cpu_summary, precision_name
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", default="",
+                        help="grasp net checkpoint (default: weights/grasp_net_lite_context.pt)")
+    parser.add_argument("--segmentation-weights", default="",
+                        help="default: the segmentation node's (config/segmentation.yaml; '' there = "
+                             "weights/fast_uois_lowres.pt)")
+    parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"),
+                        help="labelled held-out views (test-split objects, docs/grasp_labels.md)")
+    parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials (0: none)")
+    parser.add_argument("--physical-methods", nargs="+", default=["net"], choices=["net", "mask_geometry"],
+                        help="grasp detection methods whose selected grasps are tried (same scenes for each)")
+    parser.add_argument("--seed", type=int, default=500)
+    parser.add_argument("--top1-scenes", type=int, default=10,
+                        help="scenes (2 views each) whose objects get their top-1 grasp tried physically (0: none)")
+    parser.add_argument("--top1-seed", type=int, default=700)
+    parser.add_argument("--policy", default="isolated_first")
+    parser.add_argument("--max-instances", type=int, default=None,
+                        help="instances per view the detector runs on, in policy order (default: the node's "
+                             "max_instances in config/grasping.yaml)")
+    parser.add_argument("--no-refine-width", action="store_true",
+                        help="the net's grasps in the physical trials and the latency keep the net's width (the "
+                             "node's refine_width off; the figures recorded before 2026-12-24 evening)")
+    parser.add_argument("--no-collision-check", action="store_true",
+                        help="physical trials and latency without the node's open-gripper clearance check (the "
+                             "figures recorded before 2026-12-17 night)")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
+                        help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
+    parser.add_argument("--no-rectangle", action="store_true",
+                        help="skip the rectangle metric and the label consistency (no labelled set needed)")
+    parser.add_argument("--test-time-flips", type=int, default=None, choices=[1, 2, 4],
+                        help="the net's test-time mirroring, everywhere the net runs (default: the node's "
+                             "test_time_flips in config/grasping.yaml)")
+    parser.add_argument("--network-graph", default=None, choices=NETWORK_GRAPHS,
+                        help="how the net runs, everywhere it runs (default: the node's network_graph in "
+                             "config/grasping.yaml)")
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    limit_blas_threads(1)  # as the nodes (graspseg_ros.runtime.cpu_threads)
+
+    from graspseg_ros.grasping.detector import GraspDetector
+    from graspseg_ros.grasping.evaluation import CheckedFirst, MaskEdgeAngles
+    from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
+    from graspseg_ros.grasping.methods import DETECTION_METHODS, detector_settings, make_instance_detector
+    from graspseg_ros.paths import configured_parameters, resolve_weights
+    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
+
+    net_path = resolve_weights(args.weights, DEFAULT_GRASP_WEIGHTS)
+    # the physical trials and the latency run the detectors as the grasp_detection node does (config/grasping.yaml)
+    node_params = configured_parameters("grasping.yaml", "grasp_detection")
+    node_params.update(threads=args.threads, precision=args.precision)
+    if args.test_time_flips is not None:
+        node_params["test_time_flips"] = args.test_time_flips
+    if args.network_graph is not None:
+        node_params["network_graph"] = args.network_graph
+    flips = int(node_params["test_time_flips"])
+    detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
+                             test_time_flips=flips, network_graph=str(node_params["network_graph"])
+                             )  # the rectangle metric's: the grasp stage alone, no clearance
+    if args.no_collision_check:
+        node_params["collision_check"] = False
+    if args.no_refine_width:
+        node_params["refine_width"] = False
+    max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
+    pipeline_methods = args.physical_methods if args.scenes > 0 else []
+    pipeline_detectors = {method: make_instance_detector(method, net_path, warmup_runs=3,
+                                                         **detector_settings(node_params))
+                          for method in pipeline_methods}
+    # the segmentation node's configuration (config/segmentation.yaml), weights / threads / precision as asked
+    seg_params = configured_parameters("segmentation.yaml", "segmentation")
+    seg_params.update(threads=args.threads, precision=args.precision)
+    segmenter_path = resolve_weights(args.segmentation_weights or seg_params["weights"], DEFAULT_WEIGHTS)
+    segmenter = FastUOISSegmenter(str(segmenter_path), warmup_runs=3, **segmenter_settings(seg_params))
+    results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
+                     "weights": {"grasp_net": str(net_path),
+                                 "segmentation": str(segmenter_path)},
+                     "precision": {"segmentation": precision_name(segmenter.bf16),
+                                   "grasp_net": precision_name(detector.bf16)},
+                     "cpu": cpu_summary(), "threads": args.threads,
+                     "test_time_flips": detector.test_time_flips, "network_graph": detector.network_graph_used,
+                     "pipeline": {"collision_check": bool(node_params["collision_check"]),
+                                  "max_instances": max_instances,
+                                  "width_margin_m": float(node_params["width_margin"]),
+                                  "refine_width": bool(node_params["refine_width"])}}
+    print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads, grasp net test-time flips "
+          f"{flips}, {detector.network_graph_used} graph", flush=True)
+    with_gco = MaskEdgeAngles(detector)
+    geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
+    if not args.no_rectangle:
+        checked = {m: make_instance_detector(m, net_path, warmup_runs=0, **detector_settings(
+            dict(node_params, collision_check=True))) for m in DETECTION_METHODS}
+        rectangle_figures(results, args.labels, {
+            "rectangle": ("grasp net", detector),
+            "rectangle_gco": ("net + MCIGP's angle optimisation against the mask edges", with_gco),
+            "rectangle_net_checked_first": ("net, the clearance-checked grasp first", CheckedFirst(
+                checked["net"], detector)),
+            "rectangle_mask_geometry": ("mask_geometry (model-free)", geometry),
+            "rectangle_mask_geometry_checked_first": ("mask_geometry, the clearance-checked grasp first (the node's "
+                                                      "configuration; where it has none, the unchecked one of "
+                                                      "mask_geometry's defaults)",
+                                                      CheckedFirst(checked["mask_geometry"], geometry))})
+    per_crop = results["net_ms_per_crop"] = stats(crop_times(detector))
+    print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {per_crop['median']:.1f} ms median "
+          f"({per_crop['p90']:.1f} p90)", flush=True)
+    if args.top1_scenes > 0:
+        chosen = {"net": detector, "net_gco": with_gco, "mask_geometry": geometry}
+        top1 = results["physical_top1"] = physical_top1(chosen, args.top1_scenes, args.top1_seed)
+        for name, t in top1.items():
+            print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
+                  f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
+    if pipeline_methods:  # the host's speed reference, timed before and after the pipelines (docs/benchmarks.md)
+        reference_path = resolve_weights(HOST_REFERENCE_WEIGHTS, HOST_REFERENCE_WEIGHTS)
+        reference = detector if Path(reference_path) == Path(net_path) else GraspDetector(
+            str(reference_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
+            network_graph=str(node_params["network_graph"]))
+        reference_times = crop_times(reference)
+    for method in pipeline_methods:
+        ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
+            segmenter, pipeline_detectors[method], args.scenes, args.seed, args.policy, max_instances)
+        lat = ph["latency_ms"]
+        print(f"[{method}] physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
+              f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")
+        print(f"[{method}] latency at 640x480 (median / p90 ms): " + ", ".join(
+            f"{k} {v['median']:.1f} / {v['p90']:.1f}" for k, v in lat.items()), flush=True)
+    if pipeline_methods:
+        reference_times += crop_times(reference)
+        ref = stats(reference_times)
+        results["host_reference"] = {"weights": str(reference_path), "ms_per_crop": ref}
+        print(f"host speed reference ({Path(reference_path).name} on one crop, before and after the pipelines): "
+              f"{ref['median']:.1f} ms median", flush=True)
+        for method in pipeline_methods:
+            ph = results["physical" if method == "net" else f"physical_{method}"]
+            ph["total_per_reference_crop"] = ph["latency_ms"]["total"]["median"] / ref["median"]
+            print(f"[{method}] pipeline total per frame = {ph['total_per_reference_crop']:.2f} reference crops",
+                  flush=True)
+    write_figures(args.json, results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Arm kinematics, trajectories and pick planning (Pinocchio)."""

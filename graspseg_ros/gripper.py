@@ -1,0 +1,35 @@
+"""The parallel-jaw gripper's sizes, in one place: the detectors, the clearance check, the arm and the sim use them.
+
+The defaults are the Franka Panda hand as pybullet_data's collision meshes have it (the sim's arm and its floating
+hand; test/test_grasp_clearance_geometry.py measures them on the meshes).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from graspseg_ros.settings import setting
+
+
+@dataclass(frozen=True)
+class GripperSpec:
+    max_opening_m: float = setting(0.08, "largest distance between the finger pads")
+    finger_length_m: float = setting(0.036, "from the TCP up to the palm's underside")
+    finger_thickness_m: float = setting(0.020, "a finger along the closing axis at its tip, from the pad outwards")
+    finger_base_thickness_m: float = setting(0.027, "the same where the finger meets the palm (it flares upwards)")
+    finger_width_m: float = setting(0.024, "a finger across the closing axis")
+    pad_width_m: float = setting(0.02, "the finger pads' contact width across the closing axis (a grasp "
+                                       "rectangle's height)")
+    palm_length_m: float = setting(0.20, "the palm's footprint along the closing axis")
+    palm_width_m: float = setting(0.048, "the palm's footprint across the closing axis")
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"gripper {f.name} must be a finite length > 0 m, got {value!r}")
+        if self.finger_base_thickness_m < self.finger_thickness_m:
+            raise ValueError("gripper finger_base_thickness_m must be at least finger_thickness_m")
+
+
+PANDA_HAND = GripperSpec()

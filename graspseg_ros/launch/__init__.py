@@ -1,0 +1,1 @@
+"""graspseg-launch: start a graph of node processes from a YAML file."""

@@ -1,0 +1,1 @@
+"""Grasp-to-object assignment and the choice of the grasp to execute."""

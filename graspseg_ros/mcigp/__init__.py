@@ -1,0 +1,1 @@
+"""MCIGP: monozone view alignment and instance-specific grasp detection."""

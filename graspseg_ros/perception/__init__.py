@@ -1,0 +1,1 @@
+"""The perception pipeline segment -> detect -> match -> select, each stage a registered method."""

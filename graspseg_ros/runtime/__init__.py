@@ -1,0 +1,1 @@
+"""CPU runtime of the nets: precision, BLAS threads, fused graphs, signals."""

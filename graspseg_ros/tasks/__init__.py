@@ -1,0 +1,1 @@
+"""Task loops built on the perception pipeline and the arm."""

@@ -1,0 +1,1 @@
+"""The declutter task: rules, episode loop, report."""

@@ -1,0 +1,1 @@
+"""Synthetic training and test data made in the pybullet sim."""
