@@ -23,7 +23,8 @@ NODE_ENTRY_POINTS = [
 
 # Tools that are not ROS nodes.
 TOOL_ENTRY_POINTS = [
-    "graspseg-launch = graspseg_ros.launch.launcher:main",
+    "graspseg-launch = graspseg_ros.launch.cli:main",
+    "graspseg-methods = graspseg_ros.methods_cli:main",
     "graspseg-demo = graspseg_ros.tasks.declutter.demo:main",
     "graspseg-snapshot = graspseg_nodes.snapshot_demo:main",
     "graspseg-bench-declutter = graspseg_benchmarks.declutter:main",

@@ -66,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
 
     from graspseg_nodes.capture_client import SimClient
-    from graspseg_ros.launch.launcher import GraphProcess
+    from graspseg_ros.launch import GraphProcess
 
     run_dir = args.out / datetime.now(timezone.utc).strftime("snapshot-%Y%m%d-%H%M%S")
     started = time.monotonic()

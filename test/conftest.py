@@ -104,7 +104,7 @@ def _launched(graph_name: str, domain_id: int, overrides: dict | None = None, lo
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    from graspseg_ros.launch.launcher import GraphProcess
+    from graspseg_ros.launch import GraphProcess
 
     graph = GraphProcess().start(graph_name, domain_id=domain_id, overrides=overrides, log_dir=log_dir)
     context = rclpy.Context()

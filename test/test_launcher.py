@@ -1,12 +1,13 @@
-"""Tests of graspseg_ros.launch.launcher (graph validation, CLI, supervision, Fast DDS profile).
+"""Tests of graspseg_ros.launch (graph validation, overrides, command lines, CLI, supervision, Fast DDS profile).
 
-Processes are started from fixture scripts under test/fixtures/ (absolute paths), so no
-installation is needed; the CLI runs as `python -m graspseg_ros.launch.launcher` from the repo
-root with PYTHONPATH pointing at it.
+The fast tests call the library and `main()` in-process. The `integration` tests start processes: fixture
+scripts under test/fixtures/ (absolute paths, so no installation is needed) and the CLI as
+`python -m graspseg_ros.launch` from the repo root with PYTHONPATH pointing at it.
 """
 from __future__ import annotations
 
 import io
+import json
 import os
 import queue
 import re
@@ -21,8 +22,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from graspseg_ros.launch import launcher
-from graspseg_ros.launch.launcher import (
+from graspseg_ros.launch import (
     Graph,
     GraphError,
     GraphProcess,
@@ -30,8 +30,11 @@ from graspseg_ros.launch.launcher import (
     apply_overrides,
     check_domain_id,
     default_domain_id,
+    fastdds_profile,
     graph_from_dict,
+    inline_params_yaml,
     load_graph,
+    main,
     node_environment,
     parse_override,
     plan_graph,
@@ -44,6 +47,7 @@ FIXTURES = REPO / "test" / "fixtures"
 DUMMY = str(FIXTURES / "launcher_dummy_node.py")
 IMAGE_PUB = str(FIXTURES / "launcher_image_pub.py")
 IMAGE_SUB = str(FIXTURES / "launcher_image_sub.py")
+PARAM_PROBE = str(FIXTURES / "launcher_param_probe.py")
 TEST_DOMAIN = 201  # used only by the stdlib dummy nodes (no DDS traffic)
 
 
@@ -69,14 +73,12 @@ def _dummy(name: str, *args: object, **extra: object) -> dict:
     return {"name": name, "executable": DUMMY, "args": [str(a) for a in args], **extra}
 
 
-def _cli(*args: str, **kwargs: object) -> list[str]:
-    return [sys.executable, "-m", "graspseg_ros.launch.launcher", *args]
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "graspseg_ros.launch", *args]
 
 
-def _run_cli(*args: str, timeout: float = 30.0, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        _cli(*args), cwd=REPO, env=env or _cli_env(), capture_output=True, text=True, timeout=timeout
-    )
+def _run_cli(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(_cli(*args), cwd=REPO, env=_cli_env(), capture_output=True, text=True, timeout=timeout)
 
 
 class _LiveLauncher:
@@ -145,6 +147,13 @@ class _LiveLauncher:
         return self.proc.returncode
 
 
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """(exit code, stdout, stderr) of `graspseg-launch ARGS` run in this process."""
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
 def _pid_alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -189,7 +198,9 @@ def test_bad_node_definitions_are_rejected() -> None:
         graph_from_dict({"env": {}})
 
 
-def test_missing_executable_is_a_clear_error(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_missing_executable_is_a_clear_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     graph = graph_from_dict({"nodes": [{"name": "a", "executable": "no_such_graspseg_exe"}]})
     with pytest.raises(GraphError, match="'no_such_graspseg_exe' not found"):
@@ -201,9 +212,9 @@ def test_missing_executable_is_a_clear_error(tmp_path: Path, monkeypatch: pytest
     with pytest.raises(GraphError, match="params file 'missing.yaml' not found"):
         plan_graph(graph, TEST_DOMAIN, tmp_path)
     path = _write_graph(tmp_path, {"nodes": [{"name": "a", "executable": "no_such_graspseg_exe"}]})
-    result = _run_cli(str(path), "--domain-id", str(TEST_DOMAIN), "--config-dir", str(tmp_path))
-    assert result.returncode == 2
-    assert "no_such_graspseg_exe" in result.stderr and "not found" in result.stderr
+    code, _, err = _main(capsys, str(path), "--domain-id", str(TEST_DOMAIN), "--config-dir", str(tmp_path))
+    assert code == 2
+    assert "no_such_graspseg_exe" in err and "not found" in err
 
 
 def test_graph_names_resolve_in_config_dir(tmp_path: Path) -> None:
@@ -216,7 +227,9 @@ def test_graph_names_resolve_in_config_dir(tmp_path: Path) -> None:
         resolve_graph_path("nothing", tmp_path)
 
 
-def test_domain_id_must_be_private_and_valid(tmp_path: Path) -> None:
+def test_domain_id_must_be_private_and_valid(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     for bad in (0, 233, -1, "x"):
         with pytest.raises(ValueError):
             check_domain_id(bad)
@@ -226,12 +239,11 @@ def test_domain_id_must_be_private_and_valid(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="ROS_DOMAIN_ID='0'"):
         default_domain_id({"ROS_DOMAIN_ID": "0"})
     path = _write_graph(tmp_path, {"nodes": [_dummy("a")]})
-    result = _run_cli(str(path), "--domain-id", "0", "--dry-run")
-    assert result.returncode == 2 and "domain id 0 is refused" in result.stderr
-    env = _cli_env()
-    env["ROS_DOMAIN_ID"] = "0"
-    result = _run_cli(str(path), "--dry-run", env=env)
-    assert result.returncode == 2 and "domain id 0 is refused" in result.stderr
+    code, _, err = _main(capsys, str(path), "--domain-id", "0", "--dry-run")
+    assert code == 2 and "domain id 0 is refused" in err
+    monkeypatch.setenv("ROS_DOMAIN_ID", "0")
+    code, _, err = _main(capsys, str(path), "--dry-run")
+    assert code == 2 and "domain id 0 is refused" in err
 
 
 def test_overrides_parse_as_yaml() -> None:
@@ -246,6 +258,22 @@ def test_overrides_parse_as_yaml() -> None:
     assert graph.node("det").parameters == {"gui": False}  # the original is untouched
     with pytest.raises(ValueError, match="no node 'other'"):
         apply_overrides(graph, {"other": {"x": 1}})
+
+
+def test_dotted_override_sets_a_flat_parameter_after_the_nested_one() -> None:
+    """`--set NODE.a.b=V` names parameter `a.b`; in the inline params file it comes after the graph's nested
+    `a: {b: ...}`, and ROS takes the last definition (the integration test below checks that on a node)."""
+    assert parse_override("grasp_detection.grasp_detection.method=net") == (
+        "grasp_detection", "grasp_detection.method", "net"
+    )
+    graph = graph_from_dict({"nodes": [{"name": "grasp_detection", "executable": "x", "parameters": {
+        "grasp_detection": {"method": "geometric", "threshold_m": 0.3}}}]})
+    changed = apply_overrides(graph, ["grasp_detection.grasp_detection.method=net"]).node("grasp_detection")
+    assert changed.parameters == {
+        "grasp_detection": {"method": "geometric", "threshold_m": 0.3}, "grasp_detection.method": "net"
+    }
+    text = inline_params_yaml(changed.parameters)
+    assert text.index("grasp_detection.method: net") > text.index("method: geometric")
 
 
 # ----------------------------------------------------------------------------- resolution, env
@@ -269,13 +297,19 @@ def test_config_dir_lookup_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 
 
 
+@pytest.mark.integration
+def test_console_script_command_runs_the_entry_point(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    argv = resolve_command(NodeSpec(name="n", executable="pytest"))
+    result = subprocess.run([*argv, "--version"], capture_output=True, text=True, timeout=30)
+    assert result.returncode == 0 and "pytest" in result.stdout + result.stderr
+
+
 def test_executable_resolution_order(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     node = NodeSpec(name="n", executable="pytest")
     argv = resolve_command(node)  # (3) console_scripts entry point, run by this interpreter
     assert argv[:2] == [sys.executable, "-c"] and "sys.argv[0] = 'pytest'" in argv[2]
-    result = subprocess.run([*argv, "--version"], capture_output=True, text=True, timeout=30)
-    assert result.returncode == 0 and "pytest" in result.stdout + result.stderr
     lib = tmp_path / "lib" / "graspseg_ros"
     lib.mkdir(parents=True)
     script = lib / "pytest"
@@ -309,10 +343,13 @@ def test_node_environment() -> None:
     assert node_environment(graph, own, 77, profile, {})["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/mine.xml"
     kept = node_environment(graph, node, 77, profile, {"FASTRTPS_DEFAULT_PROFILES_FILE": "/env.xml"})
     assert kept["FASTRTPS_DEFAULT_PROFILES_FILE"] == "/env.xml"
-    assert launcher.fastdds_profile(REPO / "config") == (REPO / "config" / "fastdds_shm.xml").resolve()
+    assert fastdds_profile(REPO / "config") == (REPO / "config" / "fastdds_shm.xml").resolve()
 
 
-def test_dry_run_prints_command_env_and_params(tmp_path: Path) -> None:
+def test_dry_run_prints_command_env_and_params(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.delenv("FASTRTPS_DEFAULT_PROFILES_FILE", raising=False)
     (tmp_path / "sim.yaml").write_text("/**:\n  ros__parameters:\n    rate: 30\n")
     path = _write_graph(tmp_path, {
         "env": {"GRAPH_VAR": "g"},
@@ -322,9 +359,10 @@ def test_dry_run_prints_command_env_and_params(tmp_path: Path) -> None:
             {"name": "tool", "module": "json.tool"},
         ],
     })
-    result = _run_cli(str(path), "--domain-id", "77", "--config-dir", str(tmp_path), "--set", "cam.gui=true", "--dry-run")
-    assert result.returncode == 0, result.stderr
-    out = result.stdout
+    code, out, err = _main(
+        capsys, str(path), "--domain-id", "77", "--config-dir", str(tmp_path), "--set", "cam.gui=true", "--dry-run"
+    )
+    assert code == 0, err
     assert "-r /camera/depth/image_raw:=/my/depth" in out
     assert "-r __node:=cam" in out and "-r __node:=tool" in out
     assert f"--params-file {tmp_path / 'sim.yaml'}" in out
@@ -337,9 +375,21 @@ def test_dry_run_prints_command_env_and_params(tmp_path: Path) -> None:
     assert "dummy start" not in out  # nothing was started
 
 
+def test_console_script_entry_point_is_the_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """setup.py's `graspseg-launch` target imports and behaves as the command line."""
+    import importlib
+
+    target = re.search(r"graspseg-launch\s*=\s*([\w.]+):(\w+)", (REPO / "setup.py").read_text()).groups()
+    entry = getattr(importlib.import_module(target[0]), target[1])
+    path = _write_graph(tmp_path, {"nodes": [_dummy("a")]})
+    assert entry([str(path), "--domain-id", "5", "--dry-run"]) == 0
+    assert "ROS_DOMAIN_ID=5" in capsys.readouterr().out
+
+
 # ----------------------------------------------------------------------------- supervision (CLI)
 
 
+@pytest.mark.integration
 def test_required_node_failure_stops_graph(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [
         _dummy("steady"),
@@ -354,6 +404,7 @@ def test_required_node_failure_stops_graph(tmp_path: Path) -> None:
     assert not any(_pid_alive(pid) for pid in pids.values())
 
 
+@pytest.mark.integration
 def test_ends_graph_node_ends_the_graph_normally_or_as_a_failure(tmp_path: Path) -> None:
     ok = _write_graph(tmp_path, {"nodes": [
         _dummy("steady"),
@@ -373,6 +424,7 @@ def test_ends_graph_node_ends_the_graph_normally_or_as_a_failure(tmp_path: Path)
     assert re.search(r"task failed \(exit code 4\)", result.stderr), result.stderr
 
 
+@pytest.mark.integration
 def test_respawn_restarts_crashing_node(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [
         _dummy("crasher", "--exit-code", 1, "--after", 0.05, respawn=True, respawn_delay=0.1, max_respawns=3),
@@ -385,6 +437,7 @@ def test_respawn_restarts_crashing_node(tmp_path: Path) -> None:
     assert len(set(_pids(result.stdout).values())) <= 4
 
 
+@pytest.mark.integration
 def test_sigint_stops_all_children(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [_dummy("one"), _dummy("two")]})
     live = _LiveLauncher(str(path), "--domain-id", str(TEST_DOMAIN))
@@ -398,12 +451,15 @@ def test_sigint_stops_all_children(tmp_path: Path) -> None:
     assert not any(_pid_alive(pid) for pid in pids.values())
 
 
+@pytest.mark.integration
 def test_child_ignoring_sigint_gets_sigterm_then_sigkill(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [
         _dummy("no_int", "--ignore-sigint"),
         _dummy("no_int_no_term", "--ignore-sigint", "--ignore-sigterm"),
     ]})
-    live = _LiveLauncher(str(path), "--domain-id", str(TEST_DOMAIN), "--sigint-timeout", "0.5", "--sigterm-timeout", "0.5")
+    live = _LiveLauncher(
+        str(path), "--domain-id", str(TEST_DOMAIN), "--sigint-timeout", "0.5", "--sigterm-timeout", "0.5"
+    )
     pids = list(_pids("\n".join(live.wait_for(rf"\[{n}\] dummy start") for n in ("no_int", "no_int_no_term"))).values())
     assert len(pids) == 2
     start = time.monotonic()
@@ -418,6 +474,7 @@ def test_child_ignoring_sigint_gets_sigterm_then_sigkill(tmp_path: Path) -> None
     assert not any(_pid_alive(pid) for pid in pids)
 
 
+@pytest.mark.integration
 def test_output_lines_are_prefixed_whole_and_logged(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [
         _dummy("a", "--lines", 200, "--width", 300, "--exit-code", 0),
@@ -436,6 +493,7 @@ def test_output_lines_are_prefixed_whole_and_logged(tmp_path: Path) -> None:
         assert len(log_lines) == 202 and log_lines[1] == "line 0 " + "x" * 300
 
 
+@pytest.mark.integration
 def test_timeout_stops_graph_cleanly(tmp_path: Path) -> None:
     path = _write_graph(tmp_path, {"nodes": [_dummy("sleeper")]})
     start = time.monotonic()
@@ -448,6 +506,7 @@ def test_timeout_stops_graph_cleanly(tmp_path: Path) -> None:
 # ----------------------------------------------------------------------------- Python API
 
 
+@pytest.mark.integration
 def test_graph_process_api_reaps_every_child(tmp_path: Path) -> None:
     (tmp_path / "cfg").mkdir()
     graph = graph_from_dict({"nodes": [
@@ -481,14 +540,17 @@ def test_graph_process_api_reaps_every_child(tmp_path: Path) -> None:
     assert not Path(params_file).exists()  # the temporary inline params file is removed
 
 
+@pytest.mark.integration
 def test_graph_process_reports_required_failure() -> None:
-    graph = graph_from_dict({"nodes": [_dummy("must", "--exit-code", 5, "--after", 1.0, required=True), _dummy("other")]})
+    must = _dummy("must", "--exit-code", 5, "--after", 1.0, required=True)
+    graph = graph_from_dict({"nodes": [must, _dummy("other")]})
     graph_proc = GraphProcess(output=None, messages=None).start(graph, domain_id=TEST_DOMAIN)
     assert graph_proc.wait(10) == 1
     assert [(f.name, f.returncode) for f in graph_proc.failures] == [("must", 5)]
     assert graph_proc.output_lines("other")[-1] == "got SIGINT"
 
 
+@pytest.mark.integration
 def test_node_that_cannot_exec_counts_as_failed(tmp_path: Path) -> None:
     broken = tmp_path / "broken"
     broken.write_bytes(b"\x00\x01 not a program")
@@ -501,8 +563,10 @@ def test_node_that_cannot_exec_counts_as_failed(tmp_path: Path) -> None:
     assert "cannot start broken" in messages.getvalue()
 
 
+@pytest.mark.integration
 def test_leftover_grandchildren_are_killed_when_their_node_exits() -> None:
-    graph = graph_from_dict({"nodes": [_dummy("parent", "--grandchild", "--exit-code", 0, "--after", 0.2), _dummy("other")]})
+    parent = _dummy("parent", "--grandchild", "--exit-code", 0, "--after", 0.2)
+    graph = graph_from_dict({"nodes": [parent, _dummy("other")]})
     with GraphProcess(output=None, messages=None).start(graph, domain_id=TEST_DOMAIN) as graph_proc:
         grandchild = int(graph_proc.wait_for_output(r"grandchild pid=", node="parent").split("=")[1])
         graph_proc.wait_for_output(r"dummy exit 0", node="parent")
@@ -513,6 +577,7 @@ def test_leftover_grandchildren_are_killed_when_their_node_exits() -> None:
         assert "other" in graph_proc.node_pids()
 
 
+@pytest.mark.integration
 def test_prefix_colour_only_when_asked(tmp_path: Path) -> None:
     graph = graph_from_dict({"nodes": [_dummy("painted", "--exit-code", 0)]})
     coloured, plain = io.StringIO(), io.StringIO()
@@ -538,16 +603,33 @@ def test_foreign_python_scripts_lose_the_wheel_bootstrap_guard(tmp_path: Path, m
     assert "_ROS_WHEELS_BOOTSTRAP_COMPLETE" not in theirs_env and "LD_LIBRARY_PATH" not in theirs_env
 
 
+@pytest.mark.integration
+def test_dotted_override_reaches_the_node_over_a_nested_parameter(domain_id: int) -> None:
+    graph = graph_from_dict({"nodes": [{
+        "name": "grasp_detection", "executable": PARAM_PROBE, "ends_graph": True,
+        "parameters": {"grasp_detection": {"method": "geometric", "threshold_m": 0.3}, "gui": False},
+    }]})
+    overrides = ["grasp_detection.grasp_detection.method=net", "grasp_detection.gui=true"]
+    graph_proc = GraphProcess(output=None, messages=None).start(graph, domain_id=domain_id, overrides=overrides)
+    line = graph_proc.wait_for_output(r"^params ", node="grasp_detection", timeout=30.0)
+    assert graph_proc.wait(30) == 0
+    values = json.loads(line.removeprefix("params "))
+    assert values["grasp_detection.method"] == "net" and values["grasp_detection.threshold_m"] == 0.3
+    assert values["gui"] is True
+
+
 # ----------------------------------------------------------------------------- Fast DDS profile
 
 
+@pytest.mark.integration
 def test_image_crosses_processes_with_shipped_fastdds_profile(tmp_path: Path, domain_id: int) -> None:
     """Two rclpy processes started by the launcher exchange 640x480x3 images over the
     16 MiB shared-memory transport of config/fastdds_shm.xml, without XML errors."""
     domain = domain_id  # conftest's private domain for this test
+    topic = "/launcher_test/image"
     path = _write_graph(tmp_path, {"nodes": [
-        {"name": "image_pub", "executable": IMAGE_PUB, "args": ["--rate", "30"], "remap": {"image": "/launcher_test/image"}},
-        {"name": "image_sub", "executable": IMAGE_SUB, "args": ["--count", "10"], "remap": {"image": "/launcher_test/image"}},
+        {"name": "image_pub", "executable": IMAGE_PUB, "args": ["--rate", "30"], "remap": {"image": topic}},
+        {"name": "image_sub", "executable": IMAGE_SUB, "args": ["--count", "10"], "remap": {"image": topic}},
     ]})
     live = _LiveLauncher(str(path), "--domain-id", str(domain), "--timeout", "45", "--config-dir", str(REPO / "config"))
     report = live.wait_for(r"^\[image_sub\] (received|bad image)", timeout=40.0)
@@ -560,4 +642,4 @@ def test_image_crosses_processes_with_shipped_fastdds_profile(tmp_path: Path, do
     assert int(match.group(1)) >= 16 * 2**20  # the profile's SHM segment, not the 512 KB default
     everything = "\n".join(live.lines) + live.stderr
     assert "XMLPARSER" not in everything and "Error" not in everything, everything
-    assert "[image_sub] subscribed to /launcher_test/image" in live.lines
+    assert f"[image_sub] subscribed to {topic}" in live.lines

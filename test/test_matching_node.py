@@ -15,7 +15,7 @@ from graspseg_nodes.conversions import camera_info_msg, grasp_msg, header, image
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.rectangles import GraspRectangle
-from graspseg_ros.launch.launcher import graph_from_dict
+from graspseg_ros.launch import graph_from_dict
 
 INTR = CameraIntrinsics.realsense_d435(160, 120)
 
