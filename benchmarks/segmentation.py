@@ -12,6 +12,9 @@ with the node's clustering (``_tuned``: `clustering.TUNED_CLUSTERING`), ``tuned_
 its depth-guided label upsampling, and ``node_default``: that and the node's table-plane removal
 (``--table-margin``). All other modes upsample the labels by nearest neighbour and keep every pixel the net labels.
 
+``node_pipeline`` is the segmentation node's own configuration (config/segmentation.yaml through the registry, with
+``--methods segmentation.FIELD=VALUE`` and the flags above applied), timed frame by frame.
+
 ``--depth-noise`` applies the training data's sensor noise model (`graspseg_ros.depth_noise`: multiplicative gamma
 noise and Gaussian-process noise on the cloud, seeded) to every rendered view; by default the views are clean.
 """
@@ -132,6 +135,21 @@ def bench_node_pipeline(segmenter, views) -> dict:
             "metrics": mean_metrics(scores)}
 
 
+def node_choice(args: argparse.Namespace, inference_size: tuple[int, int], overrides: dict):
+    """The segmentation node's configured method (config/segmentation.yaml) with this run's flags and overrides."""
+    from graspseg_ros import registry
+    from graspseg_ros.paths import node_parameters
+
+    values = node_parameters("segmentation")
+    values.update({"segmentation.weights": args.weights, "segmentation.threads": args.threads,
+                   "segmentation.precision": args.precision, "segmentation.network_graph": args.network_graph,
+                   "segmentation.table_margin_m": args.table_margin, "segmentation.kernel_size_px": args.kernel_size,
+                   "segmentation.inference_width_px": inference_size[0],
+                   "segmentation.inference_height_px": inference_size[1]})
+    values.update({f"segmentation.{k}": v for k, v in overrides.get("segmentation", {}).items()})
+    return registry.choice("segmentation", values)
+
+
 def main(argv: list[str] | None = None) -> int:
     from graspseg_ros.runtime.precision import PRECISIONS, cpu_summary, precision_name, use_bf16
 
@@ -155,8 +173,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="m, node_default's table-plane removal margin (the node's table_margin_m)")
     parser.add_argument("--depth-noise", action="store_true",
                         help="add the training data's depth noise model to every view")
+    parser.add_argument("--methods", action="append", default=[],
+                        help="segmentation.FIELD=VALUE,... for node_pipeline (graspseg-methods lists the fields)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
+    from graspseg_ros import registry
+
+    try:
+        overrides = registry.parse_overrides(args.methods)
+    except ValueError as error:
+        parser.error(str(error))
+    if set(overrides) - {"segmentation"}:
+        parser.error("--methods takes segmentation settings only here")
     if not args.table_margin > 0:
         parser.error("--table-margin must be > 0 m (node_default is the node's pipeline with the removal)")
     inference_size = None
@@ -170,7 +198,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from graspseg_ros.paths import resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
+    from graspseg_ros.segmentation.methods import DEFAULT_WEIGHTS
+    from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 
     weights = str(resolve_weights(args.weights, DEFAULT_WEIGHTS))
     table_plane = TablePlaneConfig(margin_m=args.table_margin)
@@ -206,10 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                              noise_seed=args.seed if args.depth_noise else None)
         print(f"{size_text}: rendered {len(views)} scenes in {time.perf_counter() - started:.0f} s", flush=True)
         r = bench_size(segmenter, views, seedings, upsampling, table_plane, ("node_default",))
-        node_segmenter = FastUOISSegmenter(weights, inference_size=segmenter.inference_size, threads=args.threads,
-                                           warmup_runs=3, bf16=args.precision, network_graph=args.network_graph,
-                                           clustering=seedings["node_default"], label_upsampling="depth",
-                                           table_plane=table_plane, min_cluster_fraction=None)
+        node_segmenter = node_choice(args, segmenter.inference_size, overrides).build()
         r["node_pipeline"] = bench_node_pipeline(node_segmenter, views)
         results["sizes"][size_text] = r
         print(f"{size_text}: network median {r['network_ms']['median']:.1f} ms (p90 {r['network_ms']['p90']:.1f}), "

@@ -28,7 +28,7 @@ METHOD_MODULES: dict[str, tuple[str, ...]] = {
     "segmentation": ("graspseg_ros.segmentation.methods",),
     "grasp_detection": ("graspseg_ros.grasping.methods",),
     "matching": ("graspseg_ros.matching.methods",),
-    "selection": ("graspseg_ros.matching.methods",),
+    "selection": ("graspseg_ros.matching.methods", "graspseg_ros.matching.largest_first"),
     "view_alignment": ("graspseg_ros.mcigp.methods",),
 }
 
@@ -202,14 +202,9 @@ def parse_overrides(items: Iterable[str]) -> dict[str, dict[str, Any]]:
 
 
 def describe(stages: Iterable[str] | None = None) -> dict[str, Any]:
-    """{stage: {method: {'summary', 'default', 'fields': {name: {'type', 'default', 'help', 'choices'}}}}}."""
-    out: dict[str, Any] = {}
-    for stage in stages or STAGES:
-        default = default_method(stage)
-        out[stage] = {
-            name: {"summary": m.summary, "default": name == default,
-                   "fields": {i.name: {"type": i.type_name, "default": settings.parameter_defaults([i])[i.name],
-                                       "help": i.help, "choices": list(i.choices) if i.choices else None}
-                              for i in m.settings()}}
-            for name, m in methods(stage).items()}
-    return out
+    """{stage: {method: {field: {'type', 'default', 'help', 'choices'}}}} (``graspseg-methods --json``)."""
+    return {stage: {name: {i.name: {"type": i.type_name, "default": settings.parameter_defaults([i])[i.name],
+                                    "help": i.help, "choices": list(i.choices) if i.choices else None}
+                           for i in m.settings()}
+                    for name, m in methods(stage).items()}
+            for stage in (stages or STAGES)}

@@ -9,6 +9,7 @@ names (``_m``, ``_s``, ``_px``, ``_deg``).
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import typing
 from dataclasses import dataclass
@@ -195,11 +196,22 @@ def _yaml_scalar(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, str):
-        return '""' if value == "" else (value if value.replace("_", "").replace(".", "").isalnum()
-                                         and not value[0].isdigit() else f'"{value}"')
+        return value if _plain_yaml(value) else json.dumps(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_yaml_scalar(v) for v in value) + "]"
     raise TypeError(f"no YAML form for {value!r}")
+
+
+def _plain_yaml(text: str) -> bool:
+    """Whether ``text`` reads back as the same string unquoted."""
+    import yaml
+
+    if not text or text.strip() != text or any(c in text for c in ":#{}[],&*!|>'\"%@`"):
+        return False
+    try:
+        return yaml.safe_load(text) == text
+    except yaml.YAMLError:
+        return False
 
 
 def yaml_lines(values: Mapping[str, Any], infos: Mapping[str, SettingInfo], indent: int) -> list[str]:

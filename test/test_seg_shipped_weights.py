@@ -11,7 +11,8 @@ from graspseg_ros.paths import weights_file
 from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import load_model
-from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter
+from graspseg_ros.segmentation.methods import DEFAULT_WEIGHTS
+from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_benchmarks.segmentation import render_views
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -51,7 +51,6 @@ from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, Segmen
 from graspseg_ros.segmentation.postprocess import PostprocessConfig, postprocess, relabel_sequential, resize_labels, upsample_labels_by_depth
 from graspseg_ros.segmentation.table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
 
-DEFAULT_WEIGHTS = "fast_uois_lowres.pt"  # the shipped checkpoint the node and the benchmarks use by default
 DEFAULT_INFERENCE_SIZE = (320, 240)
 DEFAULT_MIN_CLUSTER_FRACTION = 500.0 / (640 * 480)
 LABEL_UPSAMPLING = ("nearest", "depth")
@@ -284,27 +283,3 @@ class FastUOISSegmenter:
     def segment_frame(self, frame: Any) -> SegmentationResult:
         """Segment a `graspseg_ros.perception.frame.Frame` (its depth back-projected with its intrinsics)."""
         return self.segment(frame.cloud())
-
-
-def segmenter_settings(params: Mapping[str, Any]) -> dict[str, Any]:
-    """`FastUOISSegmenter` keywords (all but the weights) from the ``segmentation`` node's parameters (the names of
-    config/segmentation.yaml: inference_width / inference_height, kernel_size, sigma, merge_radius, seeding,
-    seed_spacing, density_spread, unsteady_weight, min_cluster_fraction, label_upsampling, table_margin_m,
-    table_inlier_m, table_ransac_iterations, threads, precision, network_graph), so that the node and the benchmarks
-    build the same segmenter. KeyError names a missing parameter; ValueError a size with one side 0 or below 0."""
-    size = (int(params["inference_width"]), int(params["inference_height"]))
-    if (size[0] > 0) != (size[1] > 0) or min(size) < 0:
-        raise ValueError(f"inference_width and inference_height must both be > 0 or both 0 (the checkpoint's "
-                         f"size), got {size[0]} x {size[1]}")
-    clustering = ClusteringConfig(seeding=str(params["seeding"]), kernel_size=int(params["kernel_size"]),
-                                  sigma=float(params["sigma"]), merge_radius=float(params["merge_radius"]),
-                                  seed_spacing=float(params["seed_spacing"]),
-                                  density_spread=float(params["density_spread"]),
-                                  unsteady_weight=float(params["unsteady_weight"]))
-    return dict(inference_size=size if size[0] > 0 else None, clustering=clustering, threads=int(params["threads"]),
-                bf16=str(params["precision"]), min_cluster_fraction=float(params["min_cluster_fraction"]),
-                label_upsampling=str(params["label_upsampling"]),
-                table_plane=TablePlaneConfig(margin_m=float(params["table_margin_m"]),
-                                             inlier_m=float(params["table_inlier_m"]),
-                                             iterations=int(params["table_ransac_iterations"])),
-                network_graph=str(params["network_graph"]))
