@@ -1,29 +1,64 @@
-"""Instance-specific grasp detection (MCIGP's ISGD) on ray-cast synthetic scenes: the grasp lands on the object at
-the image centre, across its narrow side, with the opening refined to the object plus the calibration margin."""
+"""Instance-specific grasp detection (MCIGP's ISGD) on ray-cast synthetic scenes, with the detector the
+monozone_view_alignment node configures: the grasp lands on the object at the image centre, across its narrow side,
+with the opening refined to the object plus the calibration margin."""
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from graspseg_ros.grasping.clearance import GripperClearance
-from graspseg_ros.mcigp.isgd import InstanceSpecificDetector, ISGDConfig
-from graspseg_ros.grasping.methods import make_instance_detector
+from graspseg_ros import registry
+from graspseg_ros.camera_model import CameraIntrinsics, project
+from graspseg_ros.gripper import PANDA_HAND
 from graspseg_ros.grasping.rectangles import angle_difference
+from graspseg_ros.mcigp.isgd import InstanceSpecificDetector, ISGDConfig
+from graspseg_ros.paths import node_parameters
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import from the installed package
-from test_grasp_geometric import INTR, pixel_of, render  # noqa: E402  (the same ray caster)
-
+INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
+TABLE_Z = 0.6  # camera looking straight down at the table
 
 pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
+def render(objects) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast depth (m) and labels (1, 2, ...) of objects standing on the table: ('box', x, y, length, width, yaw,
+    height) with x, y the centre in the camera frame (m) and yaw the long side's angle from +x towards +y, or
+    ('disc', x, y, radius, height). Side walls are visible where the perspective shows them."""
+    vv, uu = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
+    rx, ry = (uu - INTR.cx) / INTR.fx, (vv - INTR.cy) / INTR.fy
+    depth = np.full(rx.shape, TABLE_Z)
+    labels = np.zeros(rx.shape, np.int32)
+    for k, (kind, x, y, *dims) in enumerate(objects, start=1):
+        if kind == "box":
+            length, width, yaw, height = dims
+            c, s = math.cos(yaw), math.sin(yaw)
+            # the ray t (rx, ry, 1) in box coordinates is o + t d per axis: slab intersection
+            slabs = [(-(c * x + s * y), c * rx + s * ry, length / 2.0), (s * x - c * y, -s * rx + c * ry, width / 2.0)]
+            near, far = np.full(rx.shape, TABLE_Z - height), np.full(rx.shape, TABLE_Z)
+            for o, d, half in slabs:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t1, t2 = (-half - o) / d, (half - o) / d
+                near, far = np.maximum(near, np.minimum(t1, t2)), np.minimum(far, np.maximum(t1, t2))
+            hit, z = near <= far, near
+        else:
+            radius, height = dims
+            top = TABLE_Z - height
+            on_top = (rx * top - x) ** 2 + (ry * top - y) ** 2 <= radius ** 2
+            hit = on_top | ((rx * TABLE_Z - x) ** 2 + (ry * TABLE_Z - y) ** 2 <= radius ** 2)
+            z = np.where(on_top, top, TABLE_Z - 0.5 * height)  # a wall pixel: about half way down
+        hit &= z < depth
+        depth[hit] = z[hit]
+        labels[hit] = k
+    return depth.astype(np.float32), labels
+
+
+def pixel_of(x: float, y: float, z: float) -> np.ndarray:
+    return project(np.array([[x, y, z]]), INTR)[0]
+
+
 def isgd(**config) -> InstanceSpecificDetector:
-    detector = make_instance_detector("mask_geometry", max_width_m=0.08, width_margin_m=0.02,
-                                      clearance=GripperClearance())
+    detector = registry.choice("grasp_detection", node_parameters("monozone_view_alignment")).build(gripper=PANDA_HAND)
     return InstanceSpecificDetector(detector, ISGDConfig(**config))
 
 

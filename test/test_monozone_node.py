@@ -16,14 +16,15 @@ from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import image_array, time_seconds
 from graspseg_ros import contract
 
-OVERRIDES = {"sim_bridge": {"scene": {"num_objects": 1}, "camera": {"width": 320, "height": 240}},
-             "monozone_view_alignment": {"monozone_size": 112}}
+pytestmark = pytest.mark.integration
+
+OVERRIDES = {"sim_bridge": {"scene": {"num_objects": 1}, "camera": {"width": 320, "height": 240}}}
 
 
 @pytest.mark.parametrize("alignment", ["depth", "quality"])
 def test_alignment_moves_the_camera_and_grasps_the_centre_object(alignment, domain_id, tmp_path, launch_graph):
-    overrides = {**OVERRIDES, "monozone_view_alignment": {**OVERRIDES["monozone_view_alignment"],
-                                                          "alignment": alignment}}
+    overrides = {**OVERRIDES, "monozone_view_alignment": {"view_alignment": {"monozone_size_px": 112,
+                                                                             "method": alignment}}}
     with launch_graph("monozone", domain_id, overrides, tmp_path / "logs", "mva_test") as s:
         got: dict[str, list] = {"selected": [], "objects": [], "pose": [], "gt": []}
         best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
