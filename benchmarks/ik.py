@@ -2,7 +2,7 @@
 
 ``graspseg-bench-ik [--robots panda ur5] [--n 200] [--seed 0] [--json PATH]``
 
-Workloads per robot (the robots' URDFs as the sim bridge builds them):
+Workloads per robot (the robots' URDFs of `graspseg_ros.arm.robot_models`, as the sim loads them):
 
 * ``ik_random``: random configurations within the limits -> FK -> IK, seeded alternately from home and from the
   true configuration perturbed by N(0, 0.2 rad);
@@ -13,8 +13,8 @@ Workloads per robot (the robots' URDFs as the sim bridge builds them):
 * ``joint_move``: home -> the top-down pre-grasp configurations (quintic, dt 0.05 s);
 * ``cartesian_line``: a 12 cm vertical approach (pre-grasp -> grasp), 5 mm steps.
 
-Times are wall-clock per call on this machine's CPU (single thread), in milliseconds. This script needs the sim
-bridge (pybullet) only to build the URDFs; the timed code is pybullet-free.
+Times are wall-clock per call on this machine's CPU (single thread), in milliseconds. No simulation: the library
+alone (Pinocchio).
 """
 from __future__ import annotations
 
@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from graspseg_ros.arm.kinematics import Pose, RobotKinematics, rotation_about_z
+from graspseg_ros.arm.robot_models import ROBOT_KINDS, build_robot_description
 from graspseg_ros.arm.trajectories import PathError, cartesian_line, joint_move
 
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])
@@ -64,8 +65,6 @@ def _top_down_targets(rng: np.random.Generator, n: int) -> list[Pose]:
 
 def bench_robot(kind: str, n: int, seed: int) -> dict[str, dict[str, float]]:
     """All workloads for one robot kind ('panda' | 'ur5')."""
-    from sim_bridge.robots import build_robot_description  # only to generate the URDF
-
     description = build_robot_description(kind)
     kin = RobotKinematics(description.urdf_path, description.arm_joints, tcp_frame=description.tcp_link)
     home = np.array(description.home)
@@ -131,7 +130,7 @@ def _print_table(results: dict[str, dict[str, dict[str, float]]]) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--robots", nargs="+", default=["panda", "ur5"], choices=["panda", "ur5"])
+    parser.add_argument("--robots", nargs="+", default=list(ROBOT_KINDS), choices=list(ROBOT_KINDS))
     parser.add_argument("--n", type=int, default=200, help="targets per workload (default 200)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")

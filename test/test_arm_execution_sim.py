@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-import textwrap
+import time
 
 import numpy as np
 import pytest
@@ -17,6 +17,9 @@ from graspseg_nodes.capture_client import SimClient, spin_until
 from graspseg_nodes.conversions import pose_arrays, pose_msg, time_msg
 from graspseg_ros import contract
 from graspseg_ros.arm.kinematics import Pose
+from sim_bridge.objects import box_urdf
+
+pytestmark = pytest.mark.integration
 
 BOX = (0.04, 0.06, 0.05)  # full size (m); the jaws close along the 4 cm side
 BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)
@@ -25,13 +28,7 @@ BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)
 @pytest.fixture(scope="module")
 def cell(module_domain_id, tmp_path_factory, launch_graph):
     objects = tmp_path_factory.mktemp("objects")
-    sx, sy, sz = BOX
-    (objects / "box.urdf").write_text(textwrap.dedent(f"""\
-        <robot name="test_box"><link name="box">
-          <inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
-          <visual><geometry><box size="{sx} {sy} {sz}"/></geometry></visual>
-          <collision><geometry><box size="{sx} {sy} {sz}"/></geometry></collision>
-        </link></robot>"""))
+    (objects / "box.urdf").write_text(box_urdf(BOX))
     overrides = {"sim_bridge": {"capture_rate": 0.0, "real_time_factor": 0.0, "scene.num_objects": 1,
                                 "scene.source": "dir", "scene.objects_dir": str(objects), "scene.split": "all",
                                 "scene.type": "packed", "scene.settle_time": 0.5, "camera.width": 160,
@@ -43,6 +40,12 @@ def cell(module_domain_id, tmp_path_factory, launch_graph):
         joints: list[JointState] = []
         s.node.create_subscription(JointState, contract.JOINT_STATES, joints.append, 10)
         assert pick.wait_for_server(timeout_sec=60.0), "arm_execution did not come up"
+        home = s.node.create_client(Trigger, contract.GO_HOME)
+        # the action server can be found before the node's /joint_states subscription has matched the sim's
+        deadline = time.monotonic() + 60.0
+        while not sim.call(home, Trigger.Request(), 30.0).success:
+            assert time.monotonic() < deadline, "arm_execution got no joint states"
+            spin_until(None, lambda: False, 0.2, s.executor)
         yield s.graph, s.node, s.executor, sim, pick, camera, joints
 
 
@@ -77,7 +80,7 @@ def stamp_s(msg: JointState) -> float:
 
 
 def settled_arm_q(executor, joints, span_s=0.5, tol=2e-3, timeout=30.0):
-    """The arm's seven joints once they have stayed within ``tol`` rad over the last ``span_s`` s of fresh /joint_states.
+    """The arm's seven joints once they have stayed within ``tol`` rad over the last ``span_s`` s of fresh joint states.
 
     The list's last entry alone can be a stale message from before the previous goal ended, or one taken while the arm
     is still easing into its rest pose; either makes a later comparison fail for motion the test did not cause.

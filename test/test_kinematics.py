@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from graspseg_ros.arm.kinematics import IKResult, Pose, RobotKinematics, interpolate_pose, rotation_about_z
-from sim_bridge.robots import ROBOT_KINDS, build_robot_description
+from graspseg_ros.arm.robot_models import ROBOT_KINDS, build_robot_description
 from sim_bridge.scene import SceneConfig
 from sim_bridge.simulation import CameraMount, SimConfig, Simulation
 

@@ -1,4 +1,5 @@
-"""Tests for sim_bridge.robots: URDF generation, pinocchio/pybullet agreement, control and grasping."""
+"""Robot descriptions (graspseg_ros.arm.robot_models: URDF generation, the cache) and sim_bridge.robots.SimRobot
+(pinocchio/pybullet agreement, control, grasping)."""
 
 from __future__ import annotations
 
@@ -12,16 +13,10 @@ import pinocchio as pin
 import pybullet as p
 import pytest
 
-from sim_bridge.robots import (
-    HAND_TO_TCP_Z,
-    ROBOT_KINDS,
-    RobotDescription,
-    SimRobot,
-    build_robot_description,
-    default_cache_dir,
-    joint_limits,
-    panda_source_dir,
-)
+from graspseg_ros.arm.robot_models import (HAND_TO_TCP_Z, ROBOT_KINDS, RobotDescription, build_robot_description,
+                                           default_cache_dir, joint_limits, panda_source_dir)
+from graspseg_ros.gripper import PANDA_HAND
+from sim_bridge.robots import SimRobot
 from sim_bridge.trajectory import JointTrajectorySpec, TrajectoryFollower, TrajectoryPoint, validate_trajectory
 
 DT = 1.0 / 240.0
@@ -101,7 +96,7 @@ def test_description_fields(description: RobotDescription) -> None:
     assert description.tcp_link == "graspseg_tcp"
     assert len(description.home) == len(description.arm_joints)
     assert len(description.finger_joints) == 2
-    assert description.max_opening == pytest.approx(0.08)
+    assert description.max_opening == PANDA_HAND.max_opening_m
     lower, upper, vmax = joint_limits(description)
     assert lower.shape == upper.shape == vmax.shape == (len(description.arm_joints),)
     assert np.all(vmax > 0)

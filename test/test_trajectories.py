@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from graspseg_ros.arm.kinematics import Pose, RobotKinematics, rotation_about_z
+from graspseg_ros.arm.robot_models import ROBOT_KINDS, build_robot_description
 from graspseg_ros.arm.trajectories import JointPath, PathError, cartesian_line, concatenate, joint_move, move_duration
-from sim_bridge.robots import ROBOT_KINDS, build_robot_description
 
 TOP_DOWN = np.diag([1.0, -1.0, -1.0])
 

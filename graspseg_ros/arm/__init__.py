@@ -1,1 +1,1 @@
-"""Arm kinematics, trajectories and pick planning (Pinocchio)."""
+"""The arm: robot descriptions, kinematics (Pinocchio), trajectories, pick planning and the pick sequence."""

@@ -365,3 +365,10 @@ def box_surface_points(half_extents: Sequence[float], spacing: float = 0.005) ->
             face[:, others[1]] = gv.ravel()
             faces.append(face)
     return np.unique(np.concatenate(faces), axis=0)
+
+
+def box_grid_points(lower: Sequence[float], upper: Sequence[float], per_axis: int = 8) -> np.ndarray:
+    """A grid of ``per_axis`` ** 3 points (N, 3) filling the box ``lower``..``upper`` (an object's local bounding
+    box: its top-down footprint is the hull of these under the object's pose)."""
+    axes = [np.linspace(lo, hi, per_axis) for lo, hi in zip(lower, upper)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)

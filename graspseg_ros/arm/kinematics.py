@@ -340,7 +340,7 @@ class RobotKinematics:
     @classmethod
     def from_description(cls, description: object, hand_eye: Pose | None = None) -> "RobotKinematics":
         """From an object with ``urdf_path``, ``arm_joints``, ``tcp_link`` and ``flange_link`` attributes (e.g.
-        ``sim_bridge.robots.RobotDescription``; duck-typed, so this module does not import the sim bridge)."""
+        `graspseg_ros.arm.robot_models.RobotDescription`)."""
         try:
             return cls(description.urdf_path, description.arm_joints,  # type: ignore[attr-defined]
                        tcp_frame=description.tcp_link, flange_frame=description.flange_link,  # type: ignore

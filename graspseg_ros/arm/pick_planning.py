@@ -1,7 +1,7 @@
 """The geometry of a pick: grasp checks, pre-grasp / approach / lift / bin poses and their joint paths.
 
-ROS-free; the ``arm_execution`` node executes these paths stage by stage and re-plans from the measured joint state
-after each stage (an approach that stopped on contact lifts from where it stopped).
+`graspseg_ros.arm.pick.Arm` executes these paths stage by stage and re-plans from the measured joint state after each
+stage (an approach that stopped on contact lifts from where it stopped).
 
 Grasp frame (docs/interfaces.md): origin between the finger pads, +z the approach direction, +y the jaws' closing
 axis. All poses here are in the robot base frame unless a name says otherwise.
@@ -14,42 +14,48 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from graspseg_ros.arm.failures import REASON_INVALID_GOAL, REASON_NO_IK, REASON_UNREACHABLE
 from graspseg_ros.arm.kinematics import IKResult, Pose, RobotKinematics
 from graspseg_ros.arm.trajectories import JointPath, PathError, cartesian_line, joint_move
-
-REASON_NO_IK = "no_ik"
-REASON_UNREACHABLE = "unreachable"
-REASON_INVALID_GOAL = "invalid_goal"
-
+from graspseg_ros.settings import setting
 
 @dataclass(frozen=True)
 class Workspace:
-    """Axis-aligned box (base frame, m) a grasp's TCP must lie in."""
+    """Axis-aligned box (base frame) a grasp's TCP must lie in."""
 
-    lower: tuple[float, float, float] = (0.05, -0.7, -0.05)
-    upper: tuple[float, float, float] = (1.0, 0.7, 0.6)
+    lower_m: tuple[float, ...] = setting((0.05, -0.7, -0.05), "lower corner (x, y, z) in the base frame")
+    upper_m: tuple[float, ...] = setting((1.0, 0.7, 0.6), "upper corner (x, y, z) in the base frame")
 
     def contains(self, position: np.ndarray) -> bool:
-        return bool(np.all(position >= np.asarray(self.lower)) and np.all(position <= np.asarray(self.upper)))
+        return bool(np.all(position >= np.asarray(self.lower_m)) and np.all(position <= np.asarray(self.upper_m)))
 
 
 @dataclass(frozen=True)
 class PickConfig:
-    """Distances (m), speeds (m/s), widths (m) and forces (N) of the pick sequence."""
+    """Distances, speeds, widths and forces of the pick sequence (the ``arm_execution`` node's ``pick.*``)."""
 
-    pregrasp_distance: float = 0.10  # back along the approach axis
-    approach_overshoot: float = 0.01  # the straight approach aims this far past the grasp (stops on contact)
-    lift_height: float = 0.15  # straight up in the base frame
-    approach_speed: float = 0.08
-    lift_speed: float = 0.15
-    open_margin: float = 0.02  # jaws open to grasp width + margin (capped at the gripper's maximum)
-    grip_effort: float = 40.0
-    empty_width: float = 0.004  # jaws closer than this hold nothing
-    max_approach_tilt_deg: float = 90.0  # approach directions further than this from straight down are refused
-    bin_position: tuple[float, float, float] = (-0.06, 0.55, 0.25)  # TCP above the bin, jaws pointing down
+    pregrasp_distance_m: float = setting(0.10, "the pre-grasp pose lies this far back along the approach axis")
+    approach_overshoot_m: float = setting(0.01, "the straight approach aims this far past the grasp (it stops on "
+                                                "finger contact)")
+    lift_height_m: float = setting(0.15, "straight up in the base frame after closing")
+    approach_speed_mps: float = setting(0.08, "peak TCP speed of the straight approach")
+    lift_speed_mps: float = setting(0.15, "peak TCP speed of the lift and the place-back")
+    open_margin_m: float = setting(0.02, "the jaws open to the grasp width plus this (at most the hand's opening)")
+    grip_effort_n: float = setting(40.0, "force limit per finger when closing")
+    empty_width_m: float = setting(0.004, "jaws closed further than this hold nothing")
+    early_contact_distance_m: float = setting(0.03, "finger contact further than this before the grasp pose is a "
+                                                    "collision on approach")
+    release_tries: int = setting(3, "openings over the bin while something touches a finger: after moving up, "
+                                    "after closing the jaws again (release_tries - 2 times), after tilting the hand; "
+                                    "then stuck_in_hand")
+    max_approach_tilt_deg: float = setting(90.0, "approach directions further than this from straight down are "
+                                                 "refused")
+    bin_position_m: tuple[float, ...] = setting((-0.06, 0.55, 0.25), "TCP above the bin (base frame), jaws down")
     workspace: Workspace = field(default_factory=Workspace)
-    reach_tilts_deg: tuple[float, ...] = ()  # a grasp the arm cannot reach as given is tried tilted by these (deg,
-    #   in order; `reach_tilts`), the hand leaning back towards the base; () = never
+    reach_tilts_deg: tuple[float, ...] = setting((15.0, 30.0), "a grasp the arm cannot reach as given is tried "
+                                                               "tilted by these, in order, the hand leaning back "
+                                                               "towards the base (pick_planning.reach_tilts); [] = "
+                                                               "never")
 
 
 @dataclass(frozen=True)
@@ -72,7 +78,7 @@ def check_grasp(grasp_base: Pose, config: PickConfig) -> str | None:
         return "grasp pose is not finite"
     if not config.workspace.contains(grasp_base.position):
         return (f"grasp position {np.round(grasp_base.position, 3).tolist()} is outside the workspace "
-                f"{config.workspace.lower}..{config.workspace.upper}")
+                f"{config.workspace.lower_m}..{config.workspace.upper_m}")
     approach = grasp_base.rotation()[:, 2]
     tilt = math.degrees(math.acos(float(np.clip(-approach[2], -1.0, 1.0))))
     if tilt > config.max_approach_tilt_deg:
@@ -89,7 +95,7 @@ def lifted(pose: Pose, height: float) -> Pose:
     return Pose(pose.position + np.array([0.0, 0.0, height]), pose.quaternion)
 
 
-def top_down_pose(position: tuple[float, float, float], yaw: float = 0.0) -> Pose:
+def top_down_pose(position: Sequence[float], yaw: float = 0.0) -> Pose:
     """TCP pose at ``position`` with the approach straight down and the jaws closing along rotated base y."""
     c, s = math.cos(yaw), math.sin(yaw)
     rotation = np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
@@ -128,7 +134,7 @@ def plan_to_pregrasp(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, confi
     """Joint move to the pre-grasp pose, after checking the grasp pose itself is solvable too."""
     if not solve(kin, grasp, q_now).success:
         return StagePlan("pregrasp", None, REASON_NO_IK, "grasp pose has no IK solution")
-    return plan_joint_move("pregrasp", kin, q_now, offset_along_approach(grasp, -config.pregrasp_distance))
+    return plan_joint_move("pregrasp", kin, q_now, offset_along_approach(grasp, -config.pregrasp_distance_m))
 
 
 def reach_tilts(grasp: Pose, angles_deg: Sequence[float]) -> list[tuple[float, Pose]]:
@@ -178,17 +184,17 @@ def plan_reachable_pregrasp(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose
 
 
 def plan_approach(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, config: PickConfig) -> StagePlan:
-    return plan_line("approach", kin, q_now, offset_along_approach(grasp, config.approach_overshoot),
-                     config.approach_speed)
+    return plan_line("approach", kin, q_now, offset_along_approach(grasp, config.approach_overshoot_m),
+                     config.approach_speed_mps)
 
 
 def plan_lift(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:
-    return plan_line("lift", kin, q_now, lifted(kin.fk(q_now), config.lift_height), config.lift_speed)
+    return plan_line("lift", kin, q_now, lifted(kin.fk(q_now), config.lift_height_m), config.lift_speed_mps)
 
 
 def plan_to_bin(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:
-    yaw = math.atan2(config.bin_position[1], config.bin_position[0])
-    return plan_joint_move("to_bin", kin, q_now, top_down_pose(config.bin_position, yaw))
+    yaw = math.atan2(config.bin_position_m[1], config.bin_position_m[0])
+    return plan_joint_move("to_bin", kin, q_now, top_down_pose(config.bin_position_m, yaw))
 
 
 def plan_home(kin: RobotKinematics, q_now: np.ndarray, q_home: np.ndarray) -> StagePlan:

@@ -1,0 +1,402 @@
+"""The pick sequence and the camera / home moves, over an `graspseg_ros.arm.arm_io.ArmIO`.
+
+`Arm.execute_grasp`: open, pre-grasp, straight approach that stops on finger contact (contact well before the grasp
+is a collision), close, lift, check the jaws, then carry to the bin and let go (with remedies while the object stays
+on the fingers) or put it back where it was grasped (OS / OE from the ground truth), and go home. Every stage is
+planned from the measured joint state (`graspseg_ros.arm.pick_planning`) and checked against it; waits run on the
+joint states' stamps, so in-process (where waiting steps the physics) a pick is deterministic.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, TypeVar
+
+import numpy as np
+
+from graspseg_ros import contract
+from graspseg_ros.arm import failures
+from graspseg_ros.arm.arm_io import ArmIO, GripperReading, ObjectBox
+from graspseg_ros.arm.config import ArmConfig
+from graspseg_ros.arm.failures import StageFailure
+from graspseg_ros.arm.grasp_scores import box_grid_points, footprint_scores
+from graspseg_ros.arm.kinematics import Pose, RobotKinematics
+from graspseg_ros.arm.pick_planning import (PickConfig, StagePlan, check_grasp, lifted, plan_approach,
+                                            plan_camera_move, plan_home, plan_lift, plan_line, plan_reachable_pregrasp,
+                                            plan_tilts, plan_to_bin, release_object)
+from graspseg_ros.arm.robot_models import build_robot_description
+from graspseg_ros.arm.trajectories import JointPath
+from graspseg_ros.gripper import PANDA_HAND, GripperSpec
+
+LOG = logging.getLogger(__name__)
+POLL_S = 0.005  # between two looks at the joint and gripper states while waiting
+DEFAULT_CAMERA_TOLERANCE_M = 0.005
+Feedback = Callable[[str], None]
+_Plan = TypeVar("_Plan")
+
+
+@dataclass(frozen=True)
+class StampedPose:
+    """A pose as a goal gives it: position (m), quaternion xyzw (not yet checked), frame and stamp (s)."""
+
+    position: np.ndarray
+    quaternion_xyzw: np.ndarray
+    frame_id: str
+    stamp: float = 0.0
+
+
+@dataclass
+class PickResult:
+    """The outcome of `Arm.execute_grasp`; ``failure_reason`` is one of `graspseg_ros.arm.failures.REASONS`."""
+
+    success: bool = False
+    failure_reason: str = failures.REASON_NONE
+    message: str = ""
+    os_score: float = -1.0  # -1: not measured
+    oe_score: float = -1.0
+    planning_time_s: float = 0.0
+    execution_time_s: float = 0.0
+
+
+@dataclass
+class CameraMoveResult:
+    """The outcome of `Arm.move_camera`: the camera pose reached (base frame ``reached_frame``) and its errors."""
+
+    success: bool = False
+    message: str = ""
+    reached: Pose | None = None
+    reached_frame: str = ""
+    reached_stamp: float = 0.0
+    position_error_m: float = 0.0
+    orientation_error_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class MoveResult:
+    success: bool
+    message: str
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The arm's kinematics, its home (observation) configuration and the URDF root link."""
+
+    kin: RobotKinematics
+    home: np.ndarray
+    base_link: str
+
+
+def load_robot(config: ArmConfig) -> RobotModel:
+    """The robot of ``config``: a generated description (``robot``) or a real robot's URDF (``urdf_path``)."""
+    hand_eye = Pose.from_xyz_rpy(config.hand_eye.xyz_m, config.hand_eye.rpy_rad)
+    if config.urdf_path:
+        joints = [j for j in config.arm_joints if j]
+        if not joints or not config.flange_frame or len(config.home_rad) != len(joints):
+            raise ValueError("with urdf_path, arm_joints, flange_frame and a home of the same length are needed")
+        kin = RobotKinematics(config.urdf_path, joints, flange_frame=config.flange_frame, hand_eye=hand_eye)
+        return RobotModel(kin, np.asarray(config.home_rad, float), kin.model.frames[1].name)
+    desc = build_robot_description(config.robot)
+    kin = RobotKinematics(desc.urdf_path, desc.arm_joints, tcp_frame=desc.tcp_link, flange_frame=desc.flange_link,
+                          hand_eye=hand_eye)
+    return RobotModel(kin, np.asarray(desc.home, float), desc.base_link)
+
+
+@dataclass
+class _Measurements:
+    planning_time: float = 0.0
+    started: float = field(default_factory=time.monotonic)
+
+    def plan(self, planner: Callable[[], _Plan]) -> _Plan:
+        t0 = time.perf_counter()
+        try:
+            return planner()
+        finally:
+            self.planning_time += time.perf_counter() - t0
+
+
+def _no_feedback(state: str) -> None:
+    pass
+
+
+def lifted_object_scores(before: Mapping[int, ObjectBox], lifted_objects: Mapping[int, ObjectBox],
+                         after: Mapping[int, ObjectBox]) -> tuple[float, float] | None:
+    """OS/OE of the object that was lifted (the one whose height rose most, at least 5 cm), from ground-truth
+    snapshots before the pick, after the lift and after the place-back; None when no object rose."""
+    rises = {label: lifted_objects[label].position[2] - obj.position[2]
+             for label, obj in before.items() if label in lifted_objects and label in after}
+    if not rises or max(rises.values()) < 0.05:
+        return None
+    label = max(rises, key=rises.get)
+    o = before[label]
+    local = box_grid_points(np.asarray(o.local_aabb_min, float), np.asarray(o.local_aabb_max, float))
+    pose_before = Pose(o.position, o.quaternion_xyzw)
+    pose_after = Pose(after[label].position, after[label].quaternion_xyzw)
+    return footprint_scores(pose_before.transform_points(local), pose_after.transform_points(local))
+
+
+class Arm:
+    """Picks, camera moves and going home with one robot through ``io``; one motion at a time (the caller makes
+    sure). ``log`` takes ``info`` / ``warning`` / ``error`` lines (a `logging.Logger` or a ROS node's logger)."""
+
+    def __init__(self, io: ArmIO, robot: RobotModel, config: ArmConfig = ArmConfig(),
+                 pick: PickConfig = PickConfig(), gripper: GripperSpec = PANDA_HAND, log: Any = LOG) -> None:
+        self.io, self.kin, self.home = io, robot.kin, robot.home
+        self.config, self.pick, self.log = config, pick, log
+        self.max_opening = gripper.max_opening_m
+        self.release_tries = max(int(pick.release_tries), 1)
+        self.base_frames = {config.base_frame or robot.base_link, robot.base_link, contract.WORLD_FRAME}
+        self.camera_frame = config.camera_frame
+
+    # ------------------------------------------------------------------------------------------ frames
+    def pose_in_base(self, pose: StampedPose) -> Pose:
+        """A goal pose in the robot base frame; StageFailure(invalid_goal) for NaN or unknown frames."""
+        position = np.asarray(pose.position, float)
+        quaternion = np.asarray(pose.quaternion_xyzw, float)
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
+            raise StageFailure(failures.REASON_INVALID_GOAL, "pose has NaN or infinite values")
+        if abs(np.linalg.norm(quaternion) - 1.0) > 1e-3:
+            raise StageFailure(failures.REASON_INVALID_GOAL, f"orientation is not a unit quaternion (|q| = "
+                               f"{np.linalg.norm(quaternion):.4f})")
+        base_pose = Pose(position, quaternion / np.linalg.norm(quaternion))
+        if pose.frame_id in self.base_frames:
+            return base_pose
+        if pose.frame_id == self.camera_frame:
+            return self.kin.grasp_in_base(base_pose, self.io.joint_positions_at(pose.stamp))
+        raise StageFailure(failures.REASON_INVALID_GOAL, f"unknown frame {pose.frame_id!r} (known: "
+                           f"{sorted(self.base_frames)} and {self.camera_frame!r})")
+
+    @property
+    def reached_frame(self) -> str:
+        """The base frame name poses are reported in."""
+        return sorted(self.base_frames - {contract.WORLD_FRAME})[0]
+
+    # ------------------------------------------------------------------------------------------ motion
+    def hold(self) -> None:
+        """Replace the motion in progress with 'stay where you are'."""
+        _, q = self.io.joint_state()
+        self.io.send_path(JointPath(np.array([0.0, 0.05]), np.stack([q, q]), np.zeros((2, q.size))))
+
+    def run_path(self, plan: StagePlan, feedback: Feedback, stop_when: Callable[[], bool] | None = None) -> bool:
+        """Execute a planned stage; True when it reached its end, False when ``stop_when`` fired first."""
+        if not plan.ok:
+            raise StageFailure(plan.reason, plan.message)
+        feedback(plan.name)
+        path = plan.path
+        start, _ = self.io.joint_state()
+        self.io.send_path(path)
+        goal = path.positions[-1]
+        deadline = float(path.times[-1]) + self.config.stage_timeout_s
+        while True:
+            stamp, q = self.io.joint_state()
+            if stop_when is not None and stop_when():
+                self.hold()
+                return False
+            if stamp - start >= float(path.times[-1]) and np.max(np.abs(q - goal)) < self.config.joint_tolerance_rad:
+                return True
+            if stamp - start > deadline:
+                raise StageFailure(failures.REASON_TIMEOUT, f"{plan.name}: not reached within {deadline:.1f} s "
+                                   f"(max joint error {np.max(np.abs(q - goal)):.3f} rad)")
+            self.io.sleep(POLL_S)
+
+    def grip(self, width: float, effort: float) -> GripperReading:
+        """Command the jaws and wait until they stop moving; returns the final gripper state."""
+        self.io.command_gripper(float(width), float(effort))
+        start, _ = self.io.joint_state()
+        self.io.sleep(0.05)
+        settled_since = None
+        while True:
+            stamp, _ = self.io.joint_state()
+            state = self.io.gripper_state()
+            if state is not None and abs(state.target_width - width) < 1e-6 and not state.moving:
+                settled_since = stamp if settled_since is None else settled_since
+                if stamp - settled_since > 0.2:
+                    return state
+            else:
+                settled_since = None
+            if stamp - start > self.config.gripper_timeout_s:
+                if state is None:
+                    raise StageFailure(failures.REASON_TIMEOUT, "no /gripper/state")
+                return state
+            self.io.sleep(POLL_S)
+
+    # ------------------------------------------------------------------------------------------ pick
+    def execute_grasp(self, grasp: StampedPose, width_m: float, place_back: bool = False,
+                      feedback: Feedback = _no_feedback) -> PickResult:
+        """Pick the object at ``grasp`` (grasp frame: +z approach, +y closing axis) with the jaws ``width_m`` apart
+        into the bin, or put it back (``place_back``). Never raises: failures are in the result."""
+        result = PickResult()
+        measure = _Measurements()
+
+        def stage(state: str) -> None:
+            self.log.info(f"pick: {state}")
+            feedback(state)
+
+        try:
+            self._pick(self.pose_in_base(grasp), float(width_m), place_back, measure, stage, result)
+            result.success = True
+        except StageFailure as exc:
+            result.success, result.failure_reason, result.message = False, exc.reason, str(exc)
+            self.log.warning(f"pick failed ({exc.reason}): {exc}")
+        except Exception as exc:  # never leave the caller hanging on a bug
+            result.success, result.failure_reason = False, failures.REASON_TIMEOUT
+            result.message = f"internal error: {exc}"
+            self.log.error(f"pick crashed: {type(exc).__name__}: {exc}")
+        finally:
+            result.planning_time_s = float(measure.planning_time)
+            result.execution_time_s = float(time.monotonic() - measure.started)
+        return result
+
+    def _pick(self, grasp: Pose, width: float, place_back: bool, measure: _Measurements, feedback: Feedback,
+              result: PickResult) -> None:
+        cfg = self.pick
+        reason = check_grasp(grasp, cfg)
+        if reason is not None:
+            raise StageFailure(failures.REASON_UNREACHABLE if "workspace" in reason else failures.REASON_INVALID_GOAL,
+                               reason)
+        if not math.isfinite(width) or width < 0:
+            raise StageFailure(failures.REASON_INVALID_GOAL, f"grasp width {width} is not a finite width >= 0")
+        _, q = self.io.joint_state()
+        # past the reach as given (no IK, or no straight approach): leaning back (pick_planning.reach_tilts)
+        grasp, pregrasp, tilt = measure.plan(lambda: plan_reachable_pregrasp(self.kin, q, grasp, cfg))
+        if tilt > 0:
+            self.log.info(f"grasp out of reach as given: tilting the hand {tilt:.0f} deg back")
+        if not pregrasp.ok:  # refused before anything moved
+            raise StageFailure(pregrasp.reason, pregrasp.message)
+        before = self.io.objects()
+        feedback("open")
+        self.grip(min(width + cfg.open_margin_m, self.max_opening), cfg.grip_effort_n)
+        self.run_path(pregrasp, feedback)
+
+        _, q = self.io.joint_state()
+        approach = measure.plan(lambda: plan_approach(self.kin, q, grasp, cfg))
+
+        def touched() -> bool:
+            state = self.io.gripper_state()
+            return bool(state is not None and state.contact)
+
+        reached = self.run_path(approach, feedback, stop_when=touched)
+        _, q = self.io.joint_state()
+        tcp = self.kin.fk(q)
+        shortfall = float(np.dot(grasp.position - tcp.position, grasp.rotation()[:, 2]))
+        if not reached and shortfall > cfg.early_contact_distance_m:
+            self._retreat(measure, feedback)
+            raise StageFailure(failures.REASON_COLLISION, f"contact {shortfall * 100:.1f} cm before the grasp pose")
+
+        feedback("close")
+        closed = self.grip(0.0, cfg.grip_effort_n)
+        grasped_at = self.kin.fk(self.io.joint_state()[1])  # where the object sits in the hand: place-back returns here
+        if closed.width < cfg.empty_width_m:
+            self._retreat(measure, feedback)
+            raise StageFailure(failures.REASON_EMPTY_GRASP,
+                               f"jaws closed to {closed.width * 1000:.1f} mm: nothing grasped")
+        _, q = self.io.joint_state()
+        self.run_path(measure.plan(lambda: plan_lift(self.kin, q, cfg)), feedback)
+        held = self.grip(0.0, cfg.grip_effort_n)
+        if held.width < cfg.empty_width_m:
+            self._go_home_path(measure, feedback)
+            raise StageFailure(failures.REASON_EMPTY_GRASP, "object lost during the lift")
+        lifted_objects = self.io.objects()
+
+        if place_back:
+            self._place_back(grasped_at, measure, feedback)
+            scores = lifted_object_scores(before, lifted_objects, self.io.objects())
+            if scores is not None:
+                result.os_score, result.oe_score = scores
+        else:
+            self._to_bin(measure, feedback)
+        self._go_home_path(measure, feedback)
+        result.message = "object placed back" if place_back else "object dropped in the bin"
+
+    def _to_bin(self, measure: _Measurements, feedback: Feedback) -> None:
+        """Carry the object to the bin and let go of it (`pick_planning.release_object` with the remedies)."""
+        cfg = self.pick
+        _, q = self.io.joint_state()
+        self.run_path(measure.plan(lambda: plan_to_bin(self.kin, q, cfg)), feedback)
+        if self.grip(0.0, cfg.grip_effort_n).width < cfg.empty_width_m:
+            self._go_home_path(measure, feedback)
+            raise StageFailure(failures.REASON_SLIP, "object slipped out while carrying it to the bin")
+        feedback("release")
+        cycles = max(self.release_tries - 2, 0)
+        remedies: list[Callable[[], object]] = [lambda: self._lift_away(measure, feedback)]
+        remedies += [lambda: self.grip(0.0, cfg.grip_effort_n)] * cycles
+        remedies.append(lambda: self._tilt_shake(measure, feedback))
+        names = ["moving up"] + ["closing and opening the jaws again"] * cycles + ["tilting the hand"]
+        used = release_object(lambda: self.grip(self.max_opening, cfg.grip_effort_n).contact, remedies)
+        if used is None:
+            # the way home shakes the hand too: only an object still on the fingers there is stuck
+            self._go_home_path(measure, feedback)
+            if self.grip(self.max_opening, cfg.grip_effort_n).contact:
+                raise StageFailure(failures.REASON_STUCK_IN_HAND, "the object still touches the fingers after moving "
+                                   "up, closing and opening the jaws again, tilting the hand and going home")
+            self.log.warning("the object stayed on the open fingers over the bin and let go on the way home")
+        elif used:
+            self.log.warning(f"the object stayed on the open fingers over the bin; it let go after "
+                             f"{names[used - 1]}")
+
+    def _place_back(self, grasped_at: Pose, measure: _Measurements, feedback: Feedback) -> None:
+        """Lower the object to 2 mm above where it was grasped and let go."""
+        _, q = self.io.joint_state()
+        down = measure.plan(lambda: plan_line("place_back", self.kin, q, lifted(grasped_at, 0.002),
+                                              self.pick.lift_speed_mps))
+        self.run_path(down, feedback)
+        feedback("release")
+        self.grip(self.max_opening, self.pick.grip_effort_n)
+        self._retreat(measure, feedback)
+
+    def _tilt_shake(self, measure: _Measurements, feedback: Feedback) -> None:
+        """Tilt the hand by 45 degrees either way about two axes and back (best effort; `plan_tilts`)."""
+        _, q = self.io.joint_state()
+        for plan in measure.plan(lambda: plan_tilts(self.kin, q, math.radians(45.0))):
+            self.run_path(plan, feedback)
+
+    def _lift_away(self, measure: _Measurements, feedback: Feedback) -> None:
+        """Move the open hand away from the bin, straight up (a release remedy)."""
+        self.log.warning("something still touches the open fingers over the bin: moving up")
+        self._move_up(measure, feedback, "lift_away")
+
+    def _retreat(self, measure: _Measurements, feedback: Feedback) -> None:
+        """Open the jaws and move straight up by the lift height (best effort)."""
+        self.grip(self.max_opening, self.pick.grip_effort_n)
+        self._move_up(measure, feedback, "retreat")
+
+    def _move_up(self, measure: _Measurements, feedback: Feedback, stage: str) -> None:
+        """Straight up by the lift height, as stage ``stage`` (best effort: nothing when no path is found)."""
+        _, q = self.io.joint_state()
+        lift = measure.plan(lambda: plan_lift(self.kin, q, self.pick))
+        if lift.ok:
+            self.run_path(StagePlan(stage, lift.path), feedback)
+
+    def _go_home_path(self, measure: _Measurements, feedback: Feedback) -> None:
+        _, q = self.io.joint_state()
+        self.run_path(measure.plan(lambda: plan_home(self.kin, q, self.home)), feedback)
+
+    # ------------------------------------------------------------------------------------------ camera + home
+    def move_camera(self, target: StampedPose, position_tolerance_m: float = 0.0,
+                    feedback: Feedback = _no_feedback) -> CameraMoveResult:
+        """Put the eye-in-hand camera's optical frame at ``target``; success when within the tolerance (0: 5 mm).
+        Only stage failures are caught."""
+        result = CameraMoveResult()
+        try:
+            goal = self.pose_in_base(target)
+            _, q = self.io.joint_state()
+            self.run_path(plan_camera_move(self.kin, q, goal), feedback)
+            _, q = self.io.joint_state()
+            reached = self.kin.camera_pose(q)
+            result.position_error_m, result.orientation_error_rad = (float(e) for e in reached.distance(goal))
+            result.success = result.position_error_m <= (position_tolerance_m or DEFAULT_CAMERA_TOLERANCE_M)
+            result.message = f"camera {result.position_error_m * 1000:.1f} mm from the target"
+            result.reached, result.reached_frame = reached, self.reached_frame
+            result.reached_stamp = self.io.joint_state()[0]
+        except StageFailure as exc:
+            result.success, result.message = False, f"{exc.reason}: {exc}"
+        return result
+
+    def go_home(self, feedback: Feedback = _no_feedback) -> MoveResult:
+        """Back to the observation pose."""
+        try:
+            self._go_home_path(_Measurements(), feedback)
+            return MoveResult(True, "home")
+        except StageFailure as exc:
+            return MoveResult(False, f"{exc.reason}: {exc}")

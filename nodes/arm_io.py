@@ -1,0 +1,80 @@
+"""`graspseg_ros.arm.arm_io.ArmIO` over ROS topics: ``/joint_states``, ``/gripper/state`` and
+``/sim/ground_truth/objects`` in, ``/arm/joint_trajectory`` and ``/gripper/command`` out.
+
+Waits are wall-clock sleeps while the callbacks (another executor thread) keep the joint history fresh; without
+joint states for ``state_timeout_s`` of wall time a stage fails with ``timeout`` instead of hanging.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+from rclpy.callback_groups import CallbackGroup
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from graspseg_interfaces.msg import GripperCommand, GripperState, SimObjectArray
+from graspseg_nodes.arm_messages import gripper_reading, object_boxes, trajectory_msg
+from graspseg_nodes.conversions import time_seconds
+from graspseg_ros import contract
+from graspseg_ros.arm.arm_io import GripperReading, ObjectBox
+from graspseg_ros.arm.failures import REASON_TIMEOUT, StageFailure
+from graspseg_ros.arm.joint_history import JointHistory
+from graspseg_ros.arm.trajectories import JointPath
+
+
+class RosArmIO:
+    """The arm's topics on ``node``; ``arm_joints`` in the kinematics' order."""
+
+    def __init__(self, node: Node, arm_joints: Sequence[str], stamp_tolerance_s: float, state_timeout_s: float,
+                 group: CallbackGroup) -> None:
+        self.arm_joints = list(arm_joints)
+        self.history = JointHistory(stamp_tolerance_s)
+        self.state_timeout_s = float(state_timeout_s)
+        self._state_wall = 0.0
+        self._gripper: GripperReading | None = None
+        self._objects: SimObjectArray | None = None
+        node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, 20, callback_group=group)
+        node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, 10, callback_group=group)
+        node.create_subscription(SimObjectArray, contract.GT_OBJECTS, self._on_objects, 5, callback_group=group)
+        self.pub_trajectory = node.create_publisher(JointTrajectory, contract.ARM_TRAJECTORY, 10)
+        self.pub_gripper = node.create_publisher(GripperCommand, contract.GRIPPER_COMMAND, 10)
+
+    def _on_joints(self, msg: JointState) -> None:
+        index = {name: i for i, name in enumerate(msg.name)}
+        if not all(j in index for j in self.arm_joints):
+            return
+        self.history.add(time_seconds(msg.header.stamp), np.array([msg.position[index[j]] for j in self.arm_joints]))
+        self._state_wall = time.monotonic()
+
+    def _on_gripper(self, msg: GripperState) -> None:
+        self._gripper = gripper_reading(msg)
+
+    def _on_objects(self, msg: SimObjectArray) -> None:
+        self._objects = msg
+
+    def joint_state(self) -> tuple[float, np.ndarray]:
+        latest = self.history.latest()
+        if latest is None or time.monotonic() - self._state_wall > self.state_timeout_s:
+            raise StageFailure(REASON_TIMEOUT, "no recent /joint_states")
+        return latest
+
+    def joint_positions_at(self, stamp: float) -> np.ndarray:
+        return self.history.q_at(stamp)
+
+    def send_path(self, path: JointPath) -> None:
+        self.pub_trajectory.publish(trajectory_msg(self.arm_joints, path))
+
+    def command_gripper(self, width_m: float, effort_n: float) -> None:
+        self.pub_gripper.publish(GripperCommand(width=float(width_m), max_effort=float(effort_n)))
+
+    def gripper_state(self) -> GripperReading | None:
+        return self._gripper
+
+    def sleep(self, seconds: float) -> None:
+        time.sleep(seconds)
+
+    def objects(self) -> dict[int, ObjectBox]:
+        return object_boxes(self._objects)
