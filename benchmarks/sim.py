@@ -5,12 +5,18 @@
 - latency: one process publishes 640x480 rgb8 + 32FC1 image pairs at 30 Hz stamped with the wall clock, this
   process subscribes and measures receive time - stamp, once with the Fast DDS profile shipped in config/ and once
   with Fast DDS's built-in defaults, so the effect of the profile shows.
+
+`write_figures` (the JSON writer of every benchmark) records with the figures how they were made: git commit,
+command line, machine and date.
 """
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
+import platform
+import shlex
 import subprocess
 import sys
 import time
@@ -143,12 +149,40 @@ def bench_latency(profile: str | None, domain_id: int, count: int, rate: float, 
     return result
 
 
+def _git(*args: str) -> str | None:
+    """Output of a git command run in this source tree (then in the working directory); None without git."""
+    for where in (Path(__file__).resolve().parent, Path.cwd()):
+        try:
+            done = subprocess.run(["git", "-C", str(where), *args], capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        if done.returncode == 0:
+            return done.stdout.strip()
+    return None
+
+
+def run_record() -> dict:
+    """How figures were made: the git commit (``dirty``: tracked files differ from it), the command line, the machine
+    and the date (UTC)."""
+    from graspseg_ros.runtime.precision import cpu_summary
+
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain", "--untracked-files=no") if commit else None
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)  # set for `python -m MODULE`
+    program = ["python", "-m", spec.name] if spec is not None and spec.name != "__main__" else [Path(sys.argv[0]).name]
+    return {"git_commit": commit, "dirty": bool(status) if status is not None else None,
+            "command": shlex.join(program + sys.argv[1:]),
+            "machine": {"cpu": cpu_summary(), "cpus": os.cpu_count(), "platform": platform.platform(),
+                        "python": sys.version.split()[0]},
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")}
+
+
 def write_figures(path: Path | None, results: dict) -> None:
-    """The figures of a benchmark as indented JSON (nothing when ``path`` is None)."""
+    """The figures of a benchmark as indented JSON under ``run`` = `run_record` (nothing when ``path`` is None)."""
     if path is None:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(results, indent=2))
+    path.write_text(json.dumps({"run": run_record(), **results}, indent=2))
     print(f"figures written to {path}")
 
 
@@ -180,8 +214,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from graspseg_ros.paths import config_dir
 
-    results: dict = {"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}, "capture": [],
-                     "latency": []}
+    results: dict = {"capture": [], "latency": []}
     for objects in (20, 100):
         for size in ((640, 480), (320, 240)):
             r = bench_capture(objects, size, args.repeats, args.robot)

@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run_dir = args.out / datetime.now(timezone.utc).strftime("snapshot-%Y%m%d-%H%M%S")
     started = time.monotonic()
-    overrides = {"sim_bridge": {"robot": args.robot, "capture_rate": 0.0}}
+    overrides = {"sim_bridge": {"robot": args.robot, "capture_rate_hz": 0.0}}
     with GraphProcess().start("sim", domain_id=args.domain_id, overrides=overrides, log_dir=run_dir / "logs") as graph:
         rclpy.init(domain_id=args.domain_id)
         try:

@@ -74,21 +74,18 @@ def _check_point(index: int, point: TrajectoryPoint, names: Sequence[str], previ
         raise TrajectoryError(
             f"point {index}: time_from_start {time} is not increasing (previous point at {previous_time})"
         )
-    if len(point.positions) != len(names):
-        raise TrajectoryError(
-            f"point {index}: {len(point.positions)} positions for {len(names)} joint names"
-        )
-    for name, value in zip(names, point.positions):
-        if not math.isfinite(float(value)):
-            raise TrajectoryError(f"point {index}: position of joint {name!r} is not finite ({value})")
+    _check_values(index, "position", "positions", point.positions, names)
     if point.velocities is not None:
-        if len(point.velocities) != len(names):
-            raise TrajectoryError(
-                f"point {index}: {len(point.velocities)} velocities for {len(names)} joint names"
-            )
-        for name, value in zip(names, point.velocities):
-            if not math.isfinite(float(value)):
-                raise TrajectoryError(f"point {index}: velocity of joint {name!r} is not finite ({value})")
+        _check_values(index, "velocity", "velocities", point.velocities, names)
+
+
+def _check_values(index: int, what: str, plural: str, values: Sequence[float], names: Sequence[str]) -> None:
+    """One finite value per joint name."""
+    if len(values) != len(names):
+        raise TrajectoryError(f"point {index}: {len(values)} {plural} for {len(names)} joint names")
+    for name, value in zip(names, values):
+        if not math.isfinite(float(value)):
+            raise TrajectoryError(f"point {index}: {what} of joint {name!r} is not finite ({value})")
 
 
 def check_trajectory_structure(traj: JointTrajectorySpec) -> None:

@@ -29,10 +29,10 @@ BIN_CENTER, BIN_INNER = (-0.06, 0.55), (0.30, 0.30)
 def cell(module_domain_id, tmp_path_factory, launch_graph):
     objects = tmp_path_factory.mktemp("objects")
     (objects / "box.urdf").write_text(box_urdf(BOX))
-    overrides = {"sim_bridge": {"capture_rate": 0.0, "real_time_factor": 0.0, "scene.num_objects": 1,
+    overrides = {"sim_bridge": {"capture_rate_hz": 0.0, "real_time_factor": 0.0, "scene.num_objects": 1,
                                 "scene.source": "dir", "scene.objects_dir": str(objects), "scene.split": "all",
-                                "scene.type": "packed", "scene.settle_time": 0.5, "camera.width": 160,
-                                "camera.height": 120}}
+                                "scene.type": "packed", "scene.settle_time_s": 0.5, "camera.width_px": 160,
+                                "camera.height_px": 120}}
     with launch_graph("pick", module_domain_id, overrides, tmp_path_factory.mktemp("pick_logs"), "arm_test") as s:
         sim = SimClient(s.node, s.executor)
         pick = ActionClient(s.node, ExecuteGrasp, contract.EXECUTE_GRASP)

@@ -1,5 +1,5 @@
 """Tests of the floating gripper's grasp trial and the grasp label generator (sim_bridge.floating_gripper,
-sim_bridge.datasets.grasp_labels) on a one-box world: a 4 x 8 x 5 cm box standing on the table."""
+sim_bridge.datasets.grasp_*) on a one-box world: a 4 x 8 x 5 cm box standing on the table."""
 from __future__ import annotations
 
 import json
@@ -15,8 +15,9 @@ from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS, GraspLabels, load_
 from graspseg_ros.grasping.rectangles import Grasp3D, GraspRectangle, grasp_to_rectangle, rectangle_to_grasp
 from graspseg_ros.segmentation.data import list_shards
 from sim_bridge.floating_gripper import OUTCOMES, FloatingGripper, GraspTester
-from sim_bridge.datasets.grasp_labels import (ANTIPODAL, PERTURBED, RANDOM, CandidateParams, GenerationParams,
-                                     GraspSceneRandomization, generate, main, object_candidates, raise_above_table)
+from sim_bridge.datasets.grasp_candidates import ANTIPODAL, PERTURBED, RANDOM, object_candidates, raise_above_table
+from sim_bridge.datasets.grasp_labels import generate, main
+from sim_bridge.datasets.grasp_params import CandidateParams, GenerationParams, GraspSceneRandomization
 from sim_bridge.objects import box_urdf
 from sim_bridge.scene import reset_world
 
@@ -145,7 +146,7 @@ def labelled(tmp_path_factory: pytest.TempPathFactory, box_dir: Path) -> Path:
     out = tmp_path_factory.mktemp("grasps") / "train"
     report = generate(out, workers=1, **_settings(box_dir))
     assert (report.shards_written, report.shards_skipped, report.shards_left) == (2, 0, 0)
-    assert report.trials == report.totals["trials"] > 0 and report.trials_per_second > 0
+    assert report.counts["trials"] == report.totals["trials"] > 0 and report.per_second("trials") > 0
     return out
 
 
@@ -232,7 +233,7 @@ def test_stored_labels_are_consistent(labelled: Path) -> None:
 
 def test_manifest_counts(labelled: Path) -> None:
     info = json.loads((labelled / "manifest.json").read_text())
-    assert info["complete"] and info["generator"] == "sim_bridge.datasets.grasp_labels"
+    assert info["complete"]
     assert info["num_views"] == 4 and [s["file"] for s in info["shards"]] == ["shard_00000.npz", "shard_00001.npz"]
     totals = info["totals"]
     assert totals["scenes"] == 2 and totals["views"] == 4 and totals["objects"] == 2
@@ -259,7 +260,7 @@ def test_resume_skips_finished_shards(labelled: Path, box_dir: Path, tmp_path: P
     for name, data in _shard_bytes(labelled).items():
         (out / name).write_bytes(data)
     again = generate(out, workers=1, **_settings(box_dir))
-    assert (again.shards_written, again.shards_skipped, again.trials) == (0, 2, 0)
+    assert (again.shards_written, again.shards_skipped, again.counts) == (0, 2, {})
     (out / "shard_00001.npz").unlink()
     partial = generate(out, workers=1, **_settings(box_dir))
     assert (partial.shards_written, partial.shards_skipped) == (1, 1)

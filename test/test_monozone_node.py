@@ -18,7 +18,7 @@ from graspseg_ros import contract
 
 pytestmark = pytest.mark.integration
 
-OVERRIDES = {"sim_bridge": {"scene": {"num_objects": 1}, "camera": {"width": 320, "height": 240}}}
+OVERRIDES = {"sim_bridge": {"scene": {"num_objects": 1}, "camera": {"width_px": 320, "height_px": 240}}}
 
 
 @pytest.mark.parametrize("alignment", ["depth", "quality"])

@@ -17,8 +17,8 @@ from graspseg_ros.camera_model import metres_to_16uc1
 from graspseg_ros.segmentation.metrics import evaluate
 
 # An uncluttered 5-object scene of held-out (test split) objects, seen from the home pose.
-OVERRIDES = {"sim_bridge": {"capture_rate": 0.0, "scene.num_objects": 5, "scene.type": "packed",
-                            "scene.split": "test", "scene.source": "mixed", "scene.settle_time": 1.0},
+OVERRIDES = {"sim_bridge": {"capture_rate_hz": 0.0, "scene.num_objects": 5, "scene.type": "packed",
+                            "scene.split": "test", "scene.source": "mixed", "scene.settle_time_s": 1.0},
              # a 'huge' frame must still fit through the transport to reach the node: lower the node's limit
              "segmentation": {"max_image_pixels": 1_000_000}}
 # Floor for one uncluttered scene. The benchmark's mean over held-out clutter is the real measure (docs/benchmarks.md);

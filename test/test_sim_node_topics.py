@@ -14,14 +14,16 @@ from graspseg_nodes.conversions import intrinsics_from_camera_info
 from graspseg_ros import contract
 from graspseg_ros.camera_model import backproject
 
+pytestmark = pytest.mark.integration
+
 ARM_GOAL_DELTA = np.array([0.25, -0.15, 0.2, 0.2, -0.2, 0.15, 0.3])
 
 # Small, fast scene for the graph tests: 3 primitives, quick settling, cameras only on request.
 OVERRIDES = {"sim_bridge": {
-    "capture_rate": 0.0,
+    "capture_rate_hz": 0.0,
     "scene.num_objects": 3,
     "scene.source": "primitives",
-    "scene.settle_time": 1.0,
+    "scene.settle_time_s": 1.0,
 }}
 
 
@@ -204,9 +206,9 @@ def test_gripper_command_closes_the_jaws_and_state_reports_it(sim):
 def test_ur5_with_overhead_camera_publishes_both_cameras(domain_id, launch_graph):
     from sensor_msgs.msg import Image
 
-    overrides = {"sim_bridge": {"robot": "ur5", "capture_rate": 2.0, "overhead.enabled": True,
-                                "camera.width": 320, "camera.height": 240, "scene.num_objects": 2,
-                                "scene.source": "primitives", "scene.settle_time": 0.5}}
+    overrides = {"sim_bridge": {"robot": "ur5", "capture_rate_hz": 2.0, "overhead.enabled": True,
+                                "camera.width_px": 320, "camera.height_px": 240, "scene.num_objects": 2,
+                                "scene.source": "primitives", "scene.settle_time_s": 0.5}}
     with launch_graph("sim", domain_id, overrides, None, "ur5_topic_test") as s:
         got: dict[str, Image] = {}
         for topic in (contract.DEPTH_IMAGE, "/overhead_camera/depth/image_raw"):

@@ -113,3 +113,72 @@ def test_no_object_rests_on_the_robot_after_a_reset(sim):
     assert not touching
     assert 18 <= len(sim.objects) < 20  # the one on the hand is gone (and at most one fell off the table)
     assert not sim.robot.finger_contact_bodies()
+
+
+# ------------------------------------------------------------------------------------- the node's settings, pacing
+def test_node_settings_make_the_simulation_config():
+    from graspseg_ros.depth_noise import DepthNoiseParams
+    from graspseg_ros.settings import from_parameters
+    from sim_bridge.config import SimBridgeConfig, sim_config
+
+    config = sim_config(from_parameters(SimBridgeConfig, {
+        "camera.width_px": 320, "camera.height_px": 240, "camera.fx_px": 300.0, "camera.max_depth_m": 2.0,
+        "overhead.enabled": True, "noise.enabled": True, "noise.seed": 7, "table.size_x_m": 0.7,
+        "scene.num_objects": 4, "scene.settle_time_s": 0.5, "scene.max_rest_width_m": 0.05, "robot": "ur5"}))
+    d435 = CameraIntrinsics.realsense_d435(320, 240)
+    assert config.eye_in_hand.intrinsics == CameraIntrinsics(320, 240, 300.0, d435.fy, d435.cx, d435.cy)
+    assert (config.eye_in_hand.min_depth, config.eye_in_hand.max_depth) == (0.1, 2.0)
+    assert config.eye_in_hand.xyz == (0.065, 0.0, 0.04) and config.eye_in_hand.rpy == (0.0, 0.0, math.pi / 2)
+    assert config.overhead is not None and config.overhead.intrinsics == config.eye_in_hand.intrinsics
+    assert config.overhead.xyz == (0.5, 0.0, 1.0)
+    assert config.noise == DepthNoiseParams() and config.noise_seed == 7 and config.robot == "ur5"
+    assert (config.table.size_x, config.table.size_y) == (0.7, 1.2)
+    assert config.scene == SceneConfig(num_objects=4, settle_time=0.5, max_rest_width=0.05, objects_dir=None)
+    plain = sim_config(SimBridgeConfig())
+    assert plain.overhead is None and plain.noise is None and plain.eye_in_hand == CameraMount()
+
+
+@pytest.mark.parametrize("values, words", [
+    ({"hand_eye.xyz_m": [0.1, 0.0]}, "hand_eye.xyz_m"),
+    ({"overhead.rpy_rad": [0.0, math.nan, 0.0]}, "overhead.rpy_rad"),
+    ({"camera.min_depth_m": 3.0}, "min_depth_m"),
+    ({"camera.width_px": 0}, "camera size"),
+    ({"renderer": "vulkan"}, "renderer"),
+    ({"real_time_factor": -1.0}, "real_time_factor"),
+    ({"scene.split": "everything"}, "scene.split"),
+])
+def test_nonsense_node_settings_are_refused(values, words):
+    from graspseg_ros.settings import from_parameters
+    from sim_bridge.config import SimBridgeConfig, sim_config
+
+    with pytest.raises(ValueError, match=words):
+        sim_config(from_parameters(SimBridgeConfig, values))
+
+
+def test_pacing_as_fast_as_possible_schedules_state_ground_truth_and_captures_in_sim_time(sim):
+    from sim_bridge.pacing import Pacing
+
+    pacing = Pacing(sim, real_time_factor=0.0, capture_rate_hz=2.0, state_rate_hz=50.0, ground_truth_rate_hz=0.0)
+    start, ticks = sim.time, [pacing.tick() for _ in range(30)]  # 12 steps each: 1.5 s of sim time
+    assert sim.time == pytest.approx(start + 1.5)
+    assert all(t.state for t in ticks)  # 50 Hz is more often than a tick
+    assert [t.ground_truth for t in ticks] == [True] + [False] * 29  # rate 0: only the first tick
+    assert [i for i, t in enumerate(ticks) if t.capture] == [0, 10, 20]  # every 0.5 s
+    pacing.capture_next_tick()
+    assert pacing.tick().capture
+
+
+def test_pacing_follows_the_wall_clock_and_drops_a_backlog(sim):
+    from sim_bridge.pacing import MAX_CATCH_UP_S, Pacing
+
+    wall = [100.0]
+    pacing = Pacing(sim, real_time_factor=0.5, capture_rate_hz=0.0, state_rate_hz=50.0, ground_truth_rate_hz=5.0,
+                    clock=lambda: wall[0])
+    start = sim.time
+    wall[0] += 0.2
+    assert not pacing.tick().lagging and sim.time == pytest.approx(start + 0.1, abs=1 / 240)
+    wall[0] += 4 * MAX_CATCH_UP_S
+    before = sim.time
+    assert pacing.tick().lagging and sim.time == pytest.approx(before + 1 / 240)  # re-anchored, no burst
+    # two captures with no physics in between still get two stamps
+    assert pacing.capture_stamp() < pacing.capture_stamp()

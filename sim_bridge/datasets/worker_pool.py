@@ -2,9 +2,9 @@
 
 `spawn_pool` starts fresh interpreters (spawn: no inherited pybullet / torch / OpenMP state) that ask the kernel to
 send them SIGTERM when their parent dies (Linux ``PR_SET_PDEATHSIG``; elsewhere nothing), so a generator that is
-killed cannot leave orphaned workers spinning on the CPU. `exit_on_sigterm` (`graspseg_ros.runtime.signals`) turns SIGTERM
-into ``SystemExit`` in the parent, so that ``kill`` unwinds it like Ctrl-C does: the pool is terminated and finished
-shards stay on disk.
+killed cannot leave orphaned workers spinning on the CPU. `exit_on_sigterm` (`graspseg_ros.runtime.signals`) turns
+SIGTERM into ``SystemExit`` in the parent, so that ``kill`` unwinds it like Ctrl-C does: the pool is terminated and
+finished shards stay on disk.
 """
 from __future__ import annotations
 
