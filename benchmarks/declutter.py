@@ -1,201 +1,52 @@
 """`graspseg-bench-declutter`: declutter episodes over scenarios, robots and stage methods, with GSR / DR / OS / OE /
 time, written as JSON + CSV + a Markdown table + plots.
 
-Each run (one scenario x robot x method set) launches the declutter graph (config/graph_declutter.yaml) in a private
-ROS domain; its task node runs ``--rounds`` episodes (seeds ``--seed`` .. ``--seed + rounds - 1``) and writes a run
-folder (`graspseg_ros.tasks.declutter.report`); this tool gathers them into ``--out``::
+Each run (one scenario x robot x method set) launches the declutter graph in a private ROS domain; its task node
+runs ``--rounds`` episodes (seeds ``--seed`` .. ``--seed + rounds - 1``) and writes a run folder; this tool gathers
+them into ``--out`` (`graspseg_ros.tasks.declutter.launched`)::
 
     graspseg-bench-declutter --scenarios mid,high --rounds 3 --out runs/bench
-    graspseg-bench-declutter --scenarios mid --methods detector=net --methods detector=mask_geometry
+    graspseg-bench-declutter --scenarios mid --methods grasp_detection.method=net \
+        --methods grasp_detection.method=mask_geometry
+    graspseg-bench-declutter --scenarios mid --methods view_alignment.method=depth,view_alignment.cps=false
     graspseg-bench-declutter --scenarios mid --place-back-attempts 5      # OS / OE in place-back mode
 
-Methods are ``key=value`` lists (comma separated) over `Methods` fields: seeding (adaptive | distance | random),
-detector (mask_geometry | net), matching (mask | keypoint | detector), policy (isolated_first | closest_to_camera |
-best_quality), view_alignment (off | depth | quality | fixed: MCIGP's monozone view alignment, D-MVA / Q-MVA, or its
-instance-specific detection without moving), cps and gco (on | off: MCIGP's ablations). The tool holds no ROS code: it only starts graphs and reads files.
+``--methods STAGE.FIELD=VALUE,...`` (repeatable, one run set each) takes the registry's stages, methods and fields
+(``graspseg-methods``); each goes to every node of the graph that runs the stage. A view alignment other than
+``none`` runs the graph with monozone_view_alignment. Every row records the methods, the git commit, the command,
+the machine and the date. The tool holds no ROS code: it only starts graphs and reads files.
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import io
 import json
 import os
+import platform
+import subprocess
 import sys
-import time
-from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
-from graspseg_ros.tasks.declutter.rules import GRASPABLE_REST_WIDTH, SCENARIOS, Scenario, scenario_from
-from graspseg_ros.tasks.declutter.report import episode_metrics, load_run_folder, write_benchmark_report
 from graspseg_ros.runtime.signals import exit_on_sigterm
-
-SEEDINGS = ("adaptive", "distance", "random")
-DETECTORS = ("mask_geometry", "net")
-MATCHINGS = ("mask", "keypoint", "detector")
-POLICIES = ("isolated_first", "closest_to_camera", "best_quality")
-# off: the fixed view and the matching node; depth / quality: MCIGP's D-MVA / Q-MVA (monozone_view_alignment);
-# fixed: monozone_view_alignment without moving (instance-specific detection on the fixed view's shallowest object)
-VIEW_ALIGNMENTS = ("off", "depth", "quality", "fixed")
-SWITCHES = ("on", "off")
-DEFAULT_DOMAIN = 58
+from graspseg_ros.tasks.declutter.launched import (DEFAULT_DOMAIN, MethodSet, graph_nodes, run_declutter,
+                                                   run_folder_name)
+from graspseg_ros.tasks.declutter.report import write_benchmark_report
+from graspseg_ros.tasks.declutter.rules import GRASPABLE_REST_WIDTH, SCENARIOS, scenario_from
 
 
-@dataclass(frozen=True)
-class Methods:
-    """The method of each stage; each maps to a parameter of the node that runs the stage."""
+def provenance(argv: Sequence[str]) -> dict[str, Any]:
+    """Git commit of the source tree ('unknown' outside a checkout), the command, the machine and the UTC date."""
+    from graspseg_ros.runtime.precision import cpu_summary
 
-    seeding: str = "adaptive"
-    detector: str = "mask_geometry"
-    matching: str = "mask"
-    policy: str = "isolated_first"
-    view_alignment: str = "off"
-    cps: str = "on"
-    gco: str = "on"
-
-    def __post_init__(self) -> None:
-        for name, choices in (("seeding", SEEDINGS), ("detector", DETECTORS), ("matching", MATCHINGS),
-                              ("policy", POLICIES), ("view_alignment", VIEW_ALIGNMENTS), ("cps", SWITCHES),
-                              ("gco", SWITCHES)):
-            if getattr(self, name) not in choices:
-                raise ValueError(f"{name} must be one of {choices}, got {getattr(self, name)!r}")
-
-    @property
-    def graph(self) -> str:
-        """The graph to launch: the fixed-view one, or the one with monozone_view_alignment."""
-        return "declutter" if self.view_alignment == "off" else "declutter_mva"
-
-    def label(self) -> str:
-        parts = [self.seeding, self.detector]
-        if self.view_alignment == "off":
-            parts += [self.matching, self.policy]
-        else:
-            parts += [f"mva-{self.view_alignment}", f"cps-{self.cps}", f"gco-{self.gco}"]
-        return "/".join(parts)
-
-    def overrides(self) -> dict[str, dict[str, Any]]:
-        """Parameters of the graph's nodes that select these methods."""
-        if self.view_alignment != "off":
-            alignment = "none" if self.view_alignment == "fixed" else self.view_alignment
-            return {"segmentation": {"seeding": self.seeding},
-                    "monozone_view_alignment": {"alignment": alignment, "method": self.detector,
-                                                "cps": self.cps == "on", "gco": self.gco == "on"}}
-        return {"segmentation": {"seeding": self.seeding},
-                "grasp_detection": {"method": self.detector},
-                "object_grasp_matching": {"strategy": self.matching, "policy": self.policy}}
-
-
-def parse_methods(spec: str) -> Methods:
-    """'detector=net,policy=best_quality' (or '' / 'default') -> Methods; ValueError names a bad key or value."""
-    spec = spec.strip()
-    if spec in ("", "default"):
-        return Methods()
-    fields = {f.name for f in dataclasses.fields(Methods)}
-    values: dict[str, str] = {}
-    for item in spec.split(","):
-        key, sep, value = item.partition("=")
-        key, value = key.strip(), value.strip()
-        if not sep or key not in fields:
-            raise ValueError(f"bad method item {item!r}: expected KEY=VALUE with KEY in {sorted(fields)}")
-        values[key] = value
-    return Methods(**values)
-
-
-def graph_overrides(scenario: Scenario, methods: Methods, episodes: int, out_dir: Path, run_name: str, *,
-                    place_back: bool = False, max_attempts: int = 0, save_images: bool = True,
-                    extra: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
-    """Per-node parameter overrides of the declutter graph for one run."""
-    overrides: dict[str, dict[str, Any]] = {
-        "sim_bridge": {"robot": scenario.robot},
-        "arm_execution": {"robot": scenario.robot},
-        "declutter": {"scenario": scenario.name, "scene_type": scenario.scene_type,
-                      "num_objects": scenario.num_objects, "split": scenario.split,
-                      "object_source": scenario.object_source, "objects_dir": scenario.objects_dir,
-                      "robot": scenario.robot, "seed": scenario.seed, "episodes": int(episodes),
-                      "max_rest_width": float(scenario.max_rest_width),
-                      "place_back": bool(place_back), "max_attempts": int(max_attempts),
-                      "output_dir": str(out_dir), "run_name": run_name, "save_images": bool(save_images)},
-    }
-    for node, params in methods.overrides().items():
-        overrides.setdefault(node, {}).update(params)
-    for node, params in (extra or {}).items():
-        overrides.setdefault(node, {}).update(params)
-    return overrides
-
-
-@dataclass
-class RunOutcome:
-    """One launched run: the launcher's exit code, its run folder and what it measured."""
-
-    returncode: int
-    run_dir: Path
-    metrics: dict
-    episodes: list
-    attempts: list
-    wall_time_s: float
-    error: str = ""
-
-
-class _LineFilter(io.TextIOBase):
-    """A text stream that passes on only the lines ``keep`` accepts (node output of a graph)."""
-
-    def __init__(self, keep: Callable[[str], bool], sink: Callable[[str], None]) -> None:
-        self._keep, self._sink, self._buffer = keep, sink, ""
-
-    def writable(self) -> bool:
-        return True
-
-    def write(self, text: str) -> int:
-        self._buffer += text
-        *lines, self._buffer = self._buffer.split("\n")
-        for line in lines:
-            if self._keep(line):
-                self._sink(line)
-        return len(text)
-
-
-def run_timeout_s(scenario: Scenario, episodes: int) -> float:
-    """Generous wall-time budget of one run: start-up + per episode a reset and ~40 s per object."""
-    return 180.0 + episodes * (120.0 + 40.0 * scenario.num_objects)
-
-
-def run_declutter(scenario: Scenario, methods: Methods, episodes: int, out_dir: Path, run_name: str, *,
-                  domain_id: int = DEFAULT_DOMAIN, timeout_s: float | None = None, place_back: bool = False,
-                  max_attempts: int = 0, save_images: bool = True, echo: Callable[[str], None] | None = None,
-                  extra: dict[str, dict[str, Any]] | None = None, config_dir: str | None = None) -> RunOutcome:
-    """Launch the declutter graph for one run and read its run folder. ``echo`` receives the task node's output
-    lines (None: silent). Never raises for a failed run: the outcome carries the exit code and the error."""
-    from graspseg_ros.launch.launcher import GraphProcess
-
-    run_dir = Path(out_dir) / run_name
-    overrides = graph_overrides(scenario, methods, episodes, Path(out_dir), run_name, place_back=place_back,
-                                max_attempts=max_attempts, save_images=save_images, extra=extra)
-    output = _LineFilter(lambda line: line.startswith("[declutter]"), echo) if echo is not None else None
-    started = time.monotonic()
-    error = ""
-    graph = GraphProcess(output=output, messages=None, colour=False)
     try:
-        graph.start(methods.graph, domain_id=domain_id, overrides=overrides, log_dir=run_dir / "logs",
-                    config_dir=config_dir)
-        code = graph.wait(timeout_s if timeout_s is not None else run_timeout_s(scenario, episodes))
-    except TimeoutError as exc:
-        error = f"run timed out: {exc}"
-        code = graph.stop() or 1
-    except Exception as exc:  # a bad graph or override: report, never crash the whole benchmark
-        error = f"{type(exc).__name__}: {exc}"
-        code = graph.stop() or 1
-    finally:
-        graph.stop()
-    if not error and graph.failures:
-        error = "; ".join(f.reason for f in graph.failures)
-    wall = time.monotonic() - started
-    try:
-        eps, atts = load_run_folder(run_dir)
-    except (FileNotFoundError, ValueError, KeyError) as exc:
-        return RunOutcome(code or 1, run_dir, episode_metrics([], []), [], [], wall,
-                          error or f"no results in {run_dir}: {exc}")
-    return RunOutcome(code, run_dir, episode_metrics(eps, atts), eps, atts, wall, error)
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent, check=True,
+                                capture_output=True, text=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = "unknown"
+    return {"git_commit": commit or "unknown", "command": "graspseg-bench-declutter " + " ".join(argv),
+            "machine": {"cpu": cpu_summary(), "cores": os.cpu_count(), "host": platform.node()},
+            "date": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -213,12 +64,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help=f"= --max-rest-width {GRASPABLE_REST_WIDTH}: only objects the hand can grip from above "
                              "when they lie flat")
     parser.add_argument("--methods", action="append", default=None,
-                        help="KEY=VALUE,... (repeatable; one run set per value; default: the default methods)")
+                        help="STAGE.FIELD=VALUE,... with the registry's names (repeatable; one run set per value; "
+                             "default: the graph's configured methods)")
     parser.add_argument("--rounds", type=int, default=1, help="episodes per run (seeds seed..seed+rounds-1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--place-back-attempts", type=int, default=0,
                         help="> 0: place-back mode (OS / OE) with this many attempts per episode")
-    parser.add_argument("--max-consecutive-failures", type=int, default=0, help="0 = the node's default (2)")
+    parser.add_argument("--max-consecutive-failures", type=int, default=0, help="0 = the node's default (3)")
     parser.add_argument("--max-episode-minutes", type=float, default=0.0, help="0 = the node's default (30)")
     parser.add_argument("--no-images", action="store_true", help="skip per-attempt images")
     parser.add_argument("--out", type=Path, default=Path("runs/bench_declutter"))
@@ -227,12 +79,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--quiet", action="store_true", help="do not echo the task node's lines")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
+    argv = list(argv if argv is not None else sys.argv[1:])
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     exit_on_sigterm()  # `kill` unwinds through run_declutter's clean-up: the launched graph is stopped, not orphaned
     try:
-        methods_list = [parse_methods(m) for m in (args.methods or ["default"])]
+        methods_list = [MethodSet.parse(m) for m in (args.methods or ["default"])]
+        for methods in methods_list:  # every stage must have a node to go to before any run starts
+            methods.node_parameters(graph_nodes(methods.graph))
         scenarios = []
         for name in [s.strip() for s in args.scenarios.split(",") if s.strip()]:
             for robot in [r.strip() for r in args.robots.split(",") if r.strip()]:
@@ -258,9 +113,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.max_consecutive_failures:
         extra.setdefault("declutter", {})["max_consecutive_failures"] = args.max_consecutive_failures
     if args.max_episode_minutes:
-        extra.setdefault("declutter", {})["max_episode_time"] = 60.0 * args.max_episode_minutes
+        extra.setdefault("declutter", {})["max_episode_time_s"] = 60.0 * args.max_episode_minutes
+    record = provenance(argv)
     for sc, methods in runs:
-        label = f"{sc.name}-{sc.robot}-{methods.label().replace('/', '-')}"
+        label = run_folder_name(sc, methods)
         outcome = run_declutter(sc, methods, args.rounds, args.out, label, domain_id=args.domain_id,
                                 place_back=args.place_back_attempts > 0, max_attempts=args.place_back_attempts,
                                 save_images=not args.no_images, echo=None if args.quiet else say, extra=extra)
@@ -271,10 +127,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             + (f"; ERROR: {outcome.error}" if outcome.error else ""))
         if outcome.returncode != 0:
             code = 1
-        rows.append({"label": label, "scenario": sc.name, "robot": sc.robot, "methods": dataclasses.asdict(methods),
-                     "scenario_params": sc.to_dict(), "rounds": args.rounds, "metrics": m,
+        in_effect = outcome.episodes[0].methods if outcome.episodes else {}  # read back from the nodes
+        rows.append({"label": label, "scenario": sc.name, "robot": sc.robot, "methods": methods.record(),
+                     "methods_in_effect": in_effect, "graph": methods.graph, "scenario_params": sc.to_dict(),
+                     "rounds": args.rounds, "metrics": m,
                      "wall_time_s": outcome.wall_time_s, "run_dir": str(outcome.run_dir), "error": outcome.error,
-                     "command": "graspseg-bench-declutter " + " ".join(argv if argv is not None else sys.argv[1:])})
+                     **record})
         write_benchmark_report(args.out, rows)  # after every run: partial results survive an interruption
         if progress is not None:
             progress.update(1)

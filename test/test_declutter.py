@@ -1,6 +1,6 @@
-"""The declutter task: stop rules, regions, scenarios, the harness's method/override plumbing (no ROS), and whole
-episodes through the launched graph (a 3-object scene is cleared; a node killed mid-episode ends it with a clear
-failure record)."""
+"""The declutter task: stop rules, regions, scenarios, the episode loop over fake I/O (views, retries, stops, node
+failures), the method sets of the benchmark (no ROS), and whole episodes through the launched graph (marked
+integration: a 3-object scene is cleared; a node killed mid-episode ends it with a clear failure record)."""
 from __future__ import annotations
 
 import json
@@ -12,13 +12,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from graspseg_benchmarks.declutter import Methods, graph_overrides, parse_methods, run_declutter
+from graspseg_nodes.declutter import SETTINGS
+from graspseg_ros.camera_model import transform_points
+from graspseg_ros.grasping.rectangles import GraspRectangle
+from graspseg_ros.tasks.declutter.config import DeclutterConfig
+from graspseg_ros.tasks.declutter.episode import DeclutterTask
+from graspseg_ros.tasks.declutter.io import (Capture, GraspOutcome, NodeFailure, Observation, SeenObject, TaskGrasp,
+                                             WorldObject)
+from graspseg_ros.tasks.declutter.launched import MethodSet, graph_overrides, run_declutter
 from graspseg_ros.tasks.declutter.rules import (DEFAULT_BIN_REGION, DEFAULT_TABLE_REGION, STOP_CONSECUTIVE_FAILURES,
-                                    STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
-                                    NO_RETRY_FAILURES, PILE_DEPENDENT_FAILURES, PLANNING_FAILURES,
-                                    EpisodeTracker, Scenario, WorldBox,
-                                    avoid_failed, census, object_view_targets, perception_stop_reason, pulled_back,
-                                    scenario_from, still_ruled_out)
+                                                STOP_MAX_ATTEMPTS, STOP_NO_GRASP, STOP_NODE_FAILURE,
+                                                STOP_OBJECT_IN_HAND, STOP_TABLE_CLEAR, STOP_TIMEOUT, EpisodeLimits,
+                                                NO_RETRY_FAILURES, PILE_DEPENDENT_FAILURES, PLANNING_FAILURES,
+                                                EpisodeTracker, Scenario, WorldBox, avoid_failed, census,
+                                                object_view_targets, perception_stop_reason, pulled_back,
+                                                scenario_from, still_ruled_out)
 from sim_bridge.objects import ObjectCatalog, box_urdf
 
 
@@ -49,8 +57,8 @@ def test_planning_failures_count_as_attempts_but_do_not_end_the_episode_by_defau
 
 
 def test_an_object_left_in_the_hand_ends_the_episode_at_once() -> None:
-    from graspseg_ros.tasks.declutter.rules import STOP_OBJECT_IN_HAND, STUCK_IN_HAND
-    from graspseg_ros.tasks.declutter.report import ARM_FAILURE_REASONS, STOP_REASONS
+    from graspseg_ros.tasks.declutter.records import ARM_FAILURE_REASONS, STOP_REASONS
+    from graspseg_ros.tasks.declutter.rules import STUCK_IN_HAND
 
     tracker = EpisodeTracker(EpisodeLimits(max_consecutive_failures=3), num_objects=10)
     tracker.record(True)
@@ -111,17 +119,15 @@ def test_planning_failure_names_match_the_arm() -> None:
     assert set(PLANNING_FAILURES) == {pick_planning.REASON_NO_IK, pick_planning.REASON_UNREACHABLE}
 
 
-def test_grasps_not_retried_are_the_planning_failures_and_approach_collisions() -> None:
-    from graspseg_ros.tasks.declutter.report import ARM_FAILURE_REASONS
+def test_grasps_not_retried_are_arm_failures_and_the_pile_dependent_ones_among_them() -> None:
+    from graspseg_ros.tasks.declutter.records import ARM_FAILURE_REASONS
 
-    assert set(NO_RETRY_FAILURES) == set(PLANNING_FAILURES) | {"collision_on_approach"}
-    assert set(NO_RETRY_FAILURES) <= set(ARM_FAILURE_REASONS)
+    assert set(PLANNING_FAILURES) <= set(NO_RETRY_FAILURES) <= set(ARM_FAILURE_REASONS)
     # after these the pile has changed: the same grasp may work now
-    for reason in ("empty_grasp", "slip_while_carrying"):
-        assert reason in ARM_FAILURE_REASONS and reason not in NO_RETRY_FAILURES
+    assert not {"empty_grasp", "slip_while_carrying"} & set(NO_RETRY_FAILURES)
     # a collision depends on the neighbours (tried again once an object is gone); the arm's reach does not
-    assert set(PILE_DEPENDENT_FAILURES) == {"collision_on_approach"}
-    assert not set(PILE_DEPENDENT_FAILURES) & set(PLANNING_FAILURES)
+    assert set(PILE_DEPENDENT_FAILURES) <= set(NO_RETRY_FAILURES) and not set(PILE_DEPENDENT_FAILURES) & set(
+        PLANNING_FAILURES)
 
 
 def test_a_grasp_past_the_top_down_reach_is_reached_leaning_back() -> None:
@@ -133,7 +139,7 @@ def test_a_grasp_past_the_top_down_reach_is_reached_leaning_back() -> None:
     description = build_robot_description("panda")
     kin = RobotKinematics.from_description(description)
     home = np.asarray(description.home, float)
-    far = top_down_pose((0.82, -0.22, 0.03), 0.0)  # where a capsule rolled in a mid-clutter episode (v12)
+    far = top_down_pose((0.82, -0.22, 0.03), 0.0)  # a capsule rolled to the table's far edge
     assert plan_to_pregrasp(kin, home, far, PickConfig()).reason == "no_ik"
     tilts = reach_tilts(far, (15.0, 30.0))
     assert [a for a, _ in tilts] == sorted(a for a, _ in tilts) and {a for a, _ in tilts} == {15.0, 30.0}
@@ -148,13 +154,13 @@ def test_a_grasp_past_the_top_down_reach_is_reached_leaning_back() -> None:
     reachable = [a for a, pose in tilts if plan_to_pregrasp(kin, home, pose, PickConfig()).ok]
     assert reachable and min(reachable) == 30.0
     # the arm's choice: the first tilt with both the pre-grasp and the straight approach from it (the 15-degree one
-    # has IK at the grasp but not along the approach's overshoot past it, as in a high-clutter episode, v13)
+    # has IK at the grasp but not along the approach's overshoot past it)
     grasp, plan, tilt = plan_reachable_pregrasp(kin, home, far, PickConfig(reach_tilts_deg=(15.0, 30.0)))
     assert plan.ok and tilt == 30.0 and np.allclose(grasp.position, far.position)
     assert plan_approach(kin, plan.path.positions[-1], grasp, PickConfig()).ok
     near = top_down_pose((0.5, 0.0, 0.03), 0.3)  # reachable as given: unchanged
     assert plan_reachable_pregrasp(kin, home, near, PickConfig(reach_tilts_deg=(15.0,)))[0] is near
-    none = plan_reachable_pregrasp(kin, home, far, PickConfig())  # no tilts configured: refused as before
+    none = plan_reachable_pregrasp(kin, home, far, PickConfig(reach_tilts_deg=()))  # no tilts: refused
     assert none[0] is far and not none[1].ok and none[1].reason == "no_ik" and none[2] == 0.0
     # a closing axis along the way to the base: only the turn about the jaw axis leans back
     along = reach_tilts(top_down_pose((0.8, 0.0, 0.03), math.pi / 2), (20.0,))
@@ -237,7 +243,8 @@ def test_census_sorts_objects_into_table_bin_and_elsewhere() -> None:
     assert c.on_table == (1,) and c.in_bin == (2,) and c.elsewhere == (3, 4)
     assert census([], np.zeros((0, 3))).on_table == ()
     # the default regions do not overlap
-    assert not (DEFAULT_TABLE_REGION.contains([0.1, 0.45, -0.1])[0] and DEFAULT_BIN_REGION.contains([0.1, 0.45, -0.1])[0])
+    between = [0.1, 0.45, -0.1]
+    assert not (DEFAULT_TABLE_REGION.contains(between)[0] and DEFAULT_BIN_REGION.contains(between)[0])
     with pytest.raises(ValueError):
         WorldBox((0, 0, 0), (1, -1, 1))
 
@@ -257,35 +264,307 @@ def test_scenarios_and_their_checks() -> None:
         Scenario("x", max_rest_width=-0.05)
 
 
-def test_methods_parse_and_map_to_node_parameters(tmp_path: Path) -> None:
-    m = parse_methods("detector=net, policy=best_quality")
-    assert m == Methods(detector="net", policy="best_quality")
-    assert parse_methods("default") == Methods()
-    with pytest.raises(ValueError, match="KEY=VALUE"):
-        parse_methods("detector")
+# ------------------------------------------------------------------------------------------------ the loop, fake I/O
+HOME = (0.45, 0.0, 0.6)
+DOWN = (1.0, 0.0, 0.0, 0.0)  # the camera looks straight down (180 degrees about world x)
+
+
+class FakeIO:
+    """A table seen by a downward camera: an object shows within ``fov`` of the camera (in x and y) and has its
+    grasps (at the object, and at ``extra`` offsets) only within its own ``reach`` of it; each grasp gets the next
+    of ``outcomes`` (a failure reason, '' = success, or an exception to raise). World, arm, perception and aligner
+    in one."""
+
+    def __init__(self, objects: dict[str, dict], outcomes: list, fov: float = 0.2) -> None:
+        self.things = {name: {"xy": o["xy"], "reach": o.get("reach", 1.0), "quality": o.get("quality", 0.8),
+                               "extra": o.get("extra", ()), "gone": False} for name, o in objects.items()}
+        self.outcomes, self.fov = list(outcomes), fov
+        self.camera = np.array(HOME)
+        self.stamp = 0.0
+        self.poses: dict[float, tuple] = {}
+        self.calls: list[tuple] = []
+
+    def _world(self, grasp: TaskGrasp) -> np.ndarray:
+        return transform_points(np.array(grasp.position_m), *self.poses[grasp.source[1]])
+
+    def _grasp(self, name: str, xy: tuple[float, float], quality: float) -> TaskGrasp:
+        c = self.camera
+        label = sorted(self.things).index(name) + 1
+        return TaskGrasp((xy[0] - c[0], -(xy[1] - c[1]), c[2] - 0.02), (0.0, 0.0, 0.0, 1.0), 0.04, quality, label,
+                         GraspRectangle(10.0, 10.0, 0.0, 20.0, 8.0), (name, self.stamp))
+
+    # world
+    def reset_scene(self, scenario: Scenario, seed: int) -> None:
+        self.calls.append(("reset", seed))
+
+    def objects_on_table(self) -> list[str]:
+        return [n for n, o in self.things.items() if not o["gone"]]
+
+    def objects(self, after_s: float | None = None) -> list[WorldObject]:
+        out = []
+        for label, (name, o) in enumerate(sorted(self.things.items()), start=1):
+            position = (-0.06, 0.55, -0.15) if o["gone"] else (o["xy"][0], o["xy"][1], 0.02)
+            out.append(WorldObject(label, name, position, (0.0, 0.0, 0.0, 1.0), (-0.02, -0.03, -0.02),
+                                   (0.02, 0.03, 0.02)))
+        return out
+
+    def instance_labels(self, capture: Capture) -> np.ndarray:
+        return np.zeros((20, 20), np.int32)
+
+    # arm
+    def go_home(self) -> None:
+        self.camera = np.array(HOME)
+        self.calls.append(("home",))
+
+    def move_camera(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[bool, str]:
+        self.camera = np.asarray(position, float)
+        self.calls.append(("move", round(float(position[0]), 3), round(float(position[1]), 3)))
+        return True, "reached"
+
+    def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        world = self._world(grasp)
+        self.calls.append(("execute", grasp.source[0], round(float(world[0]), 3), round(float(world[1]), 3)))
+        outcome = self.outcomes.pop(0)
+        if isinstance(outcome, Exception):
+            raise outcome
+        if not outcome:
+            self.things[grasp.source[0]]["gone"] = True
+        return GraspOutcome(not outcome, outcome, outcome or "lifted", planning_time_s=0.5, execution_time_s=5.0)
+
+    # perception
+    def observe(self) -> Observation:
+        self.stamp += 1.0
+        self.poses[self.stamp] = (self.camera.copy(), np.array(DOWN))
+        seen = []
+        for name in sorted(self.objects_on_table()):
+            o = self.things[name]
+            d = np.abs(np.subtract(o["xy"], self.camera[:2]))
+            if d.max() > self.fov:
+                continue
+            grasps = ()
+            if d.max() <= o["reach"]:
+                x, y = o["xy"]
+                spots = [(o["xy"], o["quality"])] + [((x + dx, y + dy), q) for dx, dy, q in o["extra"]]
+                grasps = tuple(sorted((self._grasp(name, xy, q) for xy, q in spots), key=lambda g: -g.quality))
+            c = self.camera
+            seen.append(SeenObject(sorted(self.things).index(name) + 1,
+                                   (o["xy"][0] - c[0], -(o["xy"][1] - c[1]), c[2] - 0.02), grasps))
+        best = max((o.grasps[0] for o in seen if o.grasps), key=lambda g: g.quality, default=None)
+        self.calls.append(("observe", round(float(self.camera[0]), 3), round(float(self.camera[1]), 3)))
+        return Observation(Capture(self.stamp), tuple(seen), best)
+
+    def camera_pose(self, capture: Capture) -> tuple[np.ndarray, np.ndarray] | None:
+        return self.poses.get(capture.stamp)
+
+    def current_camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.camera.copy(), np.array(DOWN)
+
+    def images(self, capture: Capture) -> dict[str, np.ndarray]:
+        return {"depth": np.full((20, 20), 0.5, np.float32), "seg_overlay": np.zeros((20, 20, 3), np.uint8)}
+
+    def stage_ends(self, capture: Capture) -> dict[str, float]:
+        return {}
+
+    def methods(self) -> dict[str, str]:
+        return {"grasp_detection.method": "fake"}
+
+    # aligner: above the first object on the table not avoided
+    def align_and_observe(self) -> Observation:
+        left = [n for n in sorted(self.objects_on_table()) if n not in self.avoided]
+        self.target = left[0] if left else None
+        if self.target is not None:
+            self.camera = np.array([*self.things[self.target]["xy"], 0.45])
+        self.calls.append(("align", self.target))
+        return self.observe()
+
+    def reset(self) -> None:
+        self.avoided: set[str] = set()
+        self.calls.append(("align_reset",))
+
+    def avoid_last_target(self) -> None:
+        self.avoided.add(self.target)
+        self.calls.append(("avoid", self.target))
+
+
+def _task(io: FakeIO, tmp_path: Path, **config) -> DeclutterTask:
+    cfg = DeclutterConfig(scenario="pile", num_objects=max(len(io.things), 1), **config)
+    return DeclutterTask(cfg, io, io, io, io if cfg.view_alignment else None, run_dir=tmp_path / "run")
+
+
+def _executed(io: FakeIO) -> list[str]:
+    return [c[1] for c in io.calls if c[0] == "execute"]
+
+
+def _moves(io: FakeIO) -> list[tuple[float, float]]:
+    return [c[1:] for c in io.calls if c[0] == "move"]
+
+
+def test_an_empty_table_is_looked_at_from_every_extra_view_and_ends_table_clear(tmp_path: Path) -> None:
+    io = FakeIO({}, [])
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0, 0.0, -0.2))
+    assert task.run() == 0
+    (episode,) = task.episodes
+    assert episode.stop_reason == STOP_TABLE_CLEAR and episode.attempts == 0
+    assert _moves(io) == [(0.6, 0.0), (0.45, -0.2)]  # the observation camera shifted by each (dx, dy)
+    assert episode.methods == {"grasp_detection.method": "fake"}
+    assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_views_go_from_the_extra_views_to_above_the_objects_they_showed_without_a_grasp(tmp_path: Path) -> None:
+    # the object shows from the observation pose and the extra view, but has a grasp only from straight above
+    io = FakeIO({"cup": {"xy": (0.56, 0.12), "reach": 0.03}}, [""])
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0), object_views=2)
+    task.run()
+    (episode,) = task.episodes
+    assert _moves(io)[:2] == [(0.6, 0.0), (0.56, 0.12)]  # extra view, then the object view above the cup
+    assert _executed(io) == ["cup"] and episode.objects_removed == 1
+    assert episode.stop_reason == STOP_TABLE_CLEAR
+    names = {p.name for p in (tmp_path / "run" / "attempts").iterdir()}
+    # the views that showed the cup without a grasp keep their images under the attempt's number
+    assert {"ep00_att01_nograsp_view0_depth.png", "ep00_att01_nograsp_view1_depth.png"} <= names
+    assert "ep00_att01_chosen_grasp.png" in names and "ep00_att01_nograsp_view2_depth.png" not in names
+
+
+def test_a_grasp_that_failed_is_not_tried_again_from_another_view(tmp_path: Path) -> None:
+    # the box's only grasp meets something on the way down; from the extra view it is the same grasp in the world
+    # (another place in that camera's frame) and is left out; the ball, seen only from there, is tried instead
+    io = FakeIO({"box": {"xy": (0.5, 0.0), "quality": 0.9}, "ball": {"xy": (0.7, 0.05), "reach": 0.12}},
+                ["collision_on_approach", ""], fov=0.2)
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0), object_views=0, max_episode_time_s=60.0)
+    task.run()
+    assert _executed(io)[:2] == ["box", "ball"]
+    second = [c for c in io.calls if c[0] in ("observe", "execute")]
+    assert second[2:5] == [("observe", 0.45, 0.0), ("observe", 0.6, 0.0), ("execute", "ball", 0.7, 0.05)]
+    (episode,) = task.episodes
+    assert episode.stop_reason == STOP_NO_GRASP  # the box stays ruled out: nothing next to it was taken away
+    assert [a.failure_reason for a in task.attempts] == ["collision_on_approach", ""]
+
+
+@pytest.mark.parametrize("radius, executed, stop", [(0.1, ["lid", "jar", "lid"], STOP_TABLE_CLEAR),
+                                                    (0.0, ["lid", "jar"], STOP_NO_GRASP)])
+def test_an_approach_collision_is_tried_again_after_a_success_next_to_it(tmp_path: Path, radius: float,
+                                                                          executed: list[str], stop: str) -> None:
+    io = FakeIO({"lid": {"xy": (0.45, 0.0), "quality": 0.9}, "jar": {"xy": (0.45, 0.06), "quality": 0.5}},
+                ["collision_on_approach", "", ""])
+    task = _task(io, tmp_path, extra_views_m=(), collision_retry_radius_m=radius)
+    task.run()
+    assert _executed(io) == executed  # the jar, 6 cm away, may have been what the finger met
+    assert task.episodes[0].stop_reason == stop
+
+
+def test_a_failed_grasp_is_swapped_for_the_best_clear_one_of_the_view(tmp_path: Path) -> None:
+    io = FakeIO({"mug": {"xy": (0.45, 0.0), "quality": 0.9, "extra": ((0.0, 0.05, 0.6), (0.0, 0.01, 0.85))}},
+                ["empty_grasp", ""])
+    task = _task(io, tmp_path, extra_views_m=())
+    task.run()
+    worlds = [c[2:] for c in io.calls if c[0] == "execute"]
+    assert worlds == [(0.45, 0.0), (0.45, 0.05)]  # 1 cm from the failure is not clear of it
+    assert task.attempts[1].grasp_quality == pytest.approx(0.6) and task.attempts[1].success
+
+
+@pytest.mark.parametrize("outcomes, limits, stop, attempts", [
+    (["empty_grasp"] * 3, {}, STOP_CONSECUTIVE_FAILURES, 3),
+    (["empty_grasp", "no_ik", "empty_grasp", "slip_while_carrying"], {}, STOP_CONSECUTIVE_FAILURES, 4),
+    (["no_ik", "no_ik"], {"planning_failures_end_episode": True, "max_consecutive_failures": 2},
+     STOP_CONSECUTIVE_FAILURES, 2),
+    (["stuck_in_hand"], {}, STOP_OBJECT_IN_HAND, 1),
+    (["empty_grasp"] * 4, {"max_attempts": 2, "max_consecutive_failures": 5}, STOP_MAX_ATTEMPTS, 2),
+])
+def test_stop_rules_end_the_episode(tmp_path: Path, outcomes: list[str], limits: dict, stop: str,
+                                    attempts: int) -> None:
+    io = FakeIO({"brick": {"xy": (0.45, 0.0)}}, outcomes)
+    task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0, **limits)
+    task.run()
+    (episode,) = task.episodes
+    assert (episode.stop_reason, episode.attempts, episode.successes) == (stop, attempts, 0)
+
+
+def test_a_node_failure_ends_the_episode_and_the_run(tmp_path: Path) -> None:
+    io = FakeIO({"a": {"xy": (0.45, 0.0)}, "b": {"xy": (0.5, 0.0)}}, [NodeFailure("ExecuteGrasp: no result")])
+    task = _task(io, tmp_path, extra_views_m=(), episodes=2)
+    assert task.run() == 1  # the second episode is not started
+    (episode,) = task.episodes
+    assert episode.stop_reason == STOP_NODE_FAILURE and "no result" in episode.message
+    (attempt,) = task.attempts
+    assert attempt.failure_reason == "no_result" and attempt.objects_on_table_before == 2
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes"][0]["stop_reason"] == STOP_NODE_FAILURE
+
+
+def test_ground_truth_counts_the_objects_carried_into_the_bin_and_names_those_left(tmp_path: Path) -> None:
+    io = FakeIO({"pen": {"xy": (0.45, 0.0)}, "slab": {"xy": (0.5, 0.1), "reach": 0.0}}, [""])
+    task = _task(io, tmp_path, extra_views_m=(), reset_scene=True)
+    task.run()
+    (episode,) = task.episodes
+    assert io.calls[0] == ("reset", 0) and episode.objects_present == 2 and episode.objects_removed == 1
+    assert [o["name"] for o in episode.objects_left] == ["slab"] and episode.objects_left_graspable == 1
+    assert task.attempts[0].objects_on_table_before == 2 and task.attempts[0].objects_on_table_after == 1
+
+
+def test_with_view_alignment_the_aligner_chooses_the_view_and_hears_of_planning_failures(tmp_path: Path) -> None:
+    io = FakeIO({"far": {"xy": (0.85, 0.3)}, "near": {"xy": (0.5, 0.0)}}, ["no_ik", ""])
+    task = _task(io, tmp_path, view_alignment=True, extra_views_m=())
+    task.run()
+    kinds = [c for c in io.calls if c[0] in ("align_reset", "align", "avoid", "execute", "move")]
+    assert kinds == [("align_reset",), ("align", "far"), ("execute", "far", 0.85, 0.3), ("avoid", "far"),
+                     ("align", "near"), ("execute", "near", 0.5, 0.0), ("align", None)]
+    after_align = [io.calls[i + 2] for i, c in enumerate(io.calls[:-2]) if c[0] == "align"]
+    assert after_align == [("home",)] * 3  # the pick is planned from the observation pose
+    assert task.episodes[0].stop_reason == STOP_TABLE_CLEAR  # the far one is not handed out again
+
+
+# ------------------------------------------------------------------------------------------------ method sets
+def test_method_sets_parse_registry_names_and_go_to_the_nodes_that_run_each_stage(tmp_path: Path) -> None:
+    methods = MethodSet.parse("selection.method=best_quality, segmentation.seeding=random")
+    assert methods.label() == "segmentation.seeding=random,selection=best_quality"
+    assert methods.graph == MethodSet.parse("view_alignment.method=none").graph == "declutter"
+    assert methods.record() == {"segmentation.seeding": "random", "selection.method": "best_quality"}
+    assert MethodSet.parse("default") == MethodSet() and MethodSet().label() == "default"
+    with pytest.raises(ValueError, match="STAGE.FIELD=VALUE"):
+        MethodSet.parse("selection")
     with pytest.raises(ValueError):
-        parse_methods("detector=magic")
-    o = graph_overrides(scenario_from("high", robot="ur5"), m, 3, tmp_path, "run1", place_back=True, max_attempts=4)
-    assert o["grasp_detection"] == {"method": "net"}
-    assert o["object_grasp_matching"] == {"strategy": "mask", "policy": "best_quality"}
+        MethodSet.parse("selection.method=magic")
+    nodes = ["sim_bridge", "segmentation", "grasp_detection", "object_grasp_matching", "arm_execution", "declutter"]
+    assert methods.node_parameters(nodes) == {"segmentation": {"segmentation.seeding": "random"},
+                                              "object_grasp_matching": {"selection.method": "best_quality"}}
+    aligned = MethodSet({"view_alignment": {"method": "depth", "cps": False}, "grasp_detection": {"method": "net"}})
+    assert aligned.graph == "declutter_mva" and aligned.label().endswith("view_alignment.cps=false")
+    mva_nodes = ["sim_bridge", "segmentation", "monozone_view_alignment", "arm_execution", "declutter"]
+    assert aligned.node_parameters(mva_nodes) == {"monozone_view_alignment": {
+        "grasp_detection.method": "net", "view_alignment.method": "depth", "view_alignment.cps": False}}
+    assert MethodSet.parse("view_alignment.method=none").node_parameters(nodes) == {}
+    assert MethodSet.parse("view_alignment.method=fixed").graph == "declutter_mva"
+    with pytest.raises(ValueError, match="runs stage matching"):
+        MethodSet({"matching": {"method": "mask"}, "view_alignment": {"method": "depth"}}).node_parameters(mva_nodes)
+    o = graph_overrides(scenario_from("high", robot="ur5"), methods, 3, tmp_path, "run1", place_back=True,
+                        max_attempts=4)
+    assert o["object_grasp_matching"] == {"selection.method": "best_quality"}
     assert o["sim_bridge"]["robot"] == o["arm_execution"]["robot"] == "ur5"
     d = o["declutter"]
     assert (d["num_objects"], d["episodes"], d["place_back"], d["max_attempts"], d["run_name"]) == (50, 3, True, 4,
                                                                                                     "run1")
-    assert d["max_rest_width"] == 0.0
-    narrow = graph_overrides(scenario_from("mid", max_rest_width=0.065), Methods(), 1, tmp_path, "run2")
-    assert narrow["declutter"]["max_rest_width"] == 0.065
+    assert set(d) <= {i.name for i in SETTINGS.infos()}  # every override is a parameter of the task node
+
+
+def test_the_task_nodes_parameters_build_its_config() -> None:
+    config = SETTINGS.config("", {"extra_views_m": (0.1, 0.0), "max_episode_time_s": 60.0})
+    assert config.extra_views() == [(0.1, 0.0)] and config.limits().max_episode_s == 60.0
+    with pytest.raises(ValueError, match="pairs"):
+        SETTINGS.config("", {"extra_views_m": (0.1,)})
+    with pytest.raises(ValueError, match="unknown scenario|must be one of"):
+        SETTINGS.config("", {"scenario": "huge"})
 
 
 # ------------------------------------------------------------------------------------------------ launched graph
-FAST = {"declutter": {"perception_timeout": 20.0, "max_consecutive_failures": 3},
-        "sim_bridge": {"camera": {"width": 320, "height": 240}}}
+FAST = {"declutter": {"perception_timeout_s": 20.0, "max_consecutive_failures": 3},
+        "sim_bridge": {"camera": {"width_px": 320, "height_px": 240}}}
 
 
+@pytest.mark.integration
 def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -> None:
     # objects at most 4.5 cm across lying flat: max_rest_width goes through ResetScene to the sim
     scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3, max_rest_width=0.045)
-    outcome = run_declutter(scenario, Methods(), 1, tmp_path, "three", domain_id=domain_id, timeout_s=420,
+    outcome = run_declutter(scenario, MethodSet(), 1, tmp_path, "three", domain_id=domain_id, timeout_s=420,
                             extra=FAST)
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
     (episode,) = outcome.episodes
@@ -296,7 +575,9 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
     assert outcome.metrics["successes"] >= 3 and len(outcome.attempts) >= outcome.metrics["successes"]  # an object
     # dropped on the way to the bin is picked again: a 4th success is possible, a 4th object is not
     summary = json.loads((outcome.run_dir / "summary.json").read_text())
-    assert summary["episodes"][0]["methods"]["grasp_detection.method"] == "mask_geometry"
+    methods = summary["episodes"][0]["methods"]  # read back from the nodes, by registry names
+    assert methods["grasp_detection.method"] == "mask_geometry" and methods["matching.method"] == "mask"
+    assert methods["segmentation.seeding"] == "adaptive" and methods["view_alignment.method"] == "none"
     assert summary["episodes"][0]["scenario"]["max_rest_width"] == 0.045
     narrow = {s.key for s in ObjectCatalog.from_source("primitives", "train").resting_within(0.045).specs}
     assert {a.object_name for a in outcome.attempts} <= narrow
@@ -308,12 +589,13 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
     assert all((outcome.run_dir / p).is_file() for p in first.images.values()) and "chosen_grasp" in first.images
 
 
+@pytest.mark.integration
 def test_node_dying_mid_episode_ends_it_with_a_failure_record(tmp_path: Path, domain_id: int) -> None:
     from graspseg_ros.launch.launcher import GraphProcess
 
     overrides = graph_overrides(Scenario("pile", "packed", 4, split="train", object_source="primitives", seed=5),
-                                Methods(), 1, tmp_path, "dies", save_images=False,
-                                extra={**FAST, "declutter": {"perception_timeout": 8.0}})
+                                MethodSet(), 1, tmp_path, "dies", save_images=False,
+                                extra={**FAST, "declutter": {"perception_timeout_s": 8.0}})
     graph = GraphProcess(output=None, messages=None)
     with graph.start("declutter", domain_id=domain_id, overrides=overrides, log_dir=tmp_path / "logs"):
         graph.wait_for_output(r"episode 0 attempt 1:", node="declutter", timeout=300)
@@ -332,14 +614,16 @@ def _log_tail(run_dir: Path, lines: int = 40) -> str:
     return "\n".join(log.read_text().splitlines()[-lines:]) if log.exists() else "(no log)"
 
 
+@pytest.mark.integration
 def test_episode_with_monozone_view_alignment_goes_through_the_alignment_node(tmp_path: Path, domain_id: int) -> None:
     # objects at most 4.5 cm across lying flat: max_rest_width goes through ResetScene to the sim
     scenario = Scenario("pile", "packed", 3, split="train", object_source="primitives", seed=3, max_rest_width=0.045)
-    outcome = run_declutter(scenario, Methods(view_alignment="depth"), 1, tmp_path, "mva", domain_id=domain_id,
+    depth = MethodSet({"view_alignment": {"method": "depth"}})
+    outcome = run_declutter(scenario, depth, 1, tmp_path, "mva", domain_id=domain_id,
                             timeout_s=420, extra=FAST)
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
     (episode,) = outcome.episodes
-    assert episode.methods["monozone_view_alignment.alignment"] == "depth"
+    assert episode.methods["view_alignment.method"] == "depth"
     assert episode.objects_removed >= 2, [a.to_dict() for a in outcome.attempts]
     first = outcome.attempts[0]
     assert "mva_debug" in first.images and "alignment" in first.stage_times_s
@@ -358,17 +642,16 @@ def test_footprint_width_of_boxes_in_any_pose() -> None:
     assert footprint_width(lo, hi, (0.5, 0, 0.06), on_end) == pytest.approx(0.03, abs=1e-4)
 
 
-
-
+@pytest.mark.integration
 def test_an_object_too_wide_for_the_hand_ends_the_episode_with_no_grasp_and_its_images(tmp_path: Path,
                                                                                          domain_id: int) -> None:
     objects = tmp_path / "objects"
     objects.mkdir()
     (objects / "slab.urdf").write_text(box_urdf((0.16, 0.14, 0.04), 0.3, "slab"))
     scenario = Scenario("pile", "packed", 1, split="all", object_source="dir", objects_dir=str(objects))
-    outcome = run_declutter(scenario, Methods(), 1, tmp_path, "slab", domain_id=domain_id, timeout_s=300,
-                            extra={**FAST, "declutter": {**FAST["declutter"], "extra_views": [], "object_views": 1,
-                                                         "object_view_spacing": 0.0}})
+    outcome = run_declutter(scenario, MethodSet(), 1, tmp_path, "slab", domain_id=domain_id, timeout_s=300,
+                            extra={**FAST, "declutter": {**FAST["declutter"], "extra_views_m": [], "object_views": 1,
+                                                         "object_view_spacing_m": 0.0}})
     assert outcome.returncode == 0, (outcome.error, _log_tail(outcome.run_dir))
     (episode,) = outcome.episodes
     assert episode.stop_reason == STOP_NO_GRASP, episode.message

@@ -1,4 +1,4 @@
-"""Tests of graspseg_ros.tasks.declutter.report: records, metric arithmetic, run folder, benchmark report, drawing."""
+"""The declutter run's records, metric arithmetic, run folder, contact sheet and benchmark report."""
 from __future__ import annotations
 
 import dataclasses
@@ -12,20 +12,10 @@ import cv2
 import numpy as np
 import pytest
 
-from graspseg_ros.tasks.declutter.report import (
-    AttemptRecord,
-    EpisodeRecord,
-    attempt_caption,
-    build_contact_sheet,
-    draw_grasp,
-    episode_metrics,
-    load_run_folder,
-    markdown_table,
-    save_attempt_images,
-    score_or_nan,
-    write_benchmark_report,
-    write_run_folder,
-)
+from graspseg_ros.tasks.declutter.figures import attempt_caption, build_contact_sheet, save_attempt_images
+from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord, episode_metrics, score_or_nan
+from graspseg_ros.tasks.declutter.report import load_run_folder, write_benchmark_report, write_run_folder
+from graspseg_ros.tasks.declutter.tables import markdown_table
 
 RUN_FILES = ("summary.json", "attempts.csv", "summary.md", "success_per_attempt.png", "stage_times.png",
              "contact_sheet.png")
@@ -242,22 +232,3 @@ def test_write_benchmark_report(tmp_path, log) -> None:
     assert csv_rows[0]["methods"] == "grasping=ggcnn"
     with pytest.raises(ValueError, match="label"):
         write_benchmark_report(tmp_path, [{"metrics": {}}])
-
-
-# --------------------------------------------------------------------------------------------- drawing
-def test_draw_grasp_colours_jaw_lines() -> None:
-    img = np.zeros((60, 80, 3), np.uint8)
-    out = draw_grasp(img, 40, 30, 0.0, 40, 20, colour=(255, 0, 0))
-    assert img.max() == 0  # drawn on a copy
-    red = (out[..., 0] == 255) & (out[..., 1] == 0)
-    # angle 0: closing axis along +u, jaws are vertical lines at u = 20 and u = 60 spanning v = 20..40
-    assert red[20:41, 20].all() and red[20:41, 60].all()
-    assert red[20, 20:61].all() and red[40, 20:61].all()  # the other two sides
-    assert red[30, 19] and red[30, 21] and not red[19, 40] and not red[21, 40]  # jaws thicker than the sides
-    assert not red[30, 40]  # interior stays empty
-    # angle pi/2: the closing axis runs along +v, so the jaws become horizontal lines at v = 10 and v = 50
-    out2 = draw_grasp(img, 40, 30, math.pi / 2, 40, 20, colour=(0, 255, 0))
-    green = out2[..., 1] == 255
-    assert green[10, 30:51].all() and green[50, 30:51].all() and green[9, 40] and green[11, 40]
-    with pytest.raises(ValueError):
-        draw_grasp(np.zeros((5, 5), np.uint8), 1, 1, 0, 2, 2)

@@ -15,7 +15,7 @@ import sys
 from datetime import datetime, timezone
 from pathlib import Path
 
-from graspseg_benchmarks.declutter import Methods, parse_methods, run_declutter
+from graspseg_ros.tasks.declutter.launched import MethodSet, run_declutter
 from graspseg_ros.tasks.declutter.rules import scenario_from
 
 _ATTEMPT = re.compile(r"\[declutter\].*?\]: (episode \d+ (attempt|done|ended)|run done|episode \d+:)")
@@ -37,12 +37,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scene", default="pile", choices=["pile", "packed"])
     parser.add_argument("--split", default="train", choices=["train", "val", "test", "all"])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--methods", default="default", help="KEY=VALUE,... (see graspseg-bench-declutter)")
+    parser.add_argument("--methods", default="default",
+                        help="STAGE.FIELD=VALUE,... with the registry's names (graspseg-methods), e.g. "
+                             "grasp_detection.method=net")
     parser.add_argument("--max-minutes", type=float, default=13.0, help="wall-time budget of the episode")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("GRASPSEG_DEMO_DOMAIN", "57")))
     args = parser.parse_args(argv)
     try:
-        methods: Methods = parse_methods(args.methods)
+        methods = MethodSet.parse(args.methods)
         scenario = scenario_from("mid", robot=args.robot, num_objects=args.objects, scene_type=args.scene,
                                  split=args.split, seed=args.seed)
     except ValueError as exc:
@@ -53,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     name = datetime.now(timezone.utc).strftime("declutter-%Y%m%d-%H%M%S")
     print(f"demo: {scenario.num_objects}-object {scenario.scene_type} of {scenario.split}-split objects, "
           f"{scenario.robot}, methods {methods.label()}; starting the graph (domain {args.domain_id}) ...", flush=True)
-    extra = {"declutter": {"max_episode_time": 60.0 * args.max_minutes}}
+    extra = {"declutter": {"max_episode_time_s": 60.0 * args.max_minutes}}
     outcome = run_declutter(scenario, methods, 1, args.out, name, domain_id=args.domain_id,
                             timeout_s=60.0 * args.max_minutes + 240.0, echo=_echo, extra=extra)
     m = outcome.metrics

@@ -54,9 +54,8 @@ SPLITS = ("train", "val", "test", "all")
 SOURCES = ("mixed", "random_urdfs", "primitives", "dir")
 ROBOTS = ("panda", "ur5")
 
-# m: the widest object side the Panda hand grips from above: its 8 cm opening less grasp_detection's width_margin
-# (1.5 cm; the arm opens 2 cm beyond the object, at most 8 cm). Objects left with a narrower footprint count as
-# graspable (DR of graspable objects). 6 cm until 2026-12-18, when the detector's margin was 2 cm.
+# m: the widest object side the Panda hand grips from above: its opening (graspseg_ros.gripper.PANDA_HAND) less the
+# grasp detector's width margin. Objects left with a narrower footprint count as graspable (DR of graspable objects).
 GRASPABLE_WIDTH = 0.065
 # m: the benchmark's --graspable-only draws objects whose narrower side lying flat is at most this: the primitives'
 # own graspable-side bound (sim_bridge.objects._NARROW_RANGE). pybullet's random_urdfs at scale 0.6 measure 6.0-6.2 cm
@@ -103,8 +102,8 @@ class Scenario:
         return asdict(self)
 
 
-# The benchmark's named scenarios (issue 6): mid and high clutter as in VGN / Fast UOIS, the 100-object dense
-# clutter of MCIGP, and a packed layout.
+# The benchmark's named scenarios: mid and high clutter as in VGN / Fast UOIS, the 100-object dense clutter of
+# MCIGP, and a packed layout.
 SCENARIOS: dict[str, Scenario] = {
     "mid": Scenario("mid", "pile", 20),
     "high": Scenario("high", "pile", 50),

@@ -1,0 +1,97 @@
+"""Where the camera looks from within one attempt: the observation pose, the extra views, then object views.
+
+A view is ``0`` (the observation pose), ``i`` >= 1 (extra view i: the observation camera shifted by its (dx, dy) in
+the world, same height and orientation) or a world ``(x, y)`` (an object view: straight above that point at the
+observation pose's height). When the views so far show no grasp, up to ``object_views`` views are added above the
+objects they showed without one (`rules.object_view_targets`), each where the arm cannot reach it pulled back
+towards the base (`rules.pulled_back`).
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence, Union
+
+import numpy as np
+
+from graspseg_ros.camera_model import transform_points
+from graspseg_ros.tasks.declutter.io import CameraPose, Observation
+from graspseg_ros.tasks.declutter.rules import WorldBox, object_view_targets, pulled_back
+
+View = Union[int, tuple[float, float]]
+
+
+def view_name(view: View) -> str:
+    if isinstance(view, tuple):
+        return f"above ({view[0]:+.2f}, {view[1]:+.2f}) m"
+    return "the observation pose" if view == 0 else f"view {view}"
+
+
+def extra_view_pose(home: CameraPose, offset: tuple[float, float]) -> CameraPose:
+    """The camera pose of an extra view: the observation camera ``home`` shifted by ``offset`` (dx, dy) in the
+    world."""
+    position, quaternion = home
+    return position + np.array([offset[0], offset[1], 0.0]), quaternion
+
+
+def object_view_poses(home: CameraPose, xy: tuple[float, float],
+                      pullbacks_m: Sequence[float]) -> list[tuple[CameraPose, str]]:
+    """The camera poses to try in turn for the object view above ``xy``, with what each is (for the log): straight
+    above, then pulled back towards the base by each of ``pullbacks_m``."""
+    position, quaternion = home
+    out = []
+    for k, (x, y) in enumerate(pulled_back(xy, [float(d) for d in pullbacks_m])):
+        what = f"the view above ({xy[0]:+.2f}, {xy[1]:+.2f}) m" + (
+            f", {math.hypot(xy[0] - x, xy[1] - y):.2f} m back towards the base" if k else "")
+        out.append(((np.array([x, y, position[2]]), quaternion), what))
+    return out
+
+
+def seen_from(observation: Observation,
+              pose: CameraPose | None) -> tuple[tuple[float, float] | None, list[tuple[float, float]]]:
+    """The world (x, y) of the camera of ``observation`` and of the objects it showed without grasps (from their
+    centroids); (None, []) when the capture's camera ``pose`` is not known."""
+    if pose is None:
+        return None, []
+    centroids = [o.centroid_m for o in observation.objects if not len(o.grasps)]
+    world = transform_points(np.array(centroids, float).reshape(-1, 3), *pose)
+    return (float(pose[0][0]), float(pose[0][1])), [(float(x), float(y)) for x, y, _ in world]
+
+
+class ViewSequence:
+    """The views of one attempt in the order to look from them (module docstring). Iterate it; after a view that
+    showed no grasp, tell it what that view saw (`showed_no_grasp`) so that object views can follow the fixed
+    ones. ``object_views_allowed`` False (no observation camera pose, or view alignment): the fixed views only."""
+
+    def __init__(self, extra_views: int, object_views: int, spacing_m: float, table: WorldBox,
+                 object_views_allowed: bool) -> None:
+        self.views: list[View] = list(range(extra_views + 1))
+        self.fixed = len(self.views)
+        self.object_views, self.spacing_m, self.table = int(object_views), float(spacing_m), table
+        self.allowed = object_views_allowed
+        self.unresolved: list[tuple[float, float]] = []  # world (x, y) of objects seen without a grasp to try
+        self.looked_at: list[tuple[float, float]] = []  # world (x, y) of the camera at each view
+        self.k = 0  # views handed out
+
+    def __iter__(self) -> "ViewSequence":
+        return self
+
+    def __next__(self) -> View:
+        if self.k >= len(self.views):
+            raise StopIteration
+        self.k += 1
+        return self.views[self.k - 1]
+
+    @property
+    def index(self) -> int:
+        """0-based number of the view handed out last."""
+        return self.k - 1
+
+    def showed_no_grasp(self, camera_xy: tuple[float, float] | None, objects_xy: list[tuple[float, float]]) -> None:
+        """The last view showed no grasp: the camera was at ``camera_xy`` (world; None unknown) and saw the objects
+        at ``objects_xy`` without one. Once the views so far are used up, object views above those objects follow."""
+        if camera_xy is not None:
+            self.looked_at.append(camera_xy)
+        self.unresolved.extend(objects_xy)
+        if self.k == len(self.views) and self.allowed:
+            left = self.object_views - (len(self.views) - self.fixed)
+            self.views.extend(object_view_targets(self.unresolved, self.looked_at, self.spacing_m, left, self.table))
