@@ -13,8 +13,9 @@ script).
 
     .venv/bin/python benchmarks/chord_search_check.py [--scattered-scenes 8] [--pile-scenes 6] [--json out.json]
 
-``--compare KEY=A,B`` compares two values of another config/grasping.yaml parameter instead (the variants named
-``KEY=A`` and ``KEY=B``), the rest as configured; e.g. ``--compare width_margin=0.02,0.015``.
+``--compare KEY=A,B`` compares two values of another setting of the ``grasp_detection`` stage instead (the variants
+named ``KEY=A`` and ``KEY=B``), the rest as config/grasp_detection.yaml configures it (``--methods
+grasp_detection.FIELD=VALUE`` changes that); e.g. ``--compare width_margin_m=0.02,0.015``.
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, parse_methods
 
 
 def build_and_capture(sim, num_objects: int, seed: int):
@@ -49,31 +52,29 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scattered-objects", type=int, default=12)
     parser.add_argument("--pile-scenes", type=int, default=6)
     parser.add_argument("--json", default="")
-    parser.add_argument("--compare", default="", help="KEY=A,B: two values of a grasping.yaml parameter")
+    parser.add_argument("--compare", default="", help="KEY=A,B: two values of a grasp_detection setting")
+    add_methods_option(parser)
     args = parser.parse_args(argv)
 
     from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 
     limit_blas_threads(1)  # as the nodes
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
     from graspseg_ros.arm.kinematics import Pose
-    from graspseg_ros.paths import configured_parameters
     from graspseg_benchmarks.grasping import trial_opening
     from graspseg_benchmarks.sim import write_figures
     from sim_bridge.floating_gripper import GraspTester
 
-    params = configured_parameters("grasping.yaml", "grasp_detection")
+    changes = dict(parse_methods(parser, args.methods).get("grasp_detection", {}), method="mask_geometry")
     if args.compare:
         key, _, values = args.compare.partition("=")
-        if key not in params or len(values.split(",")) != 2:
-            parser.error(f"--compare wants KEY=A,B with KEY a grasp_detection parameter, got {args.compare!r}")
-        kind = type(params[key])
-        settings = {f"{key}={v}": {key: (v.lower() == "true") if kind is bool else kind(v)} for v in values.split(",")}
+        if len(values.split(",")) != 2:
+            parser.error(f"--compare wants KEY=A,B with KEY a grasp_detection setting, got {args.compare!r}")
+        settings = {f"{key}={v}": parse_methods(parser, [f"grasp_detection.{key}={v}"])["grasp_detection"]
+                    for v in values.split(",")}
     else:
         settings = {"search_off": {"search_when_blocked": False}, "search_on": {"search_when_blocked": True}}
-    variants = {name: make_instance_detector("mask_geometry", **detector_settings(dict(params, **change)))
-                for name, change in settings.items()}
-    max_instances = int(params["max_instances"])
+    variants = {name: grasp_detector(**dict(changes, **change)) for name, change in settings.items()}
+    max_instances = next(iter(variants.values())).config.max_instances
     results: dict = {"scattered": {name: {"objects": 0, "outcomes": {}} for name in variants},
                      "piles": {name: {"instances": 0, "with_grasp": 0, "ms": []} for name in variants}}
     t0 = time.perf_counter()

@@ -15,7 +15,8 @@ outcome for a candidate:
 
 Printed: per outcome, how many candidates the check lets through and how many it blocks; then the same sweep of the
 grasps the `grasp_detection` node would publish (the detector with the check, which turns a blocked candidate until
-it fits or drops it) and how many objects have one.
+it fits or drops it) and how many objects have one. The detector is the node's (config/grasp_detection.yaml,
+``mask_geometry``; ``--methods grasp_detection.FIELD=VALUE`` changes it).
 
     .venv/bin/python benchmarks/clearance_sweep.py --scenes 6 [--seed 0] [--json out.json]
 """
@@ -28,6 +29,8 @@ import time
 
 import numpy as np
 import pybullet as p
+
+from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, parse_methods
 
 
 def sweep(hand, position: np.ndarray, rotation: np.ndarray, opening: float, bodies: list[int], target: int,
@@ -64,22 +67,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--objects", type=int, default=50)
     parser.add_argument("--json", default="")
+    add_methods_option(parser)
     args = parser.parse_args(argv)
 
     from graspseg_ros.camera_model import quaternion_to_matrix
     from graspseg_ros.tasks.declutter.rules import GRASPABLE_REST_WIDTH
-    from graspseg_ros.grasping.clearance import GripperClearance, blocking_depths
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
-    from graspseg_ros.paths import configured_parameters
+    from graspseg_ros.grasping.clearance import blocking_depths
     from sim_bridge.floating_gripper import FloatingGripper
     from sim_bridge.scene import SceneConfig
     from sim_bridge.simulation import SimConfig, Simulation
 
-    params = configured_parameters("grasping.yaml", "grasp_detection")
-    settings = detector_settings(params)
-    clearance: GripperClearance = settings.pop("clearance")
-    detector = make_instance_detector("mask_geometry", **settings)  # candidates without the check
-    pipeline = make_instance_detector("mask_geometry", clearance=clearance, **settings)  # the node's: check + turns
+    changes = dict(parse_methods(parser, args.methods).get("grasp_detection", {}), method="mask_geometry",
+                   collision_check=True)
+    detector = grasp_detector(**dict(changes, collision_check=False))  # candidates without the check
+    pipeline = grasp_detector(**changes)  # the node's: check + turns
+    clearance = pipeline.clearance
     pipeline_counts: dict[str, int] = {}
     objects_with_grasps = 0
     counts: dict[str, dict[str, int]] = {}
@@ -114,8 +116,8 @@ def main(argv: list[str] | None = None) -> int:
                 """`sweep` of a camera-frame grasp of this capture, opened as the arm opens it."""
                 position = np.asarray(cap.position) + R_cam @ np.asarray(g.grasp.position)
                 rotation = R_cam @ quaternion_to_matrix(np.asarray(g.grasp.quaternion))
-                return sweep(hand, position, rotation, min(g.width_m + clearance.open_margin_m, 0.08), bodies,
-                             body_of.get(g.instance_id, -1))
+                opening = min(g.width_m + clearance.open_margin_m, clearance.hand.max_opening_m)
+                return sweep(hand, position, rotation, opening, bodies, body_of.get(g.instance_id, -1))
 
             for g, value, part in zip(grasps, values, parts):
                 outcome = sweep_grasp(g)

@@ -2,9 +2,9 @@
 
 The host drifts by 20-30 % within minutes, so a lighter net's speed is measured against the reference net in the
 same minutes: ``--rounds`` rounds, each running every checkpoint ``--calls`` times through
-`GraspDetector.run_network` (what the detector and `graspseg-bench-grasping`'s per-crop figure time) and keeping the
-fastest call of the round. Printed: the median of those per checkpoint, the median of the per-round ratios to the
-first checkpoint and, on the objects of held-out labelled views (``--labels``, ground-truth instances), how often each
+`net_maps.GraspNetMaps.run_network` (what the detector and `graspseg-bench-grasping`'s per-crop figure time) and
+keeping the fastest call of the round. Printed: the median of those per checkpoint, the median of the per-round
+ratios to the first checkpoint and, on the objects of held-out labelled views (``--labels``, ground-truth instances), how often each
 net's top-1 grasp matches the first's by the rectangle metric, and both nets' rectangle top-1. ``--flips 1 2`` times
 every checkpoint at each test-time mirror count (`graspseg_ros.grasping.flip_average`; the first checkpoint at the
 first count is the reference). ``--graphs eager fused`` times each also in each way of running the net (the
@@ -63,14 +63,18 @@ def main() -> int:
     parser.add_argument("--batch", type=int, default=1, help="crops per call (the figures are per crop)")
     args = parser.parse_args()
     from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+    from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
     from graspseg_ros.grasping.detector import GraspDetector
+    from graspseg_ros.grasping.net_maps import GraspNetMaps
     from graspseg_ros.runtime.precision import cpu_summary
 
     limit_blas_threads(1)
     names = [f"{w}" + ("" if f == 1 else f", flips {f}") + ("" if len(args.graphs) == 1 else f", {g} graph")
              for w in args.weights for f in args.flips for g in args.graphs]
-    detectors = [GraspDetector(str(w), threads=args.threads, warmup_runs=3, bf16="fp32", test_time_flips=f,
-                               network_graph=g) for w in args.weights for f in args.flips for g in args.graphs]
+    alone = stage_alone(InstanceGraspConfig())  # the net's grasps as they come (for the agreement check)
+    detectors = [GraspDetector(GraspNetMaps(w, 224, args.threads, "fp32", warmup_runs=3, test_time_flips=f,
+                                            network_graph=g), alone)
+                 for w in args.weights for f in args.flips for g in args.graphs]
     crops = [torch.zeros(args.batch, d.in_channels, 224, 224) for d in detectors]  # a context net takes 3 channels
     best: list[list[float]] = [[] for _ in detectors]
     every: list[list[float]] = [[] for _ in detectors]
@@ -84,10 +88,10 @@ def main() -> int:
             times.append(min(calls))
             all_calls.extend(calls)
     print(f"{cpu_summary()}, {args.threads} threads, float32, {args.rounds} rounds x {args.calls} calls of "
-          f"{args.batch} crop(s), graphs used: {[d.network_graph_used for d in detectors]}")
+          f"{args.batch} crop(s), graphs used: {[d.maps.network_graph_used for d in detectors]}")
     for path, detector, times, all_calls in zip(names, detectors, best, every):
         ratio = statistics.median(t / r for t, r in zip(times, best[0]))
-        params = sum(p.numel() for p in detector.model.parameters())
+        params = sum(p.numel() for p in detector.maps.model.parameters())
         print(f"{path}: {params / 1e6:.2f} M parameters, {statistics.median(times):.1f} ms per crop (median of the "
               f"rounds' fastest call; of all calls {statistics.median(all_calls):.1f}), {ratio:.2f} x the first")
     if args.labels is not None:
@@ -95,7 +99,8 @@ def main() -> int:
             objects, agree, hits_ref, hits_other = top1_agreement(args.labels, detectors[0], detector)
             print(f"{path} on the {objects} objects of {args.labels}: its top-1 grasp matches the first's (IoU > "
                   f"0.25, < 30 deg) for {agree} ({100 * agree / max(objects, 1):.1f} %); rectangle top-1 "
-                  f"{100 * hits_other / max(objects, 1):.1f} % against the first's {100 * hits_ref / max(objects, 1):.1f} %")
+                  f"{100 * hits_other / max(objects, 1):.1f} % against the first's "
+                  f"{100 * hits_ref / max(objects, 1):.1f} %")
     return 0
 
 

@@ -1,10 +1,10 @@
-"""Rectangle top-1 / top-5 of grasp net checkpoints on several label sets (kept script; docs/benchmarks.md,
-"2026-12-18 (evening): the grasp net fine-tuned on densely labelled training views").
+"""Rectangle top-1 / top-5 of grasp net checkpoints on several label sets (kept script).
 
 For every ``--weights`` file and every ``--labels`` set: the net alone (instance mode, float32, predictions widened
 to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
 clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
-config/grasping.yaml with ``method: net``, the plain net where the check leaves an object without a grasp). Then
+config/grasp_detection.yaml with ``method: net``, the plain net where the check leaves an object without a grasp;
+``--methods grasp_detection.FIELD=VALUE`` changes them, `graspseg_benchmarks.grasp_setup`). Then
 the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step). ``--flips 1 2``
 scores each variant also with the crops mirrored at test time (`graspseg_ros.grasping.flip_average`).
 ``--context-zeroed`` also scores a net with context channels (`graspseg_ros.grasping.context`) with those channels
@@ -20,6 +20,8 @@ import json
 import sys
 from pathlib import Path
 
+from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, parse_methods
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -31,29 +33,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--context-zeroed", action="store_true",
                         help="also score context nets with their context channels zeroed")
     parser.add_argument("--threads", type=int, default=2)
+    add_methods_option(parser)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
 
     from graspseg_ros.grasping.evaluation import CheckedFirst, rectangle_accuracy
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
-    from graspseg_ros.paths import configured_parameters
 
-    node = configured_parameters("grasping.yaml", "grasp_detection")
-    node.update(threads=args.threads, precision="fp32")
+    changes = parse_methods(parser, args.methods).get("grasp_detection", {})
     rows = []
     for weights in args.weights:
         variants = {}
         for flips in args.flips:
             suffix = "" if flips == 1 else f", flips {flips}"
-            plain = make_instance_detector("net", weights=weights, threads=args.threads, bf16="fp32", warmup_runs=1,
-                                           test_time_flips=flips)
+            settings = dict(changes, method="net", weights=str(weights), threads=args.threads, precision="fp32",
+                            test_time_flips=flips)
+            plain = grasp_detector(alone=True, **settings)
             variants["net" + suffix] = plain
             if not args.no_checked:
-                checked = make_instance_detector("net", weights=weights,
-                                                 **dict(detector_settings(node), test_time_flips=flips))
-                variants["net, checked first" + suffix] = CheckedFirst(checked, plain)
-            if args.context_zeroed and plain.context_channels:
-                variants["net, context zeroed" + suffix] = context_zeroed(weights, args.threads, flips)
+                variants["net, checked first" + suffix] = CheckedFirst(grasp_detector(**settings), plain)
+            if args.context_zeroed and plain.maps.context_channels:
+                variants["net, context zeroed" + suffix] = context_zeroed(plain)
         for labels in args.labels:
             for name, detector in variants.items():
                 r = rectangle_accuracy(detector, labels).to_dict()
@@ -73,18 +72,25 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def context_zeroed(weights: Path, threads: int, flips: int):
-    """A detector of the checkpoint ``weights`` (a net with context channels) that feeds it zeros in those
-    channels."""
+def context_zeroed(detector):
+    """``detector`` (the net alone, a net with context channels) feeding its net zeros in those channels."""
     from graspseg_ros.grasping.detector import GraspDetector
 
-    class ContextZeroed(GraspDetector):
-        def predict_maps(self, crops, batch, intrinsics):
-            batch = batch.clone()
-            batch[:, -self.context_channels:] = 0.0
-            return super().predict_maps(crops, batch, intrinsics)
+    class ContextZeroed:
+        """The net's maps of the crops with the context channels of its input zeroed."""
 
-    return ContextZeroed(weights, threads=threads, bf16="fp32", warmup_runs=1, test_time_flips=flips)
+        def __init__(self, maps) -> None:
+            self.maps = maps
+
+        def __getattr__(self, name: str):
+            return getattr(self.maps, name)
+
+        def prepare(self, crops):
+            batch = self.maps.prepare(crops).clone()
+            batch[:, -self.maps.context_channels:] = 0.0
+            return batch
+
+    return GraspDetector(ContextZeroed(detector.maps), detector.config, gripper=detector.gripper)
 
 
 def pooled_rows(rows: list[dict], sets: list[Path]) -> list[dict]:

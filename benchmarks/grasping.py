@@ -15,8 +15,9 @@
    floating hand; success = that object held through lift and shake. Unlike the rectangle metric this does not
    depend on which grasps the labelling happened to try.
 4. Latency per stage (median, p90) at 640x480, the views of 2. processed back to back: segmentation (from the depth
-   image), grasp detection, matching + selection, with the detectors configured as the grasp_detection node
-   (config/grasping.yaml: the open-gripper clearance check on); and the grasp net alone on one crop. With 2., the
+   image), grasp detection, matching + selection, each stage as its node is configured (config/segmentation.yaml,
+   config/grasp_detection.yaml: the open-gripper clearance check on, config/object_grasp_matching.yaml;
+   `graspseg_ros.perception.pipeline.PerceptionPipeline`); and the grasp net alone on one crop. With 2., the
    host's speed reference (`HOST_REFERENCE_WEIGHTS` on one crop, timed before and after the pipelines) and each
    pipeline's median total in units of it (``total_per_reference_crop``), which compares across the host's hours.
 
@@ -24,24 +25,35 @@ Also scored on the same rectangles: the net with MCIGP's angle optimisation agai
 (`evaluation.MaskEdgeAngles`), the model-free ``mask_geometry`` detector (with ``--physical-methods`` also on the same
 scenes), and both with the node's clearance check, falling back to the unchecked detector for an object the check
 leaves without a grasp (`evaluation.CheckedFirst`).
+
+``--methods STAGE.FIELD=VALUE,...`` changes a stage's method or settings on top of the nodes' configuration
+(`graspseg_benchmarks.grasp_setup`); the flags that set one detector setting are short forms of it.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from graspseg_benchmarks.grasp_setup import add_methods_option, node_choice, node_gripper, parse_methods
 from graspseg_benchmarks.sim import write_figures
+from graspseg_ros.gripper import PANDA_HAND
+from graspseg_ros.grasping.clearance import ClearanceConfig
+from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
+from graspseg_ros.grasping.methods import mask_geometry, net
+from graspseg_ros.perception.pipeline import PerceptionPipeline
+from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 
 
 # The host's speed reference: this net on one 224 x 224 crop, timed in every run with physical trials. The host is
 # shared and its speed varies by 1.3-2 x from hour to hour; a pipeline's total over the reference's time in the same
-# run is a figure that compares across hours (docs/benchmarks.md)
+# run is a figure that compares across hours
 HOST_REFERENCE_WEIGHTS = "grasp_net_context.pt"
+OPEN_MARGIN_M = ClearanceConfig().open_margin_m  # how much wider than a grasp the arm opens the hand
 
 
 def crop_times(detector, runs: int = 30) -> list[float]:
@@ -62,27 +74,24 @@ def stats(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90)), "n": len(values)}
 
 
-def trial_opening(grasp) -> float:
-    """The pre-grasp opening (m) a trial of ``grasp`` uses: its width + the pick planner's 2 cm margin, at most the
-    hand's 8 cm."""
-    return min(grasp.width_m + 0.02, 0.08)
+def trial_opening(grasp, gripper=PANDA_HAND, open_margin_m: float = OPEN_MARGIN_M) -> float:
+    """The pre-grasp opening (m) a trial of ``grasp`` uses: its width + the pick planner's open margin, at most the
+    hand's opening."""
+    return min(grasp.width_m + open_margin_m, gripper.max_opening_m)
 
 
-def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, max_instances: int = 12) -> dict:
+def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int) -> dict:
     """The selected grasp of each of ``scenes`` fresh held-out scenes tried with the floating hand. Three passes: the
-    scenes are built and rendered; the perception pipeline runs on the views back to back, as the nodes run on a
-    stream of frames, each stage timed (segmentation from the depth image, back-projection included; the
-    grasp_detection node's frame; the object_grasp_matching node's frame with selection); then each scene is built
-    again (scenes are deterministic in (seed, scene)) and its selected grasp tried."""
-    from graspseg_ros.camera_model import backproject
-    from graspseg_ros.matching.assignment import match_by_mask, summarise_objects
-    from graspseg_ros.instances import instance_boxes
-    from graspseg_ros.matching.selection import select_grasp
+    scenes are built and rendered; ``pipeline`` (segmentation, grasp detection, matching and selection as the nodes
+    are configured) runs on the views back to back, as the nodes run on a stream of frames, each stage timed
+    (segmentation from the depth image, back-projection included; the grasp_detection node's frame; the
+    object_grasp_matching node's frame with selection); then each scene is built again (scenes are deterministic in
+    (seed, scene)) and its selected grasp tried."""
     from graspseg_ros.arm.kinematics import Pose
+    from graspseg_ros.perception.frame import Frame
     from sim_bridge.floating_gripper import GraspTester
     from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
-    order = "isolated_first" if policy == "best_quality" else policy  # instance order (the node's instance_order)
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
                                             shard_size=1))
     intr = labeler.intrinsics
@@ -93,25 +102,19 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
         captures = []
         for scene in range(scenes):
             rng = scene_rng(seed, scene)
-            world, objects, _ = labeler._build_scene(rng)
-            (view,) = labeler._render_views(rng, world, objects)
+            world, objects, _ = labeler.build_scene(rng)
+            (view,) = labeler.render_views(rng, world, objects)
             captures.append(view["capture"])
         choices = []
         for cap in captures:
+            frame = Frame(cap.depth, intr)
             t0 = time.perf_counter()
-            labels = segmenter.segment(backproject(cap.depth, intr)).labels.astype(np.int32)
+            labels = pipeline.segment(frame).astype(np.int32)
             t1 = time.perf_counter()
-            # the grasp_detection node's frame (nodes/grasp_detection.py: detect)
-            boxes = instance_boxes(labels)
-            ids = detector.choose_instances(labels, cap.depth, order, boxes=boxes)[:max_instances]
-            per_instance = detector.detect_instances(cap.depth, labels, intr, ids, boxes=boxes) if ids else {}
-            grasps = [g for i in ids for g in per_instance.get(i, [])]
+            grasps = pipeline.detect(frame, labels)  # the grasp_detection node's frame
             t2 = time.perf_counter()
             # the object_grasp_matching node's (a separate process: it finds the instance boxes again)
-            boxes = instance_boxes(labels)
-            assignment = match_by_mask(grasps, labels, boxes=boxes) if grasps else []
-            choices.append(select_grasp(summarise_objects(labels, cap.depth, intr, grasps, assignment, boxes=boxes),
-                                        policy))
+            choices.append(pipeline.select(pipeline.match(frame, labels, grasps)))
             t3 = time.perf_counter()
             for key, dt in (("segmentation", t1 - t0), ("grasp_detection", t2 - t1), ("matching", t3 - t2),
                             ("total", t3 - t0)):
@@ -120,7 +123,7 @@ def physical_trials(segmenter, detector, scenes: int, seed: int, policy: str, ma
             if choice is None:
                 outcomes["no_grasp"] = outcomes.get("no_grasp", 0) + 1
                 continue
-            labeler._build_scene(scene_rng(seed, scene))
+            labeler.build_scene(scene_rng(seed, scene))
             g = choice.grasp
             world_pose = Pose(cap.position, cap.quaternion_xyzw) @ Pose(g.position, g.quaternion)
             tester = GraspTester(labeler.client)
@@ -150,15 +153,15 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
     try:
         for scene in range(scenes):
             rng = scene_rng(seed, scene)
-            world, objects, _ = labeler._build_scene(rng)
-            views = labeler._render_views(rng, world, objects)
+            world, objects, _ = labeler.build_scene(rng)
+            views = labeler.render_views(rng, world, objects)
             body_of = {o.label: o.body_id for o in objects}
             tester = GraspTester(labeler.client)
             try:
                 for view in views:
                     cap, instances = view["capture"], view["instances"].astype(np.int32)
                     camera = Pose(cap.position, cap.quaternion_xyzw)
-                    for label in np.flatnonzero(view["counts"] >= labeler._min_pixels()):
+                    for label in np.flatnonzero(view["counts"] >= labeler.min_pixels()):
                         if label == 0 or label not in body_of:
                             continue
                         for name, det in detectors.items():
@@ -216,7 +219,8 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="",
-                        help="grasp net checkpoint (default: weights/grasp_net_lite_context.pt)")
+                        help="grasp net checkpoint (default: the grasp_detection node's, '' there = "
+                             "weights/grasp_net_lite_context.pt)")
     parser.add_argument("--segmentation-weights", default="",
                         help="default: the segmentation node's (config/segmentation.yaml; '' there = "
                              "weights/fast_uois_lowres.pt)")
@@ -229,82 +233,85 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--top1-scenes", type=int, default=10,
                         help="scenes (2 views each) whose objects get their top-1 grasp tried physically (0: none)")
     parser.add_argument("--top1-seed", type=int, default=700)
-    parser.add_argument("--policy", default="isolated_first")
+    parser.add_argument("--policy", default="isolated_first",
+                        help="the selection method (selection.method) and, but for best_quality, the instance order")
     parser.add_argument("--max-instances", type=int, default=None,
-                        help="instances per view the detector runs on, in policy order (default: the node's "
-                             "max_instances in config/grasping.yaml)")
+                        help="= --methods grasp_detection.max_instances=N (default: the node's)")
     parser.add_argument("--no-refine-width", action="store_true",
-                        help="the net's grasps in the physical trials and the latency keep the net's width (the "
-                             "node's refine_width off; the figures recorded before 2026-12-24 evening)")
+                        help="= --methods grasp_detection.refine_width=false: the net's grasps keep the net's width")
     parser.add_argument("--no-collision-check", action="store_true",
-                        help="physical trials and latency without the node's open-gripper clearance check (the "
-                             "figures recorded before 2026-12-17 night)")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--precision", default="auto", choices=PRECISIONS,
-                        help="the nets' (auto: bf16 where the CPU has native bf16, else fp32; as the nodes)")
+                        help="= --methods grasp_detection.collision_check=false for the physical trials and latency")
+    parser.add_argument("--threads", type=int, default=None, help="the nets' torch threads (default: the nodes')")
+    parser.add_argument("--precision", default=None, choices=PRECISIONS,
+                        help="the nets' (default: the nodes', auto: bf16 where the CPU has native bf16, else fp32)")
     parser.add_argument("--no-rectangle", action="store_true",
                         help="skip the rectangle metric and the label consistency (no labelled set needed)")
     parser.add_argument("--test-time-flips", type=int, default=None, choices=[1, 2, 4],
-                        help="the net's test-time mirroring, everywhere the net runs (default: the node's "
-                             "test_time_flips in config/grasping.yaml)")
+                        help="= --methods grasp_detection.test_time_flips=N, everywhere the net runs")
     parser.add_argument("--network-graph", default=None, choices=NETWORK_GRAPHS,
-                        help="how the net runs, everywhere it runs (default: the node's network_graph in "
-                             "config/grasping.yaml)")
+                        help="= --methods grasp_detection.network_graph=G, everywhere the net runs")
+    add_methods_option(parser)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     limit_blas_threads(1)  # as the nodes (graspseg_ros.runtime.cpu_threads)
 
-    from graspseg_ros.grasping.detector import GraspDetector
+    from graspseg_ros.grasping.configs import stage_alone
     from graspseg_ros.grasping.evaluation import CheckedFirst, MaskEdgeAngles
-    from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
-    from graspseg_ros.grasping.methods import DETECTION_METHODS, detector_settings, make_instance_detector
-    from graspseg_ros.paths import configured_parameters, resolve_weights
-    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
+    from graspseg_ros.paths import resolve_weights
+    from graspseg_ros.segmentation.methods import DEFAULT_WEIGHTS as DEFAULT_SEGMENTATION_WEIGHTS
 
-    net_path = resolve_weights(args.weights, DEFAULT_GRASP_WEIGHTS)
-    # the physical trials and the latency run the detectors as the grasp_detection node does (config/grasping.yaml)
-    node_params = configured_parameters("grasping.yaml", "grasp_detection")
-    node_params.update(threads=args.threads, precision=args.precision)
-    if args.test_time_flips is not None:
-        node_params["test_time_flips"] = args.test_time_flips
-    if args.network_graph is not None:
-        node_params["network_graph"] = args.network_graph
-    flips = int(node_params["test_time_flips"])
-    detector = GraspDetector(str(net_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
-                             test_time_flips=flips, network_graph=str(node_params["network_graph"])
-                             )  # the rectangle metric's: the grasp stage alone, no clearance
+    changes = parse_methods(parser, args.methods)
+    nets = {k: v for k, v in (("threads", args.threads), ("precision", args.precision)) if v is not None}
+    grasping = dict(changes.get("grasp_detection", {}), **nets)
+    for key, value in (("weights", args.weights or None), ("test_time_flips", args.test_time_flips),
+                       ("network_graph", args.network_graph), ("max_instances", args.max_instances)):
+        if value is not None:
+            grasping[key] = value
+    order = "isolated_first" if args.policy == "best_quality" else args.policy  # the node's instance_order
+    grasping["instance_order"] = order
+    node = node_choice("grasp_detection", "grasp_detection", {"grasp_detection": grasping}, method="net").config
+    net_path = resolve_weights(node.weights, DEFAULT_GRASP_WEIGHTS)
+    # the rectangle metric's net: the grasp stage alone (no clearance check, no width refinement)
+    detector = net(stage_alone(dataclasses.replace(node, warmup_runs=3)), gripper=node_gripper())
+    pipeline_changes = dict(grasping, warmup_runs=3)  # the physical trials and the latency: as the node runs
     if args.no_collision_check:
-        node_params["collision_check"] = False
+        pipeline_changes["collision_check"] = False
     if args.no_refine_width:
-        node_params["refine_width"] = False
-    max_instances = int(node_params["max_instances"]) if args.max_instances is None else args.max_instances
+        pipeline_changes["refine_width"] = False
     pipeline_methods = args.physical_methods if args.scenes > 0 else []
-    pipeline_detectors = {method: make_instance_detector(method, net_path, warmup_runs=3,
-                                                         **detector_settings(node_params))
-                          for method in pipeline_methods}
-    # the segmentation node's configuration (config/segmentation.yaml), weights / threads / precision as asked
-    seg_params = configured_parameters("segmentation.yaml", "segmentation")
-    seg_params.update(threads=args.threads, precision=args.precision)
-    segmenter_path = resolve_weights(args.segmentation_weights or seg_params["weights"], DEFAULT_WEIGHTS)
-    segmenter = FastUOISSegmenter(str(segmenter_path), warmup_runs=3, **segmenter_settings(seg_params))
+    segmentation = node_choice("segmentation", "segmentation", changes, **nets, **(
+        {"weights": args.segmentation_weights} if args.segmentation_weights else {}))
+    segmenter = segmentation.build()
+    matcher = node_choice("matching", "object_grasp_matching", changes).build()
+    selector = node_choice("selection", "object_grasp_matching", changes, method=args.policy).build()
+    pipeline_choices = {method: node_choice("grasp_detection", "grasp_detection",
+                                            {"grasp_detection": pipeline_changes}, method=method)
+                        for method in ("net", "mask_geometry")}
+    pipelines = {method: PerceptionPipeline(segmenter, pipeline_choices[method].build(gripper=node_gripper()),
+                                            matcher, selector) for method in pipeline_methods}
+    configured = pipeline_choices["net"].config
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
                      "weights": {"grasp_net": str(net_path),
-                                 "segmentation": str(segmenter_path)},
+                                 "segmentation": str(resolve_weights(segmentation.config.weights,
+                                                                     DEFAULT_SEGMENTATION_WEIGHTS))},
                      "precision": {"segmentation": precision_name(segmenter.bf16),
-                                   "grasp_net": precision_name(detector.bf16)},
-                     "cpu": cpu_summary(), "threads": args.threads,
-                     "test_time_flips": detector.test_time_flips, "network_graph": detector.network_graph_used,
-                     "pipeline": {"collision_check": bool(node_params["collision_check"]),
-                                  "max_instances": max_instances,
-                                  "width_margin_m": float(node_params["width_margin"]),
-                                  "refine_width": bool(node_params["refine_width"])}}
-    print(f"nets in {results['precision']} on {results['cpu']}, {args.threads} threads, grasp net test-time flips "
-          f"{flips}, {detector.network_graph_used} graph", flush=True)
+                                   "grasp_net": precision_name(detector.maps.bf16)},
+                     "cpu": cpu_summary(), "threads": node.threads,
+                     "test_time_flips": detector.maps.test_time_flips,
+                     "network_graph": detector.maps.network_graph_used,
+                     "pipeline": {"collision_check": configured.collision_check,
+                                  "max_instances": configured.max_instances,
+                                  "width_margin_m": pipeline_choices["mask_geometry"].config.width_margin_m,
+                                  "refine_width": configured.refine_width}}
+    print(f"nets in {results['precision']} on {results['cpu']}, {node.threads} threads, grasp net test-time flips "
+          f"{node.test_time_flips}, {detector.maps.network_graph_used} graph", flush=True)
     with_gco = MaskEdgeAngles(detector)
-    geometry = make_instance_detector("mask_geometry", threads=args.threads, warmup_runs=0)
+    geometry = mask_geometry(stage_alone(node_choice("grasp_detection", "grasp_detection", {
+        "grasp_detection": grasping}, method="mask_geometry").config), gripper=node_gripper())
     if not args.no_rectangle:
-        checked = {m: make_instance_detector(m, net_path, warmup_runs=0, **detector_settings(
-            dict(node_params, collision_check=True))) for m in DETECTION_METHODS}
+        checked = {m: node_choice("grasp_detection", "grasp_detection", {"grasp_detection": dict(
+            pipeline_changes, collision_check=True, warmup_runs=0)}, method=m).build(gripper=node_gripper())
+            for m in ("net", "mask_geometry")}
         rectangle_figures(results, args.labels, {
             "rectangle": ("grasp net", detector),
             "rectangle_gco": ("net + MCIGP's angle optimisation against the mask edges", with_gco),
@@ -313,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
             "rectangle_mask_geometry": ("mask_geometry (model-free)", geometry),
             "rectangle_mask_geometry_checked_first": ("mask_geometry, the clearance-checked grasp first (the node's "
                                                       "configuration; where it has none, the unchecked one of "
-                                                      "mask_geometry's defaults)",
+                                                      "mask_geometry alone)",
                                                       CheckedFirst(checked["mask_geometry"], geometry))})
     per_crop = results["net_ms_per_crop"] = stats(crop_times(detector))
     print(f"grasp net on one {detector.crop_size}x{detector.crop_size} crop: {per_crop['median']:.1f} ms median "
@@ -324,15 +331,14 @@ def main(argv: list[str] | None = None) -> int:
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
-    if pipeline_methods:  # the host's speed reference, timed before and after the pipelines (docs/benchmarks.md)
+    if pipeline_methods:  # the host's speed reference, timed before and after the pipelines
         reference_path = resolve_weights(HOST_REFERENCE_WEIGHTS, HOST_REFERENCE_WEIGHTS)
-        reference = detector if Path(reference_path) == Path(net_path) else GraspDetector(
-            str(reference_path), threads=args.threads, warmup_runs=3, bf16=args.precision,
-            network_graph=str(node_params["network_graph"]))
+        reference = detector if Path(reference_path) == Path(net_path) else net(stage_alone(dataclasses.replace(
+            node, weights=HOST_REFERENCE_WEIGHTS, test_time_flips=1, warmup_runs=3)), gripper=node_gripper())
         reference_times = crop_times(reference)
     for method in pipeline_methods:
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
-            segmenter, pipeline_detectors[method], args.scenes, args.seed, args.policy, max_instances)
+            pipelines[method], args.scenes, args.seed)
         lat = ph["latency_ms"]
         print(f"[{method}] physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
               f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")

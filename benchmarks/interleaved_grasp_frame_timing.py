@@ -6,18 +6,19 @@ old code run in the same minutes. This script
 1. renders ``--scenes`` held-out views (test-split objects, the grasp benchmark's scene generator, ``--seed``) and
    segments them with the current tree's segmentation node configuration (one set of label images for both trees);
 2. runs, in a fresh process per round and tree, alternating ``--rounds`` times (old, new, old, new, ...), what the
-   grasp_detection node (config/grasping.yaml: mask_geometry, clearance check on) and the object_grasp_matching node
+   grasp_detection node (its config: mask_geometry, clearance check on) and the object_grasp_matching node
    do per frame, and prints the median milliseconds per frame of each;
 3. compares every grasp (rectangle, quality, pose, width), assignment and selection of the two trees.
 
     git worktree add /tmp/old_tree <commit>
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python benchmarks/interleaved_grasp_frame_timing.py --old-src /tmp/old_tree
 
-``--node-config`` runs both stages as the nodes are configured (config/segmentation.yaml, config/grasping.yaml) instead
-of the fixed detector settings of the 2026-12-17 comparison (which predate the 1.5 cm width margin and the chord
-search).
+``--node-config`` runs both stages as the nodes are configured (config/segmentation.yaml and each tree's grasp
+detection config) instead of fixed detector settings (a 2 cm width margin, no chord search, the palm's underside
+4.5 cm above the TCP).
 
-The old tree must have the same detector and matching API as used here (commit f52cca9 or later).
+A tree is built with the method registry (``registry.choice("grasp_detection", ...)``) where it has one, else with
+``make_instance_detector``; both need the matching API of ``graspseg_ros.matching``.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parents[2]
+HERE = Path(__file__).resolve().parents[1]  # the source tree
 
 WORKER = r'''
 import json, sys, time
@@ -37,8 +38,6 @@ import numpy as np
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 limit_blas_threads(1)
 from graspseg_ros.camera_model import CameraIntrinsics
-from graspseg_ros.grasping.clearance import GripperClearance
-from graspseg_ros.grasping.methods import make_instance_detector
 from graspseg_ros.matching.assignment import match_by_mask, summarise_objects
 from graspseg_ros.matching.selection import select_grasp
 data = dict(np.load(sys.argv[2]))
@@ -46,17 +45,33 @@ fx, fy, cx, cy, w, h = data["intr"]
 intr = CameraIntrinsics(int(w), int(h), fx, fy, cx, cy)
 n = sum(1 for k in data if k.startswith("depth_"))
 max_instances = 12
-if sys.argv[3] == "node":  # the grasp_detection node's configuration, as each tree's config/grasping.yaml has it
-    from graspseg_ros.grasping.methods import detector_settings
+try:  # a tree with the method registry
+    from graspseg_ros import registry
+    from graspseg_ros.gripper import GripperSpec
+    from graspseg_ros.paths import node_parameters
+    if sys.argv[3] == "node":  # the grasp_detection node's configuration, as the tree's config has it
+        values = dict(node_parameters("grasp_detection"), **{"grasp_detection.method": "mask_geometry"})
+        gripper = GripperSpec()
+    else:  # the configuration of the earlier fixed comparison
+        values = {"grasp_detection.method": "mask_geometry", "grasp_detection.width_margin_m": 0.02,
+                  "grasp_detection.search_when_blocked": False}
+        gripper = GripperSpec(finger_length_m=0.045)
+    choice = registry.choice("grasp_detection", values)
+    det = choice.build(gripper=gripper)
+    max_instances = choice.config.max_instances
+except ImportError:  # an older tree: make_instance_detector
+    from graspseg_ros.grasping.clearance import GripperClearance
+    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
     from graspseg_ros.paths import configured_parameters
-    params = configured_parameters("grasping.yaml", "grasp_detection")
-    det = make_instance_detector("mask_geometry", **detector_settings(params))
-    max_instances = int(params["max_instances"])
-else:  # the configuration of the 2026-12-17 comparison
-    det = make_instance_detector("mask_geometry", crop_size=224, quality_threshold=0.3, top_k=5, nms_distance_px=10,
-                                 grasp_depth_offset_m=0.015, max_width_m=0.08, width_margin_m=0.02,
-                                 clearance=GripperClearance(open_margin_m=0.02, max_opening_m=0.08,
-                                                            finger_length_m=0.045))
+    if sys.argv[3] == "node":
+        params = configured_parameters("grasping.yaml", "grasp_detection")
+        det = make_instance_detector("mask_geometry", **detector_settings(params))
+        max_instances = int(params["max_instances"])
+    else:
+        det = make_instance_detector("mask_geometry", crop_size=224, quality_threshold=0.3, top_k=5,
+                                     nms_distance_px=10, grasp_depth_offset_m=0.015, max_width_m=0.08,
+                                     width_margin_m=0.02, clearance=GripperClearance(
+                                         open_margin_m=0.02, max_opening_m=0.08, finger_length_m=0.045))
 def frame(s):
     depth, labels = data[f"depth_{s}"], data[f"labels_{s}"]
     ids = det.choose_instances(labels, depth, "isolated_first")[:max_instances]
@@ -75,7 +90,8 @@ for s in range(n):
     record.append({"grasps": [[g.instance_id, *g.rectangle.as_array().tolist(), g.quality, *g.grasp.position.tolist(),
                                *g.grasp.quaternion.tolist(), g.width_m] for g in grasps],
                    "assignment": [int(a) for a in assignment],
-                   "choice": None if choice is None else [choice.instance_id, *choice.grasp.rectangle.as_array().tolist()]})
+                   "choice": None if choice is None
+                   else [choice.instance_id, *choice.grasp.rectangle.as_array().tolist()]})
 print(json.dumps({"median_ms": float(np.median(times)), "frames": record}))
 '''
 
@@ -84,19 +100,19 @@ def render_views(scenes: int, seed: int, out: Path, node_config: bool = False) -
     sys.path.insert(0, str(HERE))
     import numpy as np
 
+    from graspseg_ros import registry
     from graspseg_ros.camera_model import backproject
+    from graspseg_ros.paths import node_parameters, resolve_weights
     from graspseg_ros.runtime.cpu_threads import limit_blas_threads
-    from graspseg_ros.paths import configured_parameters, resolve_weights
     from graspseg_ros.segmentation.clustering import TUNED_CLUSTERING
-    from graspseg_ros.segmentation.segmenter import DEFAULT_WEIGHTS, FastUOISSegmenter, segmenter_settings
+    from graspseg_ros.segmentation.methods import DEFAULT_WEIGHTS
+    from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
     from graspseg_ros.segmentation.table_plane import TablePlaneConfig
     from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
     limit_blas_threads(1)
     if node_config:  # the segmentation node's configuration (config/segmentation.yaml)
-        params = configured_parameters("segmentation.yaml", "segmentation")
-        segmenter = FastUOISSegmenter(str(resolve_weights(params["weights"], DEFAULT_WEIGHTS)), warmup_runs=1,
-                                      **segmenter_settings(params))
+        segmenter = registry.choice("segmentation", node_parameters("segmentation")).build()
     else:
         segmenter = FastUOISSegmenter(str(resolve_weights("", DEFAULT_WEIGHTS)), clustering=TUNED_CLUSTERING,
                                       label_upsampling="depth", threads=2, warmup_runs=1,
@@ -107,8 +123,8 @@ def render_views(scenes: int, seed: int, out: Path, node_config: bool = False) -
     try:
         for s in range(scenes):
             rng = scene_rng(seed, s)
-            world, objects, _ = labeler._build_scene(rng)
-            (view,) = labeler._render_views(rng, world, objects)
+            world, objects, _ = labeler.build_scene(rng)
+            (view,) = labeler.render_views(rng, world, objects)
             depth = view["capture"].depth.astype(np.float32)
             arrays[f"depth_{s}"] = depth
             arrays[f"labels_{s}"] = segmenter.segment(backproject(depth, labeler.intrinsics)).labels.astype(np.int32)
@@ -139,9 +155,8 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=600)
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--node-config", action="store_true",
-                        help="segment with config/segmentation.yaml and detect with config/grasping.yaml (each tree "
-                             "its own; the node's max_instances) instead of the fixed configuration of the 2026-12-17 "
-                             "comparison")
+                        help="segment with config/segmentation.yaml and detect as each tree's grasp_detection node "
+                             "is configured (its max_instances too) instead of the fixed configuration")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         views = Path(tmp) / "views.npz"
@@ -157,7 +172,7 @@ def main() -> int:
                 medians[name].append(result["median_ms"])
                 frames[name] = result["frames"]
     same = sum(close(a, b) for a, b in zip(frames["old"], frames["new"]))
-    config = "the nodes' configuration" if args.node_config else "the 2026-12-17 configuration"
+    config = "the nodes' configuration" if args.node_config else "the fixed configuration"
     print(f"{args.scenes} views (seed {args.seed}, {config}), detection + matching per frame, median ms per round:")
     for name in ("old", "new"):
         print(f"  {name}: " + ", ".join(f"{m:.1f}" for m in medians[name]))

@@ -1,13 +1,13 @@
-"""What the 2026-12-18 changes to the rectangle metric and to `mask_geometry` do to top-1 on one label set (kept
-script; docs/benchmarks.md, "2026-12-18: denser held-out labels").
+"""What scoring at the labels' jaw opening and `mask_geometry`'s top band do to top-1 on one label set (kept
+script).
 
 Variants, each scored with `graspseg_ros.grasping.evaluation.rectangle_accuracy` on ``--labels``:
 
-* ``own width``: predictions compared at their own width (the object's), as the metric did before;
-* ``jaw opening``: widened to the opening the labels would have used (the metric from 2026-12-18);
+* ``own width``: predictions compared at their own width (the object's);
+* ``jaw opening``: widened to the opening the labels would have used (the metric's way);
 * each for the grasp net, `mask_geometry` with the top band off and on, and both `mask_geometry` variants with the
   clearance-checked grasp first (`evaluation.CheckedFirst`, the grasp_detection node's settings of
-  config/grasping.yaml for the checked detector).
+  config/grasp_detection.yaml for the checked detector; ``--methods grasp_detection.FIELD=VALUE`` changes them).
 
     .venv/bin/python benchmarks/rectangle_metric_check.py --labels data/grasps/test_densest [--json out.json]
 """
@@ -18,26 +18,27 @@ import json
 import sys
 from pathlib import Path
 
+from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, parse_methods
+
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--labels", type=Path, required=True, help="labelled held-out views (docs/grasp_labels.md)")
     parser.add_argument("--threads", type=int, default=2)
+    add_methods_option(parser)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
 
     from graspseg_ros.grasping.evaluation import CheckedFirst, label_consistency, rectangle_accuracy
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
-    from graspseg_ros.paths import configured_parameters
 
-    node = configured_parameters("grasping.yaml", "grasp_detection")
-    node.update(threads=args.threads, precision="fp32")
-    net = make_instance_detector("net", threads=args.threads, bf16="fp32", warmup_runs=1)
+    changes = parse_methods(parser, args.methods).get("grasp_detection", {})
+    net = grasp_detector(alone=True, **dict(changes, method="net", threads=args.threads, precision="fp32"))
     detectors = {"net": net}
-    for band in (0.0, float(node["top_band"])):
+    geometry = dict(changes, method="mask_geometry")
+    for band in (0.0, grasp_detector(**geometry).maps.top_band_m):
         name = f"mask_geometry, top band {100 * band:g} cm"
-        plain = make_instance_detector("mask_geometry", top_band_m=band)
-        checked = make_instance_detector("mask_geometry", **detector_settings(dict(node, top_band=band)))
+        plain = grasp_detector(alone=True, **dict(geometry, top_band_m=band))
+        checked = grasp_detector(**dict(geometry, top_band_m=band))
         detectors[name] = plain
         detectors[name + ", checked first"] = CheckedFirst(checked, plain)
     results = {"labels": str(args.labels), "label_consistency": label_consistency(args.labels).to_dict(),

@@ -1,13 +1,13 @@
 """Per-object top-1 of the grasp_detection node's configuration on one label set, and what its misses look like
-(kept script; docs/benchmarks.md, "2026-12-18 (afternoon): objects cut off by the image border").
+(kept script).
 
-The detector is `evaluation.CheckedFirst` of `mask_geometry` with the node's settings (config/grasping.yaml) and
-`mask_geometry` with its defaults, as `graspseg-bench-grasping`'s ``rectangle_mask_geometry_checked_first``; each
-object is scored with the rectangle metric at the labels' jaw opening. Prints one JSON line per miss and the top-1
-of all objects, of those fully in view and of those cut off by the image border; ``--json`` writes every object's
-row, ``--images DIR`` a picture of each miss (depth, the object's outline in yellow, its successful label rectangles
-in green, the top-1 prediction in red). To compare two source trees, run it with ``PYTHONPATH`` set to each (e.g. a
-``git worktree`` of an earlier commit) and compare the rows.
+The detector is `evaluation.CheckedFirst` of `mask_geometry` with the node's settings (config/grasp_detection.yaml;
+``--methods grasp_detection.FIELD=VALUE`` changes them) and `mask_geometry` alone, as `graspseg-bench-grasping`'s
+``rectangle_mask_geometry_checked_first``; each object is scored with the rectangle metric at the labels' jaw
+opening. Prints one JSON line per miss and the top-1 of all objects, of those fully in view and of those cut off by
+the image border; ``--json`` writes every object's row, ``--images DIR`` a picture of each miss (depth, the object's
+outline in yellow, its successful label rectangles in green, the top-1 prediction in red). To compare two source
+trees, run it with ``PYTHONPATH`` set to each (e.g. a ``git worktree`` of an earlier commit) and compare the rows.
 
     .venv/bin/python benchmarks/rectangle_misses.py --labels data/grasps/test_densest [--json rows.json]
 """
@@ -20,6 +20,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, parse_methods
 
 
 def miss_picture(view, instances: np.ndarray, label: int, truths, prediction) -> np.ndarray:
@@ -48,18 +50,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--labels", type=Path, required=True, help="labelled held-out views (docs/grasp_labels.md)")
     parser.add_argument("--json", type=Path, help="write every object's row here")
     parser.add_argument("--images", type=Path, help="write a picture of each miss into this folder")
+    add_methods_option(parser)
     args = parser.parse_args(argv)
 
     from graspseg_ros.grasping.evaluation import (JawOpening, in_full_view, labelled_objects, object_hits,
                                                   scored_rectangles)
-    from graspseg_ros.grasping.methods import detector_settings, make_instance_detector
     from graspseg_ros.instances import is_isolated
-    from graspseg_ros.paths import configured_parameters
 
-    node = configured_parameters("grasping.yaml", "grasp_detection")
-    node.update(threads=2, precision="fp32")
-    checked = make_instance_detector("mask_geometry", **detector_settings(node))
-    plain = make_instance_detector("mask_geometry")
+    changes = dict(parse_methods(parser, args.methods).get("grasp_detection", {}), method="mask_geometry")
+    checked = grasp_detector(**changes)
+    plain = grasp_detector(alone=True, **changes)
     opening = JawOpening.of_labels(args.labels)
     if args.images:
         import cv2

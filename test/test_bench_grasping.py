@@ -1,5 +1,5 @@
-"""`graspseg-bench-grasping` runs end to end on a tiny labelled set and writes its figures (the real run is recorded
-in docs/benchmarks.md)."""
+"""`graspseg-bench-grasping` runs end to end on a tiny labelled set and writes its figures (the real runs are under
+benchmarks/results/grasping)."""
 from __future__ import annotations
 
 import json
@@ -39,13 +39,13 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert figures["weights"]["segmentation"].endswith("fast_uois_lowres.pt")
     assert figures["net_ms_per_crop"]["n"] == 30
     assert "host_reference" not in figures  # timed with the physical trials only
-    assert figures["test_time_flips"] == 1  # config/grasping.yaml's
-    assert figures["network_graph"] == "fused"  # config/grasping.yaml's auto, in float32
+    assert figures["test_time_flips"] == 1  # config/grasp_detection.yaml's
+    assert figures["network_graph"] == "fused"  # config/grasp_detection.yaml's auto, in float32
     assert bench_main(["--no-rectangle", "--scenes", "0", "--top1-scenes", "0", "--threads", "1", "--precision",
                        "fp32", "--test-time-flips", "2", "--network-graph", "eager", "--json", str(out)]) == 0
     figures = json.loads(out.read_text())
     assert figures["test_time_flips"] == 2 and figures["network_graph"] == "eager"
-    assert figures["pipeline"]["refine_width"] is True  # config/grasping.yaml's
+    assert figures["pipeline"]["refine_width"] is True  # config/grasp_detection.yaml's
     assert bench_main(["--no-rectangle", "--scenes", "0", "--top1-scenes", "0", "--threads", "1", "--precision",
                        "fp32", "--no-refine-width", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["pipeline"]["refine_width"] is False

@@ -11,11 +11,12 @@ import pytest
 
 from graspseg_ros.grasping.chord_search import chord_candidate_arrays, chord_candidates, edge_closing_axes
 from graspseg_ros.grasping.clearance import GripperClearance, gripper_fits
-from graspseg_ros.grasping.geometric import MaskGeometryDetector
+from graspseg_ros.grasping.configs import MaskGeometryConfig
+from graspseg_ros.grasping.methods import mask_geometry
 from graspseg_ros.grasping.rectangles import angle_difference
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import from the installed package
-from test_grasp_geometric import INTR, render  # noqa: E402  (the same ray caster)
+from grasp_scenes import INTR, render  # noqa: E402  (the ray-cast scenes)
 
 
 def rectangle_mask(rows: slice, cols: slice, shape: tuple[int, int] = (120, 160)) -> np.ndarray:
@@ -69,8 +70,10 @@ BAR = ("box", 0.0, 0.0, 0.18, 0.03, 0.0, 0.03)
 WALLS = (("box", 0.0, 0.04, 0.08, 0.03, 0.0, 0.05), ("box", 0.0, -0.04, 0.08, 0.03, 0.0, 0.05))
 
 
-def detector(search: bool) -> MaskGeometryDetector:
-    return MaskGeometryDetector(width_margin_m=0.02, clearance=GripperClearance(), search_when_blocked=search)
+def detector(search: bool, width_margin_m: float = 0.02, collision_check: bool = True):
+    """mask_geometry with the clearance check (the Panda hand), the chord search on or off."""
+    return mask_geometry(MaskGeometryConfig(width_margin_m=width_margin_m, collision_check=collision_check,
+                                            search_when_blocked=search))
 
 
 def test_a_bar_blocked_in_its_middle_is_grasped_across_a_free_end() -> None:
@@ -104,8 +107,8 @@ def test_the_search_leaves_instances_that_have_a_grasp_alone_and_finds_nothing_f
     assert detector(True).detect_instance(wide, wide_labels, 1, INTR) == []
     # without the clearance check nothing is blocked and nothing is searched: the flag changes nothing
     walled, walled_labels = render([BAR, *WALLS])
-    unchecked = [MaskGeometryDetector(width_margin_m=0.02, search_when_blocked=flag).detect_instance(
-        walled, walled_labels, 1, INTR) for flag in (False, True)]
+    unchecked = [detector(flag, collision_check=False).detect_instance(walled, walled_labels, 1, INTR)
+                 for flag in (False, True)]
     assert unchecked[0] and [g.rectangle for g in unchecked[0]] == [g.rectangle for g in unchecked[1]]
 
 
@@ -138,10 +141,10 @@ def test_the_width_margin_bounds_the_grasps_and_the_chords_that_the_check_lets_t
     chords may close on it."""
     depth, labels = render([("box", 0.0, 0.0, 0.13, 0.063, 0.0, 0.03)])
     for search in (False, True):
-        tight = MaskGeometryDetector(width_margin_m=0.02, clearance=GripperClearance(), search_when_blocked=search)
+        tight = detector(search)
         assert tight.max_fitting_width_m() == pytest.approx(0.06)
         assert tight.detect_instance(depth, labels, 1, INTR) == []
-        loose = MaskGeometryDetector(width_margin_m=0.015, clearance=GripperClearance(), search_when_blocked=search)
+        loose = detector(search, width_margin_m=0.015)
         assert loose.max_fitting_width_m() == pytest.approx(0.065)  # the turns' and chords' bound too
         grasps = loose.detect_instance(depth, labels, 1, INTR)
         assert grasps and all(0.058 < g.width_m <= 0.065 for g in grasps)

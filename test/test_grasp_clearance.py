@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from graspseg_ros.camera_model import CameraIntrinsics
-from graspseg_ros.grasping.clearance import GripperClearance, blocking_depth, gripper_fits
+from graspseg_ros.grasping.clearance import ClearanceConfig, GripperClearance, blocking_depth, gripper_fits
 from graspseg_ros.grasping.rectangles import GraspRectangle
 
 INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
@@ -52,14 +52,14 @@ def test_invalid_depth_never_blocks_and_bad_sizes_are_refused() -> None:
     assert gripper_fits(d, INTR, RECT, TCP, WIDTH)
     assert blocking_depth(np.full((480, 640), np.nan), INTR, RECT, TCP, WIDTH) == (-np.inf, "")
     with pytest.raises(ValueError):
-        GripperClearance(open_margin_m=-0.01)
+        ClearanceConfig(open_margin_m=-0.01)
 
 
 def test_a_finger_past_the_image_border_blocks_unless_told_otherwise() -> None:
     edge = scene((0, 180, 30, 300, 0.03))  # a bar cut by the left border, grasped across
     rect = GraspRectangle(15.0, 240.0, 0.0, 30.0, 20.0)
     assert blocking_depth(edge, INTR, rect, TCP, WIDTH) == (np.inf, "outside")
-    assert gripper_fits(edge, INTR, rect, TCP, WIDTH, GripperClearance(unseen_blocks=False))
+    assert gripper_fits(edge, INTR, rect, TCP, WIDTH, GripperClearance(config=ClearanceConfig(unseen_blocks=False)))
 
 
 def test_a_blocked_grasp_is_turned_until_the_fingers_fit() -> None:

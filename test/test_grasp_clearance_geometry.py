@@ -9,8 +9,7 @@ import pytest
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.axial_depth import axial_depth_map, from_axial_map, to_axial_map
-from graspseg_ros.grasping.clearance import (GRIPPER_PARAMETERS, GripperClearance, blocking_depth,
-                                             gripper_clearance_from)
+from graspseg_ros.grasping.clearance import ClearanceConfig, GripperClearance, blocking_depth
 from graspseg_ros.grasping.rectangles import GraspRectangle
 
 INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
@@ -119,26 +118,29 @@ def test_the_flared_finger_meets_tall_neighbours_further_out_than_low_ones() -> 
         stick, part = blocking_depth(render([target_box(xc), neighbour]), INTR, grasp_at(xc), TCP, WIDTH, gripper)
         assert (stick > 0) == blocked, (top_above_tcp, stick, part)
     slices = gripper.finger_slices()
-    assert slices[0][1] == 0.0 and slices[-1][0] == pytest.approx(gripper.finger_base_thickness_m)
+    assert slices[0][1] == 0.0 and slices[-1][0] == pytest.approx(gripper.hand.finger_base_thickness_m)
     assert [t for t, _ in slices] == sorted(t for t, _ in slices)
-    assert GripperClearance(finger_segments=1).finger_slices() == [(gripper.finger_base_thickness_m, 0.0)]
+    one = GripperClearance(config=ClearanceConfig(finger_segments=1))
+    assert one.finger_slices() == [(gripper.hand.finger_base_thickness_m, 0.0)]
     with pytest.raises(ValueError):
-        GripperClearance(finger_segments=0)
+        ClearanceConfig(finger_segments=0)
 
 
-def test_node_parameters_build_the_gripper_and_the_configs_hold_its_defaults() -> None:
-    from graspseg_ros.paths import configured_parameters
+def test_a_nodes_gripper_and_clearance_parameters_reach_the_check() -> None:
+    from graspseg_ros import registry, settings
+    from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 
-    default = GripperClearance()
-    for file_name, node in (("grasping.yaml", "grasp_detection"), ("monozone.yaml", "monozone_view_alignment")):
-        params = configured_parameters(file_name, node)
-        assert set(GRIPPER_PARAMETERS) <= set(params), file_name
-        assert gripper_clearance_from(params) == default, file_name
-    changed = gripper_clearance_from({"finger_thickness": 0.01, "palm_width": 0.05})
-    assert changed.finger_thickness_m == 0.01 and changed.palm_width_m == 0.05
-    assert changed.finger_length_m == default.finger_length_m
+    values = {"gripper.finger_thickness_m": 0.01, "gripper.palm_width_m": 0.05,
+              "grasp_detection.clearance.tolerance_m": 0.002, "grasp_detection.clearance.open_margin_m": 0.015}
+    hand = settings.from_parameters(GripperSpec, values, "gripper.")
+    check = registry.choice("grasp_detection", values).build(gripper=hand).clearance
+    assert check.hand.finger_thickness_m == 0.01 and check.hand.palm_width_m == 0.05
+    assert check.hand.finger_length_m == PANDA_HAND.finger_length_m
+    assert check.config.tolerance_m == 0.002 and check.open_margin_m == 0.015
+    thin = GripperClearance(hand)
+    assert thin.finger_slices()[0][0] == pytest.approx(0.01 + (0.027 - 0.01) / 4)  # from the given finger's tip
     with pytest.raises(ValueError):
-        gripper_clearance_from({"finger_width": -0.01})
+        settings.from_parameters(GripperSpec, {"gripper.finger_width_m": -0.01}, "gripper.")
 
 
 def test_the_gripper_model_covers_the_sim_hand() -> None:
@@ -174,13 +176,13 @@ def test_the_gripper_model_covers_the_sim_hand() -> None:
             assert occupied, height  # the probe finds the finger at all
             assert max(occupied) <= opening / 2.0 + thickness + 0.001, (height, max(occupied))
             assert min(occupied) >= opening / 2.0 - 0.002, (height, min(occupied))
-            assert not solid(gripper.finger_width_m / 2.0 + 0.001, opening / 2.0 + 0.005, height)
+            assert not solid(gripper.hand.finger_width_m / 2.0 + 0.001, opening / 2.0 + 0.005, height)
         # nothing of the hand between the fingers below the palm's underside; the palm is there just above it
-        assert not any(solid(0.0, y, gripper.finger_length_m - 0.002) for y in np.arange(0.0, 0.015, 0.002))
-        assert solid(0.0, 0.0, gripper.finger_length_m + 0.003)
+        assert not any(solid(0.0, y, gripper.hand.finger_length_m - 0.002) for y in np.arange(0.0, 0.015, 0.002))
+        assert solid(0.0, 0.0, gripper.hand.finger_length_m + 0.003)
         # the palm stays within its modelled footprint
-        for height in (gripper.finger_length_m + 0.003, gripper.finger_length_m + 0.02):
-            assert not solid(0.0, gripper.palm_length_m / 2.0 + 0.002, height)
-            assert not solid(gripper.palm_width_m / 2.0 + 0.002, 0.0, height)
+        for height in (gripper.hand.finger_length_m + 0.003, gripper.hand.finger_length_m + 0.02):
+            assert not solid(0.0, gripper.hand.palm_length_m / 2.0 + 0.002, height)
+            assert not solid(gripper.hand.palm_width_m / 2.0 + 0.002, 0.0, height)
     finally:
         p.disconnect(client)

@@ -8,9 +8,11 @@ from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.context import UNSEEN_VALUE, context_input, with_context
+from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
 from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.grasping.model import (GraspNet, GraspNetConfig, load_model, normalise_depth, prepare_depth_input,
                                          save_model, valid_median)
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.train import Sample, make_batch, symmetry
 from graspseg_ros.grasping.train import main as train_main
 
@@ -103,6 +105,12 @@ class _Recorder(nn.Module):
         return self.net(x.float())
 
 
+def net_detector(net) -> GraspDetector:
+    """The detector of the net ``net`` on 64 px crops, the grasp stage alone."""
+    maps = GraspNetMaps(net, crop_size=64, threads=1, max_width_px=150.0, warmup_runs=0)
+    return GraspDetector(maps, stage_alone(InstanceGraspConfig(crop_size_px=64)))
+
+
 def _two_boxes(height=120, width=160):
     depth = np.full((height, width), 0.70, np.float32)
     labels = np.zeros((height, width), np.int32)
@@ -116,8 +124,8 @@ def _two_boxes(height=120, width=160):
 def test_detector_feeds_a_context_net_the_neighbours_and_the_unseen_pixels():
     torch.manual_seed(0)
     recorder = _Recorder(GraspNet(GraspNetConfig(context_channels=2, **SMALL)))
-    detector = GraspDetector(recorder, crop_size=64, threads=1, max_width_px=150.0, warmup_runs=0)
-    assert detector.in_channels == 3 and detector.context_channels == 2 and not detector.rgb_input
+    detector = net_detector(recorder)
+    assert detector.in_channels == 3 and detector.maps.context_channels == 2 and not detector.maps.rgb_input
     depth, labels, intr = _two_boxes()
     detector.detect_instances(depth, labels, intr, [1])
     x = recorder.inputs[-1][0].numpy()
@@ -207,7 +215,7 @@ def test_quality_map_of_a_crop_gives_a_context_net_empty_context_channels():
     depth[0, :8] = np.nan
     for config in (GraspNetConfig(context_channels=2, **SMALL), GraspNetConfig(**SMALL)):
         recorder = _Recorder(GraspNet(config))
-        detector = GraspDetector(recorder, crop_size=64, threads=1, max_width_px=150.0, warmup_runs=0)
+        detector = net_detector(recorder)
         quality = detector.quality_map(depth)
         x = recorder.inputs[-1]
         assert x.shape == (1, config.input_channels, 64, 64) and quality.shape == (64, 64)

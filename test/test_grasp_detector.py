@@ -1,6 +1,7 @@
 """Grasp detector on synthetic depth: peaks -> 3D grasps, instance masking, instance order, timings."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,14 +9,19 @@ import pytest
 import torch
 
 from graspseg_ros.camera_model import CameraIntrinsics, backproject, quaternion_to_matrix
-from graspseg_ros.grasping.detector import CropWindow, Grasp2D3D, GraspDetector, resize_depth
-from graspseg_ros.grasping.grasp_maps import GraspMaps
+from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
+from graspseg_ros.grasping.crops import CropWindow, resize_depth
+from graspseg_ros.grasping.detector import Grasp2D3D, GraspDetector
+from graspseg_ros.grasping.grasp_maps import GraspMaps, detect_grasps
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
+from graspseg_ros.grasping.net_maps import GraspNetMaps
+from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 
 INTR = CameraIntrinsics.realsense_d435(320, 240)  # fx = fy = 307.5 px
 TABLE_Z = 0.6
 BOX_TOP_Z = 0.57
 TINY = GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)
+BARE = stage_alone(InstanceGraspConfig())  # the grasp stage alone: no clearance check, no chord search
 
 
 pytestmark = pytest.mark.usefixtures("restore_torch_threads")
@@ -31,10 +37,14 @@ def scene(boxes):
     return depth, labels
 
 
-def detector(**kwargs) -> GraspDetector:
-    kwargs.setdefault("threads", 1)
-    kwargs.setdefault("warmup_runs", 0)
-    return GraspDetector(GraspNet(TINY), **kwargs)
+def detector(net=None, *, gripper=PANDA_HAND, scene_mode="centre", refine_width=False, label_open_margin_m=None,
+             warmup_runs=0, bf16="auto", **config) -> GraspDetector:
+    """The net detector of ``net`` (default: a tiny random net) with the pipeline settings ``config`` changed from
+    `BARE`."""
+    maps = GraspNetMaps(GraspNet(TINY) if net is None else net, threads=1, bf16=bf16, warmup_runs=warmup_runs,
+                        label_open_margin_m=label_open_margin_m)
+    return GraspDetector(maps, dataclasses.replace(BARE, **config), gripper=gripper, scene_mode=scene_mode,
+                         refine_width=refine_width)
 
 
 def hand_made_maps(size, peaks, max_width_px=150.0):
@@ -63,7 +73,7 @@ def patch_network(det: GraspDetector, make_maps):
     def fake(batch):
         calls.append(batch.clone())
         return [make_maps(i) for i in range(batch.shape[0])]
-    det.run_network = fake
+    det.maps.run_network = fake
     return calls
 
 
@@ -99,7 +109,7 @@ def test_scene_peak_becomes_3d_grasp_at_the_right_place():
 
 def test_threshold_top_k_and_width_cap():
     depth, _ = scene([(60, 40, 200, 160, BOX_TOP_Z)])
-    det = detector(top_k=2, quality_threshold=0.5, max_width_m=0.05)
+    det = detector(top_k=2, quality_threshold=0.5, gripper=GripperSpec(max_opening_m=0.05))
     peaks = [(40, 40, 0.95, 0.0, 140.0), (120, 120, 0.8, 0.5, 30.0), (180, 60, 0.7, 1.0, 30.0),
              (60, 180, 0.3, 0.0, 30.0)]
     patch_network(det, lambda i: hand_made_maps(224, peaks))
@@ -172,7 +182,7 @@ def test_choose_instances_order():
     det = detector()
     assert det.choose_instances(labels, depth, "isolated_first") == [1, 3, 2]
     assert det.choose_instances(labels, depth, "closest_to_camera") == [3, 1, 2]
-    with pytest.raises(ValueError, match="policy"):
+    with pytest.raises(ValueError, match="instance order"):
         det.choose_instances(labels, depth, "random")
     # all instances in one batch, in that order
     calls = patch_network(det, lambda i: hand_made_maps(224, []))
@@ -188,7 +198,7 @@ def test_real_tiny_net_end_to_end_and_tiles():
         net.heads.bias[0] = 3.0  # quality ~ 0.95 everywhere
     depth, labels = scene([(140, 100, 40, 40, BOX_TOP_Z)])
     depth[0:5, :] = np.nan
-    det = GraspDetector(net, threads=1, warmup_runs=1, scene_mode="tiles", top_k=4)
+    det = detector(net, warmup_runs=1, scene_mode="tiles", top_k=4)
     windows = det.scene_windows(INTR.width, INTR.height)
     assert len(windows) == 4 and min(w.x0 for w in windows) == 0 and max(w.x0 + w.side for w in windows) == 320
     grasps = det.detect_scene(depth, INTR)
@@ -213,7 +223,7 @@ def test_bad_input():
     with pytest.raises(ValueError, match="scene_mode"):
         detector(scene_mode="everywhere")
     with pytest.raises(ValueError, match="max_width_px"):
-        GraspDetector(torch.nn.Identity(), threads=None, warmup_runs=0)
+        GraspNetMaps(torch.nn.Identity(), threads=None, warmup_runs=0)
     # an instance without any valid depth has no grasps
     depth[100:140, 140:180] = np.nan
     patch_network(det, lambda i: hand_made_maps(224, [(112, 112, 0.9, 0.0, 30.0)]))
@@ -239,7 +249,7 @@ def test_detector_from_checkpoint(tmp_path):
     path = tmp_path / "grasp.pt"
     save_model(path, GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=0, max_width_px=100.0)),
                metadata={"crop_size": 224})
-    det = GraspDetector(path, threads=1, warmup_runs=0, bf16=False)
+    det = GraspNetMaps(path, threads=1, warmup_runs=0, bf16=False)
     assert det.max_width_px == 100.0 and det.metadata == {"crop_size": 224}
     maps = det.run_network(torch.zeros(2, 1, 32, 32))
     assert len(maps) == 2 and maps[0].quality.shape == (32, 32) and maps[0].max_width_px == 100.0
@@ -255,7 +265,7 @@ def test_angle_class_net_grasps_take_the_winning_class_angle(bf16):
         net.heads.bias[1 + 3] = 4.0  # class 3 wins everywhere: centre -90 + 3.5 * 15 = -37.5 degrees
         net.heads.bias[-1] = 0.2  # width 0.2 * 150 px
     depth, labels = scene([(140, 100, 40, 40, BOX_TOP_Z)])
-    det = GraspDetector(net, threads=1, warmup_runs=1, bf16=bf16, top_k=3)
+    det = detector(net, warmup_runs=1, bf16=bf16, top_k=3)
     grasps = det.detect_instance(depth, labels, 1, INTR)
     assert grasps and all(g.instance_id == 1 for g in grasps)
     for g in grasps:
@@ -278,22 +288,20 @@ def test_label_open_margin_turns_the_predicted_opening_into_the_contact_width(tm
     # the default comes from the checkpoint: weights trained on openings say so in their metadata
     path = tmp_path / "g.pt"
     save_model(path, GraspNet(TINY), metadata={"label_open_margin_m": 0.02})
-    assert GraspDetector(path, threads=1, warmup_runs=0).label_open_margin_m == 0.02
-    assert detector().label_open_margin_m == 0.0
+    assert GraspNetMaps(path, threads=1, warmup_runs=0).label_open_margin_m == 0.02
+    assert detector().maps.label_open_margin_m == 0.0
     with pytest.raises(ValueError, match="label_open_margin_m"):
         detector(label_open_margin_m=-0.01)
 
 
 def test_peak_search_around_the_mask_equals_the_whole_crop():
-    """`_peaks` searches only the part of the maps around the instance mask; its margin keeps the result that of
-    the whole crop, flat-topped peaks whose centre falls half-way between pixels included."""
+    """The peak search looks only at the part of the maps around the instance mask; its margin keeps the result that
+    of the whole crop, flat-topped peaks whose centre falls half-way between pixels included."""
     import cv2
 
-    from graspseg_ros.grasping.grasp_maps import detect_grasps
-
     rng = np.random.default_rng(11)
-    det = detector(top_k=5, nms_distance_px=10)
-    size = det.crop_size
+    peaks = detector(top_k=5, nms_distance_px=10).peaks
+    size = 224
     for trial in range(12):
         noise = cv2.GaussianBlur(rng.random((size, size)).astype(np.float32), (0, 0), 6.0)
         q = (noise - noise.min()) / (noise.max() - noise.min())
@@ -306,14 +314,13 @@ def test_peak_search_around_the_mask_equals_the_whole_crop():
         cv2.ellipse(mask, (int(c0) + 3, int(r0) + 3), (int(rng.integers(5, 40)), int(rng.integers(5, 30))),
                     float(rng.uniform(0, 180)), 0, 360, 1, -1)
         mask = mask > 0
-        whole = detect_grasps(maps, det.top_k, det.quality_threshold, det.nms_distance_px, height_px=1.0, mask=mask,
-                              quality_sigma=det.smoothing_sigma, angle_sigma=det.angle_smoothing_sigma)
-        found = det._peaks(maps, mask)
+        whole = detect_grasps(maps, 5, 0.3, 10, height_px=1.0, mask=mask, quality_sigma=2.0, angle_sigma=2.0)
+        found = peaks.find(maps, mask)
         assert len(found) == len(whole) > 0  # the same peaks, up to rounding in the sub-pixel centres
         np.testing.assert_allclose([r.as_array() for r in found], [r.as_array() for r in whole], rtol=0, atol=1e-9)
         assert [r.quality for r in found] == [r.quality for r in whole]
-    assert det._peaks(GraspMaps(np.full((size, size), 0.1, np.float32), q, q, q, 150.0), mask) == []  # < threshold
-    assert det._peaks(maps, np.zeros((size, size), bool)) == []
+    assert peaks.find(GraspMaps(np.full((size, size), 0.1, np.float32), q, q, q, 150.0), mask) == []  # < threshold
+    assert peaks.find(maps, np.zeros((size, size), bool)) == []
 
 
 def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
@@ -333,8 +340,8 @@ def test_detect_instances_with_the_callers_boxes_gives_the_same_grasps():
 
 
 def test_refine_width_cuts_a_grasp_wider_than_its_mask_to_the_chord_and_the_matching_then_takes_it():
+    from graspseg_ros import registry
     from graspseg_ros.matching.assignment import match_by_mask
-    from graspseg_ros.grasping.methods import make_instance_detector
 
     depth, labels = scene([(120, 100, 40, 40, BOX_TOP_Z), (200, 100, 30, 60, BOX_TOP_Z)])
     results = {}
@@ -357,5 +364,7 @@ def test_refine_width_cuts_a_grasp_wider_than_its_mask_to_the_chord_and_the_matc
     assert kept2.rectangle.width == raw2.rectangle.width == pytest.approx(20.0, abs=1.0)
     # the mask rule puts the raw grasp's contacts 15 px off the box; the cut one's on its edges
     assert match_by_mask([raw1, cut1, kept2], labels) == [-1, 1, 2]
-    # a net-only knob: mask_geometry (widths from the mask already) takes it without using it
-    assert not make_instance_detector("mask_geometry", refine_width=True).refine_width
+    # a net-only setting: mask_geometry (widths from the mask already) has none, the stage's value does not reach it
+    geometry = registry.choice("grasp_detection", {"grasp_detection.method": "mask_geometry",
+                                                   "grasp_detection.refine_width": True})
+    assert not geometry.build().refine_width

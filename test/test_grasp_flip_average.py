@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.flip_average import check_flips, flipped_batch, merge_flipped
 from graspseg_ros.grasping.grasp_maps import angle_bin_centres
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
@@ -89,7 +89,7 @@ def test_bad_flip_counts_are_refused(bad):
     with pytest.raises(ValueError, match="test_time_flips"):
         check_flips(bad)
     with pytest.raises(ValueError, match="test_time_flips"):
-        GraspDetector(GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=0)), test_time_flips=bad,
+        GraspNetMaps(GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=0)), test_time_flips=bad,
                       warmup_runs=0)
     with pytest.raises(ValueError, match="a batch of 3"):
         merge_flipped(*(torch.zeros(3, 1, 4, 4) for _ in range(4)), 2)
@@ -106,7 +106,7 @@ def test_mirrored_crop_gives_mirrored_maps(angle_bins):
     crop = torch.randn(1, 1, 64, 64)
     results = {}
     for flips in (1, 2):
-        detector = GraspDetector(net, crop_size=64, bf16="fp32", test_time_flips=flips, warmup_runs=0)
+        detector = GraspNetMaps(net, crop_size=64, bf16="fp32", test_time_flips=flips, warmup_runs=0)
         plain, mirrored = detector.run_network(torch.cat([crop, crop.flip(-1)]))
         quality_gap = float(np.abs(mirrored.quality[:, ::-1] - plain.quality).max())
         angle_off = (np.abs(mirrored.cos2[:, ::-1] - plain.cos2) + np.abs(mirrored.sin2[:, ::-1] + plain.sin2)) > 1e-4

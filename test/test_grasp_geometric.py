@@ -1,73 +1,36 @@
-"""Model-free mask_geometry grasp detector on ray-cast synthetic scenes, the method factory, and predict_maps."""
+"""Model-free mask_geometry grasp detection on ray-cast synthetic scenes: its maps, chords, border and top-band
+rules."""
 from __future__ import annotations
 
+import dataclasses
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from graspseg_ros.camera_model import CameraIntrinsics, project
-from graspseg_ros.grasping.detector import GraspDetector
-from graspseg_ros.grasping.geometric import MaskGeometryDetector, chord_maps, closing_axis_angle
-from graspseg_ros.grasping.methods import DETECTION_METHODS, make_instance_detector
-from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
+from graspseg_ros.grasping.configs import MaskGeometryConfig, stage_alone
+from graspseg_ros.grasping.geometric import chord_maps, closing_axis_angle
+from graspseg_ros.grasping.methods import mask_geometry
 from graspseg_ros.grasping.rectangles import angle_difference
 
-INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
-TABLE_Z = 0.6  # camera looking straight down at the table
-
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import from the installed package
+from grasp_scenes import INTR, TABLE_Z, pixel_of, render  # noqa: E402  (the ray-cast scenes)
 
 pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
-def _rays() -> tuple[np.ndarray, np.ndarray]:
-    vv, uu = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
-    return (uu - INTR.cx) / INTR.fx, (vv - INTR.cy) / INTR.fy
-
-
-def render(objects) -> tuple[np.ndarray, np.ndarray]:
-    """Ray-cast depth (m) and labels (1, 2, ...) of objects standing on the table: ('box', x, y, length, width, yaw,
-    height) with x, y the centre in the camera frame (m) and yaw the long side's angle from +x towards +y, or
-    ('disc', x, y, radius, height). Side walls are visible where the perspective shows them."""
-    rx, ry = _rays()
-    depth = np.full(rx.shape, TABLE_Z)
-    labels = np.zeros(rx.shape, np.int32)
-    for k, (kind, x, y, *dims) in enumerate(objects, start=1):
-        if kind == "box":
-            length, width, yaw, height = dims
-            c, s = math.cos(yaw), math.sin(yaw)
-            # ray point t (rx, ry, 1) in box coordinates: o + t d per axis; slab intersection
-            slabs = [(-(c * x + s * y), c * rx + s * ry, length / 2.0), (s * x - c * y, -s * rx + c * ry, width / 2.0)]
-            near = np.full(rx.shape, TABLE_Z - height)
-            far = np.full(rx.shape, TABLE_Z)
-            for o, d, half in slabs:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    t1, t2 = (-half - o) / d, (half - o) / d
-                near, far = np.maximum(near, np.minimum(t1, t2)), np.minimum(far, np.maximum(t1, t2))
-            hit = near <= far
-            z = near
-        else:
-            radius, height = dims
-            top = TABLE_Z - height
-            on_top = (rx * top - x) ** 2 + (ry * top - y) ** 2 <= radius ** 2
-            on_base = (rx * TABLE_Z - x) ** 2 + (ry * TABLE_Z - y) ** 2 <= radius ** 2
-            hit = on_top | on_base
-            z = np.where(on_top, top, TABLE_Z - 0.5 * height)  # a wall pixel: about half way down
-        hit &= z < depth
-        depth[hit] = z[hit]
-        labels[hit] = k
-    return depth.astype(np.float32), labels
-
-
-def pixel_of(x: float, y: float, z: float) -> np.ndarray:
-    return project(np.array([[x, y, z]]), INTR)[0]
+def geometry(**changes):
+    """The mask_geometry detector alone (no clearance check, no width margin) with the config ``changes``."""
+    return mask_geometry(dataclasses.replace(stage_alone(MaskGeometryConfig()), **changes))
 
 
 def test_rotated_box_is_grasped_across_its_narrow_side_at_its_centre():
     yaw = math.radians(30.0)
     depth, labels = render([("box", 0.02, 0.01, 0.12, 0.04, yaw, 0.03)])
-    det = MaskGeometryDetector(grasp_depth_offset_m=0.015, table_clearance_m=0.005)
+    det = geometry(grasp_depth_offset_m=0.015, table_clearance_m=0.005)
     grasps = det.detect_instances(depth, labels, INTR)[1]
     assert grasps and set(det.last_timings) == {"preprocess", "network", "postprocess", "total"}
     best = grasps[0]
@@ -87,16 +50,16 @@ def test_rotated_box_is_grasped_across_its_narrow_side_at_its_centre():
 
 def test_box_wider_than_the_gripper_both_ways_has_no_grasp():
     depth, labels = render([("box", 0.0, 0.0, 0.12, 0.10, 0.4, 0.03)])
-    det = MaskGeometryDetector(max_width_m=0.08)
+    det = geometry()
     assert det.detect_instance(depth, labels, 1, INTR) == []
 
 
 def test_width_margin_rules_out_objects_that_barely_fit():
     depth, labels = render([("box", 0.0, 0.0, 0.12, 0.07, 0.0, 0.03)])
-    assert MaskGeometryDetector(max_width_m=0.08).detect_instance(depth, labels, 1, INTR)
-    assert MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR) == []
+    assert geometry().detect_instance(depth, labels, 1, INTR)
+    assert geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR) == []
     with pytest.raises(ValueError, match="width_margin_m"):
-        MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.08)
+        geometry(width_margin_m=0.08)  # the hand's whole opening
 
 
 def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
@@ -106,14 +69,14 @@ def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
     mask = labels == 1
     cols = np.flatnonzero(mask[240])
     assert (cols[-1] - cols[0]) * 0.45 / INTR.fx > 0.09  # the mask across the box, at the top's depth
-    assert MaskGeometryDetector(max_width_m=0.08, top_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
-    found = MaskGeometryDetector(max_width_m=0.08).detect_instance(depth, labels, 1, INTR)
+    assert geometry(top_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
+    found = geometry().detect_instance(depth, labels, 1, INTR)
     assert found
     g = found[0]
     assert math.degrees(angle_difference(g.rectangle.angle, 0.0)) < 5.0  # closing across the box (along x)
     assert 0.055 < g.grasp.width < 0.075 and g.grasp.position[0] == pytest.approx(0.2, abs=0.015)
     with pytest.raises(ValueError, match="top_band_m"):
-        MaskGeometryDetector(top_band_m=-0.01)
+        geometry(top_band_m=-0.01)
 
 
 def test_top_surface_mask_keeps_the_band_below_the_nearest_surface():
@@ -132,7 +95,7 @@ def test_disc_is_grasped_at_its_centre_and_neighbours_are_ignored():
     # a disc next to (touching) a box: the disc's grasp is at its centre, each instance gets its own grasps
     depth, labels = render([("disc", -0.03, 0.02, 0.03, 0.02), ("box", 0.052, 0.02, 0.10, 0.035, 0.0, 0.04)])
     assert (labels == 1).any() and (labels == 2).any()
-    det = MaskGeometryDetector(top_k=3)
+    det = geometry(top_k=3)
     result = det.detect_instances(depth, labels, INTR)
     assert set(result) == {1, 2} and result[1] and result[2]
     disc = result[1][0]
@@ -161,38 +124,13 @@ def test_chords_of_an_axis_aligned_rectangle():
 
 def test_scene_mode_and_the_network_are_not_available():
     depth, _ = render([("box", 0.0, 0.0, 0.06, 0.03, 0.0, 0.03)])
-    det = MaskGeometryDetector()
+    det = geometry()
     with pytest.raises(ValueError, match="needs instances"):
         det.detect_scene(depth, INTR)
-    with pytest.raises(RuntimeError, match="no network"):
-        det.run_network(torch.zeros(1, 1, 8, 8))
-
-
-def test_factory(tmp_path):
-    from graspseg_ros.grasping.model import save_model
-
-    assert DETECTION_METHODS == ("net", "mask_geometry")
-    with pytest.raises(ValueError, match="mask_geometry"):
-        make_instance_detector("antipodal", None)
-    geo = make_instance_detector("mask_geometry", None, top_k=2, threads=1, bf16=True, width_margin_m=0.01)
-    assert isinstance(geo, MaskGeometryDetector) and geo.top_k == 2 and geo.width_margin_m == 0.01
-    path = tmp_path / "grasp.pt"
-    save_model(path, GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=0, max_width_px=100.0)))
-    net = make_instance_detector("net", path, top_k=3, threads=1, bf16=False, warmup_runs=0, width_margin_m=0.01)
-    assert type(net) is GraspDetector and net.top_k == 3 and net.max_width_px == 100.0
-
-
-def test_default_predict_maps_is_the_network():
-    torch.manual_seed(0)
-    det = GraspDetector(GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)), threads=1, bf16=False,
-                        warmup_runs=0)
-    depth, labels = render([("box", 0.0, 0.0, 0.08, 0.03, 0.2, 0.03)])
-    crops = [det._instance_crop(depth, labels, None, 1)]
-    batch = det._batch(crops)
-    a, b = det.predict_maps(crops, batch, INTR), det.run_network(batch)
-    assert len(a) == len(b) == 1
-    for x, y in zip(a[0].stack(), b[0].stack()):
-        np.testing.assert_array_equal(x, y)
+    for call in (lambda: det.run_network(torch.zeros(1, 1, 8, 8)), lambda: det.quality_map(depth[:224, :224]),
+                 lambda: det.in_channels):
+        with pytest.raises(ValueError, match="no network"):
+            call()
 
 
 def test_runs_next_to_a_stop_are_cut():
@@ -230,12 +168,12 @@ def test_closing_chords_that_end_at_the_image_border_are_cut():
 
 
 def test_unseen_pixels_of_a_crop_window():
-    from graspseg_ros.grasping.detector import CropWindow, _unseen_pixels
+    from graspseg_ros.grasping.crops import CropWindow, unseen_pixels
 
-    assert _unseen_pixels(CropWindow(10, 10, 224, 224), (480, 640), 224) is None
-    out = _unseen_pixels(CropWindow(-10, 300, 224, 224), (480, 640), 224)
+    assert unseen_pixels(CropWindow(10, 10, 224, 224), (480, 640), 224) is None
+    out = unseen_pixels(CropWindow(-10, 300, 224, 224), (480, 640), 224)
     assert out[:, :10].all() and not out[:180, 10:].any() and out[180:].all()  # rows 480.. of the image
-    half = _unseen_pixels(CropWindow(-10, 0, 448, 224), (480, 640), 224)  # 2 image px per crop px
+    half = unseen_pixels(CropWindow(-10, 0, 448, 224), (480, 640), 224)  # 2 image px per crop px
     assert half[:, :5].all() and not half[:, 5:].any()
 
 
@@ -261,22 +199,22 @@ def test_an_object_cut_off_by_the_image_border_is_closed_along_the_border():
     depth, labels = render([("box", 0.0, 0.25, 0.08, 0.06, math.pi / 2, 0.03)])
     mask = labels == 1
     assert mask[-1].any() and 0.01 < (mask.any(axis=1).sum() * 0.57 / INTR.fy) < 0.035
-    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, 0.0)) < 5.0
     assert g[0].grasp.width == pytest.approx(0.06, abs=0.006)
     # a box too wide along the border (12 cm) still gets the grasp across it, the visible extent a lower bound
     depth, labels = render([("box", 0.0, 0.25, 0.12, 0.05, 0.0, 0.03)])
-    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, math.pi / 2)) < 5.0
     # a 14 x 5 cm box at 20 degrees, cut by the border: along the border only the chords near its ends would fit, so
     # the turn is not taken (every chord along the turned axis must fit); the cut chords close across the box
     yaw = math.radians(20.0)
     depth, labels = render([("box", 0.0, 0.25, 0.14, 0.05, yaw, 0.03)])
-    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, yaw + math.pi / 2)) < 30.0
     # a 2.5 cm wide bar running into the border: its best chord, along the border, is whole, so nothing turns
     depth, labels = render([("box", 0.0, 0.25, 0.12, 0.025, math.pi / 2, 0.03)])
-    g = MaskGeometryDetector(max_width_m=0.08, width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, 0.0)) < 5.0
     assert g[0].grasp.width == pytest.approx(0.025, abs=0.005)
 
@@ -297,8 +235,8 @@ def test_peak_pixel_is_where_the_smoothed_quality_peaks():
 
 
 def _square_grid_chords(mask: np.ndarray, angle: float, unseen: np.ndarray | None) -> dict[str, np.ndarray]:
-    """The chord maps sampled on the whole square turned grid around the crop centre (the grid `_chord_values` used
-    before it was cut to the mask), per mask pixel in raster order: along / cross run length, tent and the cut flag.
+    """The chord maps sampled on the whole square turned grid around the crop centre (where `_chord_values` samples
+    only the mask's part of it), per mask pixel in raster order: along / cross run length, tent and the cut flag.
     Written out here as an independent reference: a run is a maximal stretch of samples on the mask along a grid
     row (along) or column (cross)."""
     h, w = mask.shape

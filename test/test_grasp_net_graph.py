@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig, inference_copy, save_model
 from graspseg_ros.grasping.net_graph import PerCropFusedNet
 
@@ -61,8 +61,8 @@ def test_what_the_fused_graph_refuses():
 def test_the_detector_fuses_checkpoints_in_float32_by_default_and_the_maps_stay(tmp_path):
     path = tmp_path / "net.pt"
     save_model(path, _trained_looking(GraspNetConfig(**SMALL, angle_bins=6), 1))
-    auto = GraspDetector(path, crop_size=64, threads=1, bf16="fp32", warmup_runs=1)
-    eager = GraspDetector(path, crop_size=64, threads=1, bf16="fp32", warmup_runs=0, network_graph="eager")
+    auto = GraspNetMaps(path, crop_size=64, threads=1, bf16="fp32", warmup_runs=1)
+    eager = GraspNetMaps(path, crop_size=64, threads=1, bf16="fp32", warmup_runs=0, network_graph="eager")
     assert (auto.network_graph_used, auto.network_graph_note) == ("fused", "")
     assert eager.network_graph_used == "eager"
     batch = torch.rand(4, 1, 64, 64)
@@ -72,20 +72,20 @@ def test_the_detector_fuses_checkpoints_in_float32_by_default_and_the_maps_stay(
             for name in ("quality", "cos2", "sin2", "width"):
                 np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=1e-5, atol=1e-5)
     # a module handed in (e.g. one being trained) runs as it is under 'auto'; 'fused' insists
-    in_memory = GraspDetector(GraspNet(GraspNetConfig(**SMALL)), crop_size=64, threads=1, bf16="fp32",
+    in_memory = GraspNetMaps(GraspNet(GraspNetConfig(**SMALL)), crop_size=64, threads=1, bf16="fp32",
                               warmup_runs=0)
     assert in_memory.network_graph_used == "eager"
-    forced = GraspDetector(GraspNet(GraspNetConfig(**SMALL)), crop_size=64, threads=1, bf16="fp32", warmup_runs=0,
+    forced = GraspNetMaps(GraspNet(GraspNetConfig(**SMALL)), crop_size=64, threads=1, bf16="fp32", warmup_runs=0,
                            network_graph="fused")
     assert forced.network_graph_used == "fused"
     # where it cannot be built: 'auto' says why and runs the batch eagerly, 'fused' is an error
-    odd = GraspDetector(path, crop_size=60, threads=1, bf16="fp32", warmup_runs=0)
+    odd = GraspNetMaps(path, crop_size=60, threads=1, bf16="fp32", warmup_runs=0)
     assert odd.network_graph_used == "eager" and "multiple of 8" in odd.network_graph_note
     with pytest.raises(ValueError, match="multiple of 8"):
-        GraspDetector(path, crop_size=60, threads=1, bf16="fp32", warmup_runs=0, network_graph="fused")
-    bf16 = GraspDetector(path, crop_size=64, threads=1, bf16="bf16", warmup_runs=0)
+        GraspNetMaps(path, crop_size=60, threads=1, bf16="fp32", warmup_runs=0, network_graph="fused")
+    bf16 = GraspNetMaps(path, crop_size=64, threads=1, bf16="bf16", warmup_runs=0)
     assert bf16.network_graph_used == "eager" and "float32 only" in bf16.network_graph_note
     with pytest.raises(ValueError, match="float32 only"):
-        GraspDetector(path, crop_size=64, threads=1, bf16="bf16", warmup_runs=0, network_graph="fused")
+        GraspNetMaps(path, crop_size=64, threads=1, bf16="bf16", warmup_runs=0, network_graph="fused")
     with pytest.raises(ValueError, match="network_graph"):
-        GraspDetector(path, crop_size=64, threads=1, warmup_runs=0, network_graph="jit")
+        GraspNetMaps(path, crop_size=64, threads=1, warmup_runs=0, network_graph="jit")

@@ -15,11 +15,13 @@ from graspseg_nodes.conversions import pose_arrays, time_seconds
 from graspseg_ros import contract
 from graspseg_ros.arm.kinematics import Pose
 
-OVERRIDES = {"sim_bridge": {"capture_rate": 0.0, "scene.num_objects": 4, "scene.type": "packed",
-                            "scene.split": "test", "scene.source": "primitives", "scene.settle_time": 1.0},
+OVERRIDES = {"sim_bridge": {"capture_rate_hz": 0.0, "scene.num_objects": 4, "scene.type": "packed",
+                            "scene.split": "test", "scene.source": "primitives", "scene.settle_time_s": 1.0},
              # this test checks the plumbing and geometry of the nodes, not the net's quality (the benchmark does):
              # a low threshold makes sure every instance yields candidates
-             "grasp_detection": {"method": "net", "quality_threshold": 0.01}}
+             "grasp_detection": {"grasp_detection.method": "net", "grasp_detection.quality_threshold": 0.01}}
+
+pytestmark = pytest.mark.integration
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """The shipped grasp-net checkpoints load with weights_only=True, say how they were made, and grasp a lone box across
-its narrow side for most of the ways it can be turned. The benchmark (docs/benchmarks.md) is the real measure; this
-guards against a broken or swapped file (a net that ignores its input gets at most a few of the turns right)."""
+its narrow side for most of the ways it can be turned. The benchmark (graspseg-bench-grasping) is the real measure;
+this guards against a broken or swapped file (a net that ignores its input gets at most a few of the turns right)."""
 from __future__ import annotations
 
 import math
@@ -11,10 +11,14 @@ import pytest
 import torch
 
 from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
 from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS
 from graspseg_ros.grasping.model import load_model
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.paths import weights_file
+
+ALONE = stage_alone(InstanceGraspConfig())  # the net's grasps as they come: no clearance check
 
 # name -> (channels per level, residual blocks, distilled from, fine-tuned from)
 SHIPPED = {"grasp_net.pt": ((16, 32, 64, 96), 5, None, None),
@@ -61,7 +65,7 @@ def test_shipped_grasp_weights(name, flips):
     assert model.config.context_channels == (2 if name in CONTEXT else 0)
     if init is not None:
         assert meta["train_data"] == ["data/grasps/train_densest"]
-    detector = GraspDetector(path, threads=1, warmup_runs=0, bf16="fp32", test_time_flips=flips)
+    detector = GraspDetector(GraspNetMaps(path, threads=1, warmup_runs=0, bf16="fp32", test_time_flips=flips), ALONE)
     right = []
     for turn in range(0, 180, 15):
         depth, labels, narrow = lone_box(float(turn))
@@ -112,7 +116,7 @@ def box_beside_a_block(turn_deg: float, block_side_deg: float) -> tuple[np.ndarr
 def closings_towards_the_block(name: str) -> tuple[int, int]:
     """(top grasps of the box closing within 45 degrees of the block's direction, scenes with a grasp) over 6 turns
     and both sides of the block."""
-    detector = GraspDetector(weights_file(name), threads=1, warmup_runs=0, bf16="fp32")
+    detector = GraspDetector(GraspNetMaps(weights_file(name), threads=1, warmup_runs=0, bf16="fp32"), ALONE)
     towards, found = 0, 0
     for turn in range(0, 90, 15):
         for side in (0.0, 90.0):

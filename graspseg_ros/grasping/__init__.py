@@ -1,5 +1,7 @@
-"""Grasp detection support: image-space grasp rectangles and their metric (rectangles), GG-CNN maps and the stored
-grasp labels (grasp_maps)."""
+"""Grasp detection (the ``grasp_detection`` stage, `methods`): the shared instance-grasp pipeline (`detector`) with
+its map predictors (`net_maps`, `geometric`), the clearance check, the grasp net and its training. Re-exported here:
+image-space grasp rectangles and their metric (`rectangles`), GG-CNN maps and the stored grasp labels (`grasp_maps`).
+"""
 from graspseg_ros.grasping.grasp_maps import (CANDIDATE_KINDS, GraspLabels, GraspMaps, GraspView, angle_bin_centres,
                                               angle_bin_of, detect_grasps, encode_angle_classes, encode_grasp_maps,
                                               find_peaks, grasp_view_from_npz, load_grasp_view,

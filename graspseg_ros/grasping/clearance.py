@@ -12,7 +12,8 @@ The prisms are tested on the depth re-projected along the optical axis (`axial_d
 lateral position has one pixel at every depth: on the image itself a surface beside a finger but higher up shows
 further from the principal point than the finger's footprint, and a footprint drawn at the TCP's depth misses it
 (1.3 cm at 20 cm off-centre for a surface 4 cm above the TCP). The fingers are checked in slices
-(`GripperClearance.finger_slices`): a Panda finger is thicker near the palm than at its tip.
+(`GripperClearance.finger_slices`): a Panda finger is thicker near the palm than at its tip. The hand's sizes come
+from a `graspseg_ros.gripper.GripperSpec`, the check's own settings from a `ClearanceConfig`.
 
 Frames and units: depth ``[H, W]`` in metres (NaN / <= 0 invalid; invalid pixels never block), the grasp rectangle in
 that image's pixels (`rectangles.GraspRectangle`), the TCP depth (optical-frame Z, m) of the grasp, which fixes the
@@ -22,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence, Union
+from typing import Sequence, Union
 
 import numpy as np
 
@@ -31,68 +32,52 @@ from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.axial_depth import axial_depth_map, from_axial_map, to_axial_map
 from graspseg_ros.grasping.footprints import FootprintDepth
 from graspseg_ros.grasping.rectangles import GraspRectangle, wrap_angle
+from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 from graspseg_ros.instances import mask_box
+from graspseg_ros.settings import setting
 
 
 @dataclass(frozen=True)
-class GripperClearance:
-    """Gripper dimensions for the check (defaults: the Panda hand as pybullet_data's collision meshes have it, which
-    the sim's arm and floating hand use; test/test_grasp_clearance_geometry.py measures them). open_margin_m: how much
-    wider than the grasp the arm opens (arm.yaml pick.open_margin); max_opening_m: the hand's limit;
-    finger_thickness_m: a finger's extent along the closing axis at its tip, from the pad outwards;
-    finger_base_thickness_m: the same where it meets the palm (the Panda finger flares outwards: 2.0 cm at the tip,
-    2.65 cm 3.5 cm up); finger_segments: how many slices of the finger, each as thick as its thicker end, are checked
-    (1 = one slice as thick as the thicker of tip and base); finger_width_m: across the closing axis;
-    finger_length_m: TCP to the palm's underside; palm_length_m / palm_width_m: the palm's footprint along / across
-    the closing axis; tolerance_m: surfaces this much above the limit still pass (depth noise); unseen_blocks: a
-    finger footprint reaching past the image border blocks (what the camera cannot see may be in the way: the object
-    may go on beyond the border). Until 2026-12-18 the fingers were modelled 1.2 cm thick and the palm's underside
-    4.5 cm up: the arm's fingers met neighbours the check had passed (docs/benchmarks.md, "2026-12-18: open-gripper
-    clearance check against a swept hand")."""
+class ClearanceConfig:
+    """The check's own settings (the hand's sizes come from a `GripperSpec`)."""
 
-    open_margin_m: float = 0.02
-    max_opening_m: float = 0.08
-    finger_thickness_m: float = 0.020
-    finger_base_thickness_m: float = 0.027
-    finger_segments: int = 4
-    finger_width_m: float = 0.024
-    finger_length_m: float = 0.036
-    palm_length_m: float = 0.20
-    palm_width_m: float = 0.048
-    tolerance_m: float = 0.004
-    unseen_blocks: bool = True
+    open_margin_m: float = setting(0.02, "how much wider than the grasp width the arm opens the hand (the fingers "
+                                         "are checked at that opening, at most the hand's largest)")
+    finger_segments: int = setting(4, "slices of a finger checked, each as thick as its thicker end (the finger "
+                                      "flares from its tip to the palm; 1: one slice as thick as the base)")
+    tolerance_m: float = setting(0.004, "surfaces this much above what a part must reach still pass (depth noise)")
+    unseen_blocks: bool = setting(True, "a finger coming down past the image border blocks (what the camera cannot "
+                                        "see may be in the way)")
 
     def __post_init__(self) -> None:
-        for name in ("open_margin_m", "max_opening_m", "finger_thickness_m", "finger_base_thickness_m",
-                     "finger_width_m", "finger_length_m", "palm_length_m", "palm_width_m", "tolerance_m"):
+        for name in ("open_margin_m", "tolerance_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
         if int(self.finger_segments) != self.finger_segments or self.finger_segments < 1:
             raise ValueError(f"finger_segments must be an integer >= 1, got {self.finger_segments}")
 
+
+@dataclass(frozen=True)
+class GripperClearance:
+    """What the check tests: the hand's sizes (``hand``, a `GripperSpec`; default the Panda hand as pybullet_data's
+    collision meshes have it, test/test_grasp_clearance_geometry.py measures them) and the check's settings
+    (``config``)."""
+
+    hand: GripperSpec = PANDA_HAND
+    config: ClearanceConfig = ClearanceConfig()
+
+    @property
+    def open_margin_m(self) -> float:
+        return self.config.open_margin_m
+
     def finger_slices(self) -> list[tuple[float, float]]:
         """(thickness m, height m of its lower end above the TCP) of each checked slice of a finger, tip first: the
         thickness runs linearly from the tip's to the base's, and each slice takes the larger of its ends'."""
-        n = int(self.finger_segments)
-        tip, base = self.finger_thickness_m, self.finger_base_thickness_m
-        return [(max(tip + (base - tip) * k / n, tip + (base - tip) * (k + 1) / n), self.finger_length_m * k / n)
+        n = int(self.config.finger_segments)
+        tip, base = self.hand.finger_thickness_m, self.hand.finger_base_thickness_m
+        return [(max(tip + (base - tip) * k / n, tip + (base - tip) * (k + 1) / n), self.hand.finger_length_m * k / n)
                 for k in range(n)]
-
-
-# The node parameters (config/grasping.yaml, config/monozone.yaml) that size the gripper, and the fields they set.
-GRIPPER_PARAMETERS: dict[str, str] = {
-    "open_margin": "open_margin_m", "max_width": "max_opening_m", "finger_length": "finger_length_m",
-    "finger_thickness": "finger_thickness_m", "finger_base_thickness": "finger_base_thickness_m",
-    "finger_width": "finger_width_m", "palm_length": "palm_length_m", "palm_width": "palm_width_m",
-}
-
-
-def gripper_clearance_from(params: Mapping[str, Any]) -> GripperClearance:
-    """The `GripperClearance` of a node's parameters (`GRIPPER_PARAMETERS`; a missing one keeps its default);
-    ValueError for a bad size."""
-    return GripperClearance(**{field: float(params[name]) for name, field in GRIPPER_PARAMETERS.items()
-                               if name in params})
 
 
 class ClearanceDepth:
@@ -138,7 +123,7 @@ def prepare_depth(depth: DepthLike) -> ClearanceDepth:
 
 def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequence[GraspRectangle],
                 tcp_depths: np.ndarray, widths: np.ndarray,
-                gripper: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                clearance: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The prisms of each grasp on the axial map at ``reference_m``: the slices of both open fingers
     (`GripperClearance.finger_slices`, each on both sides), then the palm (the last). Returns centres (N, K, 2), axes
     (N, 2), half sizes along / across the closing axis (N, K) map px and the depth each part must reach (N, K)."""
@@ -148,9 +133,9 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     centre = to_axial_map(centre_image, tcp_depths, intrinsics, reference_m)  # the TCP's lateral position
     angle = np.array([r.angle for r in rects], np.float64)
     axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    opening = np.minimum(widths + gripper.open_margin_m, gripper.max_opening_m)
+    opening = np.minimum(widths + clearance.config.open_margin_m, clearance.hand.max_opening_m)
     px_per_m = f / reference_m
-    slices = gripper.finger_slices()
+    slices = clearance.finger_slices()
     k = 2 * len(slices) + 1
     centres = np.empty((n, k, 2))
     half_along = np.empty((n, k))
@@ -162,13 +147,13 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
         for sign in (-1.0, 1.0):
             centres[:, j] = centre + sign * offset_px[:, None] * axis
             half_along[:, j] = thickness / 2.0 * px_per_m
-            half_across[:, j] = gripper.finger_width_m / 2.0 * px_per_m
+            half_across[:, j] = clearance.hand.finger_width_m / 2.0 * px_per_m
             must_reach[:, j] = tcp_depths - height
             j += 1
     centres[:, j] = centre
-    half_along[:, j] = gripper.palm_length_m / 2.0 * px_per_m
-    half_across[:, j] = gripper.palm_width_m / 2.0 * px_per_m
-    must_reach[:, j] = tcp_depths - gripper.finger_length_m
+    half_along[:, j] = clearance.hand.palm_length_m / 2.0 * px_per_m
+    half_across[:, j] = clearance.hand.palm_width_m / 2.0 * px_per_m
+    must_reach[:, j] = tcp_depths - clearance.hand.finger_length_m
     return centres, axis, half_along, half_across, must_reach
 
 
@@ -187,13 +172,13 @@ def _outside_image(shape: tuple[int, int], centres: np.ndarray, axis: np.ndarray
 
 def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: np.ndarray, axis: np.ndarray,
                     half_along: np.ndarray, half_across: np.ndarray, tcp_depths: np.ndarray,
-                    gripper: GripperClearance) -> np.ndarray:
+                    clearance: GripperClearance) -> np.ndarray:
     """(N,) True where a finger's prism leaves the image between the palm's depth and the TCP's: the camera cannot
     see all of the way down (the finger prisms ``centres`` (N, K, 2) etc. on the axial map at ``reference_m``). A
     prism shows furthest out at its near end, nearest the centre at the TCP."""
     n, k = centres.shape[:2]
     out = np.zeros(n, bool)
-    for z in (np.maximum(tcp_depths - gripper.finger_length_m, 0.05), tcp_depths):
+    for z in (np.maximum(tcp_depths - clearance.hand.finger_length_m, 0.05), tcp_depths):
         scale = (reference_m / z)[:, None]
         image_centres = from_axial_map(centres.reshape(-1, 2), np.repeat(z, k), intrinsics,
                                        reference_m).reshape(n, k, 2)
@@ -204,7 +189,7 @@ def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: n
 
 def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                     tcp_depths_m: Sequence[float], widths_m: Sequence[float],
-                    gripper: GripperClearance = GripperClearance()) -> tuple[np.ndarray, list[str]]:
+                    clearance: GripperClearance = GripperClearance()) -> tuple[np.ndarray, list[str]]:
     """`blocking_depth` of many grasps on one image in one batch: ((N,) metres, N part names)."""
     n = len(rects)
     tcp = np.asarray(tcp_depths_m, np.float64).reshape(n)
@@ -219,7 +204,7 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
                          f"{intrinsics.height} intrinsics")
     reference, image = prepared.axial(intrinsics, float(tcp.max()))
     centres, axis, half_along, half_across, must_reach = _footprints(intrinsics, reference, rects, tcp, widths,
-                                                                     gripper)
+                                                                     clearance)
     k = centres.shape[1]
     nearest = image.nearest(centres.reshape(-1, 2), np.repeat(axis, k, axis=0), half_along.reshape(-1),
                             half_across.reshape(-1)).reshape(n, k)
@@ -227,37 +212,37 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
         stick_up = np.where(np.isfinite(nearest), must_reach - nearest, -np.inf)  # > 0: nearer than the part may go
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value
-    result = np.where(np.isfinite(worst), worst - gripper.tolerance_m, -np.inf)
+    result = np.where(np.isfinite(worst), worst - clearance.config.tolerance_m, -np.inf)
     parts = [("palm" if j == k - 1 else "finger") if math.isfinite(worst[i]) else ""
              for i, j in enumerate(part_index)]
-    if gripper.unseen_blocks:
+    if clearance.config.unseen_blocks:
         unseen = _fingers_unseen(intrinsics, reference, centres[:, :-1], axis, half_along[:, :-1],
-                                 half_across[:, :-1], tcp, gripper)
+                                 half_across[:, :-1], tcp, clearance)
         for i in np.flatnonzero(unseen):  # a finger would come down where the camera cannot see
             result[i], parts[i] = math.inf, "outside"
     return result, parts
 
 
 def blocking_depth(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
-                   width_m: float, gripper: GripperClearance = GripperClearance()) -> tuple[float, str]:
+                   width_m: float, clearance: GripperClearance = GripperClearance()) -> tuple[float, str]:
     """How far (m) the worst surface in a footprint sticks up above what that part must reach (<= 0: clear), and
     which part ('finger', 'palm', 'outside' (inf: a finger past the image border, with ``unseen_blocks``) or ''
     when nothing valid is under the footprints). ``depth``: [H, W] metres or a `prepare_depth` of it."""
-    values, parts = blocking_depths(depth, intrinsics, [rect], [tcp_depth_m], [width_m], gripper)
+    values, parts = blocking_depths(depth, intrinsics, [rect], [tcp_depth_m], [width_m], clearance)
     return float(values[0]), parts[0]
 
 
 def grippers_fit(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                  tcp_depths_m: Sequence[float], widths_m: Sequence[float],
-                 gripper: GripperClearance = GripperClearance()) -> np.ndarray:
+                 clearance: GripperClearance = GripperClearance()) -> np.ndarray:
     """`gripper_fits` of many grasps on one image: (N,) bool."""
-    return blocking_depths(depth, intrinsics, rects, tcp_depths_m, widths_m, gripper)[0] <= 0.0
+    return blocking_depths(depth, intrinsics, rects, tcp_depths_m, widths_m, clearance)[0] <= 0.0
 
 
 def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
-                 width_m: float, gripper: GripperClearance = GripperClearance()) -> bool:
+                 width_m: float, clearance: GripperClearance = GripperClearance()) -> bool:
     """True when neither open finger nor the palm meets a surface on the way down to the grasp (module docstring)."""
-    return bool(grippers_fit(depth, intrinsics, [rect], [tcp_depth_m], [width_m], gripper)[0])
+    return bool(grippers_fit(depth, intrinsics, [rect], [tcp_depth_m], [width_m], clearance)[0])
 
 
 def mask_chords_px(mask: np.ndarray, u: float, v: float, axes: np.ndarray, max_gap_px: float = 2.0) -> np.ndarray:
@@ -336,7 +321,7 @@ def turned_grasps(rect: GraspRectangle, tcp_depth_m: float, mask: np.ndarray, fo
 
 
 def fit_by_rotation(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
-                    mask: np.ndarray, max_width_m: float, gripper: GripperClearance = GripperClearance(),
+                    mask: np.ndarray, max_width_m: float, clearance: GripperClearance = GripperClearance(),
                     offsets_deg: tuple[float, ...] = ROTATION_OFFSETS_DEG) -> tuple[GraspRectangle, float] | None:
     """A blocked grasp turned about its centre until the gripper fits: for each angle offset (deg, in order), the
     opening is the instance mask's chord along the new closing axis (``mask`` [H, W] bool, the target instance) and
@@ -348,6 +333,6 @@ def fit_by_rotation(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspR
     if not turned:
         return None
     fits = grippers_fit(depth, intrinsics, [t[0] for t in turned], [tcp_depth_m] * len(turned),
-                        [t[1] for t in turned], gripper)
+                        [t[1] for t in turned], clearance)
     hits = np.flatnonzero(fits)
     return turned[int(hits[0])] if hits.size else None

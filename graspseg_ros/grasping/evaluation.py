@@ -42,15 +42,16 @@ class InstanceDetector(Protocol):
 
 class MaskEdgeAngles:
     """A detector whose candidates are turned to the angle whose jaw lines meet the instance mask's edges closest to
-    perpendicular (MCIGP's grasp candidate optimisation, part 1: `monozone.optimise_angle`; the 3D grasp turned with
-    it, centre, depth and opening kept). For scoring how much that step adds to a detector; the deployed form, with
-    its re-measured opening and fit and clearance checks, is `instance_specific.InstanceSpecificDetector`."""
+    perpendicular (MCIGP's grasp candidate optimisation, part 1: `graspseg_ros.mcigp.grasp_optimisation`'s
+    ``optimise_angle``; the 3D grasp turned with it, centre, depth and opening kept). For scoring how much that step
+    adds to a detector; the deployed form, with its re-measured opening and fit and clearance checks, is
+    `graspseg_ros.mcigp.isgd`."""
 
     def __init__(self, detector: InstanceDetector, step_deg: float = 2.0) -> None:
         self.detector, self.step_deg = detector, float(step_deg)
 
     def detect_instance(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int, intrinsics) -> list:
-        from graspseg_ros.mcigp.monozone import optimise_angle
+        from graspseg_ros.mcigp.grasp_optimisation import optimise_angle
 
         mask = np.asarray(labels) == int(instance_id)
         out = []
@@ -65,9 +66,9 @@ class MaskEdgeAngles:
 class CheckedFirst:
     """The grasps of ``checked`` (a detector with the open-gripper clearance check, as the grasp_detection node
     runs), or, for an object it leaves without one, those of ``unchecked`` (a detector of the same method without
-    the check; the benchmark's has the method's defaults, e.g. no width margin for ``mask_geometry``): the best
-    grasp known to clear its neighbours where there is one, else the best guess. The node itself skips such an
-    object (it tries another); a score per object needs an answer for every object."""
+    the check; the benchmark's is the method alone, `configs.stage_alone`, e.g. no width margin for
+    ``mask_geometry``): the best grasp known to clear its neighbours where there is one, else the best guess. The
+    node itself skips such an object (it tries another); a score per object needs an answer for every object."""
 
     def __init__(self, checked: InstanceDetector, unchecked: InstanceDetector) -> None:
         self.checked, self.unchecked = checked, unchecked
@@ -177,7 +178,7 @@ def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | 
     """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
     when given), of all objects, of those fully in view and of the isolated ones. ``jaw_opening``: how the
     predictions are widened before they are compared (default: `JawOpening.of_labels`; None: scored at their own
-    width, as before 2026-12-18)."""
+    width)."""
     if jaw_opening is _OF_LABELS:
         jaw_opening = JawOpening.of_labels(root)
     hits1: list[bool] = []

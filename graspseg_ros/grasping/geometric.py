@@ -4,10 +4,10 @@ A baseline in the spirit of the hand-crafted centre / fill scores of the three-s
 narrow side of the object, at the middle of the object. It only needs the instance's mask and depth, so it works
 before the grasp net meets its targets, and it serves as the reference the net has to beat.
 
-Everything except the maps is `detector.GraspDetector`'s instance mode (crop window around the instance, table fill,
-resampling to ``crop_size``, peaks on the smoothed quality map inside the mask, refinement, 2D -> 3D, width cap,
-suppression); this class only replaces `GraspDetector.predict_maps`. Per crop (crop pixels, ``crop.mask`` the
-instance mask at crop resolution, ``crop.depth`` metres):
+`MaskGeometryMaps` is a map predictor of `detector.GraspDetector`: everything except the maps is the detector's
+instance mode (crop window around the instance, table fill, resampling to ``crop_size``, peaks on the smoothed quality
+map inside the mask, refinement, 2D -> 3D, width cap, suppression, clearance check). Per crop (crop pixels,
+``crop.mask`` the instance mask at crop resolution, ``crop.depth`` metres):
 
 * closing axis θ: the direction of the **short side** of the minimum-area rectangle of the mask's largest outer
   contour (``cv2.minAreaRect``), angle from image +u towards +v (the `rectangles.GraspRectangle` convention); one
@@ -21,16 +21,17 @@ instance mask at crop resolution, ``crop.depth`` metres):
 * quality map in [0, 1] = tent(position along the closing chord) * tent(position along the cross chord): 1 at the
   middle of both chords, falling linearly towards the mask's edge; 0 off the mask, where the depth is invalid, and
   where the closing chord's metric width ``chord * window.scale * Z / sqrt(fx fy)`` (Z = the crop's depth at the
-  pixel, m) exceeds ``max_width_m - width_margin_m`` (the object does not fit between the open jaws);
+  pixel, m) exceeds ``max_fitting_width_m``, the hand's opening less the method's width margin (the object does not
+  fit between the open jaws);
 * cos2 / sin2 maps = cos 2θ, sin 2θ (everywhere in the crop).
 
 **Cut-off instances.** Where the image border cuts an instance, its mask ends at the border, not at the object's
-edge, and a closing chord that ends there (within 1 px of a crop pixel outside the image, ``_Crop.unseen``) is only
+edge, and a closing chord that ends there (within 1 px of a crop pixel outside the image, ``crops.Crop.unseen``) is only
 a lower bound of the object's width. A box of which 2 cm of its 8 cm show has a visible part whose short side runs
 across the border: its best grasp would close across the border, on a width that is not the box's. So when the best
 pixel of an instance's maps (the maximum of the smoothed quality) lies on a cut chord, or no pixel reaches the
 threshold, the maps are made along the axis turned by 90 degrees, with quality 0 on cut chords
-(`MaskGeometryDetector._turn_at_border`). They are taken when they reach the threshold and every chord of the mask
+(`MaskGeometryMaps._turn_at_border`). They are taken when they reach the threshold and every chord of the mask
 along the turned axis fits the hand; a large object cut by the border would otherwise be closed across a corner,
 where its chords are short. Otherwise the maps of the mask's own axis stay, the cut chords as lower bounds.
 Instances more than 3 px from the border (`touches_unseen`) are not affected.
@@ -48,7 +49,7 @@ maps of its own axis when some pixel reaches the threshold. Only the cut-off rul
 The quality is a geometric score, not a success probability: thresholds tuned for the net do not carry over one to
 one (a round object of radius r crop px peaks at about 1 after smoothing when r >> ``smoothing_sigma``).
 
-Instance mode only: `MaskGeometryDetector.detect_scene` raises ValueError.
+Instance mode only: a detector with these maps raises ValueError for scene detection.
 """
 from __future__ import annotations
 
@@ -57,28 +58,17 @@ from typing import Sequence
 
 import cv2
 import numpy as np
-import torch
-from torch import nn
 
 from graspseg_ros.camera_model import CameraIntrinsics
-
-from graspseg_ros.grasping.clearance import GripperClearance
-from graspseg_ros.grasping.detector import Grasp2D3D, GraspDetector, _Crop
+from graspseg_ros.grasping.crops import Crop
 from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_pixel, peak_quality
-from graspseg_ros.grasping.rectangles import DEFAULT_JAW_SIZE_M, wrap_angle
-from graspseg_ros.instances import DEFAULT_ISOLATION_PX, mask_box
+from graspseg_ros.grasping.rectangles import wrap_angle
+from graspseg_ros.instances import mask_box
 
-__all__ = ["MaskGeometryDetector", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask",
+__all__ = ["MaskGeometryMaps", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask",
            "touches_unseen"]
 
 TOP_PERCENTILE = 5.0  # the depth percentile of an instance taken as its nearest surface (robust to stray pixels)
-
-
-class _NoNetwork(nn.Module):
-    """Stands in for the net in `GraspDetector`'s constructor; the geometric method never runs a network."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        raise RuntimeError("MaskGeometryDetector has no network: its maps come from predict_maps")
 
 
 def closing_axis_angle(mask: np.ndarray) -> float | None:
@@ -253,68 +243,57 @@ def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np
     return top if 0 < kept < int(mask.sum()) else None
 
 
-class MaskGeometryDetector(GraspDetector):
-    """Model-free instance grasp detector (module docstring); `detect_instance` / `detect_instances` /
-    `choose_instances` as `GraspDetector`.
+class MaskGeometryMaps:
+    """The geometric maps of instance crops (module docstring), a map predictor of `detector.GraspDetector`.
 
-    Keywords as `GraspDetector` (crop pixels for the peak knobs, metres for the rest); ``width_margin_m`` (m, >= 0,
-    below ``max_width_m``): the chord must fit into ``max_width_m - width_margin_m``; ``top_band_m`` (m, >= 0; 0 =
-    off): the band of the top-band retry (module docstring). The base is built around a
-    placeholder module (`_NoNetwork`, never run) with ``max_width_px`` = sqrt(2) ``crop_size``, no warm-up, no
-    thread setting and no bf16: there is no network.
+    ``max_fitting_width_m`` (m): the widest metric chord still graspable (the hand's opening less the method's
+    width margin); ``crop_size``: the crops' side (px; the width maps' normaliser ``max_width_px`` is sqrt(2) times
+    it, the longest chord a crop can hold); ``quality_threshold`` and ``smoothing_sigma`` (crop px): the detector's
+    peak search, which the cut-off rule anticipates; ``top_band_m`` (m, >= 0; 0 = off): the band of the top-band
+    retry.
     """
 
-    def __init__(self, crop_size: int = 224, quality_threshold: float = 0.3, top_k: int = 5,
-                 nms_distance_px: int = 10, smoothing_sigma: float = 2.0, max_width_m: float = 0.08, *,
-                 width_margin_m: float = 0.0, grasp_depth_offset_m: float = 0.015,
-                 jaw_size_m: float = DEFAULT_JAW_SIZE_M, depth_window_px: int = 5, instance_margin: float = 0.25,
-                 background: str = "plane", background_margin_m: float = 0.02, table_clearance_m: float = 0.005,
-                 isolation_px: int = DEFAULT_ISOLATION_PX, clearance: GripperClearance | None = None,
-                 search_when_blocked: bool = False, top_band_m: float = 0.03) -> None:
-        super().__init__(_NoNetwork(), crop_size=crop_size, threads=None, bf16=False, clearance=clearance,
-                         search_when_blocked=search_when_blocked,
-                         quality_threshold=quality_threshold, top_k=top_k, nms_distance_px=nms_distance_px,
-                         smoothing_sigma=smoothing_sigma, max_width_m=max_width_m,
-                         grasp_depth_offset_m=grasp_depth_offset_m, jaw_size_m=jaw_size_m,
-                         depth_window_px=depth_window_px, instance_margin=instance_margin, background=background,
-                         background_margin_m=background_margin_m, table_clearance_m=table_clearance_m,
-                         isolation_px=isolation_px, max_width_px=math.sqrt(2.0) * crop_size, warmup_runs=0)
-        if not (math.isfinite(width_margin_m) and 0.0 <= width_margin_m < self.max_width_m):
-            raise ValueError(f"width_margin_m must be in [0, max_width_m = {self.max_width_m}) m, got {width_margin_m}")
-        self.width_margin_m = float(width_margin_m)
+    name = "mask_geometry"
+    constant_angle = True  # one closing axis per crop: smoothing the angle maps would change nothing
+    scene = False  # the maps need an instance mask
+    neighbours = False
+    rgb_input = False
+    label_open_margin_m = 0.0  # the widths are the mask's chords: contact widths already
+    summary = "model-free, from the instance masks"
+
+    def __init__(self, max_fitting_width_m: float, crop_size: int, quality_threshold: float, smoothing_sigma: float,
+                 top_band_m: float) -> None:
+        if not (math.isfinite(max_fitting_width_m) and max_fitting_width_m > 0):
+            raise ValueError(f"max_fitting_width_m must be > 0 m, got {max_fitting_width_m}")
         if not (math.isfinite(top_band_m) and top_band_m >= 0):
             raise ValueError(f"top_band_m must be >= 0 m, got {top_band_m}")
+        self.max_fitting_width_m = float(max_fitting_width_m)
+        self.crop_size = int(crop_size)
+        self.max_width_px = math.sqrt(2.0) * crop_size
+        self.quality_threshold = float(quality_threshold)
+        self.smoothing_sigma = float(smoothing_sigma)
         self.top_band_m = float(top_band_m)
-        self.angle_smoothing_sigma = 0.0  # the angle maps are constant per crop: smoothing them changes nothing
-        self.metadata = {"method": "mask_geometry"}
+        self.notes: list[str] = []
 
-    def max_fitting_width_m(self) -> float:
-        """The widest object (m) a grasp may close on: ``max_width_m - width_margin_m``, for the grasps of the maps
-        and for their turns and chords in the clearance check alike (the arm's opening is capped at the hand's
-        limit, so a margin below the arm's open margin leaves less room beside the object, which the check then
-        tests)."""
-        return self.max_width_m - self.width_margin_m
+    def prepare(self, crops: Sequence[Crop]) -> None:
+        """Nothing to prepare: the maps come from the crops themselves."""
+        return None
 
-    def _batch(self, crops: Sequence[_Crop]) -> torch.Tensor:
-        """No network input is needed: an empty [B, 0] placeholder."""
-        return torch.zeros(len(crops), 0)
-
-    def predict_maps(self, crops: Sequence[_Crop], batch: torch.Tensor,
-                     intrinsics: CameraIntrinsics) -> list[GraspMaps]:
-        """The geometric maps of each crop from its mask and depth (module docstring); ``batch`` is unused."""
+    def predict(self, crops: Sequence[Crop], prepared: None, intrinsics: CameraIntrinsics) -> list[GraspMaps]:
+        """The geometric maps of each crop from its mask and depth (module docstring)."""
         focal = intrinsics.focal_px
         return [self._crop_maps(c, c.window.scale / focal) for c in crops]
 
-    def _crop_maps(self, crop: _Crop, metres_per_px_at_1m: float) -> GraspMaps:
+    def _crop_maps(self, crop: Crop, metres_per_px_at_1m: float) -> GraspMaps:
         """The maps of one crop (module docstring, "Cut-off instances" and "Top band"): for the whole mask, then its
         top band, the maps along the turned axis where `_turn_at_border` takes them, else those of its own axis when
         their quality reaches the threshold somewhere; else the last maps made."""
-        limit = self.max_width_m - self.width_margin_m
+        limit = self.max_fitting_width_m
         cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
 
         def chosen(mask: np.ndarray, own: GraspMaps) -> GraspMaps | None:
             """The turned maps of ``mask`` where `_turn_at_border` takes them, else ``own`` (its maps on its own
-            axis) when some pixel reaches the threshold (as `_peaks` tests first: no smoothing), else None."""
+            axis) when some pixel reaches the threshold (as the peak search tests first: no smoothing), else None."""
             if cut_off:
                 turned = self._turn_at_border(crop, mask, own, metres_per_px_at_1m, limit)
                 if turned is not None:
@@ -334,7 +313,7 @@ class MaskGeometryDetector(GraspDetector):
         found = chosen(top, top_maps)
         return top_maps if found is None else found
 
-    def _turn_at_border(self, crop: _Crop, mask: np.ndarray, own: GraspMaps, metres_per_px_at_1m: float,
+    def _turn_at_border(self, crop: Crop, mask: np.ndarray, own: GraspMaps, metres_per_px_at_1m: float,
                         limit: float) -> GraspMaps | None:
         """For an instance cut off by the image border (``mask``: its whole mask or its top band, ``own``: the maps
         on that mask's own axis): the maps along the axis turned by 90 degrees, when the best pixel of ``own`` (its
@@ -359,9 +338,3 @@ class MaskGeometryDetector(GraspDetector):
         with np.errstate(invalid="ignore"):
             fits = not bool(np.any(chord_m > limit))  # NaN depth never rules it out
         return turned if fits else None
-
-    def detect_scene(self, depth_m: np.ndarray, intrinsics: CameraIntrinsics,
-                     rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
-        """Not available: ValueError (the geometric method works on instance masks)."""
-        raise ValueError("the mask_geometry grasp method needs instances: use detect_instance(s) with a label "
-                         "image (scene detection is only available with the grasp net)")

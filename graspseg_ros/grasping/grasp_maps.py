@@ -16,8 +16,9 @@ likewise, the width is averaged over the nearby pixels where it is positive (sig
 threshold are kept greedily from the best down with a minimum distance between them (non-maximum suppression), top
 k; each becomes a rectangle with angle 0.5 atan2(sin2, cos2) and width = width map * max_width_px at the peak.
 
-Stored labels: :class:`GraspLabels` reads the per-view grasp arrays of the shards that ``sim_bridge.datasets.grasp_labels``
-writes (the shards are UOIS shards as well, see graspseg_ros.segmentation.data, with these extra members).
+Stored labels: :class:`GraspLabels` reads the per-view grasp arrays of the shards that
+``sim_bridge.datasets.grasp_labels`` writes (the shards are UOIS shards as well, see graspseg_ros.segmentation.data,
+with these extra members).
 """
 from __future__ import annotations
 

@@ -7,11 +7,9 @@ skips, refinement, heads) runs eagerly, since oneDNN's graph of the transposed c
 fused ran 5x slower, `fused_graph`'s docstring). A batch is run one crop at a time, which on its own is faster on a
 CPU with small caches than the batch at once.
 
-Measured on the 2-core AVX2 EPYC without native bf16 (2026-12-24, a one-off script on 6 random crops, medians of 30
-calls, three alternating rounds): per crop of a batch of 6, `grasp_net_dense.pt` 19.5-20.0 ms as one batch, 16.8-17.0
-ms one crop at a time, 15.5-15.7 ms crop by crop with the fused encoder; `grasp_net_lite_dense.pt` 7.7-8.4, 6.3-6.5
-and 5.0-5.1 ms. The maps were identical to the bit in all three ways. docs/benchmarks.md ("2026-12-24") has the
-benchmarks' figures.
+On a 2-core AVX2 CPU without native bf16 this is the fastest of the three ways (the batch at once, one crop at a
+time, crop by crop with the fused encoder) for both shipped net sizes, and the maps are identical to the bit in all
+three (the grasp benchmarks' timing figures are in docs/results.md).
 
 Limits (checked here): a float32 `GraspNet` (no bf16 autocast), a crop side that is a multiple of
 `model.GraspNetConfig.multiple` (no padding). Inputs of another shape than ``[B, C, S, S]`` run through the net itself,

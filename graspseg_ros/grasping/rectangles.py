@@ -24,10 +24,11 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from graspseg_ros.camera_model import CameraIntrinsics, matrix_to_quaternion, quaternion_to_matrix
+from graspseg_ros.gripper import PANDA_HAND
 
 IOU_THRESHOLD = 0.25
 ANGLE_THRESHOLD_DEG = 30.0
-DEFAULT_JAW_SIZE_M = 0.02  # the Panda finger pads are about 1.8 cm wide; the rectangle height is the jaw size
+DEFAULT_JAW_SIZE_M = PANDA_HAND.pad_width_m  # a rectangle's height: the jaw size
 
 
 def wrap_angle(angle: float) -> float:

@@ -1,6 +1,6 @@
 """`graspseg-train-grasps`: train the grasp net on instance-masked depth crops of the physically labelled views.
 
-Every sample is what the detector's instance mode feeds the network (GraspDetector.masked_instance_depth: the depth
+Every sample is what the detector's instance mode feeds the network (`crops.CropMaker.instance_crop`: the depth
 of one object, everything else replaced by the fitted table, in a crop_size square window around it) with the GG-CNN
 maps of that object's *successful* trials in the crop's coordinates. Samples are augmented with the 8 symmetries of
 the square (the rectangles transform with them). The quality head learns with a binary cross-entropy by default
@@ -38,12 +38,15 @@ import torch
 
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.grasping.context import context_input, with_context
-from graspseg_ros.grasping.detector import CropWindow, GraspDetector
+from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
+from graspseg_ros.grasping.crops import CropWindow
+from graspseg_ros.grasping.detector import GraspDetector
 from graspseg_ros.grasping.distill import grasp_distillation_loss
 from graspseg_ros.grasping.evaluation import rectangle_accuracy
 from graspseg_ros.grasping.grasp_maps import encode_angle_classes, encode_grasp_maps, load_grasp_view
 from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfig, grasp_loss, inference_copy,
                                          load_model, normalise_depth, save_model, valid_median)
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.rectangles import rectangles_from_array
 from graspseg_ros.segmentation.data import MANIFEST_NAME, list_shards
 from graspseg_ros.runtime.signals import exit_on_sigterm
@@ -80,21 +83,19 @@ def load_samples(root: Path, crop_size: int, min_successes: int = 1, limit: int 
                  context: bool = False) -> list[Sample]:
     """One sample per (view, object with at least ``min_successes`` visible successful trials); ``context``: with
     the neighbours' depth and the unseen pixels of the crop (for a net with context channels)."""
-    helper = GraspDetector(GraspNet(GraspNetConfig()), crop_size=crop_size, threads=None, warmup_runs=0)
+    crops = InstanceGraspConfig(crop_size_px=crop_size).crop_maker()
     samples: list[Sample] = []
     for shard, count in list_shards(root):
         for index in range(count):
             stored = load_grasp_view(shard, index)
             view, labels = stored.view, stored.labels
-            intr = view.intrinsics
             for label in np.unique(labels.labels):
                 keep = labels.success & labels.visible & (labels.labels == label)
                 if keep.sum() < min_successes or not np.any(view.instances == label):
                     continue
-                try:
-                    crop = helper.instance_net_input(view.depth, view.instances.astype(np.int32), int(label), intr,
-                                                     neighbours=context)
-                except ValueError:
+                crop = crops.instance_crop(view.depth.astype(np.float32, copy=False), view.instances.astype(np.int32),
+                                           None, int(label), neighbours=context)
+                if crop is None:  # no valid depth on the object
                     continue
                 samples.append(Sample(crop.depth.astype(np.float16), to_crop(labels.rectangles[keep], crop.window),
                                       None if crop.neighbours is None else crop.neighbours.astype(np.float16),
@@ -183,7 +184,8 @@ def label_open_margin(root: Path) -> float:
 def evaluate_detector(model: GraspNet, root: Path, crop_size: int, max_views: int | None = None) -> dict[str, float]:
     """Rectangle accuracy (top-1 / top-5) of ``model`` in the detector's instance mode (an inference copy in bf16,
     as deployed) on the labelled views under ``root``. Leaves ``model`` in eval mode."""
-    detector = GraspDetector(model, crop_size=crop_size, threads=None, warmup_runs=0)
+    config = stage_alone(InstanceGraspConfig(crop_size_px=crop_size))
+    detector = GraspDetector(GraspNetMaps(model, crop_size, threads=None, warmup_runs=0), config)
     result = rectangle_accuracy(detector, root, max_views=max_views)
     return {"top1": result.top1, "top5": result.top5, "objects": float(result.objects)}
 

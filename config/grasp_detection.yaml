@@ -1,0 +1,50 @@
+# Parameters of the grasp_detection node and their defaults, written by scripts/config_files.py from the settings in
+# the code (the grasp_detection stage, ImageNodeConfig, GripperSpec; docs/architecture.md). To run with other values,
+# pass a copy of this file or override one value (graspseg-launch GRAPH --set grasp_detection.NAME=VALUE).
+/**:
+  ros__parameters:
+    grasp_detection:
+      method: mask_geometry  # grasp_detection method: depth image and instance labels -> grasp candidates in the camera frame (mask_geometry | net)
+      instance_order: isolated_first  # order of a frame's instances: isolated ones first (Fast UOIS), each closest to the camera first (isolated_first | closest_to_camera)
+      max_instances: 12  # at most this many instances of a frame, in instance_order
+      crop_size_px: 224  # side of the square crops the maps are made on
+      quality_threshold: 0.3  # least smoothed quality of a grasp
+      top_k: 5  # grasps per instance (scene mode: per frame)
+      nms_distance_px: 10  # grasps at least this far apart (crop px; full-image px between crops)
+      smoothing_sigma_px: 2.0  # Gaussian smoothing of the quality and angle maps before the peaks
+      grasp_depth_offset_m: 0.015  # the TCP goes this far below the visible surface
+      table_clearance_m: 0.005  # the TCP stays at least this far above the table fitted under the instance
+      depth_window_px: 5  # the surface depth is the median of a square this wide around the centre
+      instance_margin: 0.25  # an instance's crop window reaches this share of its longest box side beyond the box on each side (at least crop_size_px wide)
+      background: plane  # what replaces everything but the instance: the table plane fitted in the window or the table pixels' median depth (plane | median)
+      background_margin_m: 0.02  # without table pixels in the window, the fill lies this far below the instance's deepest pixel
+      isolation_px: 5  # an instance with no other one within this is isolated
+      collision_check: true  # drop grasps whose open fingers or palm would meet a surface on the way down (turned about their centre first, instance mode)
+      search_when_blocked: true  # with collision_check, an instance left without a grasp gets the best of its mask's chords (every 15 degrees) that the hand fits
+      clearance:
+        open_margin_m: 0.02  # how much wider than the grasp width the arm opens the hand (the fingers are checked at that opening, at most the hand's largest)
+        finger_segments: 4  # slices of a finger checked, each as thick as its thicker end (the finger flares from its tip to the palm; 1: one slice as thick as the base)
+        tolerance_m: 0.004  # surfaces this much above what a part must reach still pass (depth noise)
+        unseen_blocks: true  # a finger coming down past the image border blocks (what the camera cannot see may be in the way)
+      width_margin_m: 0.015  # mask_geometry: objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
+      top_band_m: 0.03  # mask_geometry: an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)
+      weights: ""  # net: the checkpoint, '' = the shipped grasp_net_lite_context.pt, a shipped file name (grasp_net_context.pt, grasp_net_dense.pt, ...; weights/README.md) or a path
+      mode: instances  # net: instances: each segmented instance cut out; scene: the whole image (instances | scene)
+      scene_mode: centre  # net: scene mode's windows: one crop at the image centre, or tiles over the whole image (centre | tiles)
+      refine_width: true  # net, instance mode: a grasp wider than its instance mask's chord along its closing axis gets the chord as its width
+      test_time_flips: 1  # net: the net also sees each crop mirrored (2: left-right, 4: and top-bottom), the maps averaged back (1 | 2 | 4)
+      threads: 2  # net: torch threads
+      precision: auto  # net: auto = bf16 only where the CPU has native bf16 (AVX512-BF16 / AMX), else float32 (auto | bf16 | fp32)
+      network_graph: auto  # net: auto = in float32 the crops one by one, the encoder a oneDNN-fused graph (the same maps); eager: the batch at once (auto | fused | eager)
+      warmup_runs: 1  # net: runs of the net on a blank crop at start-up
+    max_image_pixels: 12582912  # larger images are refused with a warning
+    publish_overlay: true  # draw the result over the image when someone subscribes to the overlay
+    gripper:
+      max_opening_m: 0.08  # largest distance between the finger pads
+      finger_length_m: 0.036  # from the TCP up to the palm's underside
+      finger_thickness_m: 0.02  # a finger along the closing axis at its tip, from the pad outwards
+      finger_base_thickness_m: 0.027  # the same where the finger meets the palm (it flares upwards)
+      finger_width_m: 0.024  # a finger across the closing axis
+      pad_width_m: 0.02  # the finger pads' contact width across the closing axis (a grasp rectangle's height)
+      palm_length_m: 0.2  # the palm's footprint along the closing axis
+      palm_width_m: 0.048  # the palm's footprint across the closing axis

@@ -1,0 +1,225 @@
+"""From a crop's grasp maps to 3D grasps: the peaks, their surface depth, the TCP, the rectangle in the image.
+
+* peaks (`PeakSearch`): `grasp_maps.detect_grasps` on the crop's maps (Gaussian smoothing of quality and angle,
+  peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only on the
+  instance's mask), rectangles in crop pixels;
+* 3D (`GraspPlacement.grasp`): the rectangle mapped back to full-image pixels (centre and width scaled by the
+  window's resampling factor); surface depth = median of the valid depths in a ``depth_window_px`` square around the
+  centre (instance mode: only the instance's pixels), else the crop's resampled depth there (grasps without a depth
+  are dropped); TCP depth = surface + ``grasp_depth_offset_m`` (the pads close below the top of the object), in
+  instance mode at most the table depth under the centre - ``table_clearance_m`` (and never above the surface);
+  the TCP is the back-projection of the centre at the TCP depth, approach = camera +z, closing axis = the
+  rectangle's angle, width (m) = width (px) * Z_tcp / f less the net's label margin (`rectangles.rectangle_to_grasp`)
+  capped at ``max_width_m``; the rectangle's height (jaw size, px) = ``jaw_size_m`` * f / Z_tcp;
+* width refinement (`GraspPlacement.refined_widths`): a grasp wider than its instance mask's chord along the closing
+  axis through its centre gets that chord as its width (MCIGP's width refinement without its re-centring);
+* `suppress`: best first, at least ``nms_distance_px`` apart, ``top_k``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from graspseg_ros.camera_model import CameraIntrinsics
+from graspseg_ros.grasping.clearance import mask_chord_px
+from graspseg_ros.grasping.crops import Boxes, Crop, local_mask
+from graspseg_ros.grasping.grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
+from graspseg_ros.grasping.rectangles import Grasp3D, GraspRectangle, rectangle_to_grasp
+from graspseg_ros.instances import mask_box
+
+
+@dataclass(frozen=True)
+class Grasp2D3D:
+    """One detected grasp: the rectangle in full-image pixels (its ``quality`` = ``quality``), the quality (0..1),
+    the 3D grasp in the camera optical frame, the surface depth (m) it was placed under, and the instance it was
+    detected on (-1 = scene detection / unassigned)."""
+
+    rectangle: GraspRectangle
+    quality: float
+    grasp: Grasp3D
+    surface_depth_m: float
+    instance_id: int = -1
+
+    @property
+    def position(self) -> np.ndarray:
+        """TCP (3,) in the camera optical frame (m)."""
+        return self.grasp.position
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """Grasp frame orientation (x, y, z, w) in the camera optical frame."""
+        return self.grasp.quaternion
+
+    @property
+    def width_m(self) -> float:
+        """Pad opening (m)."""
+        return float(self.grasp.width)
+
+
+@dataclass(frozen=True)
+class PeakSearch:
+    """Peak detection on a crop's maps (crop pixels; module docstring). ``angle_smoothing_sigma``: of the cos 2θ /
+    sin 2θ maps (0 for maps that are constant per crop)."""
+
+    quality_threshold: float
+    top_k: int
+    nms_distance_px: int
+    smoothing_sigma: float
+    angle_smoothing_sigma: float
+
+    def margin_px(self) -> int:
+        """Margin around the instance mask that `find` keeps: a peak lies on the mask, its suppression window
+        (``nms_distance_px``) and its refinement window (2 ``nms_distance_px``, at least 2) must see smoothed values
+        that are exact, i.e. whose smoothing kernels lie inside the kept part, and 2 px for rounding."""
+        reach = max(smoothing_reach_px(self.smoothing_sigma), smoothing_reach_px(self.angle_smoothing_sigma),
+                    smoothing_reach_px(1.0))  # 1.0: the width's smoothing (detect_grasps' width_sigma)
+        return max(2, 2 * self.nms_distance_px) + reach + 2
+
+    def find(self, maps: GraspMaps, mask: np.ndarray | None) -> list[GraspRectangle]:
+        """`grasp_maps.detect_grasps` on one crop's maps (crop pixels). With an instance mask only the part of the
+        maps around it is searched, with a margin (`margin_px`) that makes every value the search reads the same as
+        on the whole crop: the result is that of the whole crop. A quality map below the threshold everywhere has no
+        peaks (smoothing never raises the maximum): skipped."""
+        if not float(np.max(maps.quality, initial=-np.inf)) >= self.quality_threshold:
+            return []
+        offset = (0, 0)
+        if mask is not None:
+            box = mask_box(mask)
+            if box is None:
+                return []
+            pad = self.margin_px()
+            h, w = mask.shape
+            # even corners: centres half-way between pixels round (to even) onto the same pixels as on the whole crop
+            r0, r1 = max(box[0].start - pad, 0) // 2 * 2, min(box[0].stop + pad, h)
+            c0, c1 = max(box[1].start - pad, 0) // 2 * 2, min(box[1].stop + pad, w)
+            if (r1 - r0) * (c1 - c0) < h * w:
+                window = (slice(r0, r1), slice(c0, c1))
+                maps = GraspMaps(maps.quality[window], maps.cos2[window], maps.sin2[window], maps.width[window],
+                                 maps.max_width_px)
+                mask, offset = mask[window], (c0, r0)
+        rects = detect_grasps(maps, self.top_k, self.quality_threshold, self.nms_distance_px, height_px=1.0,
+                              mask=mask, quality_sigma=self.smoothing_sigma, angle_sigma=self.angle_smoothing_sigma)
+        if offset != (0, 0):
+            rects = [dataclasses.replace(r, u=r.u + offset[0], v=r.v + offset[1]) for r in rects]
+        return rects
+
+
+def suppress(grasps: Sequence[Grasp2D3D], nms_distance_px: float, top_k: int) -> list[Grasp2D3D]:
+    """Best first, each more than ``nms_distance_px`` (full-image px) from every better one, at most ``top_k``."""
+    kept: list[Grasp2D3D] = []
+    for g in sorted(grasps, key=lambda g: -g.quality):
+        if all(math.hypot(g.rectangle.u - k.rectangle.u, g.rectangle.v - k.rectangle.v) > nms_distance_px
+               for k in kept):
+            kept.append(g)
+            if len(kept) == top_k:
+                break
+    return kept
+
+
+@dataclass(frozen=True)
+class GraspPlacement:
+    """How a crop rectangle becomes a 3D grasp (module docstring). ``label_open_margin_m``: how much wider than the
+    contact width the predicted widths are (a net trained on jaw openings); subtracted at the TCP depth."""
+
+    grasp_depth_offset_m: float
+    table_clearance_m: float
+    depth_window_px: int
+    jaw_size_m: float
+    max_width_m: float
+    label_open_margin_m: float
+
+    def surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray | None,
+                       instance_id: int) -> np.ndarray:
+        """The surface depth at each pixel (us[i], vs[i]): (N,) metres, the median valid depth in the
+        ``depth_window_px`` square around it (in the depth's own precision, as `numpy.median` of the valid values);
+        with ``labels``, of the pixels of ``instance_id`` only; NaN where none is valid."""
+        n = len(us)
+        if n == 0:
+            return np.zeros(0)
+        r = self.depth_window_px // 2
+        h, w = depth.shape
+        offsets = np.arange(-r, r + 1)
+        rows = np.rint(np.asarray(vs, np.float64)).astype(np.int64)[:, None, None] + offsets[None, :, None]
+        cols = np.rint(np.asarray(us, np.float64)).astype(np.int64)[:, None, None] + offsets[None, None, :]
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+        patch = depth[rows, cols]
+        ok = inside & np.isfinite(patch) & (patch > 0)
+        if labels is not None:
+            ok &= labels[rows, cols] == instance_id
+        ok = ok.reshape(n, -1)
+        ordered = np.sort(np.where(ok, patch.reshape(n, -1), np.inf), axis=1)  # the valid ones first, ascending
+        count = ok.sum(axis=1)
+        low = ordered[np.arange(n), np.maximum(count - 1, 0) // 2]
+        high = ordered[np.arange(n), np.maximum(count, 1) // 2]
+        middle = np.where(count % 2 == 1, low, (low + high) / np.asarray(2, ordered.dtype))
+        return np.where(count > 0, middle.astype(np.float64), np.nan)
+
+    def grasp(self, rect_crop: GraspRectangle, crop: Crop, intrinsics: CameraIntrinsics,
+              surface: float) -> Grasp2D3D | None:
+        """The grasp of a crop rectangle whose centre's surface depth (`surface_depths`) is ``surface``."""
+        window = crop.window
+        size = window.crop_size
+        u, v = window.to_full(rect_crop.u, rect_crop.v)
+        width_px = rect_crop.width * window.scale
+        if not math.isfinite(surface):
+            cu, cv_ = int(round(rect_crop.u)), int(round(rect_crop.v))
+            fallback = float(crop.depth[min(max(cv_, 0), size - 1), min(max(cu, 0), size - 1)])
+            if not (math.isfinite(fallback) and fallback > 0):
+                return None
+            surface = fallback
+        tcp_depth = surface + self.grasp_depth_offset_m
+        if crop.table is not None:
+            table_depth = float(crop.table.depth(u, v))
+            if math.isfinite(table_depth):
+                tcp_depth = max(min(tcp_depth, table_depth - self.table_clearance_m), surface)
+        quality = float(rect_crop.quality)
+        focal = intrinsics.focal_px
+        if self.label_open_margin_m > 0:  # the net predicts the jaw opening of its labels: report the contact width
+            width_px = max(width_px - self.label_open_margin_m * focal / tcp_depth, 1.0)
+        height_px = self.jaw_size_m * focal / tcp_depth
+        rect = GraspRectangle(u, v, rect_crop.angle, width_px, height_px, quality).normalized()
+        grasp = rectangle_to_grasp(rect, tcp_depth, intrinsics)
+        if grasp.width > self.max_width_m:
+            grasp = dataclasses.replace(grasp, width=self.max_width_m)
+        return Grasp2D3D(rect, quality, grasp, surface, crop.instance_id)
+
+    def crop_grasps(self, rects: Sequence[GraspRectangle], crop: Crop, depth: np.ndarray, labels: np.ndarray | None,
+                    intrinsics: CameraIntrinsics) -> list[Grasp2D3D]:
+        """`grasp` of each of a crop's rectangles (the surface depths of all of them in one call)."""
+        if not rects:
+            return []
+        centres = np.array([crop.window.to_full(r.u, r.v) for r in rects], np.float64)  # (N, 2) image u, v
+        surfaces = self.surface_depths(depth, centres[:, 0], centres[:, 1], labels, crop.instance_id)
+        return [g for g in (self.grasp(r, crop, intrinsics, float(z)) for r, z in zip(rects, surfaces))
+                if g is not None]
+
+    def refined_widths(self, grasps: Sequence[Grasp2D3D], labels: np.ndarray, intrinsics: CameraIntrinsics,
+                       boxes: Boxes | None = None) -> list[Grasp2D3D]:
+        """Each instance grasp whose width is wider than its instance mask's chord along the closing axis through
+        its centre (`clearance.mask_chord_px`) gets that chord as its width (the rectangle's and the 3D grasp's, at
+        the same TCP depth); the others, and grasps without an instance, are kept as they are."""
+        out: list[Grasp2D3D] = []
+        masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
+        for g in grasps:
+            if g.instance_id < 0:
+                out.append(g)
+                continue
+            if g.instance_id not in masks:
+                masks[g.instance_id] = local_mask(labels, g.instance_id, boxes)
+            mask, origin = masks[g.instance_id]
+            rect = g.rectangle
+            chord = mask_chord_px(mask, rect.u - origin[0], rect.v - origin[1], rect.axis())
+            if not 0.0 < chord < rect.width:
+                out.append(g)
+                continue
+            narrower = dataclasses.replace(rect, width=chord)
+            grasp = rectangle_to_grasp(narrower, float(g.grasp.position[2]), intrinsics)
+            if grasp.width > self.max_width_m:
+                grasp = dataclasses.replace(grasp, width=self.max_width_m)
+            out.append(Grasp2D3D(narrower, g.quality, grasp, g.surface_depth_m, g.instance_id))
+        return out
