@@ -38,7 +38,7 @@ test: setup
 	$(VENV_ABS)/bin/pytest $(PYTEST_ARGS)
 
 bench: setup
-	$(VENV_ABS)/bin/graspseg-bench-sim --json docs/benchmarks/sim_bridge.json
+	$(VENV_ABS)/bin/graspseg-bench-sim --json benchmarks/results/sim_bridge.json
 
 clean:
 	rm -rf build install log graspseg_ros.egg-info $(VENV)

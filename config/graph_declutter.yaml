@@ -4,20 +4,20 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
-    parameters: {capture_rate: 0.0, real_time_factor: 0.0, scene: {num_objects: 1}}
+    params: [sim_bridge.yaml]
+    parameters: {capture_rate_hz: 0.0, real_time_factor: 0.0, scene: {num_objects: 1}}
   - name: segmentation
     executable: segmentation
     params: [segmentation.yaml]
   - name: grasp_detection
     executable: grasp_detection
-    params: [grasping.yaml]
+    params: [grasp_detection.yaml]
   - name: object_grasp_matching
     executable: object_grasp_matching
     params: [object_grasp_matching.yaml]
   - name: arm_execution
     executable: arm_execution
-    params: [arm.yaml]
+    params: [arm_execution.yaml]
   - name: declutter
     executable: declutter
     params: [declutter.yaml]

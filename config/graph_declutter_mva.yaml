@@ -3,17 +3,17 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
-    parameters: {capture_rate: 0.0, real_time_factor: 0.0, scene: {num_objects: 1}}
+    params: [sim_bridge.yaml]
+    parameters: {capture_rate_hz: 0.0, real_time_factor: 0.0, scene: {num_objects: 1}}
   - name: segmentation
     executable: segmentation
     params: [segmentation.yaml]
   - name: monozone_view_alignment
     executable: monozone_view_alignment
-    params: [monozone.yaml]
+    params: [monozone_view_alignment.yaml]
   - name: arm_execution
     executable: arm_execution
-    params: [arm.yaml]
+    params: [arm_execution.yaml]
   - name: declutter
     executable: declutter
     params: [declutter.yaml]

@@ -2,7 +2,7 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
+    params: [sim_bridge.yaml]
     required: true
   - name: segmentation
     executable: segmentation
@@ -10,7 +10,7 @@ nodes:
     required: true
   - name: grasp_detection
     executable: grasp_detection
-    params: [grasping.yaml]
+    params: [grasp_detection.yaml]
     required: true
   - name: object_grasp_matching
     executable: object_grasp_matching

@@ -2,8 +2,8 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
-    parameters: {capture_rate: 0.0, real_time_factor: 0.0}
+    params: [sim_bridge.yaml]
+    parameters: {capture_rate_hz: 0.0, real_time_factor: 0.0}
     required: true
   - name: segmentation
     executable: segmentation
@@ -11,9 +11,9 @@ nodes:
     required: true
   - name: monozone_view_alignment
     executable: monozone_view_alignment
-    params: [monozone.yaml]
+    params: [monozone_view_alignment.yaml]
     required: true
   - name: arm_execution
     executable: arm_execution
-    params: [arm.yaml]
+    params: [arm_execution.yaml]
     required: true

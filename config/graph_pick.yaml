@@ -2,9 +2,9 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
+    params: [sim_bridge.yaml]
     required: true
   - name: arm_execution
     executable: arm_execution
-    params: [arm.yaml]
+    params: [arm_execution.yaml]
     required: true

@@ -2,7 +2,7 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
+    params: [sim_bridge.yaml]
     required: true
   - name: segmentation
     executable: segmentation

@@ -2,5 +2,5 @@
 nodes:
   - name: sim_bridge
     executable: sim_bridge
-    params: [sim.yaml]
+    params: [sim_bridge.yaml]
     required: true

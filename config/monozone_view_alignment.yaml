@@ -50,17 +50,17 @@
         finger_segments: 4  # slices of a finger checked, each as thick as its thicker end (the finger flares from its tip to the palm; 1: one slice as thick as the base)
         tolerance_m: 0.004  # surfaces this much above what a part must reach still pass (depth noise)
         unseen_blocks: true  # a finger coming down past the image border blocks (what the camera cannot see may be in the way)
-      width_margin_m: 0.02  # objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
-      top_band_m: 0.03  # an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)
-      weights: ""  # checkpoint: '' = the shipped grasp_net_lite_context.pt, a shipped file name (grasp_net_context.pt, grasp_net_dense.pt, ...; weights/README.md) or a path
-      mode: instances  # instances: each segmented instance cut out; scene: the whole image (instances | scene)
-      scene_mode: centre  # scene mode's windows: one crop at the image centre, or tiles over the whole image (centre | tiles)
-      refine_width: false  # instance mode: a grasp wider than its instance mask's chord along its closing axis gets the chord as its width
-      test_time_flips: 1  # the net also sees each crop mirrored (2: left-right, 4: and top-bottom), the maps averaged back (1 | 2 | 4)
-      threads: 2  # torch threads
-      precision: auto  # auto: bf16 only where the CPU has native bf16 (AVX512-BF16 / AMX), else float32 (auto | bf16 | fp32)
-      network_graph: auto  # auto: in float32 the crops one by one, the encoder a oneDNN-fused graph (the same maps); eager: the batch at once (auto | fused | eager)
-      warmup_runs: 1  # net runs on a blank crop at start-up
+      width_margin_m: 0.02  # mask_geometry: objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
+      top_band_m: 0.03  # mask_geometry: an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)
+      weights: ""  # net: the checkpoint, '' = the shipped grasp_net_lite_context.pt, a shipped file name (grasp_net_context.pt, grasp_net_dense.pt, ...; weights/README.md) or a path
+      mode: instances  # net: instances: each segmented instance cut out; scene: the whole image (instances | scene)
+      scene_mode: centre  # net: scene mode's windows: one crop at the image centre, or tiles over the whole image (centre | tiles)
+      refine_width: false  # net, instance mode: a grasp wider than its instance mask's chord along its closing axis gets the chord as its width
+      test_time_flips: 1  # net: the net also sees each crop mirrored (2: left-right, 4: and top-bottom), the maps averaged back (1 | 2 | 4)
+      threads: 2  # net: torch threads
+      precision: auto  # net: auto = bf16 only where the CPU has native bf16 (AVX512-BF16 / AMX), else float32 (auto | bf16 | fp32)
+      network_graph: auto  # net: auto = in float32 the crops one by one, the encoder a oneDNN-fused graph (the same maps); eager: the batch at once (auto | fused | eager)
+      warmup_runs: 1  # net: runs of the net on a blank crop at start-up
     max_image_pixels: 12582912  # larger images are refused with a warning
     trigger_capture: true  # call /sim/capture for each view; false: take the camera's next frame
     capture_timeout_s: 20.0  # for one capture's depth, pose and instances, retries included

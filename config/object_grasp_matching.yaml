@@ -9,6 +9,7 @@
       contact_tolerance_px: 6  # a jaw contact this far off the instance's mask still counts as on it
       iou_threshold: 0.4  # least IoU of the grasp rectangle with the object's box (the keypoint paper's rule; the closest box centre wins)
     selection:
-      method: isolated_first  # selection method: objects with their grasps -> the one grasp to execute (isolated_first | closest_to_camera | best_quality)
+      method: isolated_first  # selection method: objects with their grasps -> the one grasp to execute (isolated_first | closest_to_camera | best_quality | largest_first)
       depth_tie_m: 0.005  # objects this much farther than the closest one still tie with it
+      min_pixels: 0  # objects covering fewer pixels are never chosen
     max_image_pixels: 12582912  # larger images are refused with a warning

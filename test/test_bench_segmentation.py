@@ -1,5 +1,5 @@
 """`graspseg-bench-segmentation` runs end to end on two rendered scenes and writes its figures for every clustering
-mode (the real run is recorded in docs/benchmarks.md)."""
+mode (the real run is recorded in docs/results.md)."""
 from __future__ import annotations
 
 import json

@@ -55,7 +55,7 @@ def test_every_node_executable_is_installed_where_ros2_run_looks(workspace):
     marker = workspace / "install" / "graspseg_ros" / "share" / "ament_index" / "resource_index" / "packages"
     assert (marker / "graspseg_ros").exists()
     share = workspace / "install" / "graspseg_ros" / "share" / "graspseg_ros"
-    assert (share / "config" / "sim.yaml").exists() and (share / "weights" / "fast_uois.pt").exists()
+    assert (share / "config" / "sim_bridge.yaml").exists() and (share / "weights" / "fast_uois.pt").exists()
 
 
 @pytest.mark.parametrize("name", node_executables())

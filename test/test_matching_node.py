@@ -39,7 +39,7 @@ def grasp(u: float, v: float, angle: float, width: float, quality: float, hdr) -
 @pytest.fixture(scope="module")
 def matcher(module_domain_id, launch_graph, request):
     graph = graph_from_dict({"nodes": [{"name": "object_grasp_matching", "executable": "object_grasp_matching",
-                                        "params": ["grasping.yaml"], "required": True}]})
+                                        "params": ["object_grasp_matching.yaml"], "required": True}]})
     with launch_graph(graph, module_domain_id, None, None, "matching_test") as s:
         objects: list[ObjectGraspsArray] = []
         selected: list[Grasp] = []

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from graspseg_ros.runtime import precision
-from graspseg_ros.grasping.detector import GraspDetector
+from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
@@ -35,7 +35,7 @@ def test_segmenter_and_detector_default_to_auto(monkeypatch, native):
     monkeypatch.setattr(precision, "native_bf16", lambda: native)
     seg = FastUOISSegmenter(SegmentationUNet(UNetConfig(base_channels=4, depth=2, groups=2, max_channels=8)),
                             inference_size=(32, 24), threads=None, warmup_runs=0)
-    det = GraspDetector(GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)), crop_size=32, threads=None,
-                        warmup_runs=0)
+    det = GraspNetMaps(GraspNet(GraspNetConfig(channels=(4, 8, 8, 8), num_residual=1)), crop_size=32, threads=None,
+                       warmup_runs=0)
     assert seg.bf16 is native and det.bf16 is native
     assert FastUOISSegmenter(seg.model, inference_size=(32, 24), threads=None, warmup_runs=0, bf16="fp32").bf16 is False

@@ -1,5 +1,5 @@
 """The shipped segmentation checkpoints load with weights_only=True, say how they were made, and segment held-out
-sim scenes (test-split objects) well above chance. The benchmark (docs/benchmarks.md) is the real measure; this
+sim scenes (test-split objects) well above chance. The benchmark (docs/results.md) is the real measure; this
 guards against a broken or swapped file."""
 from __future__ import annotations
 

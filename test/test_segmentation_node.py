@@ -21,7 +21,7 @@ OVERRIDES = {"sim_bridge": {"capture_rate_hz": 0.0, "scene.num_objects": 5, "sce
                             "scene.split": "test", "scene.source": "mixed", "scene.settle_time_s": 1.0},
              # a 'huge' frame must still fit through the transport to reach the node: lower the node's limit
              "segmentation": {"max_image_pixels": 1_000_000}}
-# Floor for one uncluttered scene. The benchmark's mean over held-out clutter is the real measure (docs/benchmarks.md);
+# Floor for one uncluttered scene. The benchmark's mean over held-out clutter is the real measure (docs/results.md);
 # one scene may lose an object to an occluded fragment or a bad split, which costs ~0.2 of F on 5 objects.
 MIN_OVERLAP_F = 0.75
 

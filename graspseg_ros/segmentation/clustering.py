@@ -34,7 +34,7 @@ Cost: GMS is S x N work per step (S seeds, N votes), so the time is roughly prop
 ``tolerance`` > 0 (e.g. 1e-4 m) lets converged runs stop early, which roughly halved the time of every mode on
 synthetic scenes with identical labels. ``seed_spacing`` > 0 thins the seeds in vote space before GMS (seeds that
 start within one kernel width of each other reach the same mode): our addition, off in the paper's configuration,
-on (sigma) in the segmentation node's default, and benchmarked both ways (docs/benchmarks.md). ``density_spread`` > 0
+on (sigma) in the segmentation node's default, and benchmarked both ways (docs/results.md). ``density_spread`` > 0
 (also ours, on in the node: `TUNED_CLUSTERING`) leaves the votes that jump between neighbouring pixels out of the
 density the GMS climbs (`vote_spread`), so they no longer bridge neighbouring objects; they are still labelled.
 """
