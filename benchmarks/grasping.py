@@ -42,7 +42,6 @@ import numpy as np
 from graspseg_benchmarks.grasp_setup import add_methods_option, node_choice, node_gripper, parse_methods
 from graspseg_benchmarks.sim import write_figures
 from graspseg_ros.gripper import PANDA_HAND
-from graspseg_ros.grasping.clearance import ClearanceConfig
 from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGHTS
 from graspseg_ros.grasping.methods import mask_geometry, net
 from graspseg_ros.perception.pipeline import PerceptionPipeline
@@ -53,7 +52,6 @@ from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 # shared and its speed varies by 1.3-2 x from hour to hour; a pipeline's total over the reference's time in the same
 # run is a figure that compares across hours
 HOST_REFERENCE_WEIGHTS = "grasp_net_context.pt"
-OPEN_MARGIN_M = ClearanceConfig().open_margin_m  # how much wider than a grasp the arm opens the hand
 
 
 def crop_times(detector, runs: int = 30) -> list[float]:
@@ -74,10 +72,10 @@ def stats(values: list[float]) -> dict[str, float]:
     return {"median": float(np.median(arr)), "p90": float(np.percentile(arr, 90)), "n": len(values)}
 
 
-def trial_opening(grasp, gripper=PANDA_HAND, open_margin_m: float = OPEN_MARGIN_M) -> float:
+def trial_opening(grasp, gripper=PANDA_HAND) -> float:
     """The pre-grasp opening (m) a trial of ``grasp`` uses: its width + the pick planner's open margin, at most the
     hand's opening."""
-    return min(grasp.width_m + open_margin_m, gripper.max_opening_m)
+    return gripper.opening_for(grasp.width_m)
 
 
 def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int) -> dict:

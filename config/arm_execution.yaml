@@ -24,7 +24,6 @@
       lift_height_m: 0.15  # straight up in the base frame after closing
       approach_speed_mps: 0.08  # peak TCP speed of the straight approach
       lift_speed_mps: 0.15  # peak TCP speed of the lift and the place-back
-      open_margin_m: 0.02  # the jaws open to the grasp width plus this (at most the hand's opening)
       grip_effort_n: 40.0  # force limit per finger when closing
       empty_width_m: 0.004  # jaws closed further than this hold nothing
       early_contact_distance_m: 0.03  # finger contact further than this before the grasp pose is a collision on approach
@@ -44,3 +43,4 @@
       pad_width_m: 0.02  # the finger pads' contact width across the closing axis (a grasp rectangle's height)
       palm_length_m: 0.2  # the palm's footprint along the closing axis
       palm_width_m: 0.048  # the palm's footprint across the closing axis
+      open_margin_m: 0.02  # the hand opens this much wider than a grasp's width before it goes down (at most max_opening_m); the clearance check tests that opening

@@ -46,7 +46,6 @@
       collision_check: true  # drop grasps whose open fingers or palm would meet a surface on the way down (turned about their centre first, instance mode)
       search_when_blocked: false  # with collision_check, an instance left without a grasp gets the best of its mask's chords (every 15 degrees) that the hand fits
       clearance:
-        open_margin_m: 0.02  # how much wider than the grasp width the arm opens the hand (the fingers are checked at that opening, at most the hand's largest)
         finger_segments: 4  # slices of a finger checked, each as thick as its thicker end (the finger flares from its tip to the palm; 1: one slice as thick as the base)
         tolerance_m: 0.004  # surfaces this much above what a part must reach still pass (depth noise)
         unseen_blocks: true  # a finger coming down past the image border blocks (what the camera cannot see may be in the way)
@@ -76,3 +75,4 @@
       pad_width_m: 0.02  # the finger pads' contact width across the closing axis (a grasp rectangle's height)
       palm_length_m: 0.2  # the palm's footprint along the closing axis
       palm_width_m: 0.048  # the palm's footprint across the closing axis
+      open_margin_m: 0.02  # the hand opens this much wider than a grasp's width before it goes down (at most max_opening_m); the clearance check tests that opening

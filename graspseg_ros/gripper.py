@@ -22,12 +22,20 @@ class GripperSpec:
                                        "rectangle's height)")
     palm_length_m: float = setting(0.20, "the palm's footprint along the closing axis")
     palm_width_m: float = setting(0.048, "the palm's footprint across the closing axis")
+    open_margin_m: float = setting(0.02, "the hand opens this much wider than a grasp's width before it goes down "
+                                         "(at most max_opening_m); the clearance check tests that opening")
+
+    def opening_for(self, width_m: float) -> float:
+        """The opening (m) the hand goes down with for a grasp of contact width ``width_m``."""
+        return min(width_m + self.open_margin_m, self.max_opening_m)
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"gripper {f.name} must be a finite length > 0 m, got {value!r}")
+            least = 0.0 if f.name == "open_margin_m" else math.ulp(0.0)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= least):
+                raise ValueError(f"gripper {f.name} must be a finite length {'>=' if least == 0 else '>'} 0 m, "
+                                 f"got {value!r}")
         if self.finger_base_thickness_m < self.finger_thickness_m:
             raise ValueError("gripper finger_base_thickness_m must be at least finger_thickness_m")
 

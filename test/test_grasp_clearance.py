@@ -52,7 +52,7 @@ def test_invalid_depth_never_blocks_and_bad_sizes_are_refused() -> None:
     assert gripper_fits(d, INTR, RECT, TCP, WIDTH)
     assert blocking_depth(np.full((480, 640), np.nan), INTR, RECT, TCP, WIDTH) == (-np.inf, "")
     with pytest.raises(ValueError):
-        ClearanceConfig(open_margin_m=-0.01)
+        ClearanceConfig(tolerance_m=-0.01)
 
 
 def test_a_finger_past_the_image_border_blocks_unless_told_otherwise() -> None:

@@ -131,7 +131,7 @@ def test_a_nodes_gripper_and_clearance_parameters_reach_the_check() -> None:
     from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 
     values = {"gripper.finger_thickness_m": 0.01, "gripper.palm_width_m": 0.05,
-              "grasp_detection.clearance.tolerance_m": 0.002, "grasp_detection.clearance.open_margin_m": 0.015}
+              "grasp_detection.clearance.tolerance_m": 0.002, "gripper.open_margin_m": 0.015}
     hand = settings.from_parameters(GripperSpec, values, "gripper.")
     check = registry.choice("grasp_detection", values).build(gripper=hand).clearance
     assert check.hand.finger_thickness_m == 0.01 and check.hand.palm_width_m == 0.05

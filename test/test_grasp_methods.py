@@ -70,7 +70,7 @@ def test_wrong_values_are_clear_value_errors():
                           ({"grasp_detection.top_k": 0}, "top_k"),
                           ({"grasp_detection.quality_threshold": 1.5}, "quality_threshold"),
                           ({"grasp_detection.instance_order": "random"}, "instance_order"),
-                          ({"grasp_detection.clearance.open_margin_m": -0.01}, "open_margin_m"),
+                          ({"grasp_detection.clearance.tolerance_m": -0.01}, "tolerance_m"),
                           ({"grasp_detection.top_band_m": -0.01}, "top_band_m"),
                           ({"grasp_detection.method": "net", "grasp_detection.test_time_flips": 3}, "test_time_flips"),
                           ({"grasp_detection.method": "net", "grasp_detection.mode": "everywhere"}, "mode")):

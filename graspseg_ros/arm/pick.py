@@ -144,7 +144,7 @@ class Arm:
                  pick: PickConfig = PickConfig(), gripper: GripperSpec = PANDA_HAND, log: Any = LOG) -> None:
         self.io, self.kin, self.home = io, robot.kin, robot.home
         self.config, self.pick, self.log = config, pick, log
-        self.max_opening = gripper.max_opening_m
+        self.gripper, self.max_opening = gripper, gripper.max_opening_m
         self.release_tries = max(int(pick.release_tries), 1)
         self.base_frames = {config.base_frame or robot.base_link, robot.base_link, contract.WORLD_FRAME}
         self.camera_frame = config.camera_frame
@@ -266,7 +266,7 @@ class Arm:
             raise StageFailure(pregrasp.reason, pregrasp.message)
         before = self.io.objects()
         feedback("open")
-        self.grip(min(width + cfg.open_margin_m, self.max_opening), cfg.grip_effort_n)
+        self.grip(self.gripper.opening_for(width), cfg.grip_effort_n)
         self.run_path(pregrasp, feedback)
 
         _, q = self.io.joint_state()

@@ -40,7 +40,6 @@ class PickConfig:
     lift_height_m: float = setting(0.15, "straight up in the base frame after closing")
     approach_speed_mps: float = setting(0.08, "peak TCP speed of the straight approach")
     lift_speed_mps: float = setting(0.15, "peak TCP speed of the lift and the place-back")
-    open_margin_m: float = setting(0.02, "the jaws open to the grasp width plus this (at most the hand's opening)")
     grip_effort_n: float = setting(40.0, "force limit per finger when closing")
     empty_width_m: float = setting(0.004, "jaws closed further than this hold nothing")
     early_contact_distance_m: float = setting(0.03, "finger contact further than this before the grasp pose is a "

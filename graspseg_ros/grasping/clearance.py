@@ -41,8 +41,6 @@ from graspseg_ros.settings import setting
 class ClearanceConfig:
     """The check's own settings (the hand's sizes come from a `GripperSpec`)."""
 
-    open_margin_m: float = setting(0.02, "how much wider than the grasp width the arm opens the hand (the fingers "
-                                         "are checked at that opening, at most the hand's largest)")
     finger_segments: int = setting(4, "slices of a finger checked, each as thick as its thicker end (the finger "
                                       "flares from its tip to the palm; 1: one slice as thick as the base)")
     tolerance_m: float = setting(0.004, "surfaces this much above what a part must reach still pass (depth noise)")
@@ -50,10 +48,8 @@ class ClearanceConfig:
                                         "see may be in the way)")
 
     def __post_init__(self) -> None:
-        for name in ("open_margin_m", "tolerance_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
+        if not (math.isfinite(self.tolerance_m) and self.tolerance_m >= 0):
+            raise ValueError(f"tolerance_m must be a finite value >= 0 m, got {self.tolerance_m}")
         if int(self.finger_segments) != self.finger_segments or self.finger_segments < 1:
             raise ValueError(f"finger_segments must be an integer >= 1, got {self.finger_segments}")
 
@@ -69,7 +65,7 @@ class GripperClearance:
 
     @property
     def open_margin_m(self) -> float:
-        return self.config.open_margin_m
+        return self.hand.open_margin_m
 
     def finger_slices(self) -> list[tuple[float, float]]:
         """(thickness m, height m of its lower end above the TCP) of each checked slice of a finger, tip first: the
@@ -133,7 +129,7 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     centre = to_axial_map(centre_image, tcp_depths, intrinsics, reference_m)  # the TCP's lateral position
     angle = np.array([r.angle for r in rects], np.float64)
     axis = np.stack([np.cos(angle), np.sin(angle)], axis=1)
-    opening = np.minimum(widths + clearance.config.open_margin_m, clearance.hand.max_opening_m)
+    opening = np.minimum(widths + clearance.hand.open_margin_m, clearance.hand.max_opening_m)
     px_per_m = f / reference_m
     slices = clearance.finger_slices()
     k = 2 * len(slices) + 1
