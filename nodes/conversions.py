@@ -155,6 +155,19 @@ def depth_frame(depth: Image, info: CameraInfo | None, max_pixels: int) -> tuple
     return metres, intr
 
 
+def instance_labels(msg: Image, shape: tuple[int, int]) -> np.ndarray:
+    """The instance image ``msg`` (mono16, 0 = no object) as int32 labels of the depth's ``shape`` (H, W); InputError
+    says what is wrong."""
+    try:
+        labels = np.array(image_array(msg)).astype(np.int32)
+    except ValueError as exc:
+        raise InputError(f"instance image: {exc}") from None
+    if labels.shape != tuple(shape):
+        raise InputError(f"instances {labels.shape[::-1]} do not match the depth {tuple(shape)[::-1]}")
+    return labels
+
+
+
 # ----------------------------------------------------------------------------------------------------------- grasps
 def grasp_msg(rect: Any, position: Sequence[float], quaternion_xyzw: Sequence[float], width_m: float, quality: float,
               instance_id: int, hdr: Header) -> Any:

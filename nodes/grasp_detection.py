@@ -20,8 +20,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
 from graspseg_interfaces.msg import GraspArray
-from graspseg_nodes.conversions import InputError, depth_frame, image_msg, remember
-from graspseg_nodes.grasp_messages import grasp_arrays, grasp_markers, instance_labels
+from graspseg_nodes.conversions import InputError, depth_frame, image_msg, instance_labels, remember
+from graspseg_nodes.grasp_messages import grasp_arrays, grasp_markers
 from graspseg_nodes.io_settings import ImageNodeConfig
 from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
 from graspseg_ros import contract

@@ -1,29 +1,14 @@
-"""The perception nodes' messages: an instance image as labels, grasp candidates as the GraspArray, PoseArray and
-MarkerArray the grasp_detection node publishes."""
+"""The grasp_detection node's messages: grasp candidates as the GraspArray, PoseArray and MarkerArray it publishes."""
 from __future__ import annotations
 
 from typing import Any, Sequence
 
-import numpy as np
 from geometry_msgs.msg import PoseArray
-from sensor_msgs.msg import Image
 from std_msgs.msg import Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from graspseg_interfaces.msg import GraspArray
-from graspseg_nodes.conversions import InputError, grasp_msg, image_array, pose_msg
-
-
-def instance_labels(msg: Image, shape: tuple[int, int]) -> np.ndarray:
-    """The instance image ``msg`` (mono16, 0 = no object) as int32 labels of the depth's ``shape`` (H, W); InputError
-    says what is wrong."""
-    try:
-        labels = np.array(image_array(msg)).astype(np.int32)
-    except ValueError as exc:
-        raise InputError(f"instance image: {exc}") from None
-    if labels.shape != tuple(shape):
-        raise InputError(f"instances {labels.shape[::-1]} do not match the depth {tuple(shape)[::-1]}")
-    return labels
+from graspseg_nodes.conversions import grasp_msg, pose_msg
 
 
 def grasp_arrays(grasps: Sequence[Any], hdr: Header) -> tuple[GraspArray, PoseArray]:

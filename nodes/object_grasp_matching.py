@@ -19,7 +19,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
-from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, image_array, remember
+from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, instance_labels, remember
 from graspseg_nodes.io_settings import ImageInputConfig
 from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
 from graspseg_ros import contract
@@ -80,12 +80,7 @@ class ObjectGraspMatchingNode(Node):
     def process(self, grasps: GraspArray, labels_msg: Image, depth: Image) -> ObjectGraspsArray:
         """Match, summarise, select and publish one frame; returns the per-object message."""
         metres, intr = depth_frame(depth, self._info, self.max_pixels)
-        try:
-            labels = np.array(image_array(labels_msg)).astype(np.int32)
-        except ValueError as exc:
-            raise InputError(f"instance image: {exc}") from None
-        if labels.shape != metres.shape:
-            raise InputError(f"instances {labels.shape[::-1]} do not match the depth {metres.shape[::-1]}")
+        labels = instance_labels(labels_msg, metres.shape)
         candidates = [grasp_candidate(g) for g in grasps.grasps]
         objects = self.pipeline.match(Frame(metres, intr), labels, candidates)
         out = ObjectGraspsArray(header=grasps.header)

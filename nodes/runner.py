@@ -129,13 +129,6 @@ def declare_settings(node: Node, infos: Sequence[SettingInfo]) -> dict[str, Any]
     return values
 
 
-def declare_parameters(node: Node, parameters: dict[str, Any]) -> dict[str, Any]:
-    """Declare every (name, default) of ``parameters`` on ``node`` and return the values in effect."""
-    for name, default in parameters.items():
-        node.declare_parameter(name, default)
-    return {name: node.get_parameter(name).value for name in parameters}
-
-
 class ThrottledWarnings:
     """At most one warning every ``period`` s per kind of message (its first 48 characters)."""
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
 COPY = ["package.xml", "setup.py", "setup.cfg", "resource", "graspseg_ros", "nodes", "sim_bridge", "benchmarks", "config",

@@ -17,6 +17,8 @@ from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.launch import graph_from_dict
 
+pytestmark = pytest.mark.integration
+
 INTR = CameraIntrinsics.realsense_d435(160, 120)
 
 

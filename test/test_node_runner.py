@@ -1,5 +1,6 @@
 """graspseg_nodes.runner: a node built by run_node stops cleanly on SIGINT / SIGTERM, in one thread, with rc 0 and its
-clean-up run, also when the signal arrives while the node is still being built."""
+clean-up run, also when the signal arrives while the node is still being built; declare_settings declares typed
+settings as parameters and reads back what --ros-args give."""
 from __future__ import annotations
 
 import os
@@ -49,6 +50,7 @@ def read_until(proc: subprocess.Popen, word: str) -> list[str]:
     return lines
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("number, threads", [(signal.SIGINT, 1), (signal.SIGTERM, 1), (signal.SIGINT, 4)])
 def test_a_stop_signal_ends_the_node_cleanly(number, threads, domain_id):
     proc = start(0.0, threads, domain_id)
@@ -67,6 +69,7 @@ def test_a_stop_signal_ends_the_node_cleanly(number, threads, domain_id):
     assert took < 10.0  # seen within one executor turn (0.1 s) plus the shutdown
 
 
+@pytest.mark.integration
 def test_a_stop_during_start_up_ends_the_node_once_built(domain_id):
     proc = start(1.5, 1, domain_id)
     try:
@@ -98,3 +101,29 @@ def test_interrupt_on_stop_raises_keyboard_interrupt_and_restores_the_handlers()
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(1.0)
     assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_declare_settings_types_defaults_help_and_overrides(domain_id):
+    import rclpy
+    from rcl_interfaces.msg import ParameterType
+
+    from graspseg_nodes.runner import declare_settings
+    from graspseg_ros.settings import SettingInfo
+
+    infos = [SettingInfo("a.width_m", float, None, 0.5, "a width", None),
+             SettingInfo("views_m", tuple, float, (), "views", None),
+             SettingInfo("tilts_deg", tuple, float, (15.0, 30.0), "tilts", None),
+             SettingInfo("mode", str, None, "fast", "how", ("fast", "slow"))]
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id,
+               args=["x", "--ros-args", "-p", "a.width_m:=2", "-p", "views_m:=[0.1, -0.2]"])
+    try:
+        node = rclpy.create_node("settings_probe", context=context)
+        values = declare_settings(node, infos)
+        assert values == {"a.width_m": 2, "views_m": (0.1, -0.2), "tilts_deg": (15.0, 30.0), "mode": "fast"}
+        descriptor = node.describe_parameter("mode")
+        assert descriptor.type == ParameterType.PARAMETER_STRING and "One of: fast, slow." in descriptor.description
+        assert node.describe_parameter("views_m").type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

@@ -16,6 +16,8 @@ from graspseg_ros import contract
 from graspseg_ros.camera_model import metres_to_16uc1
 from graspseg_ros.segmentation.metrics import evaluate
 
+pytestmark = pytest.mark.integration
+
 # An uncluttered 5-object scene of held-out (test split) objects, seen from the home pose.
 OVERRIDES = {"sim_bridge": {"capture_rate_hz": 0.0, "scene.num_objects": 5, "scene.type": "packed",
                             "scene.split": "test", "scene.source": "mixed", "scene.settle_time_s": 1.0},
