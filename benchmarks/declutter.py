@@ -13,8 +13,11 @@ them into ``--out`` (`graspseg_ros.tasks.declutter.launched`)::
 
 ``--methods STAGE.FIELD=VALUE,...`` (repeatable, one run set each) takes the registry's stages, methods and fields
 (``graspseg-methods``); each goes to every node of the graph that runs the stage. A view alignment other than
-``none`` runs the graph with monozone_view_alignment. Every row records the methods, the git commit, the command,
-the machine and the date. The tool holds no ROS code: it only starts graphs and reads files.
+``none`` runs the graph with monozone_view_alignment. ``--in-process`` runs the same graph's nodes, as configured, in
+this process over one sim instead of launching it (`sim_bridge.inprocess.task`: deterministic, times in sim
+seconds), with the same run folders and rows. Every row records the harness (``graph`` or ``in_process``), the
+methods, the git commit, the command, the machine and the date. The tool holds no ROS code: it starts graphs or the
+in-process harness and reads files.
 """
 from __future__ import annotations
 
@@ -76,6 +79,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("runs/bench_declutter"))
     parser.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("GRASPSEG_BENCH_DOMAIN", DEFAULT_DOMAIN)))
+    parser.add_argument("--in-process", action="store_true",
+                        help="run the graph's nodes in this process over one sim instead of launching the graph "
+                             "(deterministic; attempt and stage times in sim seconds)")
     parser.add_argument("--quiet", action="store_true", help="do not echo the task node's lines")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -115,11 +121,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.max_episode_minutes:
         extra.setdefault("declutter", {})["max_episode_time_s"] = 60.0 * args.max_episode_minutes
     record = provenance(argv)
+    harness = "in_process" if args.in_process else "graph"
     for sc, methods in runs:
         label = run_folder_name(sc, methods)
-        outcome = run_declutter(sc, methods, args.rounds, args.out, label, domain_id=args.domain_id,
-                                place_back=args.place_back_attempts > 0, max_attempts=args.place_back_attempts,
-                                save_images=not args.no_images, echo=None if args.quiet else say, extra=extra)
+        common = dict(place_back=args.place_back_attempts > 0, max_attempts=args.place_back_attempts,
+                      save_images=not args.no_images, echo=None if args.quiet else say, extra=extra)
+        if args.in_process:
+            from sim_bridge.inprocess.task import run_in_process
+
+            outcome = run_in_process(sc, methods, args.rounds, args.out, label, **common)
+        else:
+            outcome = run_declutter(sc, methods, args.rounds, args.out, label, domain_id=args.domain_id, **common)
         m = outcome.metrics
         say(f"{label}: GSR {100 * m['gsr']:.1f} % ({m['successes']}/{m['attempts']}; "
             f"{100 * m['gsr_executed']:.1f} % of executed grasps), DR {100 * m['dr']:.1f} % "
@@ -129,7 +141,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             code = 1
         in_effect = outcome.episodes[0].methods if outcome.episodes else {}  # read back from the nodes
         rows.append({"label": label, "scenario": sc.name, "robot": sc.robot, "methods": methods.record(),
-                     "methods_in_effect": in_effect, "graph": methods.graph, "scenario_params": sc.to_dict(),
+                     "methods_in_effect": in_effect, "graph": methods.graph, "harness": harness,
+                     "scenario_params": sc.to_dict(),
                      "rounds": args.rounds, "metrics": m,
                      "wall_time_s": outcome.wall_time_s, "run_dir": str(outcome.run_dir), "error": outcome.error,
                      **record})
