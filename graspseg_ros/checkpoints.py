@@ -5,6 +5,7 @@ network; writing, reading and checking the file lives here once.
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any, Callable, Mapping, TypeVar
 
@@ -13,6 +14,7 @@ from torch import nn
 
 CHECKPOINT_KEYS = ("state_dict", "config", "metadata")
 M = TypeVar("M", bound=nn.Module)
+C = TypeVar("C")
 
 
 class CheckpointError(ValueError):
@@ -36,6 +38,18 @@ def check_metadata(value: Any, where: str = "metadata") -> None:
         return
     raise ValueError(f"{where} holds a {type(value).__name__}; only str/int/float/bool/None, lists and dicts are "
                      f"allowed so the checkpoint loads with weights_only=True")
+
+
+def config_from_dict(cls: type[C], data: Mapping[str, Any]) -> C:
+    """A model config dataclass from the dict a checkpoint stores (lists back to tuples where the field holds a
+    tuple); ValueError names unknown keys."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(fields)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {sorted(unknown)}; known: {sorted(fields)}")
+    values = {k: tuple(v) if isinstance(v, list) and isinstance(fields[k].default, tuple) else v
+              for k, v in data.items()}
+    return cls(**values)
 
 
 def save_checkpoint(path: str | Path, model: nn.Module, config: Mapping[str, Any],

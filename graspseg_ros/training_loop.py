@@ -23,12 +23,38 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Callable, Mapping
 
 import torch
 from torch import nn
 
+if TYPE_CHECKING:
+    import numpy as np
+
 EMA_FACTOR = 0.98
+
+
+def add_run_arguments(parser: Any) -> None:
+    """The options both trainers take: threads, seed, resume, no progress bar."""
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def start_run(args: Any) -> "np.random.Generator":
+    """Set the process up for training as both trainers do (SIGTERM unwinds, numpy's BLAS on one thread, torch's
+    threads and seed) and return the run's random generator."""
+    import numpy as np
+
+    from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+    from graspseg_ros.runtime.signals import exit_on_sigterm
+
+    exit_on_sigterm()
+    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    return np.random.default_rng(args.seed)
 
 
 def last_checkpoint_path(out: Path) -> Path:

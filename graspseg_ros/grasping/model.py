@@ -54,7 +54,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from graspseg_ros.checkpoints import CHECKPOINT_KEYS, CheckpointError, load_checkpoint, save_checkpoint
+from graspseg_ros.checkpoints import CHECKPOINT_KEYS, CheckpointError, config_from_dict, load_checkpoint, save_checkpoint
 from graspseg_ros.grasping.grasp_maps import angle_bin_centres
 from graspseg_ros.segmentation.model import count_parameters
 
@@ -128,14 +128,7 @@ class GraspNetConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "GraspNetConfig":
         """Config from a dict (as stored in a checkpoint); unknown keys are an error."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown GraspNetConfig keys {sorted(unknown)}; known: {sorted(known)}")
-        values = dict(data)
-        if "channels" in values:
-            values["channels"] = tuple(values["channels"])
-        return cls(**values)
+        return config_from_dict(cls, data)
 
 
 class GraspNetOutput(NamedTuple):

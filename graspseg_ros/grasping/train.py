@@ -36,7 +36,6 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.grasping.context import context_input, with_context
 from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
 from graspseg_ros.grasping.crops import CropWindow
@@ -49,8 +48,8 @@ from graspseg_ros.grasping.model import (QUALITY_LOSSES, GraspNet, GraspNetConfi
 from graspseg_ros.grasping.net_maps import GraspNetMaps
 from graspseg_ros.grasping.rectangles import rectangles_from_array
 from graspseg_ros.segmentation.data import MANIFEST_NAME, list_shards
-from graspseg_ros.runtime.signals import exit_on_sigterm
-from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
+from graspseg_ros.training_loop import (LoopSettings, TrainingState, add_run_arguments, last_checkpoint_path,
+                                        run_training, start_run)
 
 BEST_KEY = "best_val_top1"  # metadata key of the best validation top-1 rectangle accuracy
 
@@ -241,17 +240,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--label-weight", type=float, default=1.0, help="weight of the loss against the labels")
     parser.add_argument("--eval-every", type=int, default=250)
     parser.add_argument("--eval-views", type=int, default=None, help="validation views to score (default: all)")
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=int, default=None, help="use at most this many samples")
-    parser.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
-    parser.add_argument("--no-progress", action="store_true")
+    add_run_arguments(parser)
     args = parser.parse_args(argv)
-    exit_on_sigterm()
-    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
+    rng = start_run(args)
 
     if args.distill_weight < 0 or args.label_weight < 0 or (args.teacher is None and args.label_weight == 0):
         print("--distill-weight and --label-weight must be >= 0, and the label loss needs a weight > 0 without "

@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from graspseg_ros.checkpoints import load_checkpoint, save_checkpoint
+from graspseg_ros.checkpoints import config_from_dict, load_checkpoint, save_checkpoint
 
 BACKGROUND = 0
 TABLE = 1
@@ -97,11 +97,7 @@ class UNetConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "UNetConfig":
         """Config from a dict (as stored in a checkpoint); unknown keys are an error."""
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"unknown UNetConfig keys {sorted(unknown)}; known: {sorted(known)}")
-        return cls(**dict(data))
+        return config_from_dict(cls, data)
 
 
 class ConvGNReLU(nn.Sequential):

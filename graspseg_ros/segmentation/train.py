@@ -28,15 +28,14 @@ import torch
 import torch.nn.functional as F
 from torch.utils.data import ConcatDataset
 
-from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.segmentation.distill import distillation_loss, shrink_unet
 from graspseg_ros.segmentation.losses import LossConfig, total_loss
 from graspseg_ros.segmentation.metrics import evaluate, mean_metrics
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, count_parameters, load_model, save_model
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
 from graspseg_ros.segmentation.data import UOISDataset
-from graspseg_ros.runtime.signals import exit_on_sigterm
-from graspseg_ros.training_loop import LoopSettings, TrainingState, last_checkpoint_path, run_training
+from graspseg_ros.training_loop import (LoopSettings, TrainingState, add_run_arguments, last_checkpoint_path,
+                                        run_training, start_run)
 
 BEST_KEY = "best_val_f"  # metadata key of the best validation overlap F
 
@@ -139,17 +138,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="weight of the distillation loss next to the four losses (needs --teacher)")
     parser.add_argument("--eval-every", type=int, default=500)
     parser.add_argument("--eval-views", type=int, default=40)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--resume", action="store_true", help="continue from <out>.last.pt")
-    parser.add_argument("--no-progress", action="store_true")
+    add_run_arguments(parser)
     args = parser.parse_args(argv)
-    exit_on_sigterm()
-
-    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
+    rng = start_run(args)
     weights = tuple(float(w) for w in args.loss_weights.split(","))
     loss_config = LossConfig(weights=weights)  # validates the four weights
     train_set = ConcatDataset([UOISDataset(root, train=True, seed=args.seed, cache_size=10_000) for root in args.train])
