@@ -42,12 +42,10 @@ from graspseg_nodes.declutter_messages import grasp_outcome, observation, world_
 from graspseg_ros import contract
 from graspseg_ros.settings import setting
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
-from graspseg_ros.tasks.declutter.io import (CameraPose, Capture, GraspOutcome, NodeFailure, Observation, TaskGrasp,
-                                             WorldObject)
+from graspseg_ros.tasks.declutter.io import (RECORDED_FIELDS, CameraPose, Capture, GraspOutcome, NodeFailure,
+                                             Observation, TaskGrasp, WorldObject)
 from graspseg_ros.tasks.declutter.rules import Scenario
 
-# Besides each stage's method, the settings that choose a variant of it (recorded with every episode).
-RECORDED_FIELDS: dict[str, tuple[str, ...]] = {"segmentation": ("seeding",), "view_alignment": ("cps", "gco")}
 GRAPH_NODES = ("sim_bridge", "segmentation", "grasp_detection", "object_grasp_matching", "arm_execution")
 
 

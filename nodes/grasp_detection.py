@@ -20,10 +20,10 @@ from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
 from graspseg_interfaces.msg import GraspArray
-from graspseg_nodes.conversions import InputError, depth_frame, image_msg, instance_labels, remember
+from graspseg_nodes.conversions import depth_frame, image_msg, instance_labels, remember
 from graspseg_nodes.grasp_messages import grasp_arrays, grasp_markers
 from graspseg_nodes.io_settings import ImageNodeConfig
-from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_settings, frame_or_none, run_node
 from graspseg_ros import contract
 from graspseg_ros.gripper import GripperSpec
 from graspseg_ros.node_settings import NodeSettings
@@ -96,14 +96,10 @@ class GraspDetectionNode(Node):
                 remember(self._labels, labels_msg)
             self._warn("waiting for camera_info")
             return
-        try:
-            grasps, metres, labels = self.detect(depth, labels_msg)
-        except InputError as exc:
-            self._warn(f"frame skipped: {exc}")
+        done = frame_or_none(self, self._warn, lambda: self.detect(depth, labels_msg))
+        if done is None:
             return
-        except Exception as exc:  # a frame must never take the node down
-            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
-            return
+        grasps, metres, labels = done
         best_first = sorted(grasps, key=lambda g: -g.quality)
         array, poses = grasp_arrays(best_first, depth.header)
         self.pub_grasps.publish(array)

@@ -12,10 +12,10 @@ Not to be run beside ``object_grasp_matching`` (both publish the selected grasp)
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import Point, PoseStamped
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
@@ -75,20 +75,14 @@ class MonozoneViewAlignmentNode(Node):
 
     def publish(self, header: Any, outcome: AlignmentOutcome) -> None:
         out = ObjectGraspsArray(header=header)
-        result, depth, intr = outcome.result, outcome.frame.depth_m, outcome.frame.intrinsics
-        if result is not None and result.mask.any():
-            rows, cols = np.nonzero(result.mask)
-            entry = ObjectGrasps(instance_id=int(max(result.instance_id, 1)), pixel_count=int(rows.size),
-                                 bbox=RegionOfInterest(x_offset=int(cols.min()), y_offset=int(rows.min()),
-                                                       width=int(cols.max() - cols.min() + 1),
-                                                       height=int(rows.max() - rows.min() + 1)))
-            z = depth[rows, cols]
-            ok = np.isfinite(z) & (z > 0)
-            if ok.any():
-                x = (cols[ok] - intr.cx) * z[ok] / intr.fx
-                y = (rows[ok] - intr.cy) * z[ok] / intr.fy
-                entry.centroid = Point(x=float(x.mean()), y=float(y.mean()), z=float(z[ok].mean()))
-            for g in result.candidates:
+        target = outcome.target()
+        if target is not None:
+            x, y, w, h = target.bbox
+            entry = ObjectGrasps(instance_id=target.instance_id, pixel_count=target.pixel_count,
+                                 bbox=RegionOfInterest(x_offset=x, y_offset=y, width=w, height=h))
+            if math.isfinite(target.centroid_m[0]):
+                entry.centroid = Point(x=target.centroid_m[0], y=target.centroid_m[1], z=target.centroid_m[2])
+            for g in target.candidates:
                 entry.grasps.append(self._grasp_msg(g, header, entry.instance_id))
             out.objects.append(entry)
         self.pub_objects.publish(out)

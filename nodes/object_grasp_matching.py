@@ -19,9 +19,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, RegionOfInterest
 
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGrasps, ObjectGraspsArray
-from graspseg_nodes.conversions import InputError, depth_frame, grasp_candidate, instance_labels, remember
+from graspseg_nodes.conversions import depth_frame, grasp_candidate, instance_labels, remember
 from graspseg_nodes.io_settings import ImageInputConfig
-from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_settings, frame_or_none, run_node
 from graspseg_ros import contract
 from graspseg_ros.node_settings import NodeSettings
 from graspseg_ros.perception.frame import Frame
@@ -70,12 +70,7 @@ class ObjectGraspMatchingNode(Node):
             self._warn("waiting for camera_info")
             return
         grasps, labels, depth = (self._stores[k].pop(stamp) for k in ("grasps", "labels", "depth"))
-        try:
-            self.process(grasps, labels, depth)
-        except InputError as exc:
-            self._warn(f"frame skipped: {exc}")
-        except Exception as exc:  # a frame must never take the node down
-            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
+        frame_or_none(self, self._warn, lambda: self.process(grasps, labels, depth))
 
     def process(self, grasps: GraspArray, labels_msg: Image, depth: Image) -> ObjectGraspsArray:
         """Match, summarise, select and publish one frame; returns the per-object message."""

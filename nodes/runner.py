@@ -6,7 +6,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Self, Sequence
+from typing import Any, Callable, Self, Sequence, TypeVar
 
 import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
@@ -19,6 +19,7 @@ from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_ros.settings import SettingInfo
 
 
+T = TypeVar("T")
 SPIN_PERIOD_S = 0.1  # s: the longest an executor turn waits, so a stop request is seen within this time
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -141,3 +142,17 @@ class ThrottledWarnings:
         if now - self._last.get(key, -math.inf) >= self._period:
             self._last[key] = now
             self._node.get_logger().warn(message)
+
+
+def frame_or_none(node: Node, warn: ThrottledWarnings, work: Callable[[], T]) -> T | None:
+    """``work()``, or None after a throttled warning when the input is bad (`conversions.InputError`) or an error
+    line when anything else fails: a frame never takes the node down."""
+    from graspseg_nodes.conversions import InputError
+
+    try:
+        return work()
+    except InputError as exc:
+        warn(f"frame skipped: {exc}")
+    except Exception as exc:  # a bug in one frame: report it and go on with the next
+        node.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
+    return None

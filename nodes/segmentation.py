@@ -19,7 +19,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from graspseg_interfaces.srv import SegmentDepth
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_nodes.io_settings import ImageNodeConfig
-from graspseg_nodes.runner import ThrottledWarnings, declare_settings, run_node
+from graspseg_nodes.runner import ThrottledWarnings, declare_settings, frame_or_none, run_node
 from graspseg_ros import contract
 from graspseg_ros.node_settings import NodeSettings
 from graspseg_ros.perception.frame import Frame
@@ -35,8 +35,7 @@ class SegmentationNode(Node):
     def __init__(self) -> None:
         super().__init__("segmentation")
         v = declare_settings(self, SETTINGS.infos())
-        choice = SETTINGS.choice("segmentation", v)
-        io = SETTINGS.config("", v)
+        choice, io = SETTINGS.choice("segmentation", v), SETTINGS.config("", v)
         started = time.monotonic()
         self.segmenter = choice.build()
         for note in getattr(self.segmenter, "notes", ()):
@@ -77,14 +76,10 @@ class SegmentationNode(Node):
             self._waiting = msg
             self._warn("waiting for camera_info")
             return
-        try:
-            instances, result, metres = self.segment(msg, self._info)
-        except InputError as exc:
-            self._warn(f"frame skipped: {exc}")
+        done = frame_or_none(self, self._warn, lambda: self.segment(msg, self._info))
+        if done is None:
             return
-        except Exception as exc:  # a frame must never take the node down
-            self.get_logger().error(f"frame failed: {type(exc).__name__}: {exc}")
-            return
+        instances, result, metres = done
         self.pub_instances.publish(instances)
         t = result.timings
         self.get_logger().debug(f"{result.num_instances} instances; network {t['network']:.0f} ms, clustering "

@@ -16,6 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from graspseg_ros.tasks.declutter.rules import add_scene_arguments
+
 
 def write_snapshot(out_dir: Path, capture: object) -> dict:
     """Write one capture (graspseg_nodes.capture_client.CaptureMessages) to ``out_dir``; returns the summary."""
@@ -53,11 +55,7 @@ def write_snapshot(out_dir: Path, capture: object) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folder")
-    parser.add_argument("--robot", default="panda", choices=["panda", "ur5"])
-    parser.add_argument("--objects", type=int, default=20, help="objects in the pile (1..100)")
-    parser.add_argument("--scene", default="pile", choices=["pile", "packed"])
-    parser.add_argument("--seed", type=int, default=0)
+    add_scene_arguments(parser)
     parser.add_argument("--domain-id", type=int, default=int(os.environ.get("GRASPSEG_DEMO_DOMAIN", "57")))
     parser.add_argument("--timeout", type=float, default=180.0, help="seconds before giving up")
     args = parser.parse_args(argv)

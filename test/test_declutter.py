@@ -591,7 +591,7 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
 
 @pytest.mark.integration
 def test_node_dying_mid_episode_ends_it_with_a_failure_record(tmp_path: Path, domain_id: int) -> None:
-    from graspseg_ros.launch.launcher import GraphProcess
+    from graspseg_ros.launch import GraphProcess
 
     overrides = graph_overrides(Scenario("pile", "packed", 4, split="train", object_source="primitives", seed=5),
                                 MethodSet(), 1, tmp_path, "dies", save_images=False,

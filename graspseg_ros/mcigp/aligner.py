@@ -16,6 +16,7 @@ One `MonozoneAligner.align_and_detect`:
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -57,6 +58,18 @@ class CameraIO(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class AlignmentTarget:
+    """The object a request detected on, as the alignment reports it: instance id (at least 1), pixel count, box
+    (x, y, w, h) px, the mean of its mask's valid points (camera frame, m; NaN without any) and its candidates."""
+
+    instance_id: int
+    pixel_count: int
+    bbox: tuple[int, int, int, int]
+    centroid_m: tuple[float, float, float]
+    candidates: list[Grasp2D3D]
+
+
 @dataclass
 class AlignmentOutcome:
     """One request: the frame the result belongs to (the grasp is in its camera frame), its labels (None: nothing
@@ -73,6 +86,23 @@ class AlignmentOutcome:
     @property
     def grasp(self) -> Grasp2D3D | None:
         return None if self.result is None else self.result.grasp
+
+    def target(self) -> AlignmentTarget | None:
+        """The target object (None: no target mask)."""
+        result = self.result
+        if result is None or not result.mask.any():
+            return None
+        rows, cols = np.nonzero(result.mask)
+        intr, z = self.frame.intrinsics, self.frame.depth_m[rows, cols]
+        ok = np.isfinite(z) & (z > 0)
+        centroid = (math.nan,) * 3
+        if ok.any():
+            x = (cols[ok] - intr.cx) * z[ok] / intr.fx
+            y = (rows[ok] - intr.cy) * z[ok] / intr.fy
+            centroid = (float(x.mean()), float(y.mean()), float(z[ok].mean()))
+        bbox = (int(cols.min()), int(rows.min()), int(cols.max() - cols.min() + 1), int(rows.max() - rows.min() + 1))
+        return AlignmentTarget(int(max(result.instance_id, 1)), int(rows.size), bbox, centroid,
+                               list(result.candidates))
 
     def message(self, elapsed_s: float) -> str:
         """``grasp; <log>; <s> s; stamp <stamp>`` (``no grasp; ...`` without one)."""

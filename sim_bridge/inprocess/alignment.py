@@ -9,7 +9,6 @@ one object seen, its ISGD candidates and the chosen grasp; a failed request is a
 from __future__ import annotations
 
 import logging
-import math
 from typing import Any, Callable
 
 import numpy as np
@@ -52,18 +51,11 @@ class SimCameraIO:
 def target_object(outcome: AlignmentOutcome) -> SeenObject | None:
     """The aligned target as the alignment node reports it: instance id (at least 1), the mean of its mask's valid
     points (camera frame) and its candidates carried; None without a target mask."""
-    result = outcome.result
-    if result is None or not result.mask.any():
+    target = outcome.target()
+    if target is None:
         return None
-    instance_id = int(max(result.instance_id, 1))
-    rows, cols = np.nonzero(result.mask)
-    intr, z = outcome.frame.intrinsics, outcome.frame.depth_m[rows, cols]
-    ok = np.isfinite(z) & (z > 0)
-    centroid = (math.nan,) * 3
-    if ok.any():
-        points = ((cols[ok] - intr.cx) * z[ok] / intr.fx, (rows[ok] - intr.cy) * z[ok] / intr.fy, z[ok])
-        centroid = tuple(float(c.mean()) for c in points)
-    return seen_object(instance_id, centroid, [task_grasp(carried(g, instance_id)) for g in result.candidates])
+    return seen_object(target.instance_id, target.centroid_m,
+                       [task_grasp(carried(g, target.instance_id)) for g in target.candidates])
 
 
 class SimViewAligner:

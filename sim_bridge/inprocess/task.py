@@ -29,6 +29,7 @@ from graspseg_ros.paths import configured_parameters, flatten_parameters
 from graspseg_ros.perception.pipeline import PerceptionPipeline
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.episode import DeclutterTask
+from graspseg_ros.tasks.declutter.io import RECORDED_FIELDS
 from graspseg_ros.tasks.declutter.launched import MethodSet, RunOutcome, graph_overrides
 from graspseg_ros.tasks.declutter.records import episode_metrics
 from graspseg_ros.tasks.declutter.rules import Scenario
@@ -41,9 +42,6 @@ from sim_bridge.inprocess.perception import SimPerception
 from sim_bridge.inprocess.world import SimWorld
 from sim_bridge.simulation import Simulation
 
-# Besides each stage's method, the settings that choose a variant of it (recorded with every episode, as the task
-# node reads them back from the nodes).
-RECORDED_FIELDS: dict[str, tuple[str, ...]] = {"segmentation": ("seeding",), "view_alignment": ("cps", "gco")}
 
 
 class RunLog:

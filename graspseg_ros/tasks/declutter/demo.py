@@ -13,10 +13,9 @@ import os
 import re
 import sys
 from datetime import datetime, timezone
-from pathlib import Path
 
 from graspseg_ros.tasks.declutter.launched import MethodSet, run_declutter
-from graspseg_ros.tasks.declutter.rules import scenario_from
+from graspseg_ros.tasks.declutter.rules import add_scene_arguments, scenario_from
 
 _ATTEMPT = re.compile(r"\[declutter\].*?\]: (episode \d+ (attempt|done|ended)|run done|episode \d+:)")
 
@@ -31,12 +30,8 @@ def _echo(line: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folder")
-    parser.add_argument("--robot", default="panda", choices=["panda", "ur5"])
-    parser.add_argument("--objects", type=int, default=20, help="objects in the pile (1..100)")
-    parser.add_argument("--scene", default="pile", choices=["pile", "packed"])
+    add_scene_arguments(parser)
     parser.add_argument("--split", default="train", choices=["train", "val", "test", "all"])
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--methods", default="default",
                         help="STAGE.FIELD=VALUE,... with the registry's names (graspseg-methods), e.g. "
                              "grasp_detection.method=net")

@@ -20,6 +20,9 @@ from graspseg_ros.tasks.declutter.rules import Scenario
 
 CameraPose = tuple[np.ndarray, np.ndarray]
 
+# Besides each stage's method, the settings that choose a variant of it (`PerceptionSource.methods` records them).
+RECORDED_FIELDS: dict[str, tuple[str, ...]] = {"segmentation": ("seeding",), "view_alignment": ("cps", "gco")}
+
 
 class NodeFailure(RuntimeError):
     """A stage did not answer in time (its node died or hangs); the message names it."""

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Iterable, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -327,3 +327,14 @@ def footprint_width(local_min: Sequence[float], local_max: Sequence[float], posi
     world = corners @ quaternion_to_matrix(np.asarray(quaternion_xyzw, float)).T + np.asarray(position, float)
     (_, _), (w, h), _ = cv2.minAreaRect(world[:, :2].astype(np.float32))
     return float(min(w, h))
+
+
+def add_scene_arguments(parser: Any) -> None:
+    """The command-line options of the demos' scene: run folder, robot, object count, layout, seed."""
+    from pathlib import Path
+
+    parser.add_argument("--out", type=Path, default=Path("runs"), help="parent folder of the run folder")
+    parser.add_argument("--robot", default="panda", choices=["panda", "ur5"])
+    parser.add_argument("--objects", type=int, default=20, help="objects in the pile (1..100)")
+    parser.add_argument("--scene", default="pile", choices=["pile", "packed"])
+    parser.add_argument("--seed", type=int, default=0)
