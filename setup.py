@@ -2,7 +2,8 @@
 
 `colcon build` runs this with the [develop]/[install] options of setup.cfg, so every node executable lands in
 `install/graspseg_ros/lib/graspseg_ros/` where `ros2 run graspseg_ros <node>` looks. `pip install .` (what the
-Makefile does) puts the same console scripts in the venv's `bin/` and the config files under `<venv>/share/graspseg_ros`.
+Makefile does) puts the same console scripts in the venv's `bin/` and the config files under
+`<venv>/share/graspseg_ros`.
 """
 from glob import glob
 

@@ -1,12 +1,10 @@
 """`graspseg-bench-grasping`'s pipeline latency for two source trees, run in alternation, medians side by side.
 
-The shared host drifts by 20-60 % between hours, so a change to the pipeline's speed is only measurable against the
-old code run in the same minutes. This script runs the benchmark's pipeline pass (``--no-rectangle --top1-scenes 0
---scenes N --physical-methods M``: 20 held-out scenes, segmentation -> grasp detection (``--method``, default the
-node's mask_geometry) -> matching as the nodes are configured, then the floating-hand trial of each selected grasp)
-in a fresh process per round and tree, old, new, old, new, ..., each tree importing its own ``graspseg_ros`` and
-``sim_bridge`` (the working directory is neither tree, so neither shadows the other), and prints each run's median
-milliseconds per stage and the ratio of the totals. The JSON of every run is written to ``--out-dir``.
+The shared host's speed drifts (docs/results.md), so a change to the pipeline's speed is only measurable against the
+old code run in the same minutes. Each round runs the benchmark's pipeline pass (``--no-rectangle --top1-scenes 0
+--scenes N --physical-methods M``) in a fresh process per tree, each tree importing its own ``graspseg_ros`` and
+``sim_bridge``, and prints each run's median milliseconds per stage and the ratio of the totals; the JSON of every
+run goes to ``--out-dir``.
 
     git worktree add /tmp/old_tree <commit>
     .venv/bin/python benchmarks/alternating_pipeline_latency.py --old-src /tmp/old_tree --rounds 3 \

@@ -1,21 +1,13 @@
 """What the chord search (`search_when_blocked`) changes in the grasp_detection node's `mask_geometry` grasps (kept
 script).
 
-1. Scattered objects: scenes of ``--scattered-objects`` graspable test-split objects dropped over the default spawn
-   area (seeds 100, 101, ...), one capture each from the eye-in-hand camera at the observation pose, ground-truth
-   instance masks (so that segmentation errors do not enter). Every object with at least 150 visible pixels gets the
-   top-1 grasp of the node's detector with the search off and on, each tried with the floating Panda hand in that
-   scene (approach, close, lift, shake; `sim_bridge.floating_gripper.GraspTester`). Tallied per variant: the trial
-   outcomes and ``no_grasp`` (the detector gave the object none).
-2. Piles: the declutter benchmark's high-clutter scenes (50 graspable test-split objects, seeds 0, 1, ...), the first
-   12 instances in isolated-first order (the node's max_instances): how many have a grasp, and the detection time per
-   frame (median and p90 of 3 runs per frame per variant, the variants alternated).
+Two parts, ground-truth instances, the search off and on: on scattered objects, each object's top-1 grasp tried with
+the floating Panda hand (outcomes and ``no_grasp`` per variant); on the declutter benchmark's high-clutter piles, how
+many of the first 12 instances in isolated-first order get a grasp, and the detection time per frame (variants
+alternated). ``--compare KEY=A,B`` compares two values of another ``grasp_detection`` setting instead, e.g.
+``--compare width_margin_m=0.02,0.015``.
 
     .venv/bin/python benchmarks/chord_search_check.py [--scattered-scenes 8] [--pile-scenes 6] [--json out.json]
-
-``--compare KEY=A,B`` compares two values of another setting of the ``grasp_detection`` stage instead (the variants
-named ``KEY=A`` and ``KEY=B``), the rest as config/grasp_detection.yaml configures it (``--methods
-grasp_detection.FIELD=VALUE`` changes that); e.g. ``--compare width_margin_m=0.02,0.015``.
 """
 from __future__ import annotations
 

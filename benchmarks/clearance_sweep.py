@@ -1,22 +1,10 @@
 """How well does the open-gripper clearance check predict what the hand meets on the way down? (kept script)
 
-Builds the declutter benchmark's high-clutter scenes (50-object piles of graspable test-split objects), captures
-each from the eye-in-hand camera at the observation pose, takes the `mask_geometry` candidates of every object (on
-the ground-truth instance masks, so that segmentation errors do not enter, and without the clearance check, which is
-what is measured), runs `clearance.blocking_depths` on all of them, and sweeps a floating Panda hand kinematically
-down each candidate's approach, from the arm's 10 cm pre-grasp to the grasp pose, in 2.5 mm steps. The sweep's
-outcome for a candidate:
-
-* ``finger_early``: a finger touches an object more than 3 cm before the grasp pose (what the arm reports as
-  ``collision_on_approach``: arm.yaml pick.early_contact_distance);
-* ``palm_other`` / ``palm_target``: otherwise the hand's body touches another object / the target before the grasp
-  pose (it pushes the pile; the arm does not notice);
-* ``clear``: neither (a finger may touch the target in the last 3 cm: the arm's contact stop).
-
-Printed: per outcome, how many candidates the check lets through and how many it blocks; then the same sweep of the
-grasps the `grasp_detection` node would publish (the detector with the check, which turns a blocked candidate until
-it fits or drops it) and how many objects have one. The detector is the node's (config/grasp_detection.yaml,
-``mask_geometry``; ``--methods grasp_detection.FIELD=VALUE`` changes it).
+On the declutter benchmark's high-clutter scenes (from the eye-in-hand camera at the observation pose, ground-truth
+instances), the `mask_geometry` candidates of every object without the check are checked by
+`clearance.blocking_depths` and swept kinematically with a floating Panda hand (`sweep`). Printed: per sweep outcome,
+how many candidates the check lets through and blocks; then the same for the grasps the `grasp_detection` node would
+publish (config/grasp_detection.yaml; ``--methods grasp_detection.FIELD=VALUE`` changes it).
 
     .venv/bin/python benchmarks/clearance_sweep.py --scenes 6 [--seed 0] [--json out.json]
 """
@@ -36,8 +24,11 @@ from graspseg_benchmarks.grasp_setup import add_methods_option, grasp_detector, 
 def sweep(hand, position: np.ndarray, rotation: np.ndarray, opening: float, bodies: list[int], target: int,
           pregrasp: float = 0.10, step: float = 0.0025, early: float = 0.03) -> str:
     """The outcome of moving the floating hand from ``pregrasp`` m back along the approach (the rotation's z) to the
-    TCP pose (``position`` m, ``rotation`` 3x3, world): 'finger_early', 'palm_other' (the hand's body touches an
-    object other than ``target``), 'palm_target' or 'clear'."""
+    TCP pose (``position`` m, ``rotation`` 3x3, world) in ``step`` m steps: 'finger_early' (a finger touches an object
+    more than ``early`` m before the grasp pose: what the arm reports as ``collision_on_approach``, arm.yaml
+    pick.early_contact_distance), else 'palm_other' / 'palm_target' (the hand's body touches another object / the
+    target before the grasp pose: it pushes the pile, the arm does not notice), else 'clear' (a finger may touch the
+    target in the last ``early`` m: the arm's contact stop)."""
     from graspseg_ros.camera_model import matrix_to_quaternion
 
     quat = matrix_to_quaternion(rotation)

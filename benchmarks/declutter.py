@@ -1,23 +1,15 @@
 """`graspseg-bench-declutter`: declutter episodes over scenarios, robots and stage methods, with GSR / DR / OS / OE /
 time, written as JSON + CSV + a Markdown table + plots.
 
-Each run (one scenario x robot x method set) launches the declutter graph in a private ROS domain; its task node
-runs ``--rounds`` episodes (seeds ``--seed`` .. ``--seed + rounds - 1``) and writes a run folder; this tool gathers
-them into ``--out`` (`graspseg_ros.tasks.declutter.launched`)::
+Each run (one scenario x robot x method set) launches the declutter graph in a private ROS domain, or with
+``--in-process`` builds its nodes in this process over one sim (`sim_bridge.inprocess.task`: deterministic, times in
+sim seconds); this tool gathers the run folders into ``--out`` (`graspseg_ros.tasks.declutter.launched`). Every row
+records the harness, the methods, the git commit, the command, the machine and the date (docs/declutter.md)::
 
     graspseg-bench-declutter --scenarios mid,high --rounds 3 --out runs/bench
     graspseg-bench-declutter --scenarios mid --methods grasp_detection.method=net \
         --methods grasp_detection.method=mask_geometry
-    graspseg-bench-declutter --scenarios mid --methods view_alignment.method=depth,view_alignment.cps=false
     graspseg-bench-declutter --scenarios mid --place-back-attempts 5      # OS / OE in place-back mode
-
-``--methods STAGE.FIELD=VALUE,...`` (repeatable, one run set each) takes the registry's stages, methods and fields
-(``graspseg-methods``); each goes to every node of the graph that runs the stage. A view alignment other than
-``none`` runs the graph with monozone_view_alignment. ``--in-process`` runs the same graph's nodes, as configured, in
-this process over one sim instead of launching it (`sim_bridge.inprocess.task`: deterministic, times in sim
-seconds), with the same run folders and rows. Every row records the harness (``graph`` or ``in_process``), the
-methods, the git commit, the command, the machine and the date. The tool holds no ROS code: it starts graphs or the
-in-process harness and reads files.
 """
 from __future__ import annotations
 

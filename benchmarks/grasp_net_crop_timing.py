@@ -1,14 +1,10 @@
 """Two grasp-net checkpoints on one 224x224 crop, timed in alternation, and how far their maps agree.
 
-The host drifts by 20-30 % within minutes, so a lighter net's speed is measured against the reference net in the
-same minutes: ``--rounds`` rounds, each running every checkpoint ``--calls`` times through
-`net_maps.GraspNetMaps.run_network` (what the detector and `graspseg-bench-grasping`'s per-crop figure time) and
-keeping the fastest call of the round. Printed: the median of those per checkpoint, the median of the per-round
-ratios to the first checkpoint and, on the objects of held-out labelled views (``--labels``, ground-truth instances), how often each
-net's top-1 grasp matches the first's by the rectangle metric, and both nets' rectangle top-1. ``--flips 1 2`` times
-every checkpoint at each test-time mirror count (`graspseg_ros.grasping.flip_average`; the first checkpoint at the
-first count is the reference). ``--graphs eager fused`` times each also in each way of running the net (the
-detector's ``network_graph``; default: auto), ``--batch 6`` a batch of 6 crops per call (printed per crop).
+The shared host's speed drifts (docs/results.md), so a lighter net is timed against the reference net in the same
+minutes: ``--rounds`` rounds of ``--calls`` calls of `net_maps.GraspNetMaps.run_network` per checkpoint, the fastest
+of each round kept. Printed: each checkpoint's median, the median ratio to the first checkpoint and, on the objects
+of held-out labelled views (``--labels``), how often each net's top-1 grasp matches the first's by the rectangle
+metric, and both nets' rectangle top-1. ``--flips``, ``--graphs`` and ``--batch`` add variants.
 
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python benchmarks/grasp_net_crop_timing.py \
         weights/grasp_net.pt weights/grasp_net_lite.pt --labels data/grasps/test

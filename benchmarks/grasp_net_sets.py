@@ -1,14 +1,10 @@
 """Rectangle top-1 / top-5 of grasp net checkpoints on several label sets (kept script).
 
-For every ``--weights`` file and every ``--labels`` set: the net alone (instance mode, float32, predictions widened
-to the labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the
-clearance-checked grasp first (`evaluation.CheckedFirst` of the grasp_detection node's settings in
-config/grasp_detection.yaml with ``method: net``, the plain net where the check leaves an object without a grasp;
-``--methods grasp_detection.FIELD=VALUE`` changes them, `graspseg_benchmarks.grasp_setup`). Then
-the same figures pooled over the sets given, ``val_densest`` left out (it chose the training step). ``--flips 1 2``
-scores each variant also with the crops mirrored at test time (`graspseg_ros.grasping.flip_average`).
-``--context-zeroed`` also scores a net with context channels (`graspseg_ros.grasping.context`) with those channels
-set to 0 at test time: the same net told that there are no neighbours and no image border (an ablation).
+For every ``--weights`` file and ``--labels`` set: the net alone (instance mode, float32, predictions widened to the
+labels' jaw opening, `graspseg_ros.grasping.evaluation.rectangle_accuracy`) and the net with the clearance-checked
+grasp first (`evaluation.CheckedFirst`, the grasp_detection node's settings with ``method: net``), then the figures
+pooled over the sets, ``val_densest`` left out (it chose the training step). ``--flips`` and ``--context-zeroed``
+(context channels set to 0: an ablation) add variants.
 
     .venv/bin/python benchmarks/grasp_net_sets.py --weights weights/grasp_net.pt other.pt \\
         --labels data/grasps/test_densest data/grasps/test2_densest [--json out.json]

@@ -1,33 +1,11 @@
 """`graspseg-bench-grasping`: grasp detection on held-out objects (prints figures; not a test).
 
-1. Rectangle accuracy: on labelled views of test-split objects (``graspseg-gen-grasps --split test``), the grasp net
-   runs on each object's instance-masked depth (ground-truth instances, so this isolates the grasp stage); top-1 /
-   top-5 = the best / any of the 5 best predictions matches a physically validated successful rectangle of that
-   object (IoU > 0.25, angle difference < 30 degrees), object-wise; each prediction widened to the jaw opening the
-   labels would have used for it; also over the objects fully in view and over the isolated ones
-   (`graspseg_ros.grasping.evaluation`). ``--test-time-flips`` sets the net's test-time mirroring here and in 2.-4.
-   (`graspseg_ros.grasping.flip_average`; default: the node's).
-2. Physical success: fresh held-out scenes; the whole perception pipeline (segmentation model -> grasp net on
-   at most ``--max-instances`` instances in policy order, as the grasp_detection node -> mask matching ->
-   isolated-first selection) picks one grasp per scene, which the floating Panda hand
-   then tries in that scene (approach, close, lift, shake).
-3. Physical top-1: per object of fresh held-out scenes (ground-truth instance), the top-1 grasp is tried with the
-   floating hand; success = that object held through lift and shake. Unlike the rectangle metric this does not
-   depend on which grasps the labelling happened to try.
-4. Latency per stage (median, p90) at 640x480, the views of 2. processed back to back: segmentation (from the depth
-   image), grasp detection, matching + selection, each stage as its node is configured (config/segmentation.yaml,
-   config/grasp_detection.yaml: the open-gripper clearance check on, config/object_grasp_matching.yaml;
-   `graspseg_ros.perception.pipeline.PerceptionPipeline`); and the grasp net alone on one crop. With 2., the
-   host's speed reference (`HOST_REFERENCE_WEIGHTS` on one crop, timed before and after the pipelines) and each
-   pipeline's median total in units of it (``total_per_reference_crop``), which compares across the host's hours.
-
-Also scored on the same rectangles: the net with MCIGP's angle optimisation against the mask edges
-(`evaluation.MaskEdgeAngles`), the model-free ``mask_geometry`` detector (with ``--physical-methods`` also on the same
-scenes), and both with the node's clearance check, falling back to the unchecked detector for an object the check
-leaves without a grasp (`evaluation.CheckedFirst`).
-
-``--methods STAGE.FIELD=VALUE,...`` changes a stage's method or settings on top of the nodes' configuration
-(`graspseg_benchmarks.grasp_setup`); the flags that set one detector setting are short forms of it.
+Four parts, each stage as its node is configured (``--methods STAGE.FIELD=VALUE,...`` changes it,
+`graspseg_benchmarks.grasp_setup`): rectangle top-1 / top-5 on labelled views of test-split objects, on
+ground-truth instances (`rectangle_figures`, `graspseg_ros.grasping.evaluation`); the whole perception pipeline's
+grasp per fresh scene tried with the floating Panda hand (`physical_trials`); every object's top-1 grasp tried
+(`physical_top1`); the latency per stage at 640x480 and of the net on one crop, with the host's speed reference
+(`HOST_REFERENCE_WEIGHTS`). Commands and figures: docs/grasping.md, docs/results.md.
 """
 from __future__ import annotations
 
@@ -49,8 +27,8 @@ from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 
 
 # The host's speed reference: this net on one 224 x 224 crop, timed in every run with physical trials. The host is
-# shared and its speed varies by 1.3-2 x from hour to hour; a pipeline's total over the reference's time in the same
-# run is a figure that compares across hours
+# shared and its speed varies from hour to hour (docs/results.md); a pipeline's total over the reference's time in the
+# same run is a figure that compares across hours
 HOST_REFERENCE_WEIGHTS = "grasp_net_context.pt"
 
 

@@ -1,20 +1,8 @@
 """Benchmark of the kinematics library: IK solve time and success per robot, trajectory generation time.
 
-``graspseg-bench-ik [--robots panda ur5] [--n 200] [--seed 0] [--json PATH]``
-
-Workloads per robot (the robots' URDFs of `graspseg_ros.arm.robot_models`, as the sim loads them):
-
-* ``ik_random``: random configurations within the limits -> FK -> IK, seeded alternately from home and from the
-  true configuration perturbed by N(0, 0.2 rad);
-* ``ik_top_down``: top-down grasp poses over the table (x 0.3..0.7, y -0.3..0.3, z 0.02..0.25 m, random yaw,
-  approach straight down) solved by plain ``ik`` from home;
-* ``ik_top_down_sym``: the same poses with ``ik_top_down`` (solves both jaw orientations, keeps the closer one);
-* ``ik_unreachable``: a tenth of those poses moved 1.5 m further out (what a failed solve costs);
-* ``joint_move``: home -> the top-down pre-grasp configurations (quintic, dt 0.05 s);
-* ``cartesian_line``: a 12 cm vertical approach (pre-grasp -> grasp), 5 mm steps.
-
-Times are wall-clock per call on this machine's CPU (single thread), in milliseconds. No simulation: the library
-alone (Pinocchio).
+``graspseg-bench-ik [--robots panda ur5] [--n 200] [--seed 0] [--json PATH]``. The workloads per robot are
+`bench_robot`'s. Times are wall-clock per call on this machine's CPU (single thread), in milliseconds; no
+simulation, the library alone (Pinocchio).
 """
 from __future__ import annotations
 
@@ -64,7 +52,17 @@ def _top_down_targets(rng: np.random.Generator, n: int) -> list[Pose]:
 
 
 def bench_robot(kind: str, n: int, seed: int) -> dict[str, dict[str, float]]:
-    """All workloads for one robot kind ('panda' | 'ur5')."""
+    """All workloads for one robot kind ('panda' | 'ur5'), on the URDFs of `graspseg_ros.arm.robot_models`:
+
+    * ``ik_random``: random configurations within the limits -> FK -> IK, seeded alternately from home and from the
+      true configuration perturbed by N(0, 0.2 rad);
+    * ``ik_top_down``: top-down grasp poses over the table (x 0.3..0.7, y -0.3..0.3, z 0.02..0.25 m, random yaw,
+      approach straight down) solved by plain ``ik`` from home;
+    * ``ik_top_down_sym``: the same poses with ``ik_top_down`` (solves both jaw orientations, keeps the closer one);
+    * ``ik_unreachable``: a tenth of those poses moved 1.5 m further out (what a failed solve costs);
+    * ``joint_move``: home -> the top-down pre-grasp configurations (quintic, dt 0.05 s);
+    * ``cartesian_line``: a 12 cm vertical approach (pre-grasp -> grasp), 5 mm steps.
+    """
     description = build_robot_description(kind)
     kin = RobotKinematics(description.urdf_path, description.arm_joints, tcp_frame=description.tcp_link)
     home = np.array(description.home)

@@ -1,24 +1,13 @@
 """Grasp detection + matching of two source trees on the same views, timed in alternation, outputs compared.
 
-The host this project is measured on drifts by 20-30 % within an hour, so a speed-up is only measurable against the
-old code run in the same minutes. This script
-
-1. renders ``--scenes`` held-out views (test-split objects, the grasp benchmark's scene generator, ``--seed``) and
-   segments them with the current tree's segmentation node configuration (one set of label images for both trees);
-2. runs, in a fresh process per round and tree, alternating ``--rounds`` times (old, new, old, new, ...), what the
-   grasp_detection node (its config: mask_geometry, clearance check on) and the object_grasp_matching node
-   do per frame, and prints the median milliseconds per frame of each;
-3. compares every grasp (rectangle, quality, pose, width), assignment and selection of the two trees.
+The shared host's speed drifts (docs/results.md), so a speed-up is only measurable against the old code run in the
+same minutes. The script renders ``--scenes`` held-out views and segments them once with the current tree; then, in
+a fresh process per round and tree (old, new, old, new, ...), runs what the grasp_detection and object_grasp_matching
+nodes do per frame, prints the median milliseconds per frame of each and compares every grasp, assignment and
+selection of the two trees.
 
     git worktree add /tmp/old_tree <commit>
     OMP_WAIT_POLICY=PASSIVE .venv/bin/python benchmarks/interleaved_grasp_frame_timing.py --old-src /tmp/old_tree
-
-``--node-config`` runs both stages as the nodes are configured (config/segmentation.yaml and each tree's grasp
-detection config) instead of fixed detector settings (a 2 cm width margin, no chord search, the palm's underside
-4.5 cm above the TCP).
-
-A tree is built with the method registry (``registry.choice("grasp_detection", ...)``) where it has one, else with
-``make_instance_detector``; both need the matching API of ``graspseg_ros.matching``.
 """
 from __future__ import annotations
 
@@ -52,7 +41,7 @@ try:  # a tree with the method registry
     if sys.argv[3] == "node":  # the grasp_detection node's configuration, as the tree's config has it
         values = dict(node_parameters("grasp_detection"), **{"grasp_detection.method": "mask_geometry"})
         gripper = GripperSpec()
-    else:  # the configuration of the earlier fixed comparison
+    else:  # the fixed configuration: a 2 cm width margin, no chord search, the palm's underside 4.5 cm above the TCP
         values = {"grasp_detection.method": "mask_geometry", "grasp_detection.width_margin_m": 0.02,
                   "grasp_detection.search_when_blocked": False}
         gripper = GripperSpec(finger_length_m=0.045)

@@ -1,13 +1,12 @@
 """Per-object top-1 of the grasp_detection node's configuration on one label set, and what its misses look like
 (kept script).
 
-The detector is `evaluation.CheckedFirst` of `mask_geometry` with the node's settings (config/grasp_detection.yaml;
-``--methods grasp_detection.FIELD=VALUE`` changes them) and `mask_geometry` alone, as `graspseg-bench-grasping`'s
-``rectangle_mask_geometry_checked_first``; each object is scored with the rectangle metric at the labels' jaw
-opening. Prints one JSON line per miss and the top-1 of all objects, of those fully in view and of those cut off by
-the image border; ``--json`` writes every object's row, ``--images DIR`` a picture of each miss (depth, the object's
-outline in yellow, its successful label rectangles in green, the top-1 prediction in red). To compare two source
-trees, run it with ``PYTHONPATH`` set to each (e.g. a ``git worktree`` of an earlier commit) and compare the rows.
+The detector is `evaluation.CheckedFirst` of `mask_geometry` with the node's settings (``--methods
+grasp_detection.FIELD=VALUE`` changes them), scored with the rectangle metric at the labels' jaw opening. Prints one
+JSON line per miss and the top-1 of all objects, of those fully in view and of those cut off by the image border;
+``--json`` writes every object's row, ``--images DIR`` a picture of each miss (depth, the object's outline in yellow,
+its successful label rectangles in green, the top-1 prediction in red). To compare two source trees, run it with
+``PYTHONPATH`` set to each and compare the rows.
 
     .venv/bin/python benchmarks/rectangle_misses.py --labels data/grasps/test_densest [--json rows.json]
 """

@@ -1,22 +1,11 @@
 """`graspseg-bench-segmentation`: Fast UOIS on held-out synthetic scenes (prints figures; not a test).
 
-Renders N scenes of held-out objects (the test split by default, or every URDF of ``--objects-dir``) with the same
-randomisation as the training data, runs the segmenter with adaptive seeding and with the baselines it replaces
-(UOIS-Net-3D's distance seeding with 300 seeds, random seeds) on the same network output, and reports overlap and
-boundary P/R/F (UOIS definitions), instances found vs present and the latency per stage (median, p90) at 640x480
-and 320x240 input (the network always runs at one size: by default the weights' own, their metadata's ``inference_size`` or else
-``input_size``; ``--inference-size WxH`` to choose another).
-
-Modes: the paper's configuration (``adaptive``, ``distance_300``, ``random_300``), with seed spacing (``_spaced``),
-with the node's clustering (``_tuned``: `clustering.TUNED_CLUSTERING`), ``tuned_depth``: the node's clustering and
-its depth-guided label upsampling, and ``node_default``: that and the node's table-plane removal
-(``--table-margin``). All other modes upsample the labels by nearest neighbour and keep every pixel the net labels.
-
-``node_pipeline`` is the segmentation node's own configuration (config/segmentation.yaml through the registry, with
-``--methods segmentation.FIELD=VALUE`` and the flags above applied), timed frame by frame.
-
-``--depth-noise`` applies the training data's sensor noise model (`graspseg_ros.depth_noise`: multiplicative gamma
-noise and Gaussian-process noise on the cloud, seeded) to every rendered view; by default the views are clean.
+Renders N scenes of held-out objects with the training data's randomisation (``--depth-noise``: also its sensor
+noise), runs the segmenter's modes on the same network output and reports overlap and boundary P/R/F (UOIS
+definitions), instances found vs present and the latency per stage (median, p90) per input size. Modes: the paper's
+(``adaptive``, ``distance_300``, ``random_300``), with seed spacing (``_spaced``) or the node's clustering
+(``_tuned``), ``tuned_depth`` (+ depth-guided label upsampling) and ``node_default`` (+ table-plane removal);
+``node_pipeline`` is the segmentation node's own configuration through the registry, timed frame by frame.
 """
 from __future__ import annotations
 
@@ -166,7 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--precision", default="auto", choices=PRECISIONS,
                         help="the network's (auto: bf16 where the CPU has native bf16, else fp32; as the node)")
     parser.add_argument("--inference-size", default="",
-                        help="WxH the network runs at (default: the weights' own: metadata inference_size, else input_size)")
+                        help="WxH the network runs at (default: the weights' own: metadata inference_size, "
+                             "else input_size)")
     parser.add_argument("--network-graph", default="auto", choices=NETWORK_GRAPHS,
                         help="the net as a oneDNN-fused graph or eagerly (auto: fused in float32, as the node)")
     parser.add_argument("--table-margin", type=float, default=TABLE_MARGIN_M,

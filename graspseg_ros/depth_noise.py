@@ -1,15 +1,10 @@
 """Depth-sensor noise model used for sim-to-real training of unseen-object instance segmentation (UOIS).
 
-Two independent parts, following the description in Xie et al. (UOIS-Net) which Fast UOIS also trains with:
-
-1. Multiplicative gamma noise: the whole depth image is multiplied by one factor drawn from a gamma distribution with
-   shape k and scale 1/k (mean 1, standard deviation 1/sqrt(k)); it models a global depth scale error.
-2. Gaussian-process-like noise: i.i.d. zero-mean normal noise is drawn on a coarse grid (the image size divided by a
-   rescale factor r drawn uniformly from ``gp_rescale_range``), with a standard deviation drawn uniformly from
-   ``gp_std_range`` (metres), and upsampled to full resolution with bicubic interpolation. The result is a smooth,
-   spatially correlated noise field that is added to the valid points only.
-
-Written from that description (numpy + OpenCV). Invalid pixels (NaN, inf or <= 0 depth) stay invalid (NaN).
+Written from the description in Xie et al. (UOIS-Net), which Fast UOIS also trains with (numpy + OpenCV): a
+multiplicative gamma noise on the whole depth image (`add_gamma_noise`: one factor of shape k and scale 1/k, mean 1,
+a global depth scale error) and a Gaussian-process-like noise (`gp_noise_field`: i.i.d. normal noise on a coarse grid
+upsampled bicubically, a smooth, spatially correlated field added to the valid points only). Invalid pixels (NaN, inf
+or <= 0 depth) stay invalid (NaN).
 """
 from __future__ import annotations
 
@@ -59,7 +54,9 @@ def _check_2d(depth: np.ndarray) -> np.ndarray:
 
 def gp_noise_field(height: int, width: int, channels: int, rng: np.random.Generator,
                    params: DepthNoiseParams) -> np.ndarray:
-    """A smooth (height, width, channels) float64 noise field in metres (coarse normal noise, bicubic upsampled)."""
+    """A smooth (height, width, channels) float64 noise field in metres: zero-mean normal noise on a grid of the
+    image size divided by a factor drawn uniformly from ``gp_rescale_range``, with a standard deviation drawn
+    uniformly from ``gp_std_range``, upsampled to full resolution with bicubic interpolation."""
     if height <= 0 or width <= 0 or channels <= 0:
         raise ValueError(f"noise field size must be positive, got {height}x{width}x{channels}")
     rescale = rng.uniform(*params.gp_rescale_range)

@@ -1,16 +1,8 @@
 """Per-instance statistics of a label image: boxes, isolation, closeness to the camera, and the order to try them.
 
 From a label image ``[H, W]`` (0 = no object, 1..K instances) and the depth image (metres, optical-frame Z, NaN
-invalid):
-
-* isolated: no pixel of another instance within ``isolation_px`` pixels of the instance's mask (the mask dilated by a
-  square of half-size ``isolation_px`` touches no other label). Isolated objects can be grasped without disturbing
-  their neighbours (the Fast UOIS robot experiment grasps them first).
-* near_depth_m: "how close to the camera" = the ``near_percentile`` (default 10 %) percentile of the instance's valid
-  depths: the top of the object for a camera looking down, robust to a few noisy pixels. NaN without valid depth.
-
-`order_instances` sorts them: 'isolated_first' (isolated ones, then the rest, each closest first) or
-'closest_to_camera'.
+invalid): `instance_stats` (`InstanceStats`) and `order_instances` ('isolated_first': isolated ones, then the rest,
+each closest first; or 'closest_to_camera').
 """
 from __future__ import annotations
 
@@ -28,7 +20,14 @@ DEFAULT_NEAR_PERCENTILE = 10.0
 
 @dataclass(frozen=True)
 class InstanceStats:
-    """Per-instance numbers used by the policies (see the module docstring)."""
+    """Per-instance numbers used by the policies.
+
+    isolated: no pixel of another instance within ``isolation_px`` pixels of the instance's mask (the mask dilated by
+    a square of half-size ``isolation_px`` touches no other label); isolated objects can be grasped without
+    disturbing their neighbours (the Fast UOIS robot experiment grasps them first). near_depth_m: "how close to the
+    camera" = the ``near_percentile`` (default 10 %) percentile of the instance's valid depths: the top of the object
+    for a camera looking down, robust to a few noisy pixels; NaN without valid depth.
+    """
 
     instance_id: int
     pixel_count: int

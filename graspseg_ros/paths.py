@@ -91,7 +91,8 @@ def node_parameters(node: str) -> dict[str, Any]:
 def weights_file(name: str) -> Path:
     """An installed model file: `<prefix>/share/graspseg_ros/weights/<name>` (pip or colcon), else the source tree's
     `weights/<name>`. FileNotFoundError lists every place looked at."""
-    prefixes = [sys.prefix] + [p.strip() for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p.strip()]
+    prefixes = [sys.prefix] + [p.strip() for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)
+                               if p.strip()]
     candidates = [Path(prefix) / "share" / PACKAGE_NAME / "weights" / name for prefix in prefixes]
     candidates.append(Path(__file__).resolve().parents[1] / "weights" / name)
     for candidate in candidates:

@@ -1,21 +1,10 @@
 """The optimisation loop both trainers share (`graspseg-train-uois`, `graspseg-train-grasps`).
 
-What a trainer supplies: the model and its optimiser, a ``batch_loss()`` that draws one batch and returns the loss
-tensor and its named parts, an optional ``evaluate()`` that scores the model on validation data (a dict of figures),
-and a ``save(path, metadata)`` that writes a checkpoint. What the loop does:
-
-* a cosine learning rate from ``lr`` at step 0 to 0 at ``steps`` (set before every step; after a resume the schedule
-  goes on where it was);
-* zero_grad / backward / optional gradient-norm clipping / step;
-* smoothed loss parts (exponential average, factor 0.98) for the progress bar and the history;
-* every ``eval_every`` steps and at the last step: ``evaluate()``, an entry in the history, the checkpoint kept at
-  ``out`` when ``score_key`` improved, and ``<out>.last.pt`` (to resume from) either way;
-* a wall-time limit (``minutes``; 0 = none), after which ``<out>.last.pt`` is written and the loop returns;
-* on Ctrl-C (or SIGTERM with `graspseg_ros.runtime.signals.exit_on_sigterm`) ``<out>.last.pt`` is written before the
-  interruption goes on.
-
-Without ``evaluate`` the checkpoint at ``out`` is the last one. `TrainingState` is what a resume needs; it lives in
-the checkpoint metadata under the keys ``steps``, ``history``, ``train_seconds`` and the trainer's ``best_key``.
+A trainer supplies the model and its optimiser, a ``batch_loss()`` that draws one batch and returns the loss tensor
+and its named parts, an optional ``evaluate()`` that scores the model on validation data (a dict of figures) and a
+``save(path, metadata)`` that writes a checkpoint; `run_training` does the rest. `TrainingState` is what a resume
+needs; it lives in the checkpoint metadata under the keys ``steps``, ``history``, ``train_seconds`` and the trainer's
+``best_key``.
 """
 from __future__ import annotations
 
@@ -129,8 +118,19 @@ Save = Callable[[Path, "dict[str, Any]"], None]
 def run_training(model: nn.Module, optimizer: torch.optim.Optimizer, batch_loss: BatchLoss, save: Save,
                  settings: LoopSettings, state: TrainingState | None = None, evaluate: Evaluate | None = None,
                  metadata: Callable[[], dict[str, Any]] = dict, log: Callable[[str], None] = print) -> TrainingState:
-    """Train until ``settings.steps`` or the time limit (module docstring); returns the final state (its
-    ``seconds`` include this call's).
+    """Train until ``settings.steps`` or the time limit; returns the final state (its ``seconds`` include this
+    call's).
+
+    * a cosine learning rate from ``lr`` at step 0 to 0 at ``steps`` (set before every step; after a resume the
+      schedule goes on where it was);
+    * zero_grad / backward / optional gradient-norm clipping / step;
+    * smoothed loss parts (exponential average, factor 0.98) for the progress bar and the history;
+    * every ``eval_every`` steps and at the last step: ``evaluate()``, an entry in the history, the checkpoint kept
+      at ``out`` when ``score_key`` improved (without ``evaluate``: the last one), and ``<out>.last.pt`` (to resume
+      from) either way;
+    * a wall-time limit (``minutes``; 0 = none), after which ``<out>.last.pt`` is written and the loop returns;
+    * on Ctrl-C (or SIGTERM with `graspseg_ros.runtime.signals.exit_on_sigterm`) ``<out>.last.pt`` is written
+      before the interruption goes on.
 
     ``metadata()`` gives the trainer's fixed metadata (command, data, sizes); the loop adds the state, the smoothed
     losses (``final_loss``) and, for the kept checkpoint, the validation figures (``val``). ``evaluate`` and ``save``

@@ -1,15 +1,9 @@
 """ROS 2 node ``declutter``: the task loop of the papers' robot experiments, over the graph's topics and actions.
 
-The loop is `graspseg_ros.tasks.declutter.episode.DeclutterTask`: per episode a new scene, then attempts (home,
-views, the perception chain's answer for a capture, the grasp) until a stop rule. `graspseg_nodes.declutter_io`
-gives it the world, arm, perception and view alignment over ``/sim/*``, ``/arm/*``, ``/segmentation/*``,
-``/grasps/*``, ``/camera/pose`` and ``/monozone/*``. The node holds no perception or kinematics code: the methods
-are the other nodes' parameters (``segmentation.method``, ``grasp_detection.method``, ``matching.method``,
-``selection.method``, ``view_alignment.method`` and the fields that choose variants), read back and recorded.
-
-Output: one run folder (``output_dir``/``run_name``) written after every episode (summary.json, attempts.csv,
-summary.md, per-attempt images, a contact sheet and plots). The node exits when all episodes are done
-(``exit_when_done``): code 0, or 1 when an episode ended because a node stopped answering.
+The loop is `graspseg_ros.tasks.declutter.episode.DeclutterTask` over `graspseg_nodes.declutter_io`; the node holds
+no perception or kinematics code: the methods are the other nodes' parameters, read back and recorded. Output: one
+run folder (``output_dir``/``run_name``) written after every episode (docs/declutter.md). The node exits when all
+episodes are done (``exit_when_done``): code 0, or 1 when an episode ended because a node stopped answering.
 """
 from __future__ import annotations
 

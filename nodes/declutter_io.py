@@ -1,18 +1,9 @@
 """The declutter task's world, arm, perception source and view aligner over the graph's interfaces (rclpy).
 
-`RosDeclutterIO` implements the protocols of `graspseg_ros.tasks.declutter.io` for the task node:
-
-* world: ``/sim/reset_scene``; ground truth ``/sim/ground_truth/objects`` and ``/sim/ground_truth/instances``;
-* arm: ``/arm/go_home``, the ``/arm/move_camera`` and ``/arm/execute_grasp`` actions;
-* perception: a capture (``/sim/capture``, or the camera driver's next depth image when ``trigger_capture`` is
-  false) and the chain's answer for its stamp (``/segmentation/instances`` -> ``/grasps/candidates`` ->
-  ``/grasps/per_object``, ``/grasps/selected``), the capture's ``/camera/pose``; the stage methods read back from
-  the nodes' parameter services;
-* view alignment: ``/monozone/align_and_detect``, ``/monozone/reset_memory``, ``/monozone/avoid_last_target``.
-
-Images travel best-effort, so a frame can be lost: without an answer within ``recapture_after_s`` the capture is
-repeated, up to ``perception_timeout_s`` in all; then `NodeFailure` names the stage that did not answer and any node
-gone from the graph.
+`RosDeclutterIO` implements the protocols of `graspseg_ros.tasks.declutter.io` for the task node: the world over
+``/sim/reset_scene`` and the ground truth, the arm over ``/arm/go_home`` and the ``/arm/move_camera`` and
+``/arm/execute_grasp`` actions, perception as a capture and the chain's answer for its stamp (`RosDeclutterIO.observe`),
+the view alignment over ``/monozone/*``. Topics and services: docs/topics.md.
 """
 from __future__ import annotations
 
@@ -90,7 +81,10 @@ class _Stamped:
 
 class RosDeclutterIO:
     """World, arm, perception source and view aligner of `graspseg_ros.tasks.declutter.episode.DeclutterTask`
-    over ``node`` (module docstring)."""
+    over ``node``: ``/sim/reset_scene``, ground truth ``/sim/ground_truth/objects`` and
+    ``/sim/ground_truth/instances``; ``/arm/go_home``, the ``/arm/move_camera`` and ``/arm/execute_grasp`` actions;
+    the perception chain's topics, ``/camera/pose`` and the nodes' parameter services (the stage methods, read back);
+    ``/monozone/align_and_detect``, ``/monozone/reset_memory``, ``/monozone/avoid_last_target``."""
 
     def __init__(self, node: Node, config: DeclutterNodeConfig) -> None:
         self.node, self.cfg = node, config
@@ -282,8 +276,12 @@ class RosDeclutterIO:
         return round(printed, 9) if found is None else found
 
     def observe(self) -> Observation:
-        """A capture and the perception chain's answer for it, capturing again after ``recapture_after_s`` without
-        one (module docstring)."""
+        """A capture (``/sim/capture``, or the camera driver's next depth image when ``trigger_capture`` is false) and
+        the chain's answer for its stamp (``/segmentation/instances`` -> ``/grasps/candidates`` ->
+        ``/grasps/per_object``, ``/grasps/selected``) with the capture's ``/camera/pose``. Images travel best-effort,
+        so a frame can be lost: without an answer within ``recapture_after_s`` the capture is repeated, up to
+        ``perception_timeout_s`` in all; then `NodeFailure` names the stage that did not answer and any node gone
+        from the graph."""
         deadline = time.monotonic() + self.cfg.perception_timeout_s
         stamps: list[float] = []
         while True:

@@ -1,14 +1,11 @@
 """ROS 2 node ``monozone_view_alignment``: MCIGP's monozone view alignment and instance-specific grasp detection.
 
 On ``/monozone/align_and_detect`` (std_srvs/Trigger) it runs one `graspseg_ros.mcigp.aligner.MonozoneAligner`
-request (``view_alignment.method``: ``depth`` D-MVA, ``quality`` Q-MVA, ``fixed`` no move; ISGD with the
-``grasp_detection`` method) through the camera I/O of `graspseg_nodes.monozone_io` (``/sim/capture``, ``/camera/pose``,
-``/segmentation/instances``, ``/arm/move_camera``), and publishes ``/grasps/per_object`` (the target with its grasps;
-empty when nothing is on the table), ``/grasps/selected`` and ``/grasps/selected_pose`` with the final capture's
-header (the topics of ``object_grasp_matching``, so the declutter task can use either) and ``/monozone/debug``
-(rgb8). The response lists every move and ends with the final capture's stamp (``... stamp <s>``).
-``/monozone/reset_memory`` forgets the targets handed out, ``/monozone/avoid_last_target`` avoids the last one.
-Not to be run beside ``object_grasp_matching`` (both publish the selected grasp).
+request through the camera I/O of `graspseg_nodes.monozone_io` and publishes ``/grasps/per_object`` (the target with
+its grasps; empty when nothing is on the table), ``/grasps/selected`` and ``/grasps/selected_pose`` with the final
+capture's header (the topics of ``object_grasp_matching``, so the declutter task can use either: never run both) and
+``/monozone/debug``. The response lists every move and ends with the final capture's stamp (``... stamp <s>``).
+Topics and services: docs/topics.md; the method: docs/monozone.md.
 """
 from __future__ import annotations
 

@@ -73,7 +73,8 @@ def run_node(factory: Callable[[], Node], name: str, argv: list[str] | None = No
     callbacks need one); ``cleanup`` runs after the context and the executor have stopped, before the node is
     destroyed. A stop requested while the factory runs ends the node as soon as it is built.
     """
-    limit_blas_threads(1)  # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.runtime.cpu_threads)
+    # numpy's spinning BLAS workers would take a core from torch (graspseg_ros.runtime.cpu_threads)
+    limit_blas_threads(1)
     with StopRequest() as stop:
         rclpy.init(args=argv if argv is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
         node: Node | None = None

@@ -53,7 +53,8 @@ class SegmentationNode(Node):
         self.pub_overlay = self.create_publisher(Image, contract.SEG_OVERLAY, 5)
         self.create_service(SegmentDepth, contract.SEGMENT_SERVICE, self._on_request)
         self.get_logger().info(f"segmentation ready: {describe(choice.method, choice.config)}; "
-                               f"{getattr(self.segmenter, 'summary', '')} (loaded in {time.monotonic() - started:.1f} s)")
+                               f"{getattr(self.segmenter, 'summary', '')} "
+                               f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:
         first = self._info is None

@@ -1,34 +1,10 @@
 """A free-floating Panda hand in pybullet and the physical grasp trial that labels grasps.
 
-:class:`FloatingGripper` is the Franka hand of ``sim_bridge.robots`` (the same collision meshes of
-``pybullet_data/franka_panda``, the same finger joints, friction and gear coupling, the same ``graspseg_tcp`` link
-0.1034 m out along the hand's +z) without an arm. Its base is held by a ``JOINT_FIXED`` constraint to the world whose
-child frame is moved step by step (``changeConstraint``), so the hand is driven kinematically but with a bounded
-force (``GripperConfig.hold_force``): it pushes objects out of the way, stops on the table, and a held object feels
-the accelerations of a lift and a shake.
-
-Frames: world z up, table top at z = 0. Every pose given to or returned by the gripper is the pose of the TCP in the
-world (position m, quaternion xyzw) with the grasp-frame convention of docs/interfaces.md: +z = approach direction
-(from the gripper towards the object), +y = the axis the jaws close along, x = y cross z. The opening (m) is the
-distance between the finger pads (0 .. 0.08 m).
-
-Inertias: pybullet_data's panda.urdf gives the hand and fingers 0.1 kg m^2 about every axis (harmless on an arm whose
-joint motors are strong, but a floating hand would then need tens of N m to turn). The floating hand keeps the masses
-(hand 0.81 kg, fingers 0.1 kg) and gets box-like inertias of its own size instead.
-
-:class:`GraspTester` runs a trial (:meth:`GraspTester.test`) from a saved world state and restores that state
-afterwards, so any number of candidate grasps can be tried on one scene:
-
-1. open the jaws to the trial opening and place the hand at the pre-grasp pose (``pregrasp_distance`` back along
-   the approach); if it touches anything there the trial fails as ``pregrasp_collision``; if the open fingers, put
-   at the grasp pose, come closer than ``finger_clearance`` to the target they would land on it rather than around
-   it (``fingers_on_target``: no real arm descends past a surface with no clearance);
-2. move in along the approach to the grasp pose (it may push objects or stop on them);
-3. close with ``grip_force`` per finger until the fingers stop; both fully closed -> ``empty``;
-4. lift ``lift_height`` straight up (world +z); the target not lifted / no longer between the fingers ->
-   ``slipped_on_lift`` (or ``wrong_object`` when the fingers hold another body);
-5. shake: quick turns about the closing axis and the approach axis and a quick sideways jerk, then hold;
-   success = the target is still lifted, both fingers touch it and the jaws are not closed.
+:class:`FloatingGripper` is the Franka hand of ``sim_bridge.robots`` without an arm, driven kinematically through a
+constraint with a bounded force; :class:`GraspTester` runs one trial after another from a saved world state. Frames:
+world z up, table top at z = 0; every pose given to or returned by the gripper is the TCP's in the world (position m,
+quaternion xyzw) with the grasp-frame convention of docs/interfaces.md: +z = approach direction, +y = the axis the
+jaws close along, x = y cross z. The opening (m) is the distance between the finger pads (0 .. 0.08 m).
 """
 from __future__ import annotations
 
@@ -146,7 +122,9 @@ def _set_inertia(link: ET.Element, diagonal: Sequence[float]) -> None:
 
 def floating_hand_urdf_text() -> str:
     """URDF of the Franka hand alone (root ``panda_hand``, two prismatic fingers, ``graspseg_tcp``), absolute mesh
-    paths, box-like inertias (see module docstring)."""
+    paths, box-like inertias: pybullet_data's panda.urdf gives the hand and fingers 0.1 kg m^2 about every axis
+    (harmless on an arm whose joint motors are strong, but a floating hand would then need tens of N m to turn), so
+    the masses stay (hand 0.81 kg, fingers 0.1 kg) and the inertias become those of boxes of their size."""
     robot = ET.Element("robot", name="graspseg_floating_hand")
     names = {n: n for n in (_HAND, *_FINGERS, *_FINGER_JOINTS)}
     for element in robots._gripper_elements(names):
@@ -186,7 +164,13 @@ def _check_pose(position: Sequence[float], quaternion: Sequence[float]) -> tuple
 
 
 class FloatingGripper:
-    """The Franka hand floating in a pybullet client, driven through a fixed constraint (see module docstring).
+    """The Franka hand floating in a pybullet client, driven through a fixed constraint.
+
+    The same collision meshes of ``pybullet_data/franka_panda``, finger joints, friction and gear coupling as the
+    robot's hand, and the same ``graspseg_tcp`` link 0.1034 m out along the hand's +z. The base is held by a
+    ``JOINT_FIXED`` constraint to the world whose child frame is moved step by step (``changeConstraint``), so the
+    hand moves kinematically but with a bounded force (``GripperConfig.hold_force``): it pushes objects out of the
+    way, stops on the table, and a held object feels the accelerations of a lift and a shake.
 
     Created parked at :data:`PARK_POSITION`, jaws open. ``resetSimulation`` deletes it: make a new one per world.
     """
@@ -396,7 +380,19 @@ class GraspTester:
     def test(self, position: Sequence[float], quaternion: Sequence[float], opening: float,
              target_body: int | None = None) -> TrialResult:
         """Try the grasp with TCP world pose (position m, quaternion xyzw, grasp-frame convention) and pre-grasp
-        opening (m). ``target_body`` None: success is holding any body; else it must be that body."""
+        opening (m). ``target_body`` None: success is holding any body; else it must be that body.
+
+        1. open the jaws to ``opening`` and place the hand at the pre-grasp pose (``pregrasp_distance`` back along the
+           approach); touching anything there fails as ``pregrasp_collision``; open fingers that, put at the grasp
+           pose, come closer than ``finger_clearance`` to the target would land on it rather than around it
+           (``fingers_on_target``: no real arm descends past a surface with no clearance);
+        2. move in along the approach to the grasp pose (it may push objects or stop on them);
+        3. close with ``grip_force`` per finger until the fingers stop; both fully closed -> ``empty``;
+        4. lift ``lift_height`` straight up (world +z); the target not lifted or not between the fingers ->
+           ``slipped_on_lift`` (or ``wrong_object`` when the fingers hold another body);
+        5. shake: quick turns about the closing axis and the approach axis and a quick sideways jerk, then hold;
+           success = the target is still lifted, both fingers touch it and the jaws are not closed.
+        """
         if self._state is None:
             raise RuntimeError("GraspTester is closed")
         pos, quat = _check_pose(position, quaternion)

@@ -2,29 +2,8 @@
 
 Conventions (see graspseg_ros.camera_model): pixel (u, v) has its centre at continuous image coordinate (u, v), and
 u = fx X / Z + cx, v = fy Y / Z + cy for a point (X, Y, Z) in the camera optical frame (REP-103: x right, y down,
-z forward). Depth is the optical-frame Z in metres (not the ray length).
-
-OpenGL matrices (what ``p.getCameraImage`` takes) are derived here so that the rendered image obeys that model exactly,
-including an off-centre principal point. The OpenGL eye frame is x right, y up, z backwards: x_gl = X, y_gl = -Y,
-z_gl = -Z. Row 0 of pybullet's returned image is the top of the picture (normalised device y = +1), and window x runs
-from 0 at the left edge of pixel column 0 to W at the right edge of the last column, so
-
-    x_ndc = 2 (u + 0.5) / W - 1,   y_ndc = 1 - 2 (v + 0.5) / H.
-
-Substituting the pinhole model with clip w = -z_gl = Z gives the projection matrix (row-major)
-
-    [ 2 fx / W      0         1 - 2 (cx + 0.5) / W        0           ]
-    [   0         2 fy / H    2 (cy + 0.5) / H - 1        0           ]
-    [   0           0        -(f + n) / (f - n)     -2 f n / (f - n)  ]
-    [   0           0               -1                    0           ]
-
-and the depth buffer value d in [0, 1] linearises to Z = f n / (f - d (f - n)).
-
-That is exact for ER_BULLET_HARDWARE_OPENGL (checked through EGL / Mesa: the rendered depth of a plane matches the
-model to < 0.1 mm with no pixel shift). pybullet's ER_TINY_RENDERER instead samples each pixel at its window-space
-corner: with the matrix above its pixel (u, v) shows continuous coordinate (u - 0.5, v + 0.5) (measured against the
-analytic depth of the table plane, at several image sizes). :func:`render` compensates by building the tiny
-renderer's matrix with the principal point moved by TINY_RENDERER_PRINCIPAL_SHIFT, so both renderers obey the model.
+z forward). Depth is the optical-frame Z in metres (not the ray length). The OpenGL matrices that make pybullet's
+images obey that model exactly are derived in `projection_matrix_array`.
 """
 from __future__ import annotations
 
@@ -39,12 +18,33 @@ from graspseg_ros.camera_model import CameraIntrinsics, quaternion_to_matrix
 # OpenGL eye frame expressed in the optical frame: flips y and z.
 _OPTICAL_TO_GL = np.diag([1.0, -1.0, -1.0])
 
-# (dcx, dcy) in pixels added to the principal point of the matrix given to ER_TINY_RENDERER (see module docstring).
+# (dcx, dcy) in pixels added to the principal point of the matrix given to ER_TINY_RENDERER: the tiny renderer samples
+# each pixel at its window-space corner, so with the plain matrix its pixel (u, v) shows continuous coordinate
+# (u - 0.5, v + 0.5) (checked against the analytic depth of the table plane at several image sizes).
 TINY_RENDERER_PRINCIPAL_SHIFT = (-0.5, 0.5)
 
 
 def projection_matrix_array(intr: CameraIntrinsics, near: float, far: float) -> np.ndarray:
-    """The 4x4 OpenGL projection matrix (row-major numpy array) for the intrinsics; near / far planes in metres."""
+    """The 4x4 OpenGL projection matrix (row-major numpy array) for the intrinsics; near / far planes in metres.
+
+    The OpenGL eye frame is x right, y up, z backwards: x_gl = X, y_gl = -Y, z_gl = -Z. Row 0 of pybullet's image is
+    the top of the picture (normalised device y = +1), and window x runs from 0 at the left edge of pixel column 0 to
+    W at the right edge of the last column, so
+
+        x_ndc = 2 (u + 0.5) / W - 1,   y_ndc = 1 - 2 (v + 0.5) / H.
+
+    Substituting the pinhole model with clip w = -z_gl = Z gives
+
+        [ 2 fx / W      0         1 - 2 (cx + 0.5) / W        0           ]
+        [   0         2 fy / H    2 (cy + 0.5) / H - 1        0           ]
+        [   0           0        -(f + n) / (f - n)     -2 f n / (f - n)  ]
+        [   0           0               -1                    0           ]
+
+    (an off-centre principal point included), and the depth buffer value d in [0, 1] linearises to
+    Z = f n / (f - d (f - n)) (`linearize_depth`). That is exact for ER_BULLET_HARDWARE_OPENGL (the rendered depth
+    of a plane matches the model to < 0.1 mm with no pixel shift); `render` moves the principal point of
+    ER_TINY_RENDERER's matrix by `TINY_RENDERER_PRINCIPAL_SHIFT`, so both renderers obey the model.
+    """
     if not (0.0 < near < far) or not np.isfinite(far):
         raise ValueError(f"need 0 < near < far (finite), got near={near}, far={far}")
     w, h = float(intr.width), float(intr.height)

@@ -1,17 +1,8 @@
 """Joint trajectory validation and interpolation for the simulated robots (pure python/numpy).
 
-Interpolation follows the ros2_control joint_trajectory_controller convention:
-
-* a segment whose two end points both carry velocities is a cubic Hermite spline (positions and velocities
-  match at both ends);
-* any other segment is linear in time (constant velocity between the two points).
-
-Interpolation hits every waypoint exactly at its time and is continuous in position. Linear segments never
-leave the box spanned by their end points (so they stay inside joint limits); Hermite segments may overshoot
-between waypoints, like on the real controller.
-
-Times are seconds (``time_from_start`` relative to the trajectory start, ``start``/``sample`` times absolute
-simulation time); positions rad (or m for prismatic joints), velocities rad/s (m/s).
+Interpolation follows the ros2_control joint_trajectory_controller convention (`TrajectoryFollower`). Times are
+seconds (``time_from_start`` relative to the trajectory start, ``start``/``sample`` times absolute simulation time);
+positions rad (or m for prismatic joints), velocities rad/s (m/s).
 """
 
 from __future__ import annotations
@@ -190,7 +181,13 @@ def _vector_for(names: Sequence[str], values: Mapping[str, float], what: str) ->
 
 
 class TrajectoryFollower:
-    """Samples a joint trajectory at absolute simulation times (see the module docstring for interpolation).
+    """Samples a joint trajectory at absolute simulation times.
+
+    As ros2_control's joint_trajectory_controller: a segment whose two end points both carry velocities is a cubic
+    Hermite spline (positions and velocities match at both ends); any other segment is linear in time. Every
+    waypoint is hit exactly at its time and the path is continuous in position; linear segments never leave the box
+    spanned by their end points (so they stay inside joint limits), Hermite segments may overshoot between
+    waypoints, like on the real controller.
 
     ``start`` loads a trajectory; ``sample``/``sample_state`` give targets; before the start time the start
     positions are returned, after the last point the last point's positions (velocity 0). ``active`` is True

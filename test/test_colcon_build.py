@@ -16,8 +16,8 @@ pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 VENV = Path(sys.prefix)
-COPY = ["package.xml", "setup.py", "setup.cfg", "resource", "graspseg_ros", "nodes", "sim_bridge", "benchmarks", "config",
-        "weights"]
+COPY = ["package.xml", "setup.py", "setup.cfg", "resource", "graspseg_ros", "nodes", "sim_bridge", "benchmarks",
+        "config", "weights"]
 
 
 def node_executables() -> list[str]:

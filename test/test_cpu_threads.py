@@ -1,4 +1,5 @@
-"""graspseg_ros.runtime.cpu_threads: numpy's OpenBLAS is found in the process maps and its thread count changed at run time."""
+"""graspseg_ros.runtime.cpu_threads: numpy's OpenBLAS is found in the process maps and its thread count changed at
+run time."""
 from __future__ import annotations
 
 import json

@@ -16,7 +16,7 @@ from graspseg_ros.grasping.rectangles import GraspRectangle
 
 
 def reference_nearest(depth: np.ndarray, centre, axis, half_along: float, half_across: float) -> float:
-    """Every pixel centre tested on its own (the definition in the module docstring)."""
+    """Every pixel centre tested on its own (the definition in `FootprintDepth.nearest`'s docstring)."""
     rows, cols = np.mgrid[0:depth.shape[0], 0:depth.shape[1]]
     du, dv = cols - centre[0], rows - centre[1]
     inside = ((np.abs(du * axis[0] + dv * axis[1]) <= half_along)

@@ -1,5 +1,5 @@
-"""The segmenter's oneDNN-fused network graph (graspseg_ros.runtime.fused_graph): same outputs as the eager net, chosen only
-where it is safe (a checkpoint loaded here, float32), refused or skipped otherwise."""
+"""The segmenter's oneDNN-fused network graph (graspseg_ros.runtime.fused_graph): same outputs as the eager net,
+chosen only where it is safe (a checkpoint loaded here, float32), refused or skipped otherwise."""
 from __future__ import annotations
 
 import numpy as np

@@ -17,8 +17,8 @@ from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_benchmarks.segmentation import render_views
 
 # name -> (channels per level, training size, working size, floor on the mean overlap F over the 3 scenes below). The
-# nets score 0.86-0.93 on average over 100 held-out scenes with the node's pipeline; three scenes of 1-25 objects vary
-# more, so the floors sit well below that and still far above what a broken net gives (near 0).
+# nets' mean over 100 held-out scenes is in docs/results.md; three scenes of 1-25 objects vary more, so the floors sit
+# well below it and still far above what a broken net gives (near 0).
 SHIPPED = {"fast_uois.pt": ((16, 32, 64, 128, 128), [320, 240], (320, 240), 0.75),
            "fast_uois_lite.pt": ((8, 16, 32, 64, 64), [320, 240], (320, 240), 0.70),
            "fast_uois_lowres.pt": ((16, 32, 64, 128, 128), [240, 176], (192, 144), 0.75)}

@@ -1,4 +1,5 @@
-"""Tests of the UOIS training-data generator (sim_bridge.datasets.uois) and its reader (graspseg_ros.segmentation.data)."""
+"""Tests of the UOIS training-data generator (sim_bridge.datasets.uois) and its reader
+(graspseg_ros.segmentation.data)."""
 from __future__ import annotations
 
 import json

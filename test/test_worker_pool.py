@@ -72,8 +72,7 @@ def test_sigterm_unwinds_the_parent_and_terminates_the_pool():
     proc, workers = _start_parent()
     try:
         # let the parent reach its wait for the results (where a generator spends its time): a signal that lands
-        # inside multiprocessing's own bookkeeping of map() probably left Pool.terminate() waiting (a hang seen once
-        # in a full-suite run on 2026-12-17)
+        # inside multiprocessing's own bookkeeping of map() can leave Pool.terminate() waiting
         time.sleep(1.0)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(20) == 128 + signal.SIGTERM

@@ -3,30 +3,9 @@
 
 * Overlap score, eq. (1): ``OS = |A_pre ∩ A_post| / |A_pre ∪ A_post|`` (Jaccard index of the top-down areas).
 * Orientation error score, eq. (2): ``OE = 1 - |theta_post - theta_pre| / 180`` with the major orientations in
-  degrees.
+  degrees; from footprints OE lies in [0.5, 1] (`orientation_score`).
 
-Footprint: the object's points (world frame, z up, table plane z = 0) are projected onto the xy plane and the
-footprint is the filled **convex hull** of the projection, rasterised on a grid of square cells (a cell is in the
-footprint when its centre is). Why the hull: the points are samples of the object's surface (or collision
-shape), and their density varies, so marking only the cells hit by a point leaves holes that depend on the
-sampling, not on the object; pybullet collides meshes as their convex hulls anyway, so for those the hull *is*
-the simulated body's footprint. For concave objects the hull over-estimates the area (an L shape becomes a
-triangle-ish blob); ``method='points'`` marks the cells within ``point_radius`` of a projected point instead, for
-callers with dense samples.
-
-Grid: ``mask[i, j]`` covers x in [x0 + j r, x0 + (j + 1) r) and y in [y0 + i r, y0 + (i + 1) r) for
-``origin = (x0, y0)`` and resolution ``r`` (m); row index = y, column index = x. Before/after masks must share
-the grid; :func:`footprint_scores` builds one that covers both.
-
-Orientation reading: the major orientation is the direction of the footprint's principal (largest-variance) axis,
-an undirected axis, so it is defined modulo 180 degrees and reported in [0, 180), measured from the world +x axis
-towards +y. The paper says OE is 0 for a rotation of 180 degrees, which only makes sense for a *directed*
-orientation; a top-down footprint cannot tell a 180-degree turn from none (the footprint is the same). So the
-difference is wrapped to [-90, 90] degrees (179 vs 1 degree differ by 2 degrees) and OE from footprints lies in
-[0.5, 1]: a 90-degree turn, the largest detectable one, scores 0.5. Callers that know a directed angle (e.g. the
-yaw of the object's ground-truth pose) can pass ``period=360`` to :func:`orientation_score` for the paper's full
-0..1 range. For a footprint with (nearly) equal principal moments (a disc, a square) the axis is ill-defined;
-:func:`major_orientation` still returns a value, :func:`footprint_anisotropy` tells how trustworthy it is.
+World frame (z up, table plane z = 0), metres; footprints are rasterised on a `FootprintGrid` (`top_down_footprint`).
 """
 from __future__ import annotations
 
@@ -45,7 +24,9 @@ FOOTPRINT_METHODS = ("hull", "points")
 @dataclass(frozen=True)
 class FootprintGrid:
     """A top-down grid: ``origin`` (x0, y0) of cell [0, 0]'s corner (m), ``resolution`` (m), ``shape`` (rows=y,
-    cols=x)."""
+    cols=x). ``mask[i, j]`` covers x in [x0 + j r, x0 + (j + 1) r) and y in [y0 + i r, y0 + (i + 1) r); a cell is in
+    a footprint when its centre is. Before / after masks must share the grid (`grid_for` builds one that covers
+    both)."""
 
     origin: tuple[float, float]
     resolution: float
@@ -164,6 +145,11 @@ def top_down_footprint(points_world: np.ndarray, resolution: float = DEFAULT_RES
     points with a two-cell margin). ``method``: 'hull' (filled convex hull of the xy projection, default) or
     'points' (cells within ``point_radius`` m of a point, default 1.5 cells). Points outside the grid are
     clipped away.
+
+    Why the hull: the points sample the object's surface (or collision shape) with a varying density, so marking
+    only the cells hit by a point leaves holes that depend on the sampling; pybullet collides meshes as their convex
+    hulls anyway, so for those the hull *is* the simulated body's footprint. For concave objects it over-estimates
+    the area (an L shape becomes a triangle-ish blob); 'points' suits callers with dense samples.
     """
     xy = _points_xy(points_world)
     if (origin is None) != (shape is None):
@@ -247,7 +233,8 @@ def major_orientation(mask: np.ndarray) -> float:
     """Direction (degrees in [0, 180), from world +x towards +y) of the footprint's major principal axis.
 
     The axis of the largest eigenvalue of the second moments of the footprint cells (PCA of the cell centres);
-    ``mask`` rows are y, columns x (square cells). ValueError for an empty mask.
+    ``mask`` rows are y, columns x (square cells). ValueError for an empty mask. For nearly equal principal moments
+    (a disc, a square) the axis is ill-defined: :func:`footprint_anisotropy` tells how trustworthy it is.
     """
     cov = _second_moments(mask)
     angle = 0.5 * math.degrees(math.atan2(2.0 * cov[0, 1], cov[0, 0] - cov[1, 1]))
@@ -272,6 +259,11 @@ def orientation_score(angle_before_deg: float, angle_after_deg: float, period: f
 
     ``period`` 180 (default) for undirected axes such as :func:`major_orientation` (OE in [0.5, 1]); 360 for
     directed angles (OE in [0, 1], 0 for a half turn, as the paper states).
+
+    The paper's OE of 0 for a 180-degree rotation only makes sense for a *directed* orientation: a top-down footprint
+    cannot tell a half turn from none, so with period 180 the difference is wrapped to [-90, 90] degrees (179 and 1
+    degree differ by 2) and a 90-degree turn, the largest detectable one, scores 0.5. Callers that know a directed
+    angle (e.g. the yaw of the object's ground-truth pose) pass 360 for the full 0..1 range.
     """
     if period not in (180.0, 360.0):
         raise ValueError(f"period must be 180 (axes) or 360 (directed angles) degrees, got {period}")
@@ -283,7 +275,8 @@ def orientation_score(angle_before_deg: float, angle_after_deg: float, period: f
 
 def footprint_scores(points_before_world: np.ndarray, points_after_world: np.ndarray,
                      resolution: float = DEFAULT_RESOLUTION, *, method: str = "hull") -> tuple[float, float]:
-    """(OS, OE) of an object's world-frame points before and after, on a common grid (see module docstring)."""
+    """(OS, OE) of an object's world-frame points before and after, on a common grid (`grid_for`), OE from the
+    footprints' major orientations (period 180)."""
     before_xy = _points_xy(points_before_world, "points_before_world")
     after_xy = _points_xy(points_after_world, "points_after_world")
     grid = grid_for([before_xy, after_xy], resolution)

@@ -1,21 +1,10 @@
 """Robot kinematics on Pinocchio: forward kinematics, Jacobians and damped-least-squares inverse kinematics.
 
 ROS-free and pybullet-free. A :class:`RobotKinematics` loads a URDF (the one the sim bridge generates, with its
-``graspseg_tcp`` link), locks every joint that is not an arm joint (the fingers) and works on the arm joints
-only, in the order the caller gives. An optional hand-eye transform (pose of the camera optical frame in the
-flange link) adds the eye-in-hand camera as an extra frame (``camera_frame``).
-
-Conventions: poses are rigid transforms ``parent_T_child`` (position in m, quaternion xyzw, unit norm, w >= 0);
-``a @ b`` composes them. Poses returned by :meth:`RobotKinematics.fk` are in the URDF's root (robot base) frame.
-Orientation errors are rotation angles in rad. Joint values are rad.
-
-The IK (:meth:`RobotKinematics.ik`) is a damped least-squares (Levenberg-Marquardt) iteration on the 6-D error
-``(p_target - p, log3(R_target R^T))`` expressed in the base frame with the base-aligned frame Jacobian
-(LOCAL_WORLD_ALIGNED). Joints whose range spans a full turn wrap by 2 pi, the others are clamped to their limits
-(a joint sitting on a limit and pushed outwards is frozen for that step). An attempt that stalls is followed by
-restarts from random configurations (first near the seed, then uniform within the limits), and the result is
-always honest: :class:`IKResult` says whether it converged and gives the residual errors (``success`` False with
-the best configuration found when nothing converged).
+``graspseg_tcp`` link) and works on the arm joints only, with an optional eye-in-hand camera frame; its IK is
+:meth:`RobotKinematics.ik` (docs/kinematics.md). Conventions: poses are rigid transforms ``parent_T_child``
+(position in m, quaternion xyzw, unit norm, w >= 0); ``a @ b`` composes them. Poses returned by
+:meth:`RobotKinematics.fk` are in the URDF's root (robot base) frame. Orientation errors and joint values are rad.
 """
 from __future__ import annotations
 
@@ -31,10 +20,9 @@ from graspseg_ros.camera_model import matrix_to_quaternion, quaternion_to_matrix
 
 DEFAULT_TCP_FRAME = "graspseg_tcp"
 DEFAULT_CAMERA_FRAME = "graspseg_camera_optical"
-# IK restarts after the attempt from the seed, and how many of them start near the seed (the rest: uniform).
-# Random reachable poses (half of them seeded from home, up to a workspace away): with 4 restarts 0.7-1.5 % of the
-# Panda's stayed unsolved, with 10 about 0.15 %, with 20 none of 3000 per robot. Restarts only cost time on hard
-# (or unreachable) targets, where an attempt typically stalls out after 15-30 iterations (about 1 ms).
+# IK restarts after the attempt from the seed, and how many of them start near the seed (the rest: uniform). Fewer
+# restarts leave some random reachable poses unsolved (docs/kinematics.md); restarts only cost time on hard (or
+# unreachable) targets, where an attempt stalls out after a few tens of iterations.
 DEFAULT_RESTARTS = 20
 NEAR_SEED_RESTARTS = 2
 
@@ -489,11 +477,15 @@ class RobotKinematics:
         (Gaussian, sigma = min(0.6 rad, a quarter of the joint range)), the rest uniform within the limits, drawn
         from ``rng`` (default: a fixed-seed generator, so a call is reproducible).
 
-        Step: Levenberg-Marquardt-damped least squares on the error (p_target - p, w log3(R_target R^T)) with
-        ``w = orientation_weight`` (m/rad); the damping added to J J^T is ``damping * |e|^2 + min_damping``, large
-        far from the target and vanishing near it (fast final convergence even at singular targets). A step is
-        scaled down to at most ``max_step`` rad per joint. ValueError for a malformed target or seed (non-finite
-        values, wrong shape) or bad settings; an unreachable target is not an error (``success`` False).
+        Step: Levenberg-Marquardt-damped least squares with the base-aligned frame Jacobian (LOCAL_WORLD_ALIGNED)
+        on the error (p_target - p, w log3(R_target R^T)) in the base frame, ``w = orientation_weight`` (m/rad); the
+        damping added to J J^T is ``damping * |e|^2 + min_damping``, large far from the target and vanishing near it
+        (fast final convergence even at singular targets). A step is scaled down to at most ``max_step`` rad per
+        joint. Joints whose range spans a full turn wrap by 2 pi, the others are clamped to their limits (a joint
+        sitting on a limit and pushed outwards is frozen for that step). The result is always honest: ``success``
+        False with the best configuration found and its residual errors when nothing converged. ValueError for a
+        malformed target or seed (non-finite values, wrong shape) or bad settings; an unreachable target is not an
+        error (``success`` False).
         """
         if not isinstance(target, Pose):
             raise ValueError(f"target must be a Pose, got {type(target).__name__}")

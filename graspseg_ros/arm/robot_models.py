@@ -1,25 +1,11 @@
 """Robot descriptions: the URDFs of the Panda and the UR5 (each with the Franka hand), their joints, TCP and home.
 
-Two robots, both carrying the same parallel-jaw gripper (the Franka hand and fingers from
-``pybullet_data/franka_panda``; its sizes are :data:`graspseg_ros.gripper.PANDA_HAND`):
-
-* ``'panda'``: ``pybullet_data/franka_panda/panda.urdf`` with its hand.
-* ``'ur5'``: ``example-robot-data``'s ``ur_description/urdf/ur5_robot.urdf`` with the Franka hand mounted on
-  ``tool0`` (hand +z = tool0 +z, no rotation about z).
-
-Every generated URDF gains a fixed link ``graspseg_tcp`` on the hand, located midway between the finger pads:
-the finger pads (inner faces of ``finger.obj``) span 0.0362..0.0538 m along the finger's z axis, the finger
-joints sit 0.0584 m out along the hand's z axis, so the pad centre is 0.0584 + 0.045 = 0.1034 m from the hand
-origin (``panda_grasptarget`` at 0.105 m is 1.6 mm further out). The TCP frame has the hand's orientation:
-+z is the approach direction (out of the gripper), +y is the axis the jaws close along (the finger joints move
-along +/-y), x = y cross z.
-
-The flange link (where the gripper and an eye-in-hand camera are attached) is the hand link on both robots:
-``panda_hand`` for the Panda and ``gripper_hand`` for the UR5, so the flange-to-TCP transform is identical for
-both robots (a pure translation of 0.1034 m along +z). Generated URDFs are cached, content-addressed
-(:func:`default_cache_dir`). Reads URDF and mesh files only (``pybullet_data`` as a file location): no simulation.
-
-Frames: world z up, robot base at the world origin unless given otherwise. Units: m, rad.
+``'panda'`` is ``pybullet_data/franka_panda/panda.urdf`` with its hand; ``'ur5'`` is ``example-robot-data``'s
+``ur_description/urdf/ur5_robot.urdf`` with the Franka hand mounted on ``tool0`` (hand +z = tool0 +z, no rotation
+about z); the hand's sizes are :data:`graspseg_ros.gripper.PANDA_HAND`. Every generated URDF gains a fixed link
+``graspseg_tcp`` midway between the finger pads (`HAND_TO_TCP_Z`) and is cached, content-addressed
+(:func:`default_cache_dir`). Reads URDF and mesh files only: no simulation. Frames: world z up, robot base at the
+world origin unless given otherwise. Units: m, rad.
 """
 
 from __future__ import annotations
@@ -44,7 +30,12 @@ from graspseg_ros.gripper import PANDA_HAND
 ROBOT_KINDS: tuple[str, ...] = ("panda", "ur5")
 
 TCP_LINK = "graspseg_tcp"
-# Distance (m) along the hand's +z from the hand origin to the centre of the finger pads (see module docstring).
+# Distance (m) along the hand's +z from the hand origin to the centre of the finger pads: the pads (inner faces of
+# finger.obj) span 0.0362..0.0538 m along the finger's z axis and the finger joints sit 0.0584 m out along the hand's
+# z axis, so 0.0584 + 0.045 (panda_grasptarget at 0.105 m is 1.6 mm further out). The TCP frame has the hand's
+# orientation: +z the approach direction (out of the gripper), +y the axis the jaws close along (the finger joints
+# move along +/-y), x = y cross z. The flange link (where the gripper and an eye-in-hand camera are attached) is the
+# hand link on both robots (panda_hand, gripper_hand), so the flange-to-TCP transform is this translation on both.
 HAND_TO_TCP_Z = 0.1034
 # Full opening (m) of the jaws: each finger travels 0..half of it.
 MAX_OPENING = PANDA_HAND.max_opening_m

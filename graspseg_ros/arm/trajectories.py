@@ -1,16 +1,11 @@
 """Joint-space and straight-line Cartesian trajectories for the arm (numpy + :mod:`graspseg_ros.arm.kinematics`).
 
-A :class:`JointPath` is a list of timed samples (positions rad, velocities rad/s, times s from the start) in the
-order of the arm joints of the :class:`~graspseg_ros.arm.kinematics.RobotKinematics` that made it. It maps directly
-onto a ``trajectory_msgs/JointTrajectory`` (one point per sample, ``time_from_start = times[k]``); between
-samples the sim's follower interpolates with cubic Hermite splines, which hit every sample's position and velocity.
-
-* :func:`joint_move`: rest-to-rest move with quintic (minimum-jerk) or cubic time scaling; the duration is the
-  shortest for which every joint stays within ``safety_factor`` times its velocity (and acceleration) limit.
-* :func:`cartesian_line`: the tool frame moves along a straight line (position lerp, orientation slerp), solved by
-  IK at every ``step`` metres, each IK seeded by the previous solution; rest-to-rest quintic timing along the line
-  with peak speed ``speed``. Raises :class:`PathError` when an IK fails or a joint jumps.
-* :func:`concatenate`: paths end to end.
+A :class:`JointPath` is a list of timed samples in the order of the arm joints of the
+:class:`~graspseg_ros.arm.kinematics.RobotKinematics` that made it. It maps directly onto a
+``trajectory_msgs/JointTrajectory`` (one point per sample, ``time_from_start = times[k]``); between samples the
+sim's follower interpolates with cubic Hermite splines, which hit every sample's position and velocity. Paths:
+:func:`joint_move` (rest-to-rest), :func:`cartesian_line` (IK along a line; :class:`PathError` when an IK fails or a
+joint jumps), :func:`concatenate`.
 """
 from __future__ import annotations
 

@@ -1,29 +1,10 @@
 """A depth image re-projected along the camera's optical axis: what a gripper moving along that axis will meet.
 
-A top-down grasp moves the hand along the optical axis (the grasp frame's +z is the camera's +z). A finger that
-comes down at the lateral position (X, Y) of the camera frame sweeps the line of constant (X, Y), and a surface
-point at depth Z on that line shows in the image at
-
-    u = cx + fx X / Z,    v = cy + fy Y / Z,
-
-i.e. further from the principal point the nearer it is. A footprint drawn on the image at the TCP's depth therefore
-misses what stands beside the finger higher up, on the side away from the image centre: at 20 cm off-centre
-(r = 200 px at 0.55 m with fx = 615) a surface 4 cm above the TCP shows 15 px (1.3 cm) further out than the finger's
-footprint, more than the 1 cm the open jaws leave beside an object.
-
-`axial_depth_map` moves every valid pixel to where it would show at one reference depth Z_ref,
-
-    u' = cx + (u - cx) Z / Z_ref,    v' = cy + (v - cy) Z / Z_ref,
-
-and keeps the smallest depth per pixel of that map. In the map a lateral position has one pixel whatever the depth
-(1 m lateral = fx / Z_ref px), so a footprint there holds exactly the surfaces on the lines a part sweeps. Pixels
-deeper than Z_ref are left out: nothing deeper than the deepest TCP can be in a gripper's way. With Z <= Z_ref a
-surface is squeezed towards the principal point, so neighbouring pixels of one depth land at most 1 px apart and
-leave no gaps; gaps open only where the depth jumps or climbs steeply away from the centre, i.e. on the ground the
-camera cannot see behind a step. Map pixels that no image pixel lands on (those, invalid pixels, everything deeper
-than Z_ref) hold +inf.
-
-Units: metres and pixels, pixel centres at integer coordinates (`graspseg_ros.camera_model`).
+A top-down grasp moves the hand along the optical axis, so a finger sweeps a line of constant lateral position (X, Y)
+in the camera frame, which on the image shows further from the principal point the nearer the surface is. In the
+map of `axial_depth_map` a lateral position has one pixel whatever the depth, so a footprint drawn there holds exactly
+the surfaces on the lines a part sweeps. Units: metres and pixels, pixel centres at integer coordinates
+(`graspseg_ros.camera_model`).
 """
 from __future__ import annotations
 
@@ -40,8 +21,21 @@ def axial_depth_map(depth: np.ndarray, intrinsics: CameraIntrinsics, reference_d
                     max_depth_m: float | None = None) -> np.ndarray:
     """[H, W] float32: the smallest depth (m) that lands on each pixel when every valid pixel of ``depth`` ([H, W]
     metres, NaN / inf / <= 0 invalid) less than ``max_depth_m`` deep (default and at most: ``reference_depth_m``)
-    is moved to where it would show at ``reference_depth_m`` (module docstring); +inf where nothing lands. A
-    smaller ``max_depth_m`` (the deepest surface that matters, e.g. the deepest TCP) leaves the rest out sooner."""
+    is moved to where it would show at ``reference_depth_m``; +inf where nothing lands. A smaller ``max_depth_m``
+    (the deepest surface that matters, e.g. the deepest TCP) leaves the rest out sooner.
+
+    A surface point at depth Z on the line of lateral position (X, Y) shows at u = cx + fx X / Z, v = cy + fy Y / Z;
+    it moves to
+
+        u' = cx + (u - cx) Z / Z_ref,    v' = cy + (v - cy) Z / Z_ref,
+
+    and each map pixel keeps the smallest depth landing on it (1 m lateral = fx / Z_ref px). A footprint on the image
+    at the TCP's depth would miss what stands beside the finger higher up: at 20 cm off-centre (r = 200 px at
+    0.55 m with fx = 615) a surface 4 cm above the TCP shows 15 px (1.3 cm) further out, more than the 1 cm the open
+    jaws leave beside an object. Nothing deeper than Z_ref can be in a gripper's way. With Z <= Z_ref a surface is
+    squeezed towards the principal point, so neighbouring pixels of one depth land at most 1 px apart; gaps open
+    only where the depth jumps or climbs steeply away from the centre (on the ground the camera cannot see behind a
+    step)."""
     d = np.asarray(depth, np.float32)
     if d.ndim != 2 or d.shape != (intrinsics.height, intrinsics.width):
         raise ValueError(f"depth must be [{intrinsics.height}, {intrinsics.width}] for these intrinsics, got "

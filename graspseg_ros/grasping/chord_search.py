@@ -1,21 +1,11 @@
 """Candidate grasps across every chord of an instance mask: the search a detector falls back on when none of its own
 grasps of an instance clears the open gripper.
 
-The detectors put one closing axis through the middle of an instance (`geometric`: the short side of the mask's
-minimum-area rectangle; the net: its quality peaks) and turn it about its centre when the hand would meet something
-(`clearance.turned_grasps`). On a composite object (a bar with legs, a cross, a handle on a body) every such grasp can
-put a finger on the object's own protruding parts or on a neighbour, while a chord of the bar between two legs, or
-across one leg, leaves room for both fingers. This module lists those chords, in the spirit of the three-stage paper's
-candidate windows on rotated crops: for each of ``angles`` (rad) the mask is sampled on a grid turned by the angle
-(rows along the closing axis, ``spacing_px`` apart), and every run of mask samples along a row, a whole chord of the
-object with background at both ends, is a candidate centred on the run's middle, its width the run's length.
-
-The score of a candidate (0..1] prefers grasps near the instance's centroid (less torque on the lift): ``1 - d / R``
-with d the candidate's distance from the centroid and R the largest distance of a mask pixel from it (at least
-``min_score``). Optionally only antipodal chords are kept (``max_normal_deg``: both ends meet the outline nearly
-square). The caller checks the candidates against the depth (`clearance.grippers_fit`) and keeps the best.
-
-Pixel conventions as `geometric`: image pixel centres at integer coordinates, angles from image +u towards +v.
+On a composite object (a bar with legs, a cross, a handle on a body) every grasp through the middle can put a finger
+on the object's own protruding parts or on a neighbour, while a chord of the bar between two legs, or across one leg,
+leaves room for both fingers. `chord_candidates` lists those chords, in the spirit of the three-stage paper's
+candidate windows on rotated crops; the caller checks them against the depth (`clearance.grippers_fit`). Pixel
+conventions as `geometric`: image pixel centres at integer coordinates, angles from image +u towards +v.
 """
 from __future__ import annotations
 
@@ -80,7 +70,13 @@ def chord_candidates(mask: np.ndarray, angles: Sequence[float], spacing_px: floa
     (column, row)) along each closing axis of ``angles`` (rad), on rows ``spacing_px`` apart, whose length (px) lies in
     [``min_chord_px``, ``max_chord_px``]; of each angle the best-scored ``per_angle`` (one number for all, or one
     per angle; None: all), each at least ``separation_px`` from those of its angle with a better score; best score
-    first (module docstring). ``max_normal_deg``: keep only chords whose ends meet the outline within this angle of
+    first.
+
+    For each angle the mask is sampled on a grid turned by it (rows along the closing axis), and every run of mask
+    samples along a row, a whole chord of the object with background at both ends, is a candidate centred on the
+    run's middle, its width the run's length. Its score in (0, 1] prefers grasps near the centroid (less torque on
+    the lift): ``1 - d / R`` with d its distance from the centroid and R the largest distance of a mask pixel from
+    it, at least ``min_score``. ``max_normal_deg``: keep only chords whose ends meet the outline within this angle of
     square (the outline's normal there, from the smoothed mask's gradient, within this angle of the closing axis:
     an antipodal pair of contacts; a chord across a corner has its ends on faces at 45 degrees to it). Empty for an
     empty mask. ValueError for a mask that is not 2-D or a spacing that is not positive."""

@@ -1,23 +1,10 @@
 """Will the open gripper fit down to a grasp? A depth-image check of the fingers' and the palm's footprints.
 
-A top-down parallel-jaw grasp fails before it starts when, on the way down, an open finger lands on a taller
-neighbour (or on the target itself when the opening is too small) or the palm hits something tall. The hand comes
-down along the camera's optical axis, so each part sweeps a prism parallel to that axis: inside the prism of each
-open finger every surface must lie deeper than the TCP, and inside the palm's deeper than the palm's underside
-(``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation 10 compares
-the jaw-side depth with the centre; here the comparison is with the depth the fingers must reach) with the palm
-added.
-
-The prisms are tested on the depth re-projected along the optical axis (`axial_depth.axial_depth_map`), where a
-lateral position has one pixel at every depth: on the image itself a surface beside a finger but higher up shows
-further from the principal point than the finger's footprint, and a footprint drawn at the TCP's depth misses it
-(1.3 cm at 20 cm off-centre for a surface 4 cm above the TCP). The fingers are checked in slices
-(`GripperClearance.finger_slices`): a Panda finger is thicker near the palm than at its tip. The hand's sizes come
-from a `graspseg_ros.gripper.GripperSpec`, the check's own settings from a `ClearanceConfig`.
-
-Frames and units: depth ``[H, W]`` in metres (NaN / <= 0 invalid; invalid pixels never block), the grasp rectangle in
-that image's pixels (`rectangles.GraspRectangle`), the TCP depth (optical-frame Z, m) of the grasp, which fixes the
-grasp's lateral position (the rectangle's centre back-projected to that depth).
+The hand comes down along the camera's optical axis, so each part sweeps a prism parallel to that axis, tested on
+the depth re-projected along that axis (`axial_depth.axial_depth_map`); the hand's sizes come from a
+`graspseg_ros.gripper.GripperSpec`, the check's own settings from a `ClearanceConfig` (docs/grasping.md). Depth
+``[H, W]`` in metres (NaN / <= 0 invalid; invalid pixels never block), grasp rectangles in that image's pixels
+(`rectangles.GraspRectangle`), TCP depths as optical-frame Z (m).
 """
 from __future__ import annotations
 
@@ -237,7 +224,13 @@ def grippers_fit(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence
 
 def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
                  width_m: float, clearance: GripperClearance = GripperClearance()) -> bool:
-    """True when neither open finger nor the palm meets a surface on the way down to the grasp (module docstring)."""
+    """True when neither open finger nor the palm meets a surface on the way down to the grasp: inside the prism of
+    each open finger every surface must lie deeper than the TCP, and inside the palm's deeper than the palm's
+    underside (``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation
+    10 compares the jaw-side depth with the centre; here the comparison is with the depth the fingers must reach)
+    with the palm added. The fingers are checked in slices (`GripperClearance.finger_slices`): a Panda finger is
+    thicker near the palm than at its tip. The TCP depth fixes the grasp's lateral position (the rectangle's centre
+    back-projected to that depth)."""
     return bool(grippers_fit(depth, intrinsics, [rect], [tcp_depth_m], [width_m], clearance)[0])
 
 

@@ -1,21 +1,10 @@
 """Context channels of the grasp net: what lies around the masked instance (``GraspNetConfig.context_channels``).
 
-Fast UOIS feeds the grasp generator the depth of one instance with everything else masked out, and so does our
-detector's instance mode. The net then cannot see where the neighbours stand, nor whether the image border cut the
-instance (a sliver along the border looks like a thin object). Most misses of `grasp_net_dense.pt` were crowded
-objects whose few good grasps lie in a narrow band away from a neighbour (docs/grasping.md). A net with
-``context_channels=2`` gets, after the masked depth (and the RGB, if any):
-
-1. **neighbours**: the depth of the other instances' pixels in the crop, centred on the same median as the depth
-   channel (so a neighbour as tall as the target shows the target's values), 0 where there is no other instance;
-2. **unseen**: `UNSEEN_VALUE` where the crop pixel lies (partly) outside the camera image, 0 inside it.
-
-The depth channel stays as it was, so a net trained without context is the same net with zero weights on the two
-channels: `with_context` widens one that way, and fine-tuning starts from exactly its maps.
-
-Where no other instances are known (MCIGP's instance-specific detection keeps only the target) the neighbours
-channel is 0 and a context net sees a lone object; in scene mode both channels are 0. `grasp_net_context.pt` and
-`grasp_net_lite_context.pt` are such nets (weights/README.md).
+A net fed only the masked depth of one instance cannot see where the neighbours stand, nor whether the image border
+cut the instance (a sliver along the border looks like a thin object). A net with ``context_channels=2`` also gets
+the neighbours' depth and the crop pixels outside the image (`context_input`); `with_context` widens a net without
+them by zero weights. `grasp_net_context.pt` and `grasp_net_lite_context.pt` are such nets (weights/README.md,
+docs/grasping.md).
 """
 from __future__ import annotations
 
@@ -32,7 +21,12 @@ UNSEEN_VALUE = 0.1  # the unseen channel's value outside the image: a 10 cm step
 
 def context_input(depth_m: np.ndarray, neighbours_m: np.ndarray | None, unseen: np.ndarray | None,
                   median: float | None = None) -> np.ndarray:
-    """The two context channels ``[2, S, S]`` float32 of one crop (module docstring).
+    """The two context channels ``[2, S, S]`` float32 of one crop, after the masked depth (and the RGB, if any):
+
+    1. **neighbours**: the depth of the other instances' pixels in the crop, centred on the same median as the depth
+       channel (so a neighbour as tall as the target shows the target's values), 0 where there is no other
+       instance (and everywhere where no other instances are known: MCIGP's instance-specific detection, scene mode);
+    2. **unseen**: `UNSEEN_VALUE` where the crop pixel lies (partly) outside the camera image, 0 inside it.
 
     depth_m: the crop the depth channel is made of (``[S, S]`` m, NaN invalid), for its median; neighbours_m: the
     other instances' depth at crop resolution (NaN / <= 0 where there is none; None: no neighbours known); unseen:

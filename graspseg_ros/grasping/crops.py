@@ -1,22 +1,8 @@
 """The crops a grasp detector works on: square windows of the image, resampled to ``crop_size``, and for one instance
-its masked depth, with the table fitted under it in place of everything else.
+its masked depth, with the table fitted under it in place of everything else (`CropMaker`).
 
 Frames and units: depth ``[H, W]`` optical-frame Z in metres (NaN / inf / <= 0 invalid), labels ``[H, W]`` ints
 (0 = table, -1 outside the image in a window), pixel centres at integer coordinates (`graspseg_ros.camera_model`).
-
-* scene windows (`CropMaker.scene_windows`): ``'centre'``: one ``crop_size`` window around the image centre at the
-  native resolution (the 224 x 224 "monozone" of MCIGP / GR-ConvNet); ``'tiles'``: overlapping ``crop_size`` windows
-  covering the whole image.
-* instance crops (`CropMaker.instance_crop`), as the Fast UOIS robot experiment: only the instance's depth is kept;
-  every other pixel (other objects, the table, the parts of the window outside the image) is replaced by the **table
-  surface fitted under the instance**: a plane ``1/Z = a u + b v + c`` (exact for a planar table under a pinhole
-  camera) fitted to the valid non-object pixels (label 0) of the window, with one round of outlier rejection
-  (``background='plane'``); with too few such pixels (fewer than 30) or ``background='median'`` their median depth;
-  with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the instance get the
-  instance's median depth. The window is centred on the instance's bounding box and has the side
-  ``max(crop_size, (1 + 2 instance_margin) * longest box side)``; it is resampled by NaN-aware area averaging (a
-  window is never smaller than ``crop_size``, so objects are never enlarged). For a net with context channels the
-  crop also holds the other instances' depth in the window; a window reaching past the image, its unseen pixels.
 """
 from __future__ import annotations
 
@@ -241,9 +227,9 @@ def local_mask(labels: np.ndarray, instance_id: int, boxes: Boxes | None = None,
 
 @dataclass(frozen=True)
 class CropMaker:
-    """Builds the crops (module docstring): ``crop_size`` px, the instance window's ``instance_margin`` (share of
-    the longest box side on each side), the fill's ``background`` model (one of `BACKGROUND_MODES`) and
-    ``background_margin_m``; `configs.InstanceGraspConfig.crop_maker` makes it of a detector's settings."""
+    """Builds the crops: ``crop_size`` px, the instance window's ``instance_margin`` (share of the longest box side on
+    each side), the fill's ``background`` model (one of `BACKGROUND_MODES`) and ``background_margin_m``;
+    `configs.InstanceGraspConfig.crop_maker` makes it of a detector's settings."""
 
     crop_size: int
     instance_margin: float
@@ -251,7 +237,9 @@ class CropMaker:
     background_margin_m: float
 
     def scene_windows(self, width: int, height: int, mode: str = "centre") -> list[CropWindow]:
-        """Crop windows of a ``width`` x ``height`` image for scene detection (``mode``: one of `SCENE_MODES`)."""
+        """Crop windows of a ``width`` x ``height`` image for scene detection (``mode``: one of `SCENE_MODES`):
+        ``'centre'``, one ``crop_size`` window around the image centre at the native resolution (the 224 x 224
+        "monozone" of MCIGP / GR-ConvNet); ``'tiles'``, overlapping ``crop_size`` windows covering the image."""
         s = self.crop_size
         if mode == "centre":
             return [CropWindow((width - s) // 2, (height - s) // 2, s, s)]
@@ -280,7 +268,18 @@ class CropMaker:
                       boxes: Boxes | None = None, neighbours: bool = False) -> Crop | None:
         """The masked crop of one instance; None when the instance has no valid depth (nothing to grasp).
         ``boxes``: `instances.instance_boxes` of ``labels``, when the caller has them. ``neighbours``: also resample
-        the other instances' depth."""
+        the other instances' depth.
+
+        As the Fast UOIS robot experiment, only the instance's depth is kept; every other pixel (other objects, the
+        table, the parts of the window outside the image) is replaced by the **table surface fitted under the
+        instance**: a plane ``1/Z = a u + b v + c`` (exact for a planar table under a pinhole camera) fitted to the
+        valid non-object pixels (label 0) of the window, with one round of outlier rejection
+        (``background='plane'``); with fewer than `MIN_TABLE_PIXELS` such pixels or ``background='median'`` their
+        median depth; with none the instance's largest depth + ``background_margin_m``. Invalid pixels inside the
+        instance get the instance's median depth. The window is centred on the instance's bounding box with the
+        side ``max(crop_size, (1 + 2 instance_margin) * longest box side)`` and resampled by NaN-aware area
+        averaging (a window is never smaller than ``crop_size``, so objects are never enlarged). For a net with
+        context channels the crop also holds the other instances' depth and a window's unseen pixels."""
         window = self.window_around(instance_box(labels, instance_id, boxes))
         d = window_slice(depth, window, np.nan)
         lab = window_slice(labels, window, -1)

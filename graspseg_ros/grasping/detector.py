@@ -3,21 +3,7 @@
 Frames and units: the depth image ``[H, W]`` holds the optical-frame Z in metres (NaN / inf / <= 0 invalid); the
 intrinsics are those of that image; grasp rectangles are in its pixels (pixel centres at integer coordinates, see
 `graspseg_ros.camera_model`); 3D grasps are in the camera optical frame (REP-103), grasp frame +z = approach,
-+y = closing axis (`rectangles.Grasp3D`).
-
-One call of `GraspDetector`:
-
-1. crops (`crops.CropMaker`): scene windows, or per instance its masked depth with the table fitted under it;
-2. maps: the `MapPredictor` turns the crops into grasp maps (quality, cos 2θ, sin 2θ, width), in two steps so that
-   the preparation counts as preprocessing: ``net`` (`net_maps.GraspNetMaps`, scene and instance mode) or
-   ``mask_geometry`` (`geometric.MaskGeometryMaps`, from the instance masks; instance mode only);
-3. peaks -> rectangles -> 3D grasps (`placement`), with ``refine_width`` the grasps cut to their instance mask's chord;
-4. with ``collision_check``, the open-gripper clearance check with its turns and, with ``search_when_blocked``, the
-   chord search (`gripper_fit`).
-
-The hand's sizes come from a `graspseg_ros.gripper.GripperSpec`: the largest opening caps the widths, the pad width
-is the rectangles' jaw size, and the clearance check tests its fingers and palm. Timings (ms) of the last call:
-`GraspDetector.last_timings` ('preprocess', 'network', 'postprocess', 'total').
++y = closing axis (`rectangles.Grasp3D`). The steps of one call are in `GraspDetector`'s docstring.
 """
 from __future__ import annotations
 
@@ -85,11 +71,26 @@ def _check_labels(labels: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 
 class GraspDetector:
-    """The pipeline (module docstring) around ``maps`` with the shared settings ``config``, the hand ``gripper``
-    and what the method adds: ``mode`` ('instances' or 'scene': what `detect` is asked for by a node),
-    ``scene_mode`` (`crops.SCENE_MODES`), ``refine_width``, and ``max_fitting_width_m``, the widest object a grasp
-    may close on (None: the hand's opening less the clearance check's open margin, the whole opening without the
-    check)."""
+    """The pipeline around ``maps`` with the shared settings ``config``, the hand ``gripper`` and what the method
+    adds: ``mode`` ('instances' or 'scene': what `detect` is asked for by a node), ``scene_mode``
+    (`crops.SCENE_MODES`), ``refine_width``, and ``max_fitting_width_m``, the widest object a grasp may close on
+    (None: the hand's opening less the clearance check's open margin, the whole opening without the check).
+
+    One call:
+
+    1. crops (`crops.CropMaker`): scene windows, or per instance its masked depth with the table fitted under it;
+    2. maps: the `MapPredictor` turns the crops into grasp maps (quality, cos 2θ, sin 2θ, width), in two steps so
+       that the preparation counts as preprocessing: ``net`` (`net_maps.GraspNetMaps`, scene and instance mode) or
+       ``mask_geometry`` (`geometric.MaskGeometryMaps`, from the instance masks; instance mode only);
+    3. peaks -> rectangles -> 3D grasps (`placement`), with ``refine_width`` the grasps cut to their instance
+       mask's chord;
+    4. with ``collision_check``, the open-gripper clearance check with its turns and, with ``search_when_blocked``,
+       the chord search (`gripper_fit`).
+
+    The hand's largest opening caps the widths, its pad width is the rectangles' jaw size, and the clearance check
+    tests its fingers and palm. `last_timings`: ms of the last call ('preprocess', 'network', 'postprocess',
+    'total').
+    """
 
     def __init__(self, maps: MapPredictor, config: InstanceGraspConfig = InstanceGraspConfig(), *,
                  gripper: GripperSpec = PANDA_HAND, mode: str = "instances", scene_mode: str = "centre",
@@ -239,7 +240,7 @@ class GraspDetector:
 
     def detect_instance(self, depth_m: np.ndarray, labels: np.ndarray, instance_id: int,
                         intrinsics: CameraIntrinsics, rgb: np.ndarray | None = None) -> list[Grasp2D3D]:
-        """Grasps of one instance on its masked depth (module docstring), best first, at most ``top_k``, all
+        """Grasps of one instance on its masked depth (instance mode), best first, at most ``top_k``, all
         with ``instance_id`` set. ValueError when the instance is not in ``labels``."""
         return self.detect_instances(depth_m, labels, intrinsics, [int(instance_id)], rgb)[int(instance_id)]
 

@@ -1,17 +1,9 @@
 """Distillation of a lighter grasp net from a trained one (``graspseg-train-grasps --teacher``).
 
-The committed grasp net (`GraspNetConfig` channels 16 / 32 / 64 / 96, 5 residual blocks) costs about 2.5 GFLOP per
-224x224 crop, 30-39 ms in float32 on a 2-core AVX2 CPU against issue 4's 20 ms. Most of it is the residual blocks at
-1/8 resolution (about half) and the full-resolution decoder. A student with half the channels and 3 residual blocks
-costs under half as much. Trained on the physical labels alone it would have to learn from the few successful
-rectangles per crop again; the teacher's output maps are dense targets for every pixel of every crop:
-
-* quality: binary cross-entropy of the student's logits against the teacher's probabilities (every pixel);
-* angle classes: the KL divergence of the student's class distribution from the teacher's, per pixel, weighted by
-  the teacher's quality (the angle is only meaningful where the teacher sees a grasp);
-* width: smooth L1 between the width maps, weighted the same way.
-
-A plain function of the two nets' outputs (no data, no files), added to the label loss by the trainer.
+A student with fewer channels and residual blocks trained on the physical labels alone would have to learn from the
+few successful rectangles per crop again; the teacher's output maps are dense targets for every pixel of every crop.
+A plain function of the two nets' outputs (no data, no files), added to the label loss by the trainer; the shipped
+lighter nets and their costs: docs/grasping.md, docs/results.md.
 """
 from __future__ import annotations
 
@@ -39,6 +31,11 @@ def grasp_distillation_loss(student: GraspNetOutput | BinnedGraspNetOutput,
                             teacher: GraspNetOutput | BinnedGraspNetOutput, *, angle_weight: float = 1.0,
                             width_weight: float = 1.0, beta: float = 1.0) -> DistillationTerms:
     """Loss that pulls ``student``'s maps towards ``teacher``'s (both at the same resolution; teacher detached).
+
+    * quality: binary cross-entropy of the student's logits against the teacher's probabilities (every pixel);
+    * angle classes: the KL divergence of the student's class distribution from the teacher's, per pixel, weighted by
+      the teacher's quality (the angle is only meaningful where the teacher sees a grasp);
+    * width: smooth L1 (``beta``) between the width maps, weighted the same way.
 
     Both nets must be of the same kind: angle classes (same k) or cos 2θ / sin 2θ regression. For a regression pair
     the angle term is the smooth L1 of cos 2θ and sin 2θ, weighted like the width.

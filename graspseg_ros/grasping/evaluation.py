@@ -1,19 +1,10 @@
 """Rectangle accuracy of a grasp detector on stored labelled views (the grasp benchmark and the trainer's
 validation use it).
 
-For every object of every view with at least one physically successful trial: the detector runs in instance mode on
-the ground-truth instance (so the grasp stage is scored apart from segmentation); top-1 / top-5 = the best / any of
-the five best predictions matches a successful rectangle of that object (`rectangles.rectangle_match`: IoU > 0.25
-and angle difference < 30 degrees). An object for which the detector returns nothing (or raises ValueError on bad
-input) counts as a miss.
-
-A label rectangle spans the jaw opening its trial used: the contact width plus the labeller's open margin, at most
-the hand's opening (docs/grasp_labels.md). A detected grasp's width is the object's (the arm opens ``open_margin``
-beyond it). Each prediction is therefore scored as the rectangle of the opening the labels would have used for it
-(`JawOpening`, read from the labels' manifest), as Cornell's and Jacquard's rectangles are the open gripper's.
-Two subsets are also counted apart: objects fully in view (no mask pixel on the image border: a cut-off object's
-visible part need not show how it lies), and isolated objects (no other instance within
-`instances.DEFAULT_ISOLATION_PX` px); one-object data sets such as Cornell and Jacquard hold objects that are both.
+For every object of every view with at least one physically successful trial, the detector runs in instance mode on
+the ground-truth instance (so the grasp stage is scored apart from segmentation) and its predictions are matched to
+the object's successful rectangles (`rectangle_accuracy`, `rectangles.rectangle_match`); docs/grasp_labels.md
+describes the labels.
 """
 from __future__ import annotations
 
@@ -80,7 +71,11 @@ class CheckedFirst:
 
 @dataclass(frozen=True)
 class JawOpening:
-    """How the labels' rectangles were opened: contact width + ``margin_m``, at most ``max_m`` (m)."""
+    """How the labels' rectangles were opened: contact width + ``margin_m``, at most ``max_m`` (m).
+
+    A label rectangle spans the jaw opening its trial used, while a detected grasp's width is the object's (the arm
+    opens ``open_margin`` beyond it); each prediction is therefore scored as the rectangle of the opening the labels
+    would have used for it, as Cornell's and Jacquard's rectangles are the open gripper's."""
 
     margin_m: float
     max_m: float
@@ -178,7 +173,13 @@ def rectangle_accuracy(detector: InstanceDetector, root: Path, max_views: int | 
     """Top-1 / top-5 rectangle accuracy over the labelled views under ``root`` (the first ``max_views`` of them
     when given), of all objects, of those fully in view and of the isolated ones. ``jaw_opening``: how the
     predictions are widened before they are compared (default: `JawOpening.of_labels`; None: scored at their own
-    width)."""
+    width).
+
+    Top-1 / top-5 = the best / any of the five best predictions matches a successful rectangle of the object (IoU >
+    0.25 and angle difference < 30 degrees). An object for which the detector returns nothing (or raises ValueError
+    on bad input) counts as a miss. Fully in view: no mask pixel on the image border (a cut-off object's visible part
+    need not show how it lies); isolated: no other instance within `instances.DEFAULT_ISOLATION_PX` px. One-object
+    data sets such as Cornell and Jacquard hold objects that are both."""
     if jaw_opening is _OF_LABELS:
         jaw_opening = JawOpening.of_labels(root)
     hits1: list[bool] = []

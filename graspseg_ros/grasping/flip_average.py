@@ -2,20 +2,9 @@
 
 A grasp at pixel (u, v) with closing angle θ (rad, image +u towards +v) is, in the crop mirrored left-right, a grasp at
 (S - 1 - u, v) with angle -θ; mirrored top-bottom, at (u, S - 1 - v) with angle -θ; turned by 180 degrees (both
-mirrors), at (S - 1 - u, S - 1 - v) with angle θ (a closing axis has no sign). A net trained on data that holds all
-these views answers each copy in its own frame; undoing the mirror and averaging cancels part of its errors, as
-test-time augmentation does for classifiers. ``flips`` copies per crop:
-
-* 1: the crop alone (no averaging);
-* 2: + mirrored left-right;
-* 4: + mirrored top-bottom and turned by 180 degrees.
-
-Averaged per pixel, in the crop's own frame: the grasp quality as a probability (sigmoid of the logits), the width,
-and the angle: for an angle-class net (``angle_logits`` [N, k, H, W], classes of `grasp_maps.angle_bin_centres`) the
-class probabilities (softmax), with a mirrored copy's classes taken in reverse order (class i of centre θ_i is class
-k - 1 - i of centre -θ_i), then cos 2θ / sin 2θ of the most likely class's centre; for a regression net the
-(cos 2θ, sin 2θ) vectors, with sin 2θ negated for a mirrored copy. Everything runs on torch tensors; the cost is
-the net on ``flips`` times as many crops.
+mirrors), at (S - 1 - u, S - 1 - v) with angle θ (a closing axis has no sign). Undoing the mirror and averaging
+cancels part of the net's errors, as test-time augmentation does for classifiers; ``flips`` copies per crop (1, 2 or
+4: `flipped_batch`) cost the net on that many times as many crops. Everything runs on torch tensors.
 """
 from __future__ import annotations
 
@@ -67,7 +56,13 @@ def merge_flipped(quality_logits: Tensor, cos2: Tensor, sin2: Tensor, width: Ten
                   angle_logits: Tensor | None = None) -> MergedMaps:
     """The net's maps on a `flipped_batch` (each ``[flips * B, 1, H, W]``; ``angle_logits`` ``[flips * B, k, H, W]``
     for an angle-class net, then ``cos2`` / ``sin2`` are not used) -> the averaged maps of the B crops in their own
-    frames (module docstring)."""
+    frames.
+
+    Averaged per pixel, in the crop's own frame: the grasp quality as a probability (sigmoid of the logits), the
+    width, and the angle: for an angle-class net the class probabilities (softmax), with a mirrored copy's classes
+    taken in reverse order (class i of centre θ_i is class k - 1 - i of centre -θ_i), then cos 2θ / sin 2θ of the
+    most likely class's centre; for a regression net the (cos 2θ, sin 2θ) vectors, with sin 2θ negated for a
+    mirrored copy."""
     flips = check_flips(flips)
     n = quality_logits.shape[0]
     if n % flips:

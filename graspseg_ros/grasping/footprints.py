@@ -2,16 +2,8 @@
 
 `FootprintDepth(depth)` prepares one depth image ``[H, W]`` (metres; NaN / inf / <= 0 invalid) once; then
 `FootprintDepth.nearest` answers, for a batch of rotated boxes, the smallest valid depth among the pixels whose
-centres lie inside each box (``inf`` where a box holds no valid pixel or lies off the image). A pixel (column c, row
-r) is inside the box of centre (u, v), unit axis (a_u, a_v) and half sizes A (along the axis) and B (across it) when
-
-    |(c - u) a_u + (r - v) a_v| <= A   and   |-(c - u) a_v + (r - v) a_u| <= B,
-
-pixel centres at integer coordinates (`graspseg_ros.camera_model`); pixels outside the image are not part of any
-box. Per box row the inside pixels form one run of columns, found in closed form; the minima of all runs of a batch
-come from one `numpy.minimum.reduceat` over the flattened image (runs ordered by descending start, so the spans
-between them that reduceat also reduces are single pixels). A query costs a fixed number of array operations plus
-the boxes' areas in compiled code, so a gripper palm of 30 000 pixels costs little more than a finger.
+centres lie inside each box. A query costs a fixed number of array operations plus the boxes' areas in compiled code,
+so a gripper palm of 30 000 pixels costs little more than a finger.
 """
 from __future__ import annotations
 
@@ -25,7 +17,7 @@ _EDGE_EPS = 1e-9
 
 
 class FootprintDepth:
-    """A depth image prepared for `nearest` queries (module docstring). ``depth``: [H, W] metres, read once (a float32
+    """A depth image prepared for `nearest` queries. ``depth``: [H, W] metres, read once (a float32
     copy with invalid pixels at +inf is kept)."""
 
     def __init__(self, depth: np.ndarray) -> None:
@@ -49,7 +41,17 @@ class FootprintDepth:
                 half_across: np.ndarray) -> np.ndarray:
         """(N,) smallest valid depth (m) inside each of N boxes: centres (N, 2) px (u, v), axes (N, 2) unit vectors,
         half_along / half_across (N,) px (>= 0). ``inf`` for a box with no valid pixel inside the image; ValueError
-        for a non-finite value (a box that is nowhere must not read as a clear one)."""
+        for a non-finite value (a box that is nowhere must not read as a clear one).
+
+        A pixel (column c, row r) is inside the box of centre (u, v), unit axis (a_u, a_v) and half sizes A (along
+        the axis) and B (across it) when
+
+            |(c - u) a_u + (r - v) a_v| <= A   and   |-(c - u) a_v + (r - v) a_u| <= B,
+
+        pixel centres at integer coordinates (`graspseg_ros.camera_model`); pixels outside the image are not part of
+        any box. Per box row the inside pixels form one run of columns, found in closed form; the minima of all runs
+        come from one `numpy.minimum.reduceat` over the flattened image (runs ordered by descending start, so the
+        spans between them that reduceat also reduces are single pixels)."""
         c = np.asarray(centres, np.float64).reshape(-1, 2)
         n = len(c)
         ax = np.asarray(axes, np.float64).reshape(n, 2)

@@ -1,55 +1,9 @@
 """Model-free grasp detection on instance masks (method ``mask_geometry``): hand-made grasp maps instead of the net.
 
-A baseline in the spirit of the hand-crafted centre / fill scores of the three-stage paper: close the jaws across the
-narrow side of the object, at the middle of the object. It only needs the instance's mask and depth, so it works
-before the grasp net meets its targets, and it serves as the reference the net has to beat.
-
-`MaskGeometryMaps` is a map predictor of `detector.GraspDetector`: everything except the maps is the detector's
-instance mode (crop window around the instance, table fill, resampling to ``crop_size``, peaks on the smoothed quality
-map inside the mask, refinement, 2D -> 3D, width cap, suppression, clearance check). Per crop (crop pixels,
-``crop.mask`` the instance mask at crop resolution, ``crop.depth`` metres):
-
-* closing axis θ: the direction of the **short side** of the minimum-area rectangle of the mask's largest outer
-  contour (``cv2.minAreaRect``), angle from image +u towards +v (the `rectangles.GraspRectangle` convention); one
-  axis for the whole instance;
-* chords: the mask is sampled (nearest neighbour, 1 crop px spacing) on a grid turned by θ, so that the closing axis
-  runs along the grid's rows; the run of mask samples through a pixel along a row is its **closing chord**, along a
-  column its **cross chord** (the object's extent along the other axis there); both are looked up back at every crop
-  pixel;
-* width map = closing chord length (crop px) / ``max_width_px`` (``max_width_px`` = sqrt(2) ``crop_size``, the
-  longest chord a crop can hold, so the map stays in [0, 1]); `grasp_maps.detect_grasps` multiplies it back;
-* quality map in [0, 1] = tent(position along the closing chord) * tent(position along the cross chord): 1 at the
-  middle of both chords, falling linearly towards the mask's edge; 0 off the mask, where the depth is invalid, and
-  where the closing chord's metric width ``chord * window.scale * Z / sqrt(fx fy)`` (Z = the crop's depth at the
-  pixel, m) exceeds ``max_fitting_width_m``, the hand's opening less the method's width margin (the object does not
-  fit between the open jaws);
-* cos2 / sin2 maps = cos 2θ, sin 2θ (everywhere in the crop).
-
-**Cut-off instances.** Where the image border cuts an instance, its mask ends at the border, not at the object's
-edge, and a closing chord that ends there (within 1 px of a crop pixel outside the image, ``crops.Crop.unseen``) is only
-a lower bound of the object's width. A box of which 2 cm of its 8 cm show has a visible part whose short side runs
-across the border: its best grasp would close across the border, on a width that is not the box's. So when the best
-pixel of an instance's maps (the maximum of the smoothed quality) lies on a cut chord, or no pixel reaches the
-threshold, the maps are made along the axis turned by 90 degrees, with quality 0 on cut chords
-(`MaskGeometryMaps._turn_at_border`). They are taken when they reach the threshold and every chord of the mask
-along the turned axis fits the hand; a large object cut by the border would otherwise be closed across a corner,
-where its chords are short. Otherwise the maps of the mask's own axis stay, the cut chords as lower bounds.
-Instances more than 3 px from the border (`touches_unseen`) are not affected.
-
-**Top band.** Where no pixel of the mask fits (or none reaches the quality threshold), the maps are made again
-from the part of the mask within ``top_band_m`` of the instance's nearest surface (its 5th depth percentile,
-`top_surface_mask`): from a tilted view the mask of a box holds its side faces too, which the jaws never close on
-(they reach 1.5 cm + 9 mm below the surface), so a box 6 cm across its top could look 9 cm wide. Objects that are
-too wide at their top stay without a grasp.
-
-The order: for the whole mask, then for its top band, the turned maps where the cut-off rule takes them, else the
-maps of its own axis when some pixel reaches the threshold. Only the cut-off rule looks at the smoothed quality
-(`grasp_maps.peak_pixel`): it needs to know where the best grasp will be.
-
-The quality is a geometric score, not a success probability: thresholds tuned for the net do not carry over one to
-one (a round object of radius r crop px peaks at about 1 after smoothing when r >> ``smoothing_sigma``).
-
-Instance mode only: a detector with these maps raises ValueError for scene detection.
+`MaskGeometryMaps` is a map predictor of `detector.GraspDetector` (instance mode only): the jaws close across the
+narrow side of the object, at its middle. Everything but the maps (crop, table fill, peaks, 3D, width cap, clearance
+check) is the detector's. Crop pixels, depths in metres; the method, its top band and its rule for objects cut off by
+the image border are described in docs/grasping.md.
 """
 from __future__ import annotations
 
@@ -190,12 +144,25 @@ def _chord_values(m: np.ndarray, angle: float,
 def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_at_1m: float, max_width_m: float,
                     max_width_px: float, *, angle: float | None = None,
                     unseen: np.ndarray | None = None) -> GraspMaps:
-    """The geometric maps of one crop (module docstring). mask: [S, S] bool (None or empty: all-zero maps); depth_m:
-    [S, S] metres (NaN invalid); metres_per_px_at_1m: metres one crop pixel spans at Z = 1 m (window scale / f);
-    max_width_m: the largest metric chord still graspable; max_width_px: the width map's normaliser; angle: the
-    closing axis (rad; None: `closing_axis_angle` of the mask); unseen: [S, S] bool, the crop pixels outside the
-    camera image (None: none), where a closing chord that ends within 1 px of them gets quality 0 (cut by the
-    image border, its length is only a lower bound)."""
+    """The geometric maps of one crop (crop pixels):
+
+    * closing axis θ (``angle``, else `closing_axis_angle` of the mask), one for the whole crop;
+    * chords: the mask is sampled (nearest neighbour, 1 px spacing) on a grid turned by θ; the run of mask samples
+      through a pixel along a row is its closing chord, along a column its cross chord;
+    * width = closing chord (px) / ``max_width_px``;
+    * quality in [0, 1] = tent(position along the closing chord) * tent(position along the cross chord): 1 at the
+      middle of both, 0 off the mask, where the depth is invalid and where the chord's metric width
+      ``chord * metres_per_px_at_1m * Z`` exceeds ``max_width_m``;
+    * cos2 / sin2 = cos 2θ, sin 2θ everywhere.
+
+    The quality is a geometric score, not a success probability: a round object of radius r px peaks at about 1
+    after smoothing when r is much larger than the smoothing sigma.
+
+    mask: [S, S] bool (None or empty: all-zero maps); depth_m: [S, S] metres (NaN invalid); metres_per_px_at_1m:
+    metres one crop pixel spans at Z = 1 m (window scale / f); max_width_m: the largest metric chord still graspable;
+    max_width_px: the width map's normaliser; angle: the closing axis (rad; None: `closing_axis_angle` of the mask);
+    unseen: [S, S] bool, the crop pixels outside the camera image (None: none), where a closing chord that ends
+    within 1 px of them gets quality 0 (cut by the image border, its length is only a lower bound)."""
     depth = np.asarray(depth_m, dtype=np.float32)
     zeros = np.zeros(depth.shape, np.float32)
     if angle is None and mask is not None:
@@ -244,7 +211,8 @@ def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np
 
 
 class MaskGeometryMaps:
-    """The geometric maps of instance crops (module docstring), a map predictor of `detector.GraspDetector`.
+    """The geometric maps of instance crops (`mask_grasp_maps`, `_crop_maps`), a map predictor of
+    `detector.GraspDetector`; instance mode only (a detector with these maps raises ValueError for scene detection).
 
     ``max_fitting_width_m`` (m): the widest metric chord still graspable (the hand's opening less the method's
     width margin); ``crop_size``: the crops' side (px; the width maps' normaliser ``max_width_px`` is sqrt(2) times
@@ -280,14 +248,19 @@ class MaskGeometryMaps:
         return None
 
     def predict(self, crops: Sequence[Crop], prepared: None, intrinsics: CameraIntrinsics) -> list[GraspMaps]:
-        """The geometric maps of each crop from its mask and depth (module docstring)."""
+        """The geometric maps of each crop from its mask and depth (`_crop_maps`)."""
         focal = intrinsics.focal_px
         return [self._crop_maps(c, c.window.scale / focal) for c in crops]
 
     def _crop_maps(self, crop: Crop, metres_per_px_at_1m: float) -> GraspMaps:
-        """The maps of one crop (module docstring, "Cut-off instances" and "Top band"): for the whole mask, then its
-        top band, the maps along the turned axis where `_turn_at_border` takes them, else those of its own axis when
-        their quality reaches the threshold somewhere; else the last maps made."""
+        """The maps of one crop: for the whole mask, then its top band, the maps along the turned axis where
+        `_turn_at_border` takes them, else those of its own axis when their quality reaches the threshold somewhere;
+        else the last maps made.
+
+        Top band: from a tilted view the mask of a box holds its side faces too, which the jaws never close on, so a
+        mask that fits nowhere is tried again on its part within ``top_band_m`` of its nearest surface
+        (`top_surface_mask`). Cut-off instances (`touches_unseen`): a chord that ends at the image border is only a
+        lower bound of the object's width (`_turn_at_border`)."""
         limit = self.max_fitting_width_m
         cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
 

@@ -1,24 +1,9 @@
 """GG-CNN training maps from grasp rectangles, grasp detection from (predicted) maps, and the stored grasp labels.
 
-Maps (Morrison et al., GG-CNN; the representation Fast UOIS and GR-ConvNet use), all (H, W) float32 on the image
-grid (row = v, column = u; a pixel is "inside" a rectangle when its centre is):
-
-- quality: 1 inside the centre part of every successful rectangle (the rectangle shrunk to ``centre_fraction`` = 1/3
-  of its width along the closing axis, full jaw height, as GG-CNN draws it), 0 elsewhere;
-- cos2 / sin2: cos(2 theta) and sin(2 theta) of the rectangle's angle there (the factor 2 makes theta and
-  theta + pi the same), 0 elsewhere;
-- width: the rectangle's width in pixels divided by ``max_width_px`` (clipped to 0..1) there, 0 elsewhere.
-
-Later rectangles overwrite earlier ones where they overlap (as in GG-CNN).
-
-Detection (:func:`detect_grasps`) inverts this: the quality map is smoothed with a Gaussian (sigma 2 px), cos2 / sin2
-likewise, the width is averaged over the nearby pixels where it is positive (sigma 1 px); local maxima above a
-threshold are kept greedily from the best down with a minimum distance between them (non-maximum suppression), top
-k; each becomes a rectangle with angle 0.5 atan2(sin2, cos2) and width = width map * max_width_px at the peak.
-
-Stored labels: :class:`GraspLabels` reads the per-view grasp arrays of the shards that
-``sim_bridge.datasets.grasp_labels`` writes (the shards are UOIS shards as well, see graspseg_ros.segmentation.data,
-with these extra members).
+Maps (Morrison et al., GG-CNN; the representation Fast UOIS and GR-ConvNet use) are (H, W) float32 on the image grid
+(row = v, column = u; a pixel is "inside" a rectangle when its centre is): quality, cos2 / sin2 and width
+(`encode_grasp_maps`); `detect_grasps` inverts them. :class:`GraspLabels` reads the per-view grasp arrays of the
+shards that ``sim_bridge.datasets.grasp_labels`` writes (UOIS shards with extra members, docs/grasp_labels.md).
 """
 from __future__ import annotations
 
@@ -89,7 +74,16 @@ def rectangle_mask(rect: GraspRectangle, shape: Sequence[int], width_scale: floa
 def encode_grasp_maps(rectangles: Sequence[GraspRectangle], shape: Sequence[int],
                       max_width_px: float = DEFAULT_MAX_WIDTH_PX, centre_fraction: float = CENTRE_FRACTION
                       ) -> GraspMaps:
-    """GG-CNN maps of the (successful) rectangles on an (H, W) grid; see the module docstring."""
+    """GG-CNN maps of the (successful) rectangles on an (H, W) grid:
+
+    - quality: 1 inside the centre part of every rectangle (the rectangle shrunk to ``centre_fraction`` of its width
+      along the closing axis, full jaw height, as GG-CNN draws it), 0 elsewhere;
+    - cos2 / sin2: cos(2 theta) and sin(2 theta) of the rectangle's angle there (the factor 2 makes theta and
+      theta + pi the same), 0 elsewhere;
+    - width: the rectangle's width in pixels divided by ``max_width_px`` (clipped to 0..1) there, 0 elsewhere.
+
+    Later rectangles overwrite earlier ones where they overlap (as in GG-CNN).
+    """
     h, w = _check_shape(shape)
     if not (math.isfinite(max_width_px) and max_width_px > 0):
         raise ValueError(f"max_width_px must be > 0, got {max_width_px}")
@@ -235,7 +229,11 @@ def refine_peak(quality: np.ndarray, row: int, col: int, radius: int, plateau: f
 def detect_grasps(maps: GraspMaps, num_grasps: int = 5, threshold: float = 0.2, min_distance: int = 10,
                   height_px: float | None = None, mask: np.ndarray | None = None, quality_sigma: float = 2.0,
                   angle_sigma: float = 2.0, width_sigma: float = 1.0, refine: bool = True) -> list[GraspRectangle]:
-    """Grasp rectangles from (predicted or encoded) maps, best first; see the module docstring.
+    """Grasp rectangles from (predicted or encoded) maps, best first: the quality map is smoothed with a Gaussian
+    (``quality_sigma`` px), cos2 / sin2 likewise, the width is averaged over the nearby pixels where it is positive
+    (``width_sigma``); local maxima above ``threshold`` are kept greedily from the best down at least
+    ``min_distance`` apart (non-maximum suppression), at most ``num_grasps``; each becomes a rectangle with angle
+    0.5 atan2(sin2, cos2) and width = width map * max_width_px at the peak.
 
     ``height_px`` is the jaw size to give the rectangles (None: half the width, as GG-CNN draws them);
     ``quality`` of each rectangle is the smoothed quality at its peak. ``refine`` moves each centre to the middle of

@@ -1,18 +1,9 @@
 """Keep the grasps the open gripper fits down to: as they are, turned about their centre, or (chord search) a chord
 of a blocked instance's mask.
 
-`GripperFit.apply` runs on a frame's grasps, one list per crop:
-
-* a grasp whose open fingers or palm would meet a surface on the way down (the full depth image under their
-  footprints, `clearance.grippers_fit`) is turned about its centre (instance mode, the turns of
-  `clearance.turned_grasps`: 15..90 degrees, the opening re-measured on the instance mask) until it fits, or dropped;
-* with ``search_when_blocked`` (instance mode), an instance left without a grasp by that (none of its grasps fit, or
-  it had none) gets the best of its mask's chords that the gripper fits down to (`chord_search`: a closing axis every
-  15 degrees, a few chords of each near the centroid, more along the axes square to the outline's longest edges,
-  spread over the object), at most ``top_k``, quality = half the chord's centroid score.
-
-Every candidate of a frame is checked in one footprint batch, all turns of the blocked ones in a second, the chords
-of the instances left without a grasp in a third.
+`GripperFit.apply` runs on a frame's grasps, one list per crop. Every candidate of a frame is checked in one
+footprint batch (`clearance.grippers_fit`), all turns of the blocked ones in a second, the chords of the instances
+left without a grasp in a third (docs/grasping.md).
 """
 from __future__ import annotations
 
@@ -49,7 +40,7 @@ PerCrop = list[list[Grasp2D3D]]
 
 @dataclass(frozen=True)
 class GripperFit:
-    """The clearance step of a detector (module docstring): the hand and check (``clearance``), the widest object
+    """The clearance step of a detector (`apply`): the hand and check (``clearance``), the widest object
     a grasp may close on (``max_fitting_width_m``, for the turns and the chords), the chord search switch, how
     chords become 3D grasps (``placement``) and the suppression of their grasps (``nms_distance_px``, ``top_k``)."""
 
@@ -62,9 +53,11 @@ class GripperFit:
 
     def apply(self, per_crop: PerCrop, crops: Sequence[Crop], depth: np.ndarray, labels: np.ndarray | None,
               intrinsics: CameraIntrinsics, boxes: Boxes | None = None) -> PerCrop:
-        """Every grasp that the open gripper fits down to as it is, else (instance mode) its first turned version
-        that fits; the rest are dropped. With ``search_when_blocked``, chords for the instances of ``crops`` left
-        without one."""
+        """Every grasp that the open gripper fits down to as it is (its open fingers and palm meet no surface on the
+        way down, on the full depth image), else (instance mode) its first turned version that fits (the turns of
+        `clearance.turned_grasps`: 15..90 degrees, the opening re-measured on the instance mask); the rest are
+        dropped. With ``search_when_blocked``, chords for the instances of ``crops`` left without one
+        (`_search_blocked`)."""
         flat = [g for gs in per_crop for g in gs]
         if not flat:
             return self._search_blocked(per_crop, crops, None, depth, labels, intrinsics, boxes)
@@ -109,7 +102,9 @@ class GripperFit:
                         depth: np.ndarray, labels: np.ndarray | None, intrinsics: CameraIntrinsics,
                         boxes: Boxes | None) -> PerCrop:
         """With ``search_when_blocked`` (instance mode): the instances of ``crops`` whose ``per_crop`` entry is empty
-        get the best-scored chords of their masks that the gripper fits down to (module docstring), one footprint
+        get the best-scored chords of their masks that the gripper fits down to (`chord_search`: a closing axis
+        every 15 degrees, a few chords of each near the centroid, more along the axes square to the outline's longest
+        edges, spread over the object; at most ``top_k``, quality = half the chord's centroid score), one footprint
         batch for the frame (on ``image``, the depth prepared for the check; None: prepared here when needed); the
         other entries are returned as they are."""
         if not self.search_when_blocked or labels is None or len(crops) != len(per_crop):

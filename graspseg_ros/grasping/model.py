@@ -1,45 +1,9 @@
 """GR-ConvNet-style pixelwise grasp network on depth crops (optionally RGB-D), its loss and checkpoints.
 
-Input ``[B, C, H, W]`` float32, C = 1 (depth) or 4 (depth + RGB), built by `prepare_depth_input`:
-
-* depth channel: the crop's depth (metres, optical-frame Z) **minus its median over the valid pixels**, invalid pixels
-  (NaN / inf / <= 0) set to 0, i.e. to the median height. The net therefore sees relative depth in metres (objects on
-  a table come out negative: closer to the camera than the typical pixel) and is independent of the camera height.
-* RGB channels (C = 4 only): colour in [0, 1] minus 0.5.
-* context channels (``context_channels`` = 2, after the others): the neighbours' depth and the crop pixels outside
-  the image (`graspseg_ros.grasping.context`).
-
-Output, all at the input resolution (`GraspNetOutput`):
-
-* ``quality``: **logits**; the grasp quality in [0, 1] is ``sigmoid(quality)`` (`GraspNetOutput.quality_prob`). The loss
-  applies the same sigmoid, so training and inference agree.
-* ``cos2``, ``sin2``: cos 2θ and sin 2θ of the angle θ of the jaw-closing axis (rad, image +u towards +v). Linear
-  heads (no tanh), as GR-ConvNet; θ = atan2(sin2, cos2) / 2 does not depend on the vector's length.
-* ``width``: opening width along the closing axis divided by the config's ``max_width_px`` (0..1 in the labels,
-  linear head; clamp before use).
-
-With ``angle_bins`` = k > 0 the net has k angle-class logits per pixel instead of the cos / sin heads and returns a
-`BinnedGraspNetOutput`: the same four maps first (cos 2θ / sin 2θ of the centre of the most likely class, so a
-consumer of the four maps needs no change) and the class logits ``angle_logits`` ``[B, k, H, W]``.
-
-Architecture (GR-ConvNet, Kumra et al., made smaller for a 2-core CPU): 3x3 conv + BatchNorm + ReLU stem at full
-resolution; three stride-2 conv-BN-ReLU downsamplings; ``num_residual`` residual blocks (two 3x3 conv-BN, identity
-shortcut) at 1/8 resolution; three 4x4 stride-2 transposed conv-BN-ReLU upsamplings back to full resolution, each
-followed by an additive skip connection from the encoder level of the same size (``skips=True``; GR-ConvNet has none,
-they sharpen the peak positions for almost no cost); one 3x3 conv-BN-ReLU and four 1x1 heads. The heads run in
-float32 also under bf16 autocast. H and W need not be multiples of 8: the input is padded at the bottom / right with
-0 (= the median depth) and the outputs cropped back.
-
-Loss (`grasp_loss`): GR-ConvNet's smooth L1 on the four maps, summed. The quality term covers every pixel; the cos 2θ,
-sin 2θ and width terms by default (``geometry_where_quality=True``) only cover the pixels whose target quality is > 0,
-because elsewhere the labels carry no angle or width (GG-CNN's zero targets there would shrink the predictions next to
-the grasp). With ``geometry_where_quality=False`` all four terms cover every pixel, exactly as GR-ConvNet. The
-quality term may instead be a (positive-weighted) binary cross-entropy on the logits (``quality_loss='bce'``, what
-`graspseg-train-grasps` uses by default).
-
-Checkpoints (`save_model` / `load_model`): ``{'state_dict', 'config', 'metadata'}`` readable with
-``torch.load(weights_only=True)``, as the segmentation model's. Conventional metadata keys (optional):
-``'crop_size'`` (px), ``'train_steps'``, ``'data'``.
+Input ``[B, C, H, W]``: depth in metres minus the crop's valid median and RGB (`prepare_depth_input`), then the
+context channels (`graspseg_ros.grasping.context`); output maps at the input resolution (`GraspNetOutput`,
+`BinnedGraspNetOutput`). The architecture is in `GraspNet`'s docstring, the loss in `grasp_loss`'s; checkpoints as
+the segmentation model's (`save_model`).
 """
 from __future__ import annotations
 
@@ -54,7 +18,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from graspseg_ros.checkpoints import CHECKPOINT_KEYS, CheckpointError, config_from_dict, load_checkpoint, save_checkpoint
+from graspseg_ros.checkpoints import (CHECKPOINT_KEYS, CheckpointError, config_from_dict, load_checkpoint,
+                                      save_checkpoint)
 from graspseg_ros.grasping.grasp_maps import angle_bin_centres
 from graspseg_ros.segmentation.model import count_parameters
 
@@ -132,7 +97,15 @@ class GraspNetConfig:
 
 
 class GraspNetOutput(NamedTuple):
-    """The four output maps, each ``[B, 1, H, W]`` float32 (see the module docstring for their meaning)."""
+    """The four output maps, each ``[B, 1, H, W]`` float32:
+
+    * ``quality``: **logits**; the grasp quality in [0, 1] is ``sigmoid(quality)`` (`quality_prob`). The loss applies
+      the same sigmoid, so training and inference agree.
+    * ``cos2``, ``sin2``: cos 2θ and sin 2θ of the angle θ of the jaw-closing axis (rad, image +u towards +v). Linear
+      heads (no tanh), as GR-ConvNet; θ = atan2(sin2, cos2) / 2 does not depend on the vector's length.
+    * ``width``: opening width along the closing axis divided by the config's ``max_width_px`` (0..1 in the labels,
+      linear head; clamp before use).
+    """
 
     quality: Tensor  # logits
     cos2: Tensor
@@ -191,7 +164,17 @@ class ResidualBlock(nn.Module):
 
 
 class GraspNet(nn.Module):
-    """``forward(x [B, C, H, W]) -> GraspNetOutput`` at the input resolution (see the module docstring)."""
+    """``forward(x [B, C, H, W]) -> GraspNetOutput`` at the input resolution (`BinnedGraspNetOutput` with
+    ``angle_bins`` = k > 0: k angle-class logits per pixel instead of the cos / sin heads).
+
+    GR-ConvNet (Kumra et al.), made smaller for a 2-core CPU: 3x3 conv + BatchNorm + ReLU stem at full resolution;
+    three stride-2 conv-BN-ReLU downsamplings; ``num_residual`` residual blocks (two 3x3 conv-BN, identity shortcut)
+    at 1/8 resolution; three 4x4 stride-2 transposed conv-BN-ReLU upsamplings back to full resolution, each followed
+    by an additive skip connection from the encoder level of the same size (``skips=True``; GR-ConvNet has none, they
+    sharpen the peak positions for almost no cost); one 3x3 conv-BN-ReLU and four 1x1 heads. The heads run in
+    float32 also under bf16 autocast. H and W need not be multiples of 8: the input is padded at the bottom / right
+    with 0 (= the median depth) and the outputs cropped back.
+    """
 
     def __init__(self, config: GraspNetConfig = GraspNetConfig()) -> None:
         super().__init__()
@@ -304,7 +287,8 @@ def prepare_depth_input(depth_m: np.ndarray, rgb: np.ndarray | None = None,
                         median: float | None = None) -> Tensor:
     """Network input ``[1, C, H, W]`` float32 from a depth crop ``[H, W]`` (m) and optionally an RGB crop.
 
-    Depth: `normalise_depth` (minus the valid median, invalid -> 0; ``median`` as there). RGB ``[H, W, 3]`` uint8
+    Depth: `normalise_depth` (minus the valid median, invalid -> 0; ``median`` as there), so the net sees relative
+    depth in metres (objects on a table come out negative) whatever the camera height. RGB ``[H, W, 3]`` uint8
     (0..255) or float (0..1): scaled to [0, 1] and shifted by -0.5; gives C = 4 (depth first). Also accepts a batch
     of depth crops ``[B, H, W]`` (without RGB, without ``median``).
     """
@@ -431,7 +415,9 @@ def quality_logits(probability: Tensor, eps: float = 1e-4) -> Tensor:
 
 
 def save_model(path: str | Path, model: GraspNet, metadata: Mapping[str, Any] | None = None) -> None:
-    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints)."""
+    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints), readable with
+    ``torch.load(weights_only=True)``. Conventional metadata keys (optional): ``'crop_size'`` (px), ``'train_steps'``,
+    ``'data'``."""
     save_checkpoint(path, model, model.config.to_dict(), metadata)
 
 

@@ -1,19 +1,8 @@
 """The grasp net run crop by crop with its encoder as a oneDNN-fused graph (``network_graph`` 'fused' / 'auto').
 
-`PerCropFusedNet` wraps the inference copy of a `model.GraspNet` (BatchNorm folded, float32, channels-last): the
-encoder (stem, the three downsampling convolutions, the residual blocks) becomes the frozen, fused TorchScript graph
-of `graspseg_ros.runtime.fused_graph.fuse_for_cpu` for one ``[1, C, S, S]`` crop; the decoder (transposed convolutions,
-skips, refinement, heads) runs eagerly, since oneDNN's graph of the transposed convolutions is slow (the whole net
-fused ran 5x slower, `fused_graph`'s docstring). A batch is run one crop at a time, which on its own is faster on a
-CPU with small caches than the batch at once.
-
-On a 2-core AVX2 CPU without native bf16 this is the fastest of the three ways (the batch at once, one crop at a
-time, crop by crop with the fused encoder) for both shipped net sizes, and the maps are identical to the bit in all
-three (the grasp benchmarks' timing figures are in docs/results.md).
-
-Limits (checked here): a float32 `GraspNet` (no bf16 autocast), a crop side that is a multiple of
-`model.GraspNetConfig.multiple` (no padding). Inputs of another shape than ``[B, C, S, S]`` run through the net itself,
-as one batch. The graph is built in about a second (trace, freeze and `fused_graph.PROFILING_RUNS` calls).
+On a 2-core AVX2 CPU without native bf16 this is the fastest way to run both shipped net sizes, and the maps are
+identical to the bit to the net's own (the timings: docs/results.md). `PerCropFusedNet` wraps the inference copy of a
+`model.GraspNet` (BatchNorm folded, float32, channels-last).
 """
 from __future__ import annotations
 
@@ -34,10 +23,16 @@ class _Encoder(nn.Module):
 
 
 class PerCropFusedNet(nn.Module):
-    """``forward(x [B, C, S, S]) -> GraspNetOutput | BinnedGraspNetOutput`` of ``net`` (module docstring; other input
-    shapes: ``net(x)``).
-    ValueError for a net that is not a float32 `GraspNet` or a side that is not a multiple of 8; whatever tracing
-    raises passes through."""
+    """``forward(x [B, C, S, S]) -> GraspNetOutput | BinnedGraspNetOutput`` of ``net`` (other input shapes:
+    ``net(x)``, as one batch).
+
+    The encoder (stem, the three downsampling convolutions, the residual blocks) becomes the frozen, fused
+    TorchScript graph of `graspseg_ros.runtime.fused_graph.fuse_for_cpu` for one ``[1, C, S, S]`` crop; the decoder
+    (transposed convolutions, skips, refinement, heads) runs eagerly, since oneDNN's graph of the transposed
+    convolutions is slow. A batch is run one crop at a time, which on a CPU with small caches is faster on its own
+    than the batch at once. The graph is built in about a second (trace, freeze and `fused_graph.PROFILING_RUNS`
+    calls). ValueError for a net that is not a float32 `GraspNet` (no bf16 autocast) or a side that is not a
+    multiple of `model.GraspNetConfig.multiple` (no padding); whatever tracing raises passes through."""
 
     def __init__(self, net: GraspNet, crop_size: int) -> None:
         super().__init__()

@@ -1,14 +1,8 @@
 """The grasp net as a map predictor of the detector (method ``net``): crops -> quality, angle and width maps.
 
-The net runs with BatchNorm folded and channels-last, bf16 weights where the CPU has native bf16
-(`graspseg_ros.runtime.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. In float32
-a net from a checkpoint runs crop by crop with a oneDNN-fused encoder (`net_graph`, ``network_graph``; the maps are
-the same). With ``test_time_flips`` 2 or 4 the net also sees each crop mirrored, and the maps are averaged back
-(`flip_average`; 2x / 4x the net's cost). The net input of a crop is its depth minus the crop's valid median
-(`model.prepare_depth_input`); a net with context channels (`context`) also gets the other instances' depth and the
-crop's pixels outside the image.
-
-Threads: start processes on a shared machine with ``OMP_WAIT_POLICY=PASSIVE`` (see the segmenter's docstring).
+The net input of a crop is its depth minus the crop's valid median (`model.prepare_depth_input`), plus the context
+channels for a net that has them (`context`). Threads: start processes on a shared machine with
+``OMP_WAIT_POLICY=PASSIVE`` (see `graspseg_ros.segmentation.segmenter`).
 """
 from __future__ import annotations
 
@@ -32,7 +26,13 @@ from graspseg_ros.runtime.precision import precision_name, use_bf16
 
 
 class GraspNetMaps:
-    """The net's maps of a batch of crops (module docstring).
+    """The net's maps of a batch of crops.
+
+    The net runs with BatchNorm folded and channels-last, bf16 weights where the CPU has native bf16
+    (`graspseg_ros.runtime.precision`; see `model.inference_copy`), quality = sigmoid of the quality logits. In
+    float32 a net from a checkpoint runs crop by crop with a oneDNN-fused encoder (`net_graph`; the maps are the
+    same). With ``test_time_flips`` 2 or 4 the net also sees each crop mirrored, and the maps are averaged back
+    (`flip_average`; 2x / 4x the net's cost).
 
     model_or_path: a `GraspNet`, a checkpoint path (`model.load_model`) or any module returning the four maps
     (quality logits, cos 2θ, sin 2θ, width / max_width_px; then ``max_width_px`` must be given). crop_size: the net

@@ -1,19 +1,8 @@
 """From a crop's grasp maps to 3D grasps: the peaks, their surface depth, the TCP, the rectangle in the image.
 
-* peaks (`PeakSearch`): `grasp_maps.detect_grasps` on the crop's maps (Gaussian smoothing of quality and angle,
-  peaks over ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k``; instance mode: peaks only on the
-  instance's mask), rectangles in crop pixels;
-* 3D (`GraspPlacement.grasp`): the rectangle mapped back to full-image pixels (centre and width scaled by the
-  window's resampling factor); surface depth = median of the valid depths in a ``depth_window_px`` square around the
-  centre (instance mode: only the instance's pixels), else the crop's resampled depth there (grasps without a depth
-  are dropped); TCP depth = surface + ``grasp_depth_offset_m`` (the pads close below the top of the object), in
-  instance mode at most the table depth under the centre - ``table_clearance_m`` (and never above the surface);
-  the TCP is the back-projection of the centre at the TCP depth, approach = camera +z, closing axis = the
-  rectangle's angle, width (m) = width (px) * Z_tcp / f less the net's label margin (`rectangles.rectangle_to_grasp`)
-  capped at ``max_width_m``; the rectangle's height (jaw size, px) = ``jaw_size_m`` * f / Z_tcp;
-* width refinement (`GraspPlacement.refined_widths`): a grasp wider than its instance mask's chord along the closing
-  axis through its centre gets that chord as its width (MCIGP's width refinement without its re-centring);
-* `suppress`: best first, at least ``nms_distance_px`` apart, ``top_k``.
+`PeakSearch` finds the peaks of a crop's maps (crop pixels), `GraspPlacement` turns them into full-image rectangles
+and 3D grasps in the camera optical frame (and cuts widths to the instance mask's chord, MCIGP's width refinement
+without its re-centring), `suppress` keeps the best ones apart.
 """
 from __future__ import annotations
 
@@ -62,8 +51,9 @@ class Grasp2D3D:
 
 @dataclass(frozen=True)
 class PeakSearch:
-    """Peak detection on a crop's maps (crop pixels; module docstring). ``angle_smoothing_sigma``: of the cos 2θ /
-    sin 2θ maps (0 for maps that are constant per crop)."""
+    """Peak detection on a crop's maps (crop pixels): Gaussian smoothing of quality and angle, peaks over
+    ``quality_threshold`` at least ``nms_distance_px`` apart, ``top_k`` (instance mode: peaks only on the instance's
+    mask). ``angle_smoothing_sigma``: of the cos 2θ / sin 2θ maps (0 for maps that are constant per crop)."""
 
     quality_threshold: float
     top_k: int
@@ -122,8 +112,18 @@ def suppress(grasps: Sequence[Grasp2D3D], nms_distance_px: float, top_k: int) ->
 
 @dataclass(frozen=True)
 class GraspPlacement:
-    """How a crop rectangle becomes a 3D grasp (module docstring). ``label_open_margin_m``: how much wider than the
-    contact width the predicted widths are (a net trained on jaw openings); subtracted at the TCP depth."""
+    """How a crop rectangle becomes a 3D grasp. ``label_open_margin_m``: how much wider than the contact width the
+    predicted widths are (a net trained on jaw openings); subtracted at the TCP depth.
+
+    The rectangle is mapped back to full-image pixels (centre and width scaled by the window's resampling factor);
+    surface depth = median of the valid depths in a ``depth_window_px`` square around the centre (instance mode: only
+    the instance's pixels), else the crop's resampled depth there (grasps without a depth are dropped); TCP depth =
+    surface + ``grasp_depth_offset_m`` (the pads close below the top of the object), in instance mode at most the
+    table depth under the centre - ``table_clearance_m`` (and never above the surface). The TCP is the
+    back-projection of the centre at the TCP depth, approach = camera +z, closing axis = the rectangle's angle,
+    width (m) = width (px) * Z_tcp / f less ``label_open_margin_m`` (`rectangles.rectangle_to_grasp`) capped at
+    ``max_width_m``; the rectangle's height (jaw size, px) = ``jaw_size_m`` * f / Z_tcp.
+    """
 
     grasp_depth_offset_m: float
     table_clearance_m: float

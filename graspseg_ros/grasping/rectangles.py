@@ -2,17 +2,10 @@
 
 A :class:`GraspRectangle` is the 5D grasp of the Cornell / Jacquard data sets as docs/interfaces.md defines it for
 ``graspseg_interfaces/Grasp``: centre (u, v) in pixels (u = column to the right, v = row down, pixel centres at
-integer coordinates), ``angle`` (rad) of the jaw-closing axis measured from image +u towards +v, ``width`` (px) =
-the extent along the closing axis (the jaw opening), ``height`` (px) = the jaw size. A parallel-jaw grasp is the same
-grasp when turned by 180 degrees, so angles are compared modulo pi and :meth:`GraspRectangle.normalized` keeps them in
-[-pi/2, pi/2).
-
-The rectangle metric (Jiang et al. 2011; used by GG-CNN, GR-ConvNet and the MCIGP paper): a predicted rectangle is
-correct when, for at least one ground-truth rectangle of the object, the intersection over union of the two rotated
-rectangles exceeds 25 % and their angles differ by less than 30 degrees.
-
-3D grasps (:class:`Grasp3D`) are in the camera optical frame (REP-103: x right, y down, z forward, m) with the grasp
-frame convention of docs/interfaces.md: origin at the TCP (midway between the finger pads), +z the approach
+integer coordinates), ``angle`` (rad) of the jaw-closing axis from image +u towards +v, ``width`` (px) along the
+closing axis (the jaw opening), ``height`` (px) the jaw size. A parallel-jaw grasp is the same grasp when turned by
+180 degrees, so angles are compared modulo pi. 3D grasps (:class:`Grasp3D`) are in the camera optical frame
+(REP-103: x right, y down, z forward, m), origin at the TCP (midway between the finger pads), +z the approach
 direction, +y the closing axis, x = y cross z; ``width`` is the pad opening (m).
 """
 from __future__ import annotations
@@ -173,8 +166,9 @@ def rectangle_iou(a: GraspRectangle, b: GraspRectangle) -> float:
 
 def rectangle_match(pred: GraspRectangle, truths: Sequence[GraspRectangle], iou_threshold: float = IOU_THRESHOLD,
                     angle_threshold_deg: float = ANGLE_THRESHOLD_DEG) -> bool:
-    """The rectangle metric: True when some ground-truth rectangle has IoU > ``iou_threshold`` with ``pred`` and an
-    angle within ``angle_threshold_deg`` (strictly less, modulo 180 degrees). False for no ground truth."""
+    """The rectangle metric (Jiang et al. 2011; used by GG-CNN, GR-ConvNet and the MCIGP paper): True when some
+    ground-truth rectangle has IoU > ``iou_threshold`` with ``pred`` and an angle within ``angle_threshold_deg``
+    (strictly less, modulo 180 degrees). False for no ground truth."""
     return best_match(pred, truths, iou_threshold, angle_threshold_deg) >= 0
 
 

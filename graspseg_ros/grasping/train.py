@@ -1,27 +1,11 @@
 """`graspseg-train-grasps`: train the grasp net on instance-masked depth crops of the physically labelled views.
 
-Every sample is what the detector's instance mode feeds the network (`crops.CropMaker.instance_crop`: the depth
-of one object, everything else replaced by the fitted table, in a crop_size square window around it) with the GG-CNN
-maps of that object's *successful* trials in the crop's coordinates. Samples are augmented with the 8 symmetries of
-the square (the rectangles transform with them). The quality head learns with a binary cross-entropy by default
-(``--quality-loss``; GR-ConvNet's smooth L1 is the other choice, see `model.grasp_loss`), the angle classes
-(``--angle-bins``) with a cross-entropy on the grasp pixels (or, with ``--angle-bins 0``, the cos 2θ / sin 2θ heads
-with smooth L1) and the width with smooth L1 there. Every ``--eval-every`` steps the detector (instance mode, bf16,
-as deployed) is scored with the rectangle metric on the labelled validation views (``--val``, val-split objects) and
-the checkpoint with the best top-1 kept; ``<out>.last.pt`` lets ``--resume`` continue a run
-(`graspseg_ros.training_loop`). Checkpoints are state_dict-only (``weights_only=True``).
-
-A smaller net: ``--channels`` / ``--num-residual`` set its size; ``--teacher`` (a trained checkpoint) adds
-`distill.grasp_distillation_loss` against the teacher's maps on the same augmented crops, weighted by
-``--distill-weight``, to the label loss (weighted by ``--label-weight``).
-
-Context: ``--context`` trains a net with the two context channels of `graspseg_ros.grasping.context` (the other
-instances' depth in the crop, the crop pixels outside the image); with ``--init`` of a net without them, the net is
-widened with zero weights on the new channels, so training starts from its maps. A ``--teacher`` without context
-channels sees only the depth (and RGB) channels; one with them needs a student with them.
-
-Fine-tuning: ``--init`` (a trained checkpoint) starts from its weights and its net size instead of a random net, with a
-fresh optimiser and learning-rate schedule (step 0); ``--resume`` of the same run still takes ``<out>.last.pt``.
+Every sample is what the detector's instance mode feeds the net (`crops.CropMaker.instance_crop`) with the GG-CNN
+maps of that object's *successful* trials, augmented with the 8 symmetries of the square; the loss is
+`model.grasp_loss`, plus `distill.grasp_distillation_loss` with ``--teacher``. Every ``--eval-every`` steps the
+detector (instance mode, as deployed) is scored with the rectangle metric on ``--val`` and the best top-1 kept;
+``<out>.last.pt`` lets ``--resume`` go on (`graspseg_ros.training_loop`). The flags' help says the rest;
+docs/grasping.md shows how the shipped nets were made.
 """
 from __future__ import annotations
 

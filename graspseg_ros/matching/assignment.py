@@ -1,28 +1,10 @@
 """Assign grasp candidates to object instances, and the per-object summary.
 
-Pixel convention (as `graspseg_ros.camera_model`): pixel (u = column, v = row) has its centre at the continuous
-coordinate (u, v). A grasp rectangle (`rectangles.GraspRectangle`) has centre (u, v) px, angle θ (rad) of the
-jaw-closing axis from image +u towards +v, width = opening along the closing axis (px) and height = jaw size (px).
-Its jaw contact points are the centres of its two short sides, ``centre ± width / 2 * (cos θ, sin θ)``.
-
-Two rules:
-
-* `match_by_mask`: a grasp belongs to instance i when its centre and both jaw contact points lie on i's mask dilated
-  by ``contact_tolerance_px`` (an opening a little wider than the object puts the contacts just off the mask), and
-  both jaw footprints are clear of every *other* instance. A jaw footprint is the rectangle of size
-  ``jaw_thickness_px`` x height just outside a short side (where the finger sits when the gripper is open). The centre
-  decides between instances whose dilated masks overlap (its own label first, else the nearest mask).
-* `match_by_keypoint_rule`: the keypoint paper's rule (sec. 3.5, eq. 14): the IoU of the grasp's rotated rectangle
-  with each object's axis-aligned bounding box; boxes with IoU > ``iou_threshold`` (0.4) are candidates and the one
-  whose centre is closest to the grasp centre wins.
-
-Both return one instance id per grasp, -1 where none matched. A bounding box (x, y, w, h) covers the pixel columns
-x .. x + w - 1 and rows y .. y + h - 1, i.e. the continuous area [x - 0.5, x + w - 0.5] x [y - 0.5, y + h - 0.5];
-its centre is (x + (w - 1) / 2, y + (h - 1) / 2).
-
-`summarise_objects` builds the per-object list (`ObjectSummary`, the content of ``ObjectGrasps``): id, bbox,
-centroid (pixel mean and the mean of the valid back-projected points in the camera optical frame), pixel count,
-isolation / closeness (`instances.instance_stats`) and the assigned grasps, best first.
+Two rules, each returning one instance id per grasp (-1 where none matched): `match_by_mask` (jaw contacts on the
+instance's mask, jaws clear of the others) and `match_by_keypoint_rule` (the keypoint paper's box IoU). Pixel
+convention as `graspseg_ros.camera_model`: pixel (u = column, v = row) has its centre at the continuous coordinate
+(u, v); grasp rectangles are `rectangles.GraspRectangle`. `summarise_objects` builds the per-object list
+(`ObjectSummary`, the content of ``ObjectGrasps``).
 """
 from __future__ import annotations
 
@@ -86,7 +68,8 @@ def box_rectangle(box: Box) -> GraspRectangle:
 
 
 def box_iou(grasp: Any, box: Box) -> float:
-    """IoU of a grasp's rotated rectangle with an axis-aligned pixel box (x, y, w, h) (module docstring)."""
+    """IoU of a grasp's rotated rectangle with an axis-aligned pixel box (x, y, w, h). A box covers the pixel columns
+    x .. x + w - 1 and rows y .. y + h - 1 (`box_rectangle`); its centre is (x + (w - 1) / 2, y + (h - 1) / 2)."""
     return rectangle_iou(_rect(grasp), box_rectangle(box))
 
 
@@ -172,7 +155,13 @@ def _centre_candidates(labels: np.ndarray, masks: _DilatedMasks, centre: np.ndar
 
 def match_by_mask(grasps: Sequence[Any], labels: np.ndarray, contact_tolerance_px: int = 6,
                   jaw_thickness_px: float = 4.0, boxes: dict[int, tuple[slice, slice]] | None = None) -> list[int]:
-    """Instance id per grasp by the mask rule (module docstring), -1 where no instance qualifies.
+    """Instance id per grasp by the mask rule, -1 where no instance qualifies.
+
+    A grasp belongs to instance i when its centre and both jaw contact points (`jaw_contacts`) lie on i's mask
+    dilated by ``contact_tolerance_px`` (an opening a little wider than the object puts the contacts just off the
+    mask), and both jaw footprints (`jaw_footprints`: ``jaw_thickness_px`` x height just outside a short side, where
+    the finger sits when the gripper is open) are clear of every *other* instance. The centre decides between
+    instances whose dilated masks overlap (its own label first, else the nearest mask).
 
     ``grasps``: grasp rectangles or objects with a ``.rectangle``, in the pixels of ``labels`` [H, W]. ``boxes``:
     `instances.instance_boxes` of ``labels`` when the caller has them already.
@@ -200,8 +189,9 @@ def match_by_mask(grasps: Sequence[Any], labels: np.ndarray, contact_tolerance_p
 
 def match_by_keypoint_rule(grasps: Sequence[Any], boxes: Mapping[int, Box],
                            iou_threshold: float = DEFAULT_IOU_THRESHOLD) -> list[int]:
-    """Instance id per grasp by the keypoint paper's rule: among the boxes ``{id: (x, y, w, h)}`` whose IoU with the
-    grasp rectangle exceeds ``iou_threshold``, the one whose centre is closest to the grasp centre; -1 if none."""
+    """Instance id per grasp by the keypoint paper's rule (sec. 3.5, eq. 14): among the boxes ``{id: (x, y, w, h)}``
+    whose IoU with the grasp's rotated rectangle (`box_iou`) exceeds ``iou_threshold``, the one whose centre is
+    closest to the grasp centre; -1 if none."""
     if not (0.0 <= iou_threshold < 1.0):
         raise ValueError(f"iou_threshold must be in [0, 1), got {iou_threshold}")
     items = [(int(i), tuple(int(t) for t in b)) for i, b in boxes.items()]

@@ -1,17 +1,7 @@
 """`MonozoneAligner`: MCIGP's alignment loop (capture, moves, target choice with avoidance, ISGD, target memory) over
 a small camera I/O protocol, so that the same loop runs under ROS (nodes/monozone_io.py) and in-process.
 
-One `MonozoneAligner.align_and_detect`:
-
-1. capture the view with its camera pose;
-2. ``depth`` / ``quality``: the **global move** brings the minimum-depth pixel of the workspace (object surfaces over
-   the table, depth holes filled, places to avoid left out) to the image centre; **D-MVA** then makes
-   ``depth_moves`` more moves, each to the minimum inside the monozone; **Q-MVA** one move to the best grasp
-   quality of a net's map inside the monozone (at most ``max_moves`` moves); the final view is captured with its
-   instances. ``fixed``: no move; the target is the fixed view's minimum-depth object instead of the image centre;
-3. ISGD (`isgd`) on the target; when it has no grasp, the next target (its footprint avoided) is aligned to, up to
-   ``max_targets``; a target handed out again at the same place is retried ``max_retries`` times, then avoided
-   (`targets.TargetMemory`, until `reset_memory`; `avoid_last_target` avoids the last one at once).
+The steps of one request are `MonozoneAligner.align_and_detect`'s; docs/monozone.md describes the method.
 """
 from __future__ import annotations
 
@@ -142,8 +132,8 @@ class _Request:
 
 
 class MonozoneAligner:
-    """The loop of the module docstring. ``mode``: one of `MODES`; ``quality_net`` (Q-MVA only): a grasp net with
-    ``crop_size`` and ``quality_map`` (`alignment.QualityMapper`)."""
+    """MCIGP's alignment loop (`align_and_detect`). ``mode``: one of `MODES`; ``quality_net`` (Q-MVA only): a grasp
+    net with ``crop_size`` and ``quality_map`` (`alignment.QualityMapper`)."""
 
     def __init__(self, config: MonozoneConfig, camera: CameraIO, detector: MaskedGraspDetector, mode: str = "depth",
                  quality_net: alignment.QualityMapper | None = None) -> None:
@@ -232,7 +222,19 @@ class MonozoneAligner:
         return view, (found[0], found[1]), views, True
 
     def align_and_detect(self) -> AlignmentOutcome:
-        """One request (module docstring). AlignmentError when the camera I/O failed, with the log so far."""
+        """One request. AlignmentError when the camera I/O failed, with the log so far.
+
+        1. capture the view with its camera pose;
+        2. ``depth`` / ``quality``: the **global move** brings the minimum-depth pixel of the workspace (object
+           surfaces over the table, depth holes filled, places to avoid left out) to the image centre; **D-MVA** then
+           makes ``depth_moves`` more moves, each to the minimum inside the monozone; **Q-MVA** one move to the best
+           grasp quality of a net's map inside the monozone (at most ``max_moves`` moves); the final view is captured
+           with its instances. ``fixed``: no move; the target is the fixed view's minimum-depth object instead of the
+           image centre;
+        3. ISGD (`isgd`) on the target; when it has no grasp, the next target (its footprint avoided) is aligned to,
+           up to ``max_targets``; a target handed out again at the same place is retried ``max_retries`` times, then
+           avoided (`targets.TargetMemory`, until `reset_memory`; `avoid_last_target` avoids the last one at once).
+        """
         request = _Request()
         try:
             return self._run(request)

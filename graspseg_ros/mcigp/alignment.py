@@ -1,15 +1,10 @@
 """Monozone view alignment geometry (MCIGP section IV-A): where the camera moves to look at one object.
 
-The grasp model sees a 224 x 224 window (the *monozone*) at the image centre (`monozone_window`). D-MVA looks for the
-pixel of minimum depth (`min_depth_pixel`, median-filtered so one noisy pixel cannot win) over the workspace
-(`workspace_mask`: object surfaces over the table), computes the translation parallel to the image plane that brings
-that point onto the optical axis (`alignment_translation`, eq. 4: the point's lateral offset in the camera frame is
-the camera motion; only the rotation of the hand-eye transform applies to a displacement) and moves the camera there
-(`aligned_camera_pose`). Q-MVA aligns on the best grasp-quality pixel of the monozone instead (`q_mva_target`,
-eq. 5; `quality_target` runs a grasp net's quality map on the monozone).
-
-Camera poses are (position (3,) m, quaternion (x, y, z, w)) of the optical frame (REP-103: x right, y down,
-z forward) in ``world`` (z up, table top at z = ``table_z``).
+The grasp model sees a 224 x 224 window (the *monozone*) at the image centre (`monozone_window`). D-MVA finds the
+pixel of minimum depth over the workspace (`min_depth_pixel`, `workspace_mask`) and moves the camera parallel to the
+image plane to bring it onto the optical axis (`alignment_translation`, `aligned_camera_pose`); Q-MVA aligns on the
+monozone's best grasp-quality pixel instead (`q_mva_target`, `quality_target`). Camera poses are (position (3,) m,
+quaternion (x, y, z, w)) of the optical frame (REP-103) in ``world`` (z up, table top at z = ``table_z``).
 """
 from __future__ import annotations
 

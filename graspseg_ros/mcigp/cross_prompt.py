@@ -2,15 +2,8 @@
 
 The paper prompts the Segment Anything Model (SAM) with the monozone centre (mask Mf), then with the two farthest edge
 pairs of Mf (eq. 6 and 7, mask Ms), and adds a depth-thresholded dilation of Mf (mask Md): Mr = Ms | Md. **SAM is not
-available here** (no weights, no network, CPU only). Its role, a segmenter that returns the object under a prompt
-point, is played by the instance label image our own segmentation produces (labels [H, W], 0 = background, 1..K
-instances): a prompt point selects the instance whose label lies under it (`instance_at`, with a small search radius
-because edge prompts sit on the mask boundary). A label image cannot "see" beyond its own segments the way SAM does,
-so the four edge prompts can only join instances that already touch those edge points, e.g. when Mf came from depth
-region growing (centre pixel unlabelled) or was split by the segmenter; the depth region growing (Md,
-`depth_region_grow`) is what recovers an object whose label is split while the centre lies in one part. The result
-is restricted to the connected component(s) that hold the prompt so a prompt that strays onto a separate object does
-not add it.
+available here** (no weights, no network, CPU only): its role, a segmenter that returns the object under a prompt
+point, is played by the instance label image our own segmentation produces (`cross_prompted_mask`).
 """
 from __future__ import annotations
 
@@ -189,7 +182,15 @@ def _components_touching(mask: np.ndarray, anchor: np.ndarray) -> np.ndarray:
 def cross_prompted_mask(labels: np.ndarray, depth: np.ndarray, u: float, v: float,
                         threshold_m: float = 0.01) -> CPSResult:
     """Cross-prompted segmentation (CPS) of the object at pixel (u, v) (the aligned monozone centre) with the label
-    image as the promptable segmenter (see the module docstring for why it replaces SAM).
+    image as the promptable segmenter (labels [H, W], 0 = background, 1..K instances).
+
+    A prompt point selects the instance whose label lies under it (`instance_at`, with a small search radius because
+    edge prompts sit on the mask boundary). A label image cannot "see" beyond its own segments the way SAM does, so
+    the four edge prompts can only join instances that already touch those edge points, e.g. when Mf came from depth
+    region growing (centre pixel unlabelled) or was split by the segmenter; the depth region growing (Md,
+    `depth_region_grow`) is what recovers an object whose label is split while the centre lies in one part. The
+    result is restricted to the connected component(s) that hold the prompt, so a prompt that strays onto a separate
+    object does not add it.
 
     Mf is the instance under (u, v) exactly (no radius search for the first prompt: the nearest other label would be
     a neighbour); when that pixel is unlabelled, Mf is the depth region (``threshold_m``) grown from a disc of radius

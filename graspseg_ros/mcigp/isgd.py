@@ -1,26 +1,9 @@
 """Instance-specific grasp detection (ISGD) of MCIGP: one target object at the centre of the aligned monozone.
 
-After monozone view alignment (`aligner`) the target is the object at the image centre. The steps (MCIGP section
-IV-B, Algorithm 1):
-
-1. **Cross-prompted segmentation** (`cross_prompt.cross_prompted_mask`): the instance under the centre from our
-   segmentation (SAM's role), refined by the four geometric prompts and depth-thresholded growing -> mask Mr
-   (``cps=False``: the single-prompt mask Mf only, the paper's "SP" ablation).
-2. **Masked detection**: every pixel outside Mr is background for the grasp detector (a ``grasp_detection`` method,
-   with its gripper-clearance check on the real depth), so every candidate lies on the target.
-3. **Grasp candidate optimisation** (``gco``, `grasp_optimisation`) part 2 first when the detector found nothing: the
-   input is rotated by ``input_rotation_deg`` at a time until candidates appear, and they are mapped back (equation
-   9); part 1: each candidate is turned, in ``gco_step_deg`` steps, to the angle whose jaw lines meet the mask edges
-   closest to perpendicular (equation 8), its opening re-measured on the mask (kept as it was if the turned grasp
-   would not fit the hand or the clearance check).
-4. **Sampling** (`sampling`): candidates whose jaw-side pixels lie nearer to the camera than the centre by more than
-   ``depth_threshold_m`` are dropped (equation 10), the one with the shallowest centre wins (equation 11).
-5. **Optimal grasp refinement**: the opening shrinks to the mask's extent under the grasp, the centre moves to its
-   middle, and ``calibration_margin_m`` is added on each side (never beyond the widest object the hand can open
-   around, the detector's ``max_fitting_width_m``).
-
-Frames and units as in `graspseg_ros.grasping.detector`: depth [H, W] metres (NaN invalid), labels [H, W] ints (0 =
-no object), grasps in the camera optical frame.
+After monozone view alignment (`aligner`) the target is the object at the image centre; `InstanceSpecificDetector`
+runs the steps of MCIGP section IV-B (Algorithm 1) on it (docs/monozone.md). Frames and units as in
+`graspseg_ros.grasping.detector`: depth [H, W] metres (NaN invalid), labels [H, W] ints (0 = no object), grasps in
+the camera optical frame.
 """
 from __future__ import annotations
 
@@ -57,7 +40,7 @@ class MaskedGraspDetector(Protocol):
 
 @dataclass(frozen=True)
 class ISGDConfig:
-    """Switches and thresholds of instance-specific grasp detection (module docstring)."""
+    """Switches and thresholds of instance-specific grasp detection (`InstanceSpecificDetector`)."""
 
     cps: bool = setting(True, "cross-prompted segmentation (false: the single centre prompt's mask only)")
     gco: bool = setting(True, "grasp candidate optimisation (equations 8 and 9)")
@@ -96,7 +79,24 @@ class ISGDResult:
 
 
 class InstanceSpecificDetector:
-    """ISGD around a grasp detector (module docstring)."""
+    """ISGD around a grasp detector:
+
+    1. **Cross-prompted segmentation** (`cross_prompt.cross_prompted_mask`): the instance under the centre from our
+       segmentation (SAM's role), refined by the four geometric prompts and depth-thresholded growing -> mask Mr
+       (``cps=False``: the single-prompt mask Mf only, the paper's "SP" ablation).
+    2. **Masked detection**: every pixel outside Mr is background for the grasp detector (a ``grasp_detection``
+       method, with its gripper-clearance check on the real depth), so every candidate lies on the target.
+    3. **Grasp candidate optimisation** (``gco``, `grasp_optimisation`) part 2 first when the detector found
+       nothing: the input is rotated by ``input_rotation_deg`` at a time until candidates appear, and they are
+       mapped back (equation 9); part 1: each candidate is turned, in ``gco_step_deg`` steps, to the angle whose jaw
+       lines meet the mask edges closest to perpendicular (equation 8), its opening re-measured on the mask (kept as
+       it was if the turned grasp would not fit the hand or the clearance check).
+    4. **Sampling** (`sampling`): candidates whose jaw-side pixels lie nearer to the camera than the centre by more
+       than ``depth_threshold_m`` are dropped (equation 10), the one with the shallowest centre wins (equation 11).
+    5. **Optimal grasp refinement** (`_refine`): the opening shrinks to the mask's extent under the grasp, the centre
+       moves to its middle, and ``calibration_margin_m`` is added on each side (never beyond the widest object the
+       hand can open around, the detector's ``max_fitting_width_m``).
+    """
 
     def __init__(self, detector: MaskedGraspDetector, config: ISGDConfig = ISGDConfig()) -> None:
         self.detector = detector
@@ -156,8 +156,8 @@ class InstanceSpecificDetector:
         return Grasp2D3D(rect, g.quality, grasp, g.surface_depth_m, g.instance_id)
 
     def _refine(self, g: Grasp2D3D, mask: np.ndarray, depth: DepthLike, intr: CameraIntrinsics) -> Grasp2D3D:
-        """Optimal grasp refinement (module docstring); ``g`` itself when the refined grasp fails the clearance
-        check (re-centring can move a finger onto a neighbour)."""
+        """Optimal grasp refinement (step 5 of the class docstring); ``g`` itself when the refined grasp fails the
+        clearance check (re-centring can move a finger onto a neighbour)."""
         refined = self._refined(g, mask, intr)
         clearance = self.detector.clearance
         if clearance is not None and not gripper_fits(depth, intr, refined.rectangle, float(refined.grasp.position[2]),

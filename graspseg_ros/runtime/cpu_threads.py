@@ -1,17 +1,9 @@
 """Keep numpy's BLAS off the cores torch is using (a process-wide setting, applied by the nodes and benchmarks).
 
-numpy's bundled OpenBLAS starts one worker thread per core. After a BLAS call (a matrix-vector product over an image's
-points, a least-squares fit) those workers keep spinning for a while, and on a 2-core machine they take a core away
-from the next torch convolution. Measured on the 2-core development CPU (2026-12-17), the segmentation node's
-pipeline on 10 test scenes at 640x480: 80-90 ms per frame with one OpenBLAS thread against 100-129 ms with the
-default two, in three interleaved pairs of runs. The segmentation benchmark's
-whole node pipeline went from 97.0 ms (network 72.4 ms) to 72.0 ms (48.2 ms) median on 100 scenes.
-
-``OPENBLAS_NUM_THREADS=1`` only works if set before numpy is imported, which an entry point cannot promise (the
-package imports numpy before ``main`` runs). `limit_blas_threads` changes the thread count of the already loaded
-OpenBLAS through its C API instead, the way threadpoolctl does: the library is found among the process's mapped
-files (``/proc/self/maps``, Linux) and its ``*openblas_set_num_threads*`` symbol is called. Where that is not
-possible (another BLAS, another OS) nothing changes and the function says so.
+numpy's bundled OpenBLAS starts one worker thread per core; after a BLAS call those workers keep spinning for a
+while and, on a 2-core machine, take a core away from the next torch convolution (docs/segmentation.md).
+``OPENBLAS_NUM_THREADS=1`` only works if set before numpy is imported, which an entry point cannot promise, so
+`limit_blas_threads` changes the thread count of the already loaded OpenBLAS through its C API instead.
 """
 from __future__ import annotations
 
@@ -63,7 +55,9 @@ def blas_threads() -> int | None:
 def limit_blas_threads(threads: int = 1) -> bool:
     """Set every loaded OpenBLAS (numpy's, and the copies scipy and OpenCV bundle) to ``threads`` worker threads;
     True if at least one was set, False if none was found (then nothing changes). ``OPENBLAS_NUM_THREADS`` in the
-    environment wins: if it is set, nothing is changed either."""
+    environment wins: if it is set, nothing is changed either. The libraries are found among the process's mapped
+    files (``/proc/self/maps``, Linux) and their ``*openblas_set_num_threads*`` symbol is called, the way
+    threadpoolctl does; where that is not possible (another BLAS, another OS) nothing changes."""
     if int(threads) != threads or threads < 1:
         raise ValueError(f"threads must be an int >= 1, got {threads}")
     if os.environ.get("OPENBLAS_NUM_THREADS"):

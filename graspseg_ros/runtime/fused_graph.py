@@ -1,23 +1,10 @@
 """A float32 CPU inference graph of a torch module for one fixed input shape, with oneDNN Graph fusion.
 
-`fuse_for_cpu` traces the module on an example input, freezes the trace (weights become constants) and lets
-TorchScript's oneDNN Graph pass fuse the operator chains (convolution, GroupNorm, ReLU, concatenation) into oneDNN
-partitions. The result computes the same function as the module (float32 rounding aside) for inputs of the example's
-shape; the first two calls profile and compile the partitions, so warm it up before timing it.
-
-Measured on the 2-core AVX2 development CPU without native bf16 (2026-12-17): the segmentation U-Net at 224x160 ran
-32.8 ms per forward pass against 43.9 ms eager (40 interleaved passes each; a frozen trace without the fusion: 38.3
-ms), outputs equal to 7e-6. The graph is built in under 2 s. It is not a general speed-up: the whole grasp net
-(BatchNorm folded, residual blocks, transposed convolutions) ran 5x *slower* fused (145 against 30 ms per 224x224
-crop, a one-off check); its encoder alone, without the transposed convolutions, runs faster fused and is what the
-grasp detector fuses (`graspseg_ros.grasping.net_graph`).
-
-Limits, all checked by the callers: float32 only (no autocast), one input shape (tracing records the shape-dependent
-branches, e.g. the U-Net's padding, for that shape), a module that will not change afterwards (the weights are
-copied in; a module still being trained must run eagerly). ``torch.jit.enable_onednn_fusion(True)`` is a process-wide
-switch of TorchScript; nothing else here uses TorchScript. ``torch.jit.trace`` / ``freeze`` are deprecated in the
-pinned torch 2.13 (in favour of ``torch.compile``, which needs a C++ compiler and about 40 s per start-up on this CPU)
-but work; their deprecation warnings are silenced here.
+`fuse_for_cpu` traces a module, freezes the trace and lets TorchScript's oneDNN Graph pass fuse its operator chains
+(convolution, GroupNorm, ReLU, concatenation). It is not a general speed-up: oneDNN's graph of transposed
+convolutions is slower than eager, so the grasp detector fuses only its encoder (`graspseg_ros.grasping.net_graph`);
+what it gains: docs/segmentation.md, docs/results.md. ``torch.jit.enable_onednn_fusion(True)`` is a process-wide
+switch of TorchScript; nothing else here uses TorchScript.
 """
 from __future__ import annotations
 
@@ -27,7 +14,7 @@ from typing import Callable
 import torch
 from torch import nn
 
-PROFILING_RUNS = 3  # calls after which the fused partitions are compiled and in use (2 measured, 1 spare)
+PROFILING_RUNS = 3  # calls after which the fused partitions are compiled and in use (2 profiling, 1 spare)
 NETWORK_GRAPHS = ("auto", "fused", "eager")  # a net's ``network_graph`` setting (the segmenter, the grasp detector)
 
 
@@ -57,7 +44,16 @@ def choose_network_graph(network_graph: str, eligible: bool, build: Callable[[],
 
 def fuse_for_cpu(module: nn.Module, example: torch.Tensor) -> torch.jit.ScriptModule:
     """The frozen, oneDNN-fused trace of ``module`` (put in eval mode) for inputs shaped like ``example``, warmed up
-    with `PROFILING_RUNS` calls on ``example``. Whatever tracing raises (a module that cannot be traced) passes through."""
+    with `PROFILING_RUNS` calls on ``example``. Whatever tracing raises (a module that cannot be traced) passes
+    through.
+
+    The result computes the same function as the module (float32 rounding aside) for inputs of the example's shape.
+    Limits, all checked by the callers: float32 only (no autocast), one input shape (tracing records the
+    shape-dependent branches, e.g. the U-Net's padding, for that shape), a module that will not change afterwards
+    (the weights are copied in; a module still being trained must run eagerly). ``torch.jit.trace`` / ``freeze``
+    are deprecated in the pinned torch (in favour of ``torch.compile``, which needs a C++ compiler and a long
+    start-up) but work; their deprecation warnings are silenced here.
+    """
     if example.dtype != torch.float32:
         raise ValueError(f"the fused graph runs float32 only, got an example of {example.dtype}")
     module = module.eval()

@@ -2,11 +2,8 @@
 
 bfloat16 inference (autocast, or a bf16 copy of the weights) is several times faster than float32 on CPUs with
 native bf16 arithmetic (AVX512-BF16 or AMX: recent Xeons, Zen 4 and later), and several times *slower* on CPUs
-without it, where oneDNN emulates bf16 (measured on a 2-core AVX2-only EPYC: the 1.2 M-parameter segmentation U-Net
-took 94 ms in float32 and 840 ms under bf16 autocast at 320x240). Most laptops have no native bf16, so the default
-setting, ``'auto'``, uses bf16 only where the CPU has it.
-
-Settings (`PRECISIONS`): ``'auto'`` (or None), ``'bf16'``, ``'fp32'``; True / False are taken as 'bf16' / 'fp32'.
+without it, where oneDNN emulates bf16 (docs/results.md). Most laptops have no native bf16, so the default setting,
+``'auto'``, uses bf16 only where the CPU has it.
 """
 from __future__ import annotations
 
@@ -29,7 +26,8 @@ def native_bf16() -> bool:
 
 
 def use_bf16(precision: str | bool | None = "auto") -> bool:
-    """Whether to run in bf16 for ``precision`` (module docstring). ValueError for an unknown setting."""
+    """Whether to run in bf16 for ``precision`` (`PRECISIONS`): ``'auto'`` (or None: where the CPU has native bf16),
+    ``'bf16'``, ``'fp32'``; True / False are taken as 'bf16' / 'fp32'. ValueError for an unknown setting."""
     if isinstance(precision, bool):
         return precision
     if precision is None or precision == "auto":

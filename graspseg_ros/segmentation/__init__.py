@@ -4,8 +4,8 @@ Modules: `model` (network, checkpoints, input preparation), `clustering` (adapti
 Gaussian mean shift), `postprocess` (mask clean-up), `segmenter` (the whole pipeline), `losses` (training),
 `metrics` (UOIS overlap / boundary P/R/F).
 """
-from graspseg_ros.segmentation.clustering import ClusteringConfig, adaptive_seeds, cluster, distance_seeds, mean_shift, merge_modes, \
-    random_seeds
+from graspseg_ros.segmentation.clustering import (ClusteringConfig, adaptive_seeds, cluster, distance_seeds,
+                                                  mean_shift, merge_modes, random_seeds)
 from graspseg_ros.checkpoints import CheckpointError
 
 from graspseg_ros.segmentation.model import SegmentationUNet, UNetConfig, load_model, save_model

@@ -1,42 +1,8 @@
 """Adaptive clustering of Fast UOIS (paper Sec. 3.2) and the seeding baselines of UOIS-Net-3D.
 
-Given the organised cloud P ``[H, W, 3]`` (camera optical frame, metres), a foreground (object) mask O and the
-predicted centre offsets V ``[H, W, 3]`` (metres), every foreground pixel casts the centre vote ``U = P + V``.
-Instances are found by Gaussian mean shift (GMS) on the votes, started from a few seed votes:
-
-* ``adaptive`` (Fast UOIS, Eqs. 10-11): take the norm of the 2D (x, y) part of the offsets on the foreground,
-  ``||V_O||``, and keep the pixels where it equals its k x k max-pooled value (stride 1: local maxima) plus the pixels
-  where ``-||V_O||`` equals its max-pooled value (local minima). Background pixels never take part in the pooling (they
-  count as -inf). The seeds are the votes U at those pixels. The max pooling is ``cv2.dilate`` with a k x k box,
-  which is the same operation (and ~10x faster than ``torch.max_pool2d`` with a large kernel on a CPU). Ties (flat
-  regions) all count as maxima, exactly as the equality test of Eq. 11 does. When there are more than ``max_seeds``
-  seeds (the paper's N = 300 at test time), an evenly spaced subset is kept, so the result stays deterministic.
-* ``distance`` (UOIS-Net-3D's seeding): farthest-point sampling of ``num_seeds`` votes; the first is drawn at random,
-  each next one is the vote farthest from all seeds chosen so far.
-* ``random``: ``num_seeds`` votes drawn uniformly without replacement.
-
-GMS moves every seed x to ``sum_n K(x, u_n) u_n / sum_n K(x, u_n)`` with the Gaussian kernel
-``K(x, u) = exp(-||x - u||^2 / (2 sigma^2))`` for ``iterations`` steps (10 at test time; the training loss unrolls 5).
-The exponent is clamped at ``-EXP_CLAMP`` (exp of very negative numbers underflows to denormals, which is very slow
-on a CPU; the clamped weights, e^-25 ~ 1e-11, are negligible next to the seed's own neighbourhood). The converged
-seeds (modes) closer than ``merge_radius`` to each other are merged (connected components of the "closer than"
-graph, each component's centre is the mean of its modes), every foreground vote is assigned to the nearest merged
-centre, and clusters with fewer than ``min_cluster_pixels`` pixels are dropped (label 0).
-
-Defaults follow UOIS-Net-3D's DSN settings: sigma = 0.02 m, merge radius (their "epsilon") 0.05 m, 10 GMS
-iterations; ``num_seeds = 300`` for the baselines as in the Fast UOIS paper. ``min_cluster_pixels = 125`` is the
-paper's 500 px at 640x480 scaled to 320x240 (the segmenter's default working resolution). ``kernel_size`` is in pixels
-of the image that is clustered: k = 13 at 320x240 spans the scene area of 26 x 26 px at 640x480 (the paper's Table 3
-shows F nearly independent of k in 9..17, while fewer seeds mean less GMS work). Most adaptive seeds are local maxima
-along object rims (where the offset norm peaks), about perimeter / k per object, plus about one minimum at each centre.
-
-Cost: GMS is S x N work per step (S seeds, N votes), so the time is roughly proportional to the seed count;
-``tolerance`` > 0 (e.g. 1e-4 m) lets converged runs stop early, which roughly halved the time of every mode on
-synthetic scenes with identical labels. ``seed_spacing`` > 0 thins the seeds in vote space before GMS (seeds that
-start within one kernel width of each other reach the same mode): our addition, off in the paper's configuration,
-on (sigma) in the segmentation node's default, and benchmarked both ways (docs/results.md). ``density_spread`` > 0
-(also ours, on in the node: `TUNED_CLUSTERING`) leaves the votes that jump between neighbouring pixels out of the
-density the GMS climbs (`vote_spread`), so they no longer bridge neighbouring objects; they are still labelled.
+Every foreground pixel of the organised cloud P ``[H, W, 3]`` (camera optical frame, metres) casts the centre vote
+``U = P + V`` (V: the predicted offsets, metres); the instances are the modes of a Gaussian mean shift over the votes,
+started from a few seed votes (`cluster`). The node's tuned configuration is `TUNED_CLUSTERING` (docs/segmentation.md).
 """
 from __future__ import annotations
 
@@ -85,8 +51,13 @@ class ClusteringConfig:
         all of them count fully.
     random_state: seed of the generator used by the 'distance' and 'random' modes when `cluster` gets no rng.
     torch_threads: torch intra-op threads while clustering (restored afterwards); None = leave the global setting.
-        Default 1: the GMS matrices are small and memory-bound, and with other processes on the cores a 2-thread run
-        was measured 1.5x (OMP_WAIT_POLICY=PASSIVE) to 20x (default spin-waiting OpenMP) slower than 1 thread.
+        Default 1: the GMS matrices are small and memory-bound, and with other processes on the cores 2 threads run
+        slower than 1 (far slower with the default spin-waiting OpenMP).
+
+    Defaults follow UOIS-Net-3D's DSN settings: sigma = 0.02 m, merge radius (their "epsilon") 0.05 m, 10 GMS
+    iterations; ``num_seeds = 300`` for the baselines as in the Fast UOIS paper. ``min_cluster_pixels = 125`` is the
+    paper's 500 px at 640x480 scaled to 320x240. ``kernel_size`` k = 13 at 320x240 spans the scene area of 26 x 26 px
+    at 640x480 (the paper's Table 3 shows F nearly independent of k in 9..17, while fewer seeds mean less GMS work).
     """
 
     seeding: str = "adaptive"
@@ -497,6 +468,26 @@ def cluster(xyz: np.ndarray, foreground: np.ndarray, offsets: np.ndarray,
             config: ClusteringConfig = ClusteringConfig(), rng: np.random.Generator | None = None) -> np.ndarray:
     """Instance labels ``[H, W]`` int32 (0 = no instance, 1..K) from the cloud ``xyz [H, W, 3]`` (metres, NaN =
     invalid), the object mask ``foreground [H, W]`` bool and the predicted offsets ``[H, W, 3]`` (metres).
+
+    Every foreground pixel casts the centre vote ``U = xyz + offsets``; Gaussian mean shift (GMS) runs from seed
+    votes chosen by ``config.seeding``:
+
+    * ``adaptive`` (Fast UOIS, Eqs. 10-11): the pixels where the norm of the (x, y) offsets on the foreground equals
+      its k x k max-pooled value (local maxima) or its min-pooled value (local minima); background pixels count as
+      -inf. The pooling is ``cv2.dilate`` with a k x k box (the same operation as max pooling, much cheaper on a
+      CPU). Ties (flat regions) all count, as the equality test of Eq. 11 does. Above ``max_seeds`` an evenly spaced
+      subset is kept, so the result stays deterministic. Most adaptive seeds are rim maxima (about perimeter / k per
+      object) plus about one minimum at each centre.
+    * ``distance`` (UOIS-Net-3D): farthest-point sampling of ``num_seeds`` votes, the first drawn at random.
+    * ``random``: ``num_seeds`` votes drawn uniformly without replacement.
+
+    GMS moves every seed x to ``sum_n K(x, u_n) u_n / sum_n K(x, u_n)`` with ``K(x, u) = exp(-||x - u||^2 / (2
+    sigma^2))`` for ``iterations`` steps; the exponent is clamped at ``-EXP_CLAMP`` (exp of very negative numbers
+    underflows to denormals, which is very slow on a CPU; e^-25 is negligible next to a seed's own neighbourhood).
+    Modes closer than ``merge_radius`` are merged (connected components, each centre the mean of its modes), every
+    foreground vote goes to the nearest centre, and clusters below ``min_cluster_pixels`` are dropped (label 0). GMS
+    costs S x N per step (S seeds, N votes): ``tolerance`` stops converged runs early, ``seed_spacing`` thins the
+    seeds, ``density_spread`` keeps unsteady votes out of the density (`ClusteringConfig`).
 
     Foreground pixels with non-finite xyz or offsets are ignored. Labels are numbered in the order in which the
     instances' modes first appear. ``rng`` drives the 'distance' / 'random' seeding (default: a generator seeded with

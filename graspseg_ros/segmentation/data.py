@@ -1,29 +1,9 @@
 """Training data for unseen-object instance segmentation (UOIS): labels, shard format, augmentation, torch Dataset.
 
 No ROS and no pybullet: numpy, OpenCV (through graspseg_ros.depth_noise) and torch only. The generator that renders
-the shards lives in ``sim_bridge/uois_data.py``; this module defines what a shard holds and how it is read.
-
-Labels per view (image rows = v, columns = u; camera optical frame per REP-103, metres):
-
-- semantic (uint8): 0 background (no depth, floor, bin, anything that is neither table nor object), 1 table, 2 object.
-- instances (uint8 in shards, long in the Dataset): 0 = not an object, k > 0 = the object with scene label k. Labels
-  are the scene's (1..K in spawn order) and the same in every view of a scene, so a view may skip numbers.
-- centre offsets (float32, H x W x 3): for an object pixel, (mean of the valid visible points of its instance) minus
-  (its own point), camera frame, metres; zero elsewhere. Adding the offset to a pixel's point gives the object centre
-  (its "centre vote").
-
-Shard format (``shard_XXXXX.npz``, a zip of ``.npy`` members readable with ``np.load``; one member per array and view
-so that reading one view decompresses only that view):
-
-- ``num_views`` (int64 scalar), ``format_version`` (int64 scalar), ``depth_unit_m`` (float64 scalar, 1e-4),
-  ``intrinsics`` (N, 6) float64 rows (fx, fy, cx, cy, width, height), ``scene_ids`` (N,) int64, ``view_ids`` (N,)
-  int64, ``shard_keys`` (sorted unique object keys used in the shard, unicode).
-- per view ``i`` (4 digits): ``depth_i`` (H, W) uint16 optical Z in units of ``depth_unit_m`` (0 = invalid),
-  ``instances_i`` and ``semantic_i`` (H, W) uint8, ``object_keys_i`` (K,) unicode keys by label (label k is entry
-  k - 1), ``camera_pose_i`` (7,) float64 world pose of the optical frame (x, y, z, qx, qy, qz, qw), ``meta_i`` a
-  0-d unicode JSON string (scene type, table, camera sampling), optionally ``rgb_i`` (H, W, 3) uint8.
-
-The depth is stored clean; :class:`UOISDataset` adds the sensor noise at load time, so every epoch sees new noise.
+the shards is ``sim_bridge/datasets/uois.py``; this module defines what a shard holds and how it is read (the
+format and the labels: docs/uois_data.md). Image rows = v, columns = u; camera optical frame per REP-103, metres. The
+depth is stored clean; :class:`UOISDataset` adds the sensor noise at load time, so every epoch sees new noise.
 """
 from __future__ import annotations
 

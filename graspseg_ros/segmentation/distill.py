@@ -1,19 +1,9 @@
 """A lighter Fast UOIS U-Net made from a trained one: channel selection for the start, distillation for training.
 
-The committed U-Net (base 16 channels) needs about 8 GFLOP per 320x240 frame: fine on a CPU with native bf16, about
-100 ms in float32 on a 2-core AVX2 laptop CPU. Halving every level's width cuts that to a quarter. Training the half
-net from scratch would repeat the three-hour schedule of the full one; instead:
-
-* `shrink_unet` builds the smaller net from the trained one. Every conv-GroupNorm-ReLU block keeps, inside each
-  GroupNorm group, the channels with the largest GroupNorm scale |gamma| (the network-slimming criterion: a channel
-  whose normalised output is scaled towards 0 contributes little), and every following conv keeps the input channels
-  that match. The group structure is kept, so the student uses the same number of groups. The result is a working
-  but degraded net that fine-tuning brings back quickly.
-* `distillation_loss` adds the teacher's outputs as dense extra targets next to the paper's four losses: the KL
-  divergence of the student's class distribution from the teacher's on valid pixels, and a smooth-L1 loss between the
-  offsets on pixels that are objects in the ground truth.
-
-Both are plain functions of tensors and modules (no data, no files), used by ``graspseg-train-uois --teacher``.
+Training a narrower net from scratch would repeat the full one's schedule; instead `shrink_unet` starts it from the
+trained net's strongest channels and `distillation_loss` adds the teacher's outputs as dense extra targets next to
+the paper's four losses. Both are plain functions of tensors and modules (no data, no files), used by
+``graspseg-train-uois --teacher``; the lighter net's cost and scores: docs/segmentation.md.
 """
 from __future__ import annotations
 
@@ -54,6 +44,11 @@ def shrink_unet(teacher: SegmentationUNet, config: UNetConfig) -> SegmentationUN
 
     ``config`` must have the teacher's depth, groups, input channels, classes and offset scale, and at most the
     teacher's channels at every level (each a multiple of the groups).
+
+    Every conv-GroupNorm-ReLU block keeps, inside each GroupNorm group, the channels with the largest GroupNorm scale
+    |gamma| (the network-slimming criterion: a channel whose normalised output is scaled towards 0 contributes
+    little), and every following conv keeps the input channels that match; the student has the same number of
+    groups. The result is a working but degraded net that fine-tuning brings back quickly.
     """
     t_cfg = teacher.config
     for name in ("depth", "groups", "in_channels", "num_classes", "offset_scale"):

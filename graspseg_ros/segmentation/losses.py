@@ -1,36 +1,8 @@
 """The four training losses of Fast UOIS (paper Sec. 3.3, following UOIS-Net-3D) and their weighted sum.
 
-Conventions. Network outputs: ``logits [B, 3, H, W]`` (0 background, 1 table, 2 object) and ``offsets [B, 3, H, W]``
-(metres, camera frame, pixel -> centre of its object). Targets (a dict, see `total_loss`):
-
-* ``'xyz' [B, 3, H, W]`` the network input (metres, invalid = 0),
-* ``'semantic' [B, H, W]`` long class labels,
-* ``'instance' [B, H, W]`` long object ids (0 = no object, ids > 0; need not be consecutive),
-* ``'offsets' [B, 3, H, W]`` ground-truth offsets (only object pixels are read; elsewhere the target is 0),
-* optional ``'valid' [B, H, W]`` bool: pixels that count. Default: pixels whose xyz is not all zero.
-
-Every loss is computed per image and averaged over the images in which it is defined (an image without objects adds
-nothing to the instance losses). Choices where the paper is vague, all configurable through `LossConfig`:
-
-* Weighted cross-entropy (Eq. 12): pixel weight w_i = 1 / (n_c * C) where n_c counts the valid pixels of the pixel's
-  class c and C the classes present in the image, i.e. inversely proportional to the class size and summing to 1.
-* Centre-offset loss (Eq. 13): the Huber / smooth-L1 loss with ``huber_beta = 0.01 m`` (quadratic below 1 cm, linear
-  above; torch's default beta of 1 would make it a pure L2 at these scales), summed over x, y, z, weighted with the
-  same semantic class weights as Eq. 12 over all valid pixels (the paper's wording); the target off the objects is 0.
-  ``offset_weighting='instance'`` instead weights every segment (background, table, each object) equally, as
-  UOIS-Net-3D's code does.
-* Clustering loss (Eq. 14): seeds from the adaptive method (`adaptive_seeds` on the predicted 2D offset norm over the
-  ground-truth object pixels, seed positions = predicted votes U = P + V there; the seed selection itself is not
-  differentiated), a random subset of ``cluster_num_seeds = 50`` when there are more. The data points Z are the
-  predicted votes of the object pixels (a random subset of at most ``cluster_max_points`` to bound memory). GMS is
-  unrolled for ``cluster_iterations = 5`` steps (bandwidth ``sigma``) and Eq. 14 is applied after every step and
-  averaged over the steps. Weights w_ij = a_i * b_j with a_i = 1 / (#seeds with Y_i * #seed labels) and
-  b_j = 1 / (#points with Y_j * #point labels) (inverse to the class sizes, summing to 1). delta = 0.1 m.
-* Separation loss (Eqs. 15-16): object centres c_j are the means of the ground-truth votes (xyz + target offsets) of
-  each object, so the loss is independent of how the data generator defines a centre. M_ij = softmax_j(-tau d(c_j,
-  U_i)), tau = 15 (1 / m), cross-entropy with the pixel's own object, weighted per object (each object's pixels share
-  1 / #objects, so small objects count as much as large ones).
-* Total: 3 L_SS + 5 L_CO + 1 L_C + 1 L_Sep (``weights``).
+Network outputs: ``logits [B, 3, H, W]`` (0 background, 1 table, 2 object) and ``offsets [B, 3, H, W]`` (metres,
+camera frame, pixel -> centre of its object); the targets are `total_loss`'s. Every loss is computed per image and
+averaged over the images in which it is defined; the choices where the paper is vague are `LossConfig`'s fields.
 """
 from __future__ import annotations
 
@@ -51,7 +23,15 @@ _EPS = 1e-12
 
 @dataclass(frozen=True)
 class LossConfig:
-    """Hyper-parameters of the losses (see the module docstring)."""
+    """Hyper-parameters of the losses.
+
+    weights: of L_SS, L_CO, L_C, L_Sep in the total (3, 5, 1, 1). huber_beta: the offset loss's Huber beta (m; 0.01:
+    quadratic below 1 cm, where torch's default of 1 would make it a pure L2). offset_weighting: 'semantic' (the
+    class weights of Eq. 12, the paper's wording) or 'instance' (every segment equally, as UOIS-Net-3D's code).
+    cluster_num_seeds / cluster_iterations / cluster_delta (m) / cluster_max_points: the clustering loss's seed
+    subset, unrolled GMS steps, margin and vote subset (memory bound). sigma (m) / kernel_size (px): its GMS
+    bandwidth and adaptive seeding. tau (1 / m): the separation loss's softmax scale.
+    """
 
     weights: tuple[float, float, float, float] = DEFAULT_WEIGHTS
     huber_beta: float = 0.01
@@ -167,8 +147,9 @@ def _balanced_weights(labels: Tensor) -> Tensor:
 
 def cluster_pair_loss(points: Tensor, point_labels: Tensor, data: Tensor, data_labels: Tensor,
                       delta: float = 0.1) -> Tensor:
-    """Eq. 14 for one step: sum_ij w_ij [1{Y_i = Y_j} d^2 + 1{Y_i != Y_j} [delta - d]_+^2] with the balanced weights
-    of the module docstring (``points [S, 3]`` = GMS state, ``data [N, 3]`` = votes Z)."""
+    """Eq. 14 for one step: sum_ij w_ij [1{Y_i = Y_j} d^2 + 1{Y_i != Y_j} [delta - d]_+^2] (``points [S, 3]`` = GMS
+    state, ``data [N, 3]`` = votes Z). w_ij = a_i b_j with a_i = 1 / (#seeds with Y_i * #seed labels) and b_j =
+    1 / (#points with Y_j * #point labels): inverse to the class sizes, summing to 1."""
     diff = points.unsqueeze(1) - data.unsqueeze(0)
     d2 = (diff * diff).sum(dim=2)
     same = point_labels.unsqueeze(1) == data_labels.unsqueeze(0)
@@ -211,8 +192,13 @@ def _image_cluster_loss(votes: Tensor, offsets: Tensor, instance: Tensor, object
 
 def clustering_loss(votes: Tensor, pred_offsets: Tensor, instance: Tensor, valid: Tensor | None = None,
                     config: LossConfig = LossConfig(), generator: torch.Generator | None = None) -> Tensor:
-    """Eq. 14 over unrolled GMS from adaptive seeds (module docstring). ``votes = xyz + pred_offsets``, all
-    ``[B, 3, H, W]``; ``instance [B, H, W]``; ``generator`` drives the random seed / point subsets."""
+    """Eq. 14 over unrolled GMS from adaptive seeds. ``votes = xyz + pred_offsets``, all ``[B, 3, H, W]``;
+    ``instance [B, H, W]``; ``generator`` drives the random seed / point subsets.
+
+    Seeds: `adaptive_seeds` on the predicted 2D offset norm over the ground-truth object pixels, at the predicted
+    votes there (the selection itself is not differentiated), a random subset of ``cluster_num_seeds`` when there are
+    more. Data: the predicted votes of the object pixels (at most ``cluster_max_points``). GMS is unrolled for
+    ``cluster_iterations`` steps and `cluster_pair_loss` is averaged over the steps."""
     if votes.dim() != 4 or votes.shape[1] != 3:
         raise ValueError(f"votes must be [B, 3, H, W], got {tuple(votes.shape)}")
     _check_map("pred_offsets", pred_offsets, votes.shape)
@@ -248,7 +234,9 @@ def object_centres(xyz: Tensor, target_offsets: Tensor, instance: Tensor,
 
 def separation_loss(votes: Tensor, instance: Tensor, centres: Sequence[tuple[Tensor, Tensor]],
                     valid: Tensor | None = None, tau: float = 15.0) -> Tensor:
-    """Eqs. 15-16: cross-entropy of softmax_j(-tau d(c_j, U_i)) with the pixel's own object, weighted per object.
+    """Eqs. 15-16: cross-entropy of softmax_j(-tau d(c_j, U_i)) with the pixel's own object, weighted per object
+    (each object's pixels share 1 / #objects, so small objects count as much as large ones). The centres are the
+    means of the ground-truth votes, so the loss does not depend on how the data generator defines a centre.
 
     ``votes [B, 3, H, W]`` predicted U; ``centres`` per image ``(ids [K], centres [K, 3])`` (see `object_centres`).
     """
@@ -289,8 +277,15 @@ def total_loss(outputs: Any, targets: Mapping[str, Tensor], weights: Sequence[fl
                generator: torch.Generator | None = None) -> tuple[Tensor, dict[str, float]]:
     """``lambda_SS L_SS + lambda_CO L_CO + lambda_C L_C + lambda_Sep L_Sep``.
 
-    ``outputs``: ``(logits, offsets)`` or a dict with those keys; ``targets``: dict with 'xyz', 'semantic',
-    'instance', 'offsets' and optionally 'valid' (module docstring). ``weights`` overrides ``config.weights``.
+    ``outputs``: ``(logits, offsets)`` or a dict with those keys; ``targets``: a dict of
+
+    * ``'xyz' [B, 3, H, W]`` the network input (metres, invalid = 0),
+    * ``'semantic' [B, H, W]`` long class labels,
+    * ``'instance' [B, H, W]`` long object ids (0 = no object, ids > 0; need not be consecutive),
+    * ``'offsets' [B, 3, H, W]`` ground-truth offsets (only object pixels are read; elsewhere the target is 0),
+    * optional ``'valid' [B, H, W]`` bool: pixels that count (default: pixels whose xyz is not all zero).
+
+    ``weights`` overrides ``config.weights``.
     Returns the total (a scalar with a graph) and the unweighted parts as floats (keys `LOSS_NAMES`, plus 'total').
     A part whose weight is 0 is not computed.
     """

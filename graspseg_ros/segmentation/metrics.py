@@ -1,26 +1,9 @@
 """Overlap and boundary P/R/F of unseen-object instance segmentation, as the UOIS evaluation defines them.
 
 Label maps are ``[H, W]`` integer arrays, 0 = not an object, every other value one object (predicted d_j / ground
-truth c_i). All measures are fractions in [0, 1] (the papers print them x 100).
-
-Overlap (Fast UOIS Sec. 4.2, UOIS-Net-3D): for every GT object i and predicted object j, P_ij = |c_i & d_j| / |d_j|,
-R_ij = |c_i & d_j| / |c_i| and F_ij their harmonic mean. Objects are matched one-to-one by the Hungarian method
-maximising the summed F_ij (``scipy.optimize.linear_sum_assignment``; with unequal counts the surplus objects stay
-unmatched). Then P = sum over matched pairs |c_i & d_j| / (all predicted object pixels), R = the same sum / (all GT
-object pixels), F = 2PR / (P + R) (0 when P = R = 0).
-
-Boundary: the same matching (from the overlap F). The boundary of a mask is the DAVIS / UOIS ``seg2bmap`` map:
-pixels whose value differs from the right, lower or lower-right neighbour, the image border not being a boundary
-(`boundary_map`). For a matched pair, the precision true positives are the boundary pixels of d_j within
-``tolerance_px`` of c_i's boundary (inside c_i's boundary dilated by a disk of that radius) and the recall true
-positives the boundary pixels of c_i within the dilated boundary of d_j. P = sum of precision TPs / (boundary pixels of
-all predicted objects), R = sum of recall TPs / (boundary pixels of all GT objects), F harmonic. The default
-tolerance is UOIS's ``ceil(0.003 * image diagonal)`` pixels (3 px at 640x480, 2 px at 320x240).
-
-Edge cases as in UOIS: no prediction and no GT -> all 1; no prediction but GT -> P = 1, R = F = 0; prediction but no
-GT -> P = F = 0, R = 1. ``pct_075`` ("%75", reported by UOIS-Net-3D; the Fast UOIS paper does not report it) is the
-fraction of GT objects whose matched F_ij is >= 0.75 (1 when there are no GT objects and no predictions, else 0 without
-GT objects).
+truth c_i). All measures are fractions in [0, 1] (the papers print them x 100); `evaluate` computes them all for one
+image, `mean_metrics` averages them over a data set. Edge cases as in UOIS: no prediction and no GT -> all 1; no
+prediction but GT -> P = 1, R = F = 0; prediction but no GT -> P = F = 0, R = 1.
 """
 from __future__ import annotations
 
@@ -66,7 +49,9 @@ def _check_pair(pred: np.ndarray, gt: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def match_objects(pred: np.ndarray, gt: np.ndarray) -> Matching:
-    """Pairwise overlaps and the Hungarian matching of predicted to GT objects on F_ij."""
+    """Pairwise overlaps and the Hungarian matching of predicted to GT objects on F_ij: P_ij = |c_i & d_j| / |d_j|,
+    R_ij = |c_i & d_j| / |c_i|, F_ij their harmonic mean, matched one-to-one maximising the summed F_ij
+    (``scipy.optimize.linear_sum_assignment``; with unequal counts the surplus objects stay unmatched)."""
     pred, gt = _check_pair(pred, gt)
     gt_ids, gt_inv = np.unique(gt, return_inverse=True)
     pred_ids, pred_inv = np.unique(pred, return_inverse=True)
@@ -113,7 +98,9 @@ def _overlap_from(m: Matching) -> dict[str, float]:
 
 
 def overlap_prf(pred: np.ndarray, gt: np.ndarray) -> dict[str, float]:
-    """Overlap precision / recall / F-measure (``{'P', 'R', 'F'}``) of a predicted against a GT label map."""
+    """Overlap precision / recall / F-measure (``{'P', 'R', 'F'}``) of a predicted against a GT label map (Fast UOIS
+    Sec. 4.2, UOIS-Net-3D): P = sum over matched pairs |c_i & d_j| / (all predicted object pixels), R = the same sum /
+    (all GT object pixels), F = 2PR / (P + R) (0 when P = R = 0)."""
     return _overlap_from(match_objects(pred, gt))
 
 
@@ -169,14 +156,23 @@ def _boundary_from(pred: np.ndarray, gt: np.ndarray, m: Matching, tolerance_px: 
 
 
 def boundary_prf(pred: np.ndarray, gt: np.ndarray, tolerance_px: int | None = None) -> dict[str, float]:
-    """Boundary precision / recall / F-measure with a pixel tolerance (default `default_tolerance`)."""
+    """Boundary precision / recall / F-measure with a pixel tolerance (default `default_tolerance`: 3 px at 640x480,
+    2 px at 320x240).
+
+    The matching is the overlap's. For a matched pair, the precision true positives are the boundary pixels
+    (`boundary_map`) of d_j within ``tolerance_px`` of c_i's boundary (inside it dilated by a disk of that radius),
+    the recall true positives those of c_i within the dilated boundary of d_j. P = sum of precision TPs / (boundary
+    pixels of all predicted objects), R = sum of recall TPs / (boundary pixels of all GT objects), F harmonic.
+    """
     pred, gt = _check_pair(pred, gt)
     return _boundary_from(pred, gt, match_objects(pred, gt), tolerance_px)
 
 
 def evaluate(pred: np.ndarray, gt: np.ndarray, tolerance_px: int | None = None,
              detection_threshold: float = DETECTION_THRESHOLD) -> dict[str, float]:
-    """All measures of one image: `METRIC_KEYS` plus 'num_gt', 'num_pred', 'num_detected'."""
+    """All measures of one image: `METRIC_KEYS` plus 'num_gt', 'num_pred', 'num_detected'. ``pct_075`` ("%75", as
+    UOIS-Net-3D reports it) is the fraction of GT objects whose matched F_ij is >= ``detection_threshold`` (1 when
+    there are no GT objects and no predictions, else 0 without GT objects)."""
     pred, gt = _check_pair(pred, gt)
     m = match_objects(pred, gt)
     overlap = _overlap_from(m)

@@ -1,30 +1,9 @@
 """Encoder-decoder U-Net of Fast UOIS: organised XYZ cloud -> 3-class semantics + 3D centre offsets.
 
-Input: the organised point cloud P in the camera optical frame (REP-103: x right, y down, z forward), metres, as a
-tensor ``[B, 3, H, W]``. Invalid pixels (no depth) must be replaced by 0 before the network sees them
-(`prepare_input` does that); a real point always has z > 0, so the network can tell them apart without a fourth
-channel.
-
-Output, both at the input resolution:
-
-* ``logits [B, 3, H, W]``: class scores, 0 = background, 1 = table, 2 = object (`BACKGROUND`, `TABLE`, `OBJECT`).
-* ``offsets [B, 3, H, W]``: for every pixel the 3D vector (metres, camera frame) from its point to the centre of the
-  object it belongs to; the centre votes are ``U = P + V``.
-
-Architecture (paper Sec. 3.1 / Fig. 2, without the ESP modules): CGR blocks (3x3 conv, GroupNorm, ReLU). The encoder
-has ``depth + 1`` levels of two CGR blocks each; every level after the first starts with a stride-2 CGR (cheaper than
-max-pool + conv on a CPU). Channels double per level from ``base_channels`` up to ``max_channels``. The decoder
-upsamples (nearest), concatenates the skip connection and applies two CGR blocks. Both heads are single 1x1 convs
-(the paper's H_phi and M_gamma); the offset head's output is multiplied by ``offset_scale`` so an untrained net predicts
-offsets of a few centimetres. The heads always run in float32, also under bf16 autocast, so the offsets used for
-seeding keep full precision.
-
-H and W need not be divisible by ``2 ** depth``: the input is zero-padded at the bottom / right (zero = invalid point)
-and the outputs are cropped back.
-
-Checkpoints (`save_model` / `load_model`) are plain dicts ``{'state_dict', 'config', 'metadata'}`` readable with
-``torch.load(weights_only=True)``. Conventional metadata keys (all optional): ``'input_size': [W, H]`` (the resolution
-the net was trained at, used by the segmenter as its default inference size), ``'resize_mode'``, ``'train_steps'``.
+Input: the organised point cloud P in the camera optical frame (REP-103: x right, y down, z forward), metres,
+``[B, 3, H, W]``, invalid pixels 0 (`prepare_input`; a real point always has z > 0). Output at the input resolution:
+class logits (`BACKGROUND`, `TABLE`, `OBJECT`) and centre offsets V (metres), the centre votes being ``U = P + V``
+(`SegmentationUNet`). Checkpoints: `save_model` / `load_model`.
 """
 from __future__ import annotations
 
@@ -112,7 +91,21 @@ class ConvGNReLU(nn.Sequential):
 
 
 class SegmentationUNet(nn.Module):
-    """U-Net: ``forward(xyz [B,3,H,W]) -> (logits [B,3,H,W], offsets [B,3,H,W])`` (see the module docstring)."""
+    """U-Net: ``forward(xyz [B,3,H,W]) -> (logits [B,3,H,W], offsets [B,3,H,W])``.
+
+    ``logits``: class scores, 0 = background, 1 = table, 2 = object. ``offsets``: for every pixel the 3D vector
+    (metres, camera frame) from its point to the centre of the object it belongs to.
+
+    Architecture (paper Sec. 3.1 / Fig. 2, without the ESP modules): CGR blocks (3x3 conv, GroupNorm, ReLU). The
+    encoder has ``depth + 1`` levels of two CGR blocks each; every level after the first starts with a stride-2 CGR
+    (cheaper than max-pool + conv on a CPU). Channels double per level from ``base_channels`` up to
+    ``max_channels``. The decoder upsamples (nearest), concatenates the skip connection and applies two CGR blocks.
+    Both heads are single 1x1 convs (the paper's H_phi and M_gamma); the offset head's output is multiplied by
+    ``offset_scale`` so an untrained net predicts offsets of a few centimetres. The heads always run in float32,
+    also under bf16 autocast, so the offsets used for seeding keep full precision. H and W need not be divisible by
+    ``2 ** depth``: the input is zero-padded at the bottom / right (zero = invalid point) and the outputs are
+    cropped back.
+    """
 
     def __init__(self, config: UNetConfig = UNetConfig()) -> None:
         super().__init__()
@@ -218,9 +211,12 @@ def resize_cloud(xyz: np.ndarray, size: tuple[int, int], mode: str = "nearest") 
 
 def save_model(path: str | Path, model: SegmentationUNet, config: UNetConfig | None = None,
                metadata: Mapping[str, Any] | None = None) -> None:
-    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints).
+    """Write ``{'state_dict', 'config', 'metadata'}`` to ``path`` (see graspseg_ros.checkpoints), readable with
+    ``torch.load(weights_only=True)``.
 
-    ``config`` defaults to ``model.config`` and must match it.
+    ``config`` defaults to ``model.config`` and must match it. Conventional metadata keys (all optional):
+    ``'input_size': [W, H]`` (the resolution the net was trained at), ``'inference_size'`` (a recommended working
+    size; the segmenter's default is this, else ``input_size``), ``'resize_mode'``, ``'train_steps'``.
     """
     config = model.config if config is None else config
     if config != model.config:

@@ -1,35 +1,13 @@
 """The Fast UOIS segmentation pipeline: organised cloud -> instance labels (ROS-free).
 
-`FastUOISSegmenter.segment(xyz)` with ``xyz [H, W, 3]`` float32 in the camera optical frame (metres, NaN = invalid):
+`FastUOISSegmenter.segment(xyz)` takes ``xyz [H, W, 3]`` float32 in the camera optical frame (metres, NaN =
+invalid): resampling to the working size, the U-Net, clustering, clean-up, label upsampling and table-plane removal
+(the class docstring). `run_network` and `instances_from_output` split it so that benchmarks can run several
+clustering configurations on one network output. docs/segmentation.md describes the node's configuration.
 
-1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest by
-   default), NaN -> 0;
-2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native bf16
-   (`graspseg_ros.runtime.precision`), else in float32, there as a oneDNN-fused graph for the working size
-   (``network_graph``, `graspseg_ros.runtime.fused_graph`: 25 % faster, same outputs);
-   semantic = argmax of the logits, foreground = object class on valid pixels;
-3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
-4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of labels
-   and semantics to the input size: nearest (``label_upsampling='nearest'``, the default) or, for the labels,
-   depth-guided (``'depth'``, `postprocess.upsample_labels_by_depth`: near label borders each input pixel takes the
-   label of the nearest working pixel in 3D; the segmentation node's default);
-5. table-plane removal (``table_plane``, a `table_plane.TablePlaneConfig`; off by default, on in the node): a plane
-   fitted by RANSAC to the working-resolution points the net calls table; input pixels labelled as an object whose
-   point lies within ``margin_m`` of it become 0 (and table in the semantics), and the labels are renumbered 1..K.
-
-The minimum cluster size follows the resolution: ``min_cluster_fraction`` (default 500 / (640 * 480), the paper's
-grasping setting) times the working image's pixel count, overriding ``clustering.min_cluster_pixels`` unless it is
-None. Pixels that are invalid in the input get the label of their nearest working-resolution pixel (nearest
-upsampling), not 0; mask them with ``np.isfinite(xyz).all(-1)`` if only measured points are wanted.
-
-For benchmarks, `run_network` and `instances_from_output` split the pipeline so several clustering configurations can
-run on one network output.
-
-Threads: on a shared 2-core machine start the process with ``OMP_WAIT_POLICY=PASSIVE`` (before torch is imported).
-With the default spin-waiting OpenMP, a 2-thread forward pass was measured 20x slower (960 ms instead of 43 ms at
-320x240) while another process kept both cores busy; with PASSIVE it ran as fast as 1 thread. Keep numpy's OpenBLAS
-on one thread too (`graspseg_ros.runtime.cpu_threads.limit_blas_threads`, called by the nodes and the benchmarks): its
-spinning workers cost the node's pipeline 20-40 % per frame.
+Threads: on a shared 2-core machine start the process with ``OMP_WAIT_POLICY=PASSIVE`` (before torch is imported):
+spin-waiting OpenMP threads make a 2-thread forward pass many times slower while another process keeps the cores
+busy. Keep numpy's OpenBLAS on one thread too (`graspseg_ros.runtime.cpu_threads.limit_blas_threads`).
 """
 from __future__ import annotations
 
@@ -46,9 +24,10 @@ from graspseg_ros.runtime.fused_graph import check_network_graph, choose_network
 from graspseg_ros.runtime.precision import use_bf16
 
 from graspseg_ros.segmentation.clustering import ClusteringConfig, cluster_with_info
-from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input, resize_cloud,
-                    valid_mask)
-from graspseg_ros.segmentation.postprocess import PostprocessConfig, postprocess, relabel_sequential, resize_labels, upsample_labels_by_depth
+from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input,
+                                             resize_cloud, valid_mask)
+from graspseg_ros.segmentation.postprocess import (PostprocessConfig, postprocess, relabel_sequential, resize_labels,
+                                                   upsample_labels_by_depth)
 from graspseg_ros.segmentation.table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
 
 DEFAULT_INFERENCE_SIZE = (320, 240)
@@ -98,20 +77,40 @@ def _check_cloud(xyz: np.ndarray) -> np.ndarray:
 
 
 class FastUOISSegmenter:
-    """Fast UOIS: U-Net + adaptive clustering + clean-up (module docstring).
+    """Fast UOIS: U-Net + adaptive clustering + clean-up. `segment` runs:
+
+    1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest
+       by default), NaN -> 0;
+    2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native
+       bf16 (`graspseg_ros.runtime.precision`), else in float32, there as a oneDNN-fused graph for the working size
+       (``network_graph``, `graspseg_ros.runtime.fused_graph`; same outputs); semantic = argmax of the logits,
+       foreground = object class on valid pixels;
+    3. clustering: `cluster` (adaptive seeds by default) on the working-resolution cloud, offsets and foreground;
+    4. postprocess: `postprocess` (open/close, largest component, minimum size, renumbering), then upsampling of
+       labels and semantics to the input size: nearest (``label_upsampling='nearest'``) or, for the labels,
+       depth-guided (``'depth'``, `postprocess.upsample_labels_by_depth`: near label borders each input pixel takes
+       the label of the nearest working pixel in 3D);
+    5. table-plane removal (``table_plane``, a `table_plane.TablePlaneConfig`): a plane fitted by RANSAC to the
+       working-resolution points the net calls table; input pixels labelled as an object whose point lies within
+       ``margin_m`` of it become 0 (and table in the semantics), and the labels are renumbered 1..K.
+
+    Pixels that are invalid in the input get the label of their nearest working-resolution pixel (nearest
+    upsampling), not 0; mask them with ``np.isfinite(xyz).all(-1)`` if only measured points are wanted.
 
     model: a checkpoint path (`load_model`) or a `SegmentationUNet` (put in eval mode and channels_last memory format
     in place; call ``.train()`` on it to resume training). inference_size: working (width, height); None ->
     the checkpoint metadata's 'inference_size' (a recommended working size) or else its 'input_size' (the training
     size) if present, else 320 x 240. clustering / postprocessing: configs.
     threads: torch intra-op threads to set (None leaves the global setting alone). bf16: bf16 autocast for the net:
-    True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16 (`graspseg_ros.runtime.precision`).
-    min_cluster_fraction: see the module docstring. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
-    passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (module
-    docstring). table_plane: step 5 of the module docstring (None or a zero margin: off).
-    network_graph: how the net runs: 'eager' (the module itself), 'fused' (`graspseg_ros.runtime.fused_graph.fuse_for_cpu` for
-    the working size; float32 only) or 'auto' = fused when the model was loaded here from a checkpoint and runs in
-    float32, else eager (a module passed in may still be trained, and its weights would be copied into the graph).
+    True / 'bf16', False / 'fp32', or 'auto' / None = only where the CPU has native bf16
+    (`graspseg_ros.runtime.precision`). min_cluster_fraction: the minimum cluster size as a share of the working
+    image's pixels (default 500 / (640 * 480), the paper's grasping setting), overriding
+    ``clustering.min_cluster_pixels`` unless it is None. resize_mode: 'nearest' or 'area'. warmup_runs: dummy forward
+    passes at construction (the first oneDNN calls are slow). label_upsampling: 'nearest' or 'depth' (step 4).
+    table_plane: step 5 (None or a zero margin: off). network_graph: how the net runs: 'eager' (the module itself),
+    'fused' (`graspseg_ros.runtime.fused_graph.fuse_for_cpu` for the working size; float32 only) or 'auto' = fused
+    when the model was loaded here from a checkpoint and runs in float32, else eager (a module passed in may still be
+    trained, and its weights would be copied into the graph).
     ``network_graph_used`` says which one runs.
     """
 

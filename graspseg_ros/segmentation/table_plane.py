@@ -2,13 +2,9 @@
 labels that lie on it (our addition to Fast UOIS, after the RANSAC table-plane background removal of the SOGD paper,
 ../shared/seeds/sogd-object-grasp-alignment.txt).
 
-Why: at a working resolution below the input's, the net's object masks spill over their borders onto the table,
-and label upsampling cannot take those pixels back, because their nearest working pixels are themselves labelled
-object. A point within ``margin_m`` of the table plane is table, whatever the net says, unless an object is thinner
-than the margin. Removing such points from the foreground before the clustering also takes their votes out of the
-mean shift.
-
-All functions are pure numpy; points are ``[N, 3]`` metres in any one frame (here the camera optical frame).
+At a working resolution below the input's the net's object masks spill over onto the table, and label upsampling
+cannot take those pixels back; a point within ``margin_m`` of the plane is table, whatever the net says
+(docs/segmentation.md). Pure numpy; points are ``[N, 3]`` metres in any one frame (here the camera optical frame).
 """
 from __future__ import annotations
 

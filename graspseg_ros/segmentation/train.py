@@ -1,20 +1,12 @@
 """`graspseg-train-uois`: train the Fast UOIS U-Net on the synthetic tabletop views (CPU, resumable).
 
-All four losses of the paper (weighted cross-entropy, centre-offset Huber, clustering over unrolled mean shift,
-separation) with weights 3, 5, 1, 1. To fit a 2-core CPU the net trains on random crops of the 320x240 views (the
-pixel scale of objects stays that of the inference resolution, the net being fully convolutional) and the data is
-kept decompressed in memory after the first pass. Every ``--eval-every`` steps the whole segmenter (network +
-adaptive clustering + clean-up) is scored on validation views (overlap / boundary F); the best checkpoint is kept.
-
-``--input-size WxH`` resamples every view to that size first (nearest neighbour, as the segmenter resamples its
-input), to train or fine-tune for a lower working resolution; the checkpoint's ``input_size`` records it (how
-weights/fast_uois_lowres.pt was made, from ``--teacher weights/fast_uois.pt --distill-weight 0``).
-
-``--teacher PATH`` trains a narrower net (``--base-channels`` / ``--max-channels``) from a trained one: it starts from
-the teacher's strongest channels and, with ``--distill-weight`` > 0, also learns the teacher's outputs
-(`graspseg_ros.segmentation.distill`; how weights/fast_uois_lite.pt was made).
-
-Checkpoints are state_dict-only (loadable with ``weights_only=True``) with a metadata dict that says how they were made.
+All four losses of the paper (`graspseg_ros.segmentation.losses`) with weights 3, 5, 1, 1. To fit a 2-core CPU the
+net trains on random crops of the views (the net being fully convolutional, objects keep the pixel scale of the
+inference resolution) and the data is kept decompressed in memory after the first pass. Every ``--eval-every`` steps
+the whole segmenter is scored on validation views (overlap / boundary F) and the best checkpoint kept; checkpoints
+are state_dict-only (``weights_only=True``) with metadata saying how they were made. ``--input-size`` and
+``--teacher`` (`graspseg_ros.segmentation.distill`): the flags' help; how the shipped weights were made:
+docs/segmentation.md.
 """
 from __future__ import annotations
 

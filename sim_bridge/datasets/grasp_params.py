@@ -17,7 +17,7 @@ from sim_bridge.datasets.tabletop import SceneRanges
 from sim_bridge.floating_gripper import GripperConfig, TrialConfig
 
 SCENE_SALT = 0x6A5B
-# CandidateParams fields added after data sets were made, with the value that behaves as before they existed
+# CandidateParams fields that some data sets were made without, with the value that behaves as their absence does
 LATER_CANDIDATE_PARAMS = {"min_trials_per_object": 0}
 
 
@@ -107,8 +107,8 @@ class GenerationParams(ShardedParams):
 
     @classmethod
     def identity_of(cls, params: Mapping[str, Any]) -> dict[str, Any]:
-        """All but num_scenes; parameters added later are left out while at the value that gives the earlier
-        behaviour, so the sets made before them resume."""
+        """All but num_scenes; the `LATER_CANDIDATE_PARAMS` are left out while at their neutral value, so that sets
+        made without them still resume."""
         d = super().identity_of(params)
         d["candidates"] = {k: v for k, v in dict(d.get("candidates", {})).items()
                            if not (k in LATER_CANDIDATE_PARAMS and v == LATER_CANDIDATE_PARAMS[k])}

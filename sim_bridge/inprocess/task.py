@@ -1,18 +1,10 @@
 """One declutter run in-process: the declutter graph's nodes, as configured, built in this process over one sim.
 
-`graph_values` gives every node of a declutter graph the flat parameters the launcher would start it with (its
-params files, the graph file's inline parameters, then the run's from `launched.graph_overrides`, so scenario,
-robot and ``--methods`` reach the same nodes' settings). `build_harness` builds from
-them the sim (`sim_bridge.config.sim_config`), the arm (`inprocess.arm.in_process_arm`), each node's stage
-(segmentation; grasp_detection, matching and selection, or with view alignment the monozone node's aligner and
-detector) and the task (`DeclutterTask`) over `world.SimWorld`, `declutter_arm.SimTaskArm`,
-`perception.SimPerception` and `alignment.SimViewAligner`. `run_in_process` is `launched.run_declutter` without
-processes: the same run folder (the logs as ``logs/declutter.log`` and ``logs/arm_execution.log``) and `RunOutcome`.
-
-The loop's clock is the sim time, which only the arm's waits (and a capture's single step) advance, so a run is
-deterministic: the same scenario, seed and methods give the same attempts. Times in the records (attempt and stage
-times, ``max_episode_time_s``) are therefore sim seconds, in which perception takes no time; the outcome's
-``wall_time_s`` is the real time of the run.
+`graph_values` gives every node the flat parameters the launcher would start it with, `build_harness` builds the
+sim, the arm, each node's stage and the task from them, and `run_in_process` is `launched.run_declutter` without
+processes (the same run folder and `RunOutcome`). The loop's clock is the sim time, which only the arm's waits (and a
+capture's single step) advance, so a run is deterministic and the records' times are sim seconds, in which
+perception takes no time; the outcome's ``wall_time_s`` is the real time of the run.
 """
 from __future__ import annotations
 
@@ -150,8 +142,12 @@ def build_harness(scenario: Scenario, methods: MethodSet, episodes: int, out_dir
                   place_back: bool = False, max_attempts: int = 0, save_images: bool = True,
                   extra: dict[str, dict[str, Any]] | None = None,
                   echo: Callable[[str], None] | None = None) -> Harness:
-    """Everything of one run (module docstring); the arguments are `launched.run_declutter`'s. ValueError for a
-    setting no node of the graph takes or a bad value."""
+    """Everything of one run: from `graph_values` (with the run's `launched.graph_overrides`, so scenario, robot and
+    ``--methods`` reach the same nodes' settings) the sim (`sim_bridge.config.sim_config`), the arm
+    (`inprocess.arm.in_process_arm`), each node's stage (segmentation; grasp_detection, matching and selection, or
+    with view alignment the monozone node's aligner and detector) and the task (`DeclutterTask`) over
+    `world.SimWorld`, `declutter_arm.SimTaskArm`, `perception.SimPerception` and `alignment.SimViewAligner`. The
+    arguments are `launched.run_declutter`'s. ValueError for a setting no node of the graph takes or a bad value."""
     run_dir = Path(out_dir) / run_name
     overrides = graph_overrides(scenario, methods, episodes, Path(out_dir), run_name, place_back=place_back,
                                 max_attempts=max_attempts, save_images=save_images, extra=extra)
@@ -193,9 +189,10 @@ def run_in_process(scenario: Scenario, methods: MethodSet, episodes: int, out_di
                    place_back: bool = False, max_attempts: int = 0, save_images: bool = True,
                    echo: Callable[[str], None] | None = None,
                    extra: dict[str, dict[str, Any]] | None = None) -> RunOutcome:
-    """`launched.run_declutter` in this process (module docstring): ``echo`` receives the task's lines; the outcome
-    holds the records of the episodes done. Never raises for a failed run: the outcome carries the exit code (1) and
-    the error."""
+    """`launched.run_declutter` in this process (`build_harness`): ``echo`` receives the task's lines; the outcome
+    holds the records of the episodes done, the run folder the logs as ``logs/declutter.log`` and
+    ``logs/arm_execution.log``. Never raises for a failed run: the outcome carries the exit code (1) and the
+    error."""
     from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 
     limit_blas_threads(1)  # as every node process does

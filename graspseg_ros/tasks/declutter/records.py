@@ -1,19 +1,11 @@
 """Records of a declutter run (one `AttemptRecord` per pick, one `EpisodeRecord` per episode) and their metrics.
 
-Metrics (`episode_metrics`):
-
-* **GSR, grasp success rate** = successful attempts / attempts, over every attempt of the episodes (a pick counts
-  as successful when the arm reports ``success``: the object was lifted and held until the end of the carry).
-  NaN when there were no attempts.
-* **DR, declutter rate** = objects carried off the table by successful grasps / objects on the table at the start
-  of the episode, pooled over the episodes (sum of removed / sum of present). Objects that fall or are knocked off
-  the table are *not* removed: the caller supplies ``EpisodeRecord.objects_removed`` counted that way.
-  ``dr_mean_per_episode`` is the unweighted mean of the per-episode rates. NaN when no object was present.
-* **OS / OE** (overlap and orientation-error scores of the three-stage grasping paper, eqs. 1 and 2; unitless,
-  0..1): means over the attempts where they were measured. The ExecuteGrasp action returns -1 for "not measured";
-  records keep NaN for that (`score_or_nan`), and negative values in a record are ignored as well.
-
-Times are wall-clock seconds as seen by the task. `json_safe` writes NaN as ``null``.
+`episode_metrics` gives GSR (grasp success rate: successful attempts / attempts; a pick is successful when the arm
+reports ``success``: the object was lifted and held until the end of the carry), DR (declutter rate: objects carried
+off the table by successful grasps / objects on the table at the start, pooled over the episodes; objects that fall
+or are knocked off are *not* removed) and OS / OE (the three-stage grasping paper's overlap and orientation-error
+scores, eqs. 1 and 2, 0..1; NaN for "not measured", `score_or_nan`). Times are wall-clock seconds as seen by the
+task; `json_safe` writes NaN as ``null``. docs/declutter.md defines the metrics.
 """
 from __future__ import annotations
 

@@ -1,20 +1,9 @@
 """The declutter task without ROS: scenarios, workspace regions, and when an episode stops.
 
-An episode (the protocol of VGN and of the Fast UOIS / MCIGP robot experiments): a scene is built, then
-capture -> segment -> detect -> match -> select -> execute is repeated until
-
-* ``table_clear``: the perception chain finds no object on the table,
-* ``no_grasp``: objects are seen but none has a grasp,
-* ``consecutive_failures``: ``max_consecutive_failures`` attempts in a row failed (2 in VGN, 3 in Fast UOIS),
-* ``max_attempts``: the attempt budget is used up (a safety net; default twice the object count + 5),
-* ``node_failure``: a stage did not answer within its timeout (a node died or hangs),
-* ``object_in_hand``: the arm could not let go of an object over the bin (``stuck_in_hand``): the hand is not free
-  and the eye-in-hand camera looks at the object, so nothing further can be seen or grasped,
-* ``timeout``: the episode's wall-time budget is used up,
-* ``error``: anything else that stops the loop (bad scene, reset refused).
-
-Positions are in the world frame (m, z up, table top at z = 0). The sim's ground truth (evaluation only) tells which
-objects are still on the table and which were carried into the bin; the task itself never uses it to decide.
+An episode (the protocol of VGN and of the Fast UOIS / MCIGP robot experiments) builds a scene, then repeats capture
+-> segment -> detect -> match -> select -> execute until a stop rule (`EpisodeLimits`, docs/declutter.md). Positions
+are in the world frame (m, z up, table top at z = 0). The sim's ground truth (evaluation only) tells which objects
+are still on the table and which were carried into the bin; the task itself never uses it to decide.
 """
 from __future__ import annotations
 
@@ -170,7 +159,18 @@ def census(labels: Iterable[int], positions: np.ndarray, table: WorldBox = DEFAU
 
 @dataclass
 class EpisodeLimits:
-    """Stop conditions of one episode (module docstring)."""
+    """Stop conditions of one episode. It stops with
+
+    * ``table_clear``: the perception chain finds no object on the table,
+    * ``no_grasp``: objects are seen but none has a grasp,
+    * ``consecutive_failures``: ``max_consecutive_failures`` attempts in a row failed (2 in VGN, 3 in Fast UOIS),
+    * ``max_attempts``: the attempt budget is used up (a safety net; default twice the object count + 5),
+    * ``node_failure``: a stage did not answer within its timeout (a node died or hangs),
+    * ``object_in_hand``: the arm could not let go of an object over the bin (``stuck_in_hand``): the hand is not
+      free and the eye-in-hand camera looks at the object, so nothing further can be seen or grasped,
+    * ``timeout``: the episode's wall-time budget (``max_episode_s``) is used up,
+    * ``error``: anything else that stops the loop (bad scene, reset refused).
+    """
 
     max_consecutive_failures: int = 3
     max_attempts: int = 0  # 0 = 2 x objects + 5
