@@ -3,12 +3,18 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterator
 
 import pytest
+
+# test helper modules (not tests) beside this file, e.g. grasp_scenes: importable by the tests, which import the
+# library from the installed package
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 # Never domain 0 (other software on these machines uses it). Ids are taken in turn from a pid-dependent start in
 # FIRST_DOMAIN..LAST_DOMAIN, wrapping around, and an id some other process already has nodes in is skipped: a CI

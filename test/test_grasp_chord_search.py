@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +13,7 @@ from graspseg_ros.grasping.configs import MaskGeometryConfig
 from graspseg_ros.grasping.methods import mask_geometry
 from graspseg_ros.grasping.rectangles import angle_difference
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import from the installed package
-from grasp_scenes import INTR, render  # noqa: E402  (the ray-cast scenes)
+from grasp_scenes import INTR, render  # the ray-cast scenes
 
 
 def rectangle_mask(rows: slice, cols: slice, shape: tuple[int, int] = (120, 160)) -> np.ndarray:

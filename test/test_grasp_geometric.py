@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,8 +14,7 @@ from graspseg_ros.grasping.geometric import chord_maps, closing_axis_angle
 from graspseg_ros.grasping.methods import mask_geometry
 from graspseg_ros.grasping.rectangles import angle_difference
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # the tests import from the installed package
-from grasp_scenes import INTR, TABLE_Z, pixel_of, render  # noqa: E402  (the ray-cast scenes)
+from grasp_scenes import INTR, TABLE_Z, pixel_of, render  # the ray-cast scenes
 
 pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
