@@ -20,6 +20,7 @@ from graspseg_nodes.arm_messages import gripper_reading, object_boxes, trajector
 from graspseg_nodes.conversions import time_seconds
 from graspseg_ros import contract
 from graspseg_ros.arm.arm_io import GripperReading, ObjectBox
+from graspseg_ros.arm.contact_log import ContactLog
 from graspseg_ros.arm.failures import REASON_TIMEOUT, StageFailure
 from graspseg_ros.arm.joint_history import JointHistory
 from graspseg_ros.arm.trajectories import JointPath
@@ -35,6 +36,7 @@ class RosArmIO:
         self.state_timeout_s = float(state_timeout_s)
         self._state_wall = 0.0
         self._gripper: GripperReading | None = None
+        self.contacts = ContactLog()
         self._objects: SimObjectArray | None = None
         node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, 20, callback_group=group)
         node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, 10, callback_group=group)
@@ -50,6 +52,7 @@ class RosArmIO:
         self._state_wall = time.monotonic()
 
     def _on_gripper(self, msg: GripperState) -> None:
+        self.contacts.add(time_seconds(msg.header.stamp), bool(msg.contact))
         self._gripper = gripper_reading(msg)
 
     def _on_objects(self, msg: SimObjectArray) -> None:
@@ -72,6 +75,9 @@ class RosArmIO:
 
     def gripper_state(self) -> GripperReading | None:
         return self._gripper
+
+    def first_contact_since(self, stamp: float) -> float | None:
+        return self.contacts.first_since(stamp)
 
     def sleep(self, seconds: float) -> None:
         time.sleep(seconds)

@@ -1,6 +1,7 @@
 """The pick sequence (graspseg_ros.arm.pick) in-process over the pybullet sim (sim_bridge.inprocess.arm), no ROS."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -111,6 +112,19 @@ def test_fingers_landing_on_the_box_are_a_collision_on_approach(cell, scene):
     assert not result.success and result.failure_reason == failures.REASON_COLLISION, result.message
     (after,) = sim.object_states()
     assert abs(after.position[2] - obj.position[2]) < 0.01  # the box was not picked up
+
+
+def test_a_contact_seen_late_is_still_a_collision_where_it_began(cell, scene, monkeypatch):
+    sim, arm, obj = reset(cell, scene, 4)
+    turned = box_grasp(obj) @ Pose.from_xyz_rpy((0, 0, 0), (0, 0, math.pi / 2))
+    lowered = Pose(turned.position - np.array([0.0, 0.0, 0.015]), turned.quaternion)
+    # the polled reading never shows the touch (as when gripper states arrive late); the stamped log does
+    reading = arm.io.gripper_state
+    monkeypatch.setattr(arm.io, "gripper_state", lambda: dataclasses.replace(reading(), contact=False))
+    result = arm.execute_grasp(world(lowered), 0.02)
+    assert not result.success and result.failure_reason == failures.REASON_COLLISION, result.message
+    shortfall_cm = float(result.message.split("contact ")[1].split(" cm")[0])
+    assert 3.0 < shortfall_cm < 5.5  # the box top, 4 cm above the lowered grasp, not where the push ended
 
 
 def test_a_grasp_in_the_camera_frame_is_resolved_at_its_stamp(cell, scene):

@@ -55,6 +55,10 @@ class ArmIO(Protocol):
     def gripper_state(self) -> GripperReading | None:
         """The newest gripper reading, None before the first."""
 
+    def first_contact_since(self, stamp: float) -> float | None:
+        """The stamp of the first finger contact at or after ``stamp``, None if none
+        (`graspseg_ros.arm.contact_log.ContactLog.first_since`)."""
+
     def sleep(self, seconds: float) -> None:
         """Let ``seconds`` pass (wall time on a robot; physics steps in-process)."""
 

@@ -200,6 +200,22 @@ class Arm:
                                    f"(max joint error {np.max(np.abs(q - goal)):.3f} rad)")
             self.io.sleep(POLL_S)
 
+    def _contact_shortfall(self, grasp: Pose, since: float, reached: bool) -> float:
+        """How far before the grasp pose (m, along the approach) the fingers first touched something since
+        ``since``; 0 without a contact. Read at the first touch's stamp, so a contact seen late still counts where it
+        began; where the joint history no longer holds that stamp, at the stop (a stopped approach) or 0."""
+        def depth(q: np.ndarray) -> float:
+            return float(np.dot(grasp.position - self.kin.fk(q).position, grasp.rotation()[:, 2]))
+
+        onset = self.io.first_contact_since(since)
+        at_stop = 0.0 if reached else depth(self.io.joint_state()[1])
+        if onset is None:
+            return at_stop
+        try:
+            return max(at_stop, depth(self.io.joint_positions_at(onset)))
+        except StageFailure:
+            return at_stop
+
     def grip(self, width: float, effort: float) -> GripperReading:
         """Command the jaws and wait until they stop moving; returns the final gripper state."""
         self.io.command_gripper(float(width), float(effort))
@@ -269,18 +285,21 @@ class Arm:
         self.grip(self.gripper.opening_for(width), cfg.grip_effort_n)
         self.run_path(pregrasp, feedback)
 
-        _, q = self.io.joint_state()
+        approach_start, q = self.io.joint_state()
         approach = measure.plan(lambda: plan_approach(self.kin, q, grasp, cfg))
 
         def touched() -> bool:
             state = self.io.gripper_state()
             return bool(state is not None and state.contact)
 
-        reached = self.run_path(approach, feedback, stop_when=touched)
-        _, q = self.io.joint_state()
-        tcp = self.kin.fk(q)
-        shortfall = float(np.dot(grasp.position - tcp.position, grasp.rotation()[:, 2]))
-        if not reached and shortfall > cfg.early_contact_distance_m:
+        try:
+            reached = self.run_path(approach, feedback, stop_when=touched)
+        except StageFailure as exc:  # held up short of the grasp: by what the fingers ran into, if they touched
+            if exc.reason != failures.REASON_TIMEOUT or self.io.first_contact_since(approach_start) is None:
+                raise
+            reached = False
+        shortfall = self._contact_shortfall(grasp, approach_start, reached)
+        if shortfall > cfg.early_contact_distance_m:
             self._retreat(measure, feedback)
             raise StageFailure(failures.REASON_COLLISION, f"contact {shortfall * 100:.1f} cm before the grasp pose")
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from graspseg_ros.arm.arm_io import GripperReading, ObjectBox
 from graspseg_ros.arm.config import ArmConfig, HandEye
+from graspseg_ros.arm.contact_log import ContactLog
 from graspseg_ros.arm.joint_history import JointHistory
 from graspseg_ros.arm.pick import Arm, load_robot
 from graspseg_ros.arm.pick_planning import PickConfig
@@ -46,6 +47,7 @@ class InProcessArmIO:
         self.sim = sim
         self.arm_joints = tuple(arm_joints) if arm_joints is not None else tuple(sim.description.arm_joints)
         self.history = JointHistory(stamp_tolerance_s)
+        self.contacts = ContactLog()
         self.log = log
 
     def record(self) -> tuple[float, np.ndarray]:
@@ -54,6 +56,7 @@ class InProcessArmIO:
         index = {name: i for i, name in enumerate(names)}
         sample = (nanosecond_time(self.sim.time), np.array([positions[index[j]] for j in self.arm_joints]))
         self.history.add(*sample)
+        self.contacts.add(sample[0], self.sim.gripper_status().contact)
         return sample
 
     def joint_state(self) -> tuple[float, np.ndarray]:
@@ -80,6 +83,10 @@ class InProcessArmIO:
     def gripper_state(self) -> GripperReading:
         s = self.sim.gripper_status()
         return GripperReading(width=s.width, target_width=s.target_width, contact=s.contact, moving=s.moving)
+
+    def first_contact_since(self, stamp: float) -> float | None:
+        self.record()
+        return self.contacts.first_since(stamp)
 
     def sleep(self, seconds: float) -> None:
         """Step the physics by ``seconds`` (at least one step)."""
