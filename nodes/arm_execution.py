@@ -15,6 +15,7 @@ from typing import Any
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from std_srvs.srv import Trigger
 
 from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
@@ -23,11 +24,12 @@ from graspseg_nodes.arm_messages import camera_result_msg, pick_result_msg, stam
 from graspseg_nodes.runner import declare_settings, run_node
 from graspseg_ros import contract
 from graspseg_ros.arm.config import ARM_CONFIGS
-from graspseg_ros.arm.failures import REASON_INVALID_GOAL
+from graspseg_ros.arm.failures import REASON_CANCELED
 from graspseg_ros.arm.pick import Arm, load_robot
 from graspseg_ros.node_settings import NodeSettings
 
 SETTINGS = NodeSettings(configs=ARM_CONFIGS)
+GOAL_QUEUE = 1000  # goal and cancel requests the action services keep
 
 
 class ArmExecutionNode(Node):
@@ -40,25 +42,24 @@ class ArmExecutionNode(Node):
         group = ReentrantCallbackGroup()
         self.io = RosArmIO(self, robot.kin.arm_joints, config.stamp_tolerance_s, config.state_timeout_s, group)
         self.arm = Arm(self.io, robot, config, pick, gripper, log=self.get_logger())
-        ActionServer(self, ExecuteGrasp, contract.EXECUTE_GRASP, self._execute_grasp, callback_group=group,
-                     goal_callback=self._accept_if_idle, cancel_callback=lambda _: CancelResponse.ACCEPT)
-        ActionServer(self, MoveCamera, contract.MOVE_CAMERA, self._move_camera, callback_group=group,
-                     goal_callback=self._accept_if_idle, cancel_callback=lambda _: CancelResponse.ACCEPT)
+        queue = QoSProfile(depth=GOAL_QUEUE)  # a burst of goals is answered (rejected), not dropped by DDS
+        for action, name, execute in ((ExecuteGrasp, contract.EXECUTE_GRASP, self._execute_grasp),
+                                      (MoveCamera, contract.MOVE_CAMERA, self._move_camera)):
+            ActionServer(self, action, name, execute, callback_group=group, goal_callback=self._reserve,
+                         cancel_callback=lambda _: CancelResponse.ACCEPT, goal_service_qos_profile=queue,
+                         cancel_service_qos_profile=queue)
         self.create_service(Trigger, contract.GO_HOME, self._go_home, callback_group=group)
         self.get_logger().info(f"arm_execution ready: {len(robot.kin.arm_joints)} joints, base frames "
                                f"{sorted(self.arm.base_frames)}")
 
-    def _accept_if_idle(self, goal: Any) -> GoalResponse:
-        if self._lock.locked():
-            self.get_logger().warn("goal rejected: the arm is busy with another goal")
+    def _reserve(self, goal: Any) -> GoalResponse:
+        """Accept a goal only while idle; the arm stays reserved for it until its execute callback ends."""
+        if not self._lock.acquire(blocking=False):
+            self.get_logger().warn("goal rejected: the arm is busy with another goal", throttle_duration_sec=1.0)
             return GoalResponse.REJECT
         return GoalResponse.ACCEPT
 
     def _execute_grasp(self, goal_handle: Any) -> ExecuteGrasp.Result:
-        if not self._lock.acquire(blocking=False):
-            goal_handle.abort()
-            return ExecuteGrasp.Result(os_score=-1.0, oe_score=-1.0, failure_reason=REASON_INVALID_GOAL,
-                                       message="arm busy")
         started = time.monotonic()
         fb = ExecuteGrasp.Feedback()
 
@@ -69,16 +70,13 @@ class ArmExecutionNode(Node):
         try:
             grasp = goal_handle.request.grasp
             result = self.arm.execute_grasp(stamped_pose(grasp), float(grasp.width), goal_handle.request.place_back,
-                                            feedback)
-            (goal_handle.succeed if result.success else goal_handle.abort)()
+                                            feedback, lambda: goal_handle.is_cancel_requested)
+            finish(goal_handle, result.success, result.failure_reason == REASON_CANCELED)
         finally:
             self._lock.release()
         return pick_result_msg(result)
 
     def _move_camera(self, goal_handle: Any) -> MoveCamera.Result:
-        if not self._lock.acquire(blocking=False):
-            goal_handle.abort()
-            return MoveCamera.Result(message="arm busy")
         fb = MoveCamera.Feedback()
 
         def feedback(state: str) -> None:
@@ -87,8 +85,9 @@ class ArmExecutionNode(Node):
 
         try:
             request = goal_handle.request
-            result = self.arm.move_camera(stamped_pose(request.target), request.position_tolerance, feedback)
-            (goal_handle.succeed if result.success else goal_handle.abort)()
+            result = self.arm.move_camera(stamped_pose(request.target), request.position_tolerance, feedback,
+                                          lambda: goal_handle.is_cancel_requested)
+            finish(goal_handle, result.success, result.canceled)
         finally:
             self._lock.release()
         return camera_result_msg(result)
@@ -103,6 +102,10 @@ class ArmExecutionNode(Node):
             self._lock.release()
         response.success, response.message = result.success, result.message
         return response
+
+
+def finish(goal_handle: Any, success: bool, canceled: bool) -> None:
+    (goal_handle.succeed if success else goal_handle.canceled if canceled else goal_handle.abort)()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from action_msgs.msg import GoalStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.action import ActionClient
 from sensor_msgs.msg import JointState
@@ -144,6 +145,44 @@ def test_bad_goals_fail_cleanly_and_leave_the_arm(cell, case, reason):
     after = settled_arm_q(executor, joints)
     assert np.max(np.abs(after - before)) < 0.01, (before, after)
     assert graph.is_running()
+
+
+def test_a_cancel_during_the_pregrasp_move_stops_the_arm_and_ends_canceled(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=1).success
+    grasp, obj = box_grasp(sim)
+    states: list[str] = []
+    future = pick.send_goal_async(ExecuteGrasp.Goal(grasp=grasp), feedback_callback=lambda m: states.append(
+        m.feedback.state))
+    assert spin_until(None, future.done, 30.0, executor) and future.result().accepted
+    handle = future.result()
+    assert spin_until(None, lambda: "pregrasp" in states, 60.0, executor), states
+    cancel = handle.cancel_goal_async()
+    assert spin_until(None, cancel.done, 10.0, executor) and cancel.result().goals_canceling
+    result_future = handle.get_result_async()
+    assert spin_until(None, result_future.done, 30.0, executor), "no result"
+    outcome = result_future.result()
+    assert outcome.status == GoalStatus.STATUS_CANCELED, outcome.status
+    assert outcome.result.failure_reason == ExecuteGrasp.Result.REASON_CANCELED, outcome.result.message
+    assert "approach" not in states and "close" not in states, states  # it went no further
+    settled_arm_q(executor, joints)  # and stays where it stopped
+    (after,) = sim.capture().messages["objects"].objects
+    assert abs(after.pose.position.z - obj.pose.position.z) < 0.005
+    assert sim.call(node.create_client(Trigger, contract.GO_HOME), Trigger.Request(), 60.0).success
+
+
+def test_a_burst_of_goals_is_answered_one_accepted_the_rest_rejected(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=1).success
+    grasp, obj = box_grasp(sim)
+    futures = [pick.send_goal_async(ExecuteGrasp.Goal(grasp=grasp)) for _ in range(40)]
+    assert spin_until(None, lambda: all(f.done() for f in futures), 60.0, executor), \
+        f"{sum(not f.done() for f in futures)} of {len(futures)} goals unanswered"
+    accepted = [f.result() for f in futures if f.result().accepted]
+    assert len(accepted) == 1
+    result_future = accepted[0].get_result_async()
+    assert spin_until(None, result_future.done, 180.0, executor)
+    assert result_future.result().result.success, result_future.result().result.message
 
 
 def test_move_camera_puts_the_camera_at_the_target_then_go_home(cell):

@@ -162,6 +162,48 @@ def test_bad_goals_fail_before_anything_moves(cell, scene, case):
     np.testing.assert_array_equal(arm.io.joint_state()[1], before)
 
 
+@pytest.mark.parametrize("stage", ["pregrasp", "approach", "lift"])
+def test_a_cancel_stops_the_arm_where_it_is(cell, scene, stage):
+    sim, arm, obj = reset(cell, scene, 1)
+    stages: list[str] = []
+    polls_after = []
+
+    def cancelled() -> bool:
+        if stage in stages:
+            polls_after.append(sim.time)
+        return len(polls_after) > 3  # a few polls into the stage
+
+    result = arm.execute_grasp(world(box_grasp(obj)), BOX[0], feedback=stages.append, cancelled=cancelled)
+    assert not result.success and result.failure_reason == failures.REASON_CANCELED, result.message
+    assert stages[-1] == stage and result.message == f"canceled during {stage}"
+    assert sim.time - polls_after[-1] < 0.05  # answered at once, not at the end of the stage
+    arm.io.sleep(0.2)
+    stopped = arm.io.joint_state()[1]
+    arm.io.sleep(0.5)
+    np.testing.assert_allclose(arm.io.joint_state()[1], stopped, atol=2e-3)  # still within 0.2 s, and held there
+    if stage == "lift":
+        assert sim.gripper_status().width > 0.03  # the jaws kept the box
+
+
+def test_a_camera_move_with_a_bad_tolerance_is_refused_before_moving(cell, scene):
+    sim, arm, obj = reset(cell, scene, 1)
+    position, quaternion = sim.camera_pose()
+    steps = sim.steps
+    for tolerance in (math.nan, -0.01, math.inf):
+        result = arm.move_camera(StampedPose(position + np.array([0.05, 0.0, 0.0]), quaternion, "world"), tolerance)
+        assert not result.success and result.message.startswith(failures.REASON_INVALID_GOAL), result.message
+    assert sim.steps == steps
+
+
+def test_a_canceled_camera_move_says_so(cell, scene):
+    sim, arm, obj = reset(cell, scene, 1)
+    position, quaternion = sim.camera_pose()
+    result = arm.move_camera(StampedPose(position + np.array([0.05, 0.0, 0.0]), quaternion, "world"),
+                             cancelled=lambda: True)
+    assert not result.success and result.canceled, result.message
+    assert arm.go_home().success
+
+
 def test_move_camera_then_go_home(cell, scene):
     sim, arm, obj = reset(cell, scene, 1)
     position, quaternion = sim.camera_pose()

@@ -11,9 +11,10 @@ REASON_SLIP = "slip_while_carrying"
 REASON_TIMEOUT = "timeout"
 REASON_INVALID_GOAL = "invalid_goal"
 REASON_STUCK_IN_HAND = "stuck_in_hand"  # the object reached the bin but stays on the open fingers
+REASON_CANCELED = "canceled"  # the caller canceled the goal: the arm stopped where it was, the jaws held
 
 REASONS = (REASON_NONE, REASON_NO_IK, REASON_UNREACHABLE, REASON_COLLISION, REASON_EMPTY_GRASP, REASON_SLIP,
-           REASON_TIMEOUT, REASON_INVALID_GOAL, REASON_STUCK_IN_HAND)
+           REASON_TIMEOUT, REASON_INVALID_GOAL, REASON_STUCK_IN_HAND, REASON_CANCELED)
 
 
 class StageFailure(Exception):

@@ -11,8 +11,9 @@ from __future__ import annotations
 import logging
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, Callable, Mapping, TypeVar
+from typing import Any, Callable, Iterator, Mapping, TypeVar
 
 import numpy as np
 
@@ -33,7 +34,9 @@ from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 LOG = logging.getLogger(__name__)
 POLL_S = 0.005  # between two looks at the joint and gripper states while waiting
 DEFAULT_CAMERA_TOLERANCE_M = 0.005
+JOINT_LAG_POLLS = 100  # polls to wait for joint states as new as a gripper reading
 Feedback = Callable[[str], None]
+Cancelled = Callable[[], bool]  # polled while the arm waits; True stops the motion (`Arm.execute_grasp`)
 _Plan = TypeVar("_Plan")
 
 
@@ -71,6 +74,7 @@ class CameraMoveResult:
     reached_stamp: float = 0.0
     position_error_m: float = 0.0
     orientation_error_rad: float = 0.0
+    canceled: bool = False
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,10 @@ def _no_feedback(state: str) -> None:
     pass
 
 
+def _never() -> bool:
+    return False
+
+
 def lifted_object_scores(before: Mapping[int, ObjectBox], lifted_objects: Mapping[int, ObjectBox],
                          after: Mapping[int, ObjectBox]) -> tuple[float, float] | None:
     """OS/OE of the object that was lifted (the one whose height rose most, at least 5 cm), from ground-truth
@@ -148,6 +156,7 @@ class Arm:
         self.release_tries = max(int(pick.release_tries), 1)
         self.base_frames = {config.base_frame or robot.base_link, robot.base_link, contract.WORLD_FRAME}
         self.camera_frame = config.camera_frame
+        self._cancelled: Cancelled = _never
 
     # ------------------------------------------------------------------------------------------ frames
     def pose_in_base(self, pose: StampedPose) -> Pose:
@@ -190,6 +199,7 @@ class Arm:
         deadline = float(path.times[-1]) + self.config.stage_timeout_s
         while True:
             stamp, q = self.io.joint_state()
+            self._stop_if_cancelled(plan.name)
             if stop_when is not None and stop_when():
                 self.hold()
                 return False
@@ -208,6 +218,11 @@ class Arm:
             return float(np.dot(grasp.position - self.kin.fk(q).position, grasp.rotation()[:, 2]))
 
         onset = self.io.first_contact_since(since)
+        if onset is not None:  # the joint states can lag the gripper's (another topic): let them reach the onset
+            for _ in range(JOINT_LAG_POLLS):
+                if self.io.joint_state()[0] >= onset:
+                    break
+                self.io.sleep(POLL_S)
         at_stop = 0.0 if reached else depth(self.io.joint_state()[1])
         if onset is None:
             return at_stop
@@ -215,6 +230,25 @@ class Arm:
             return max(at_stop, depth(self.io.joint_positions_at(onset)))
         except StageFailure:
             return at_stop
+
+    @contextmanager
+    def _cancellable(self, cancelled: Cancelled | None) -> Iterator[None]:
+        self._cancelled = cancelled or _never
+        try:
+            self._stop_if_cancelled("start")
+            yield
+        finally:
+            self._cancelled = _never
+
+    def _stop_if_cancelled(self, stage: str) -> None:
+        """On cancel: stop the arm where it is, stop jaws that are still moving (an object held stays held)."""
+        if not self._cancelled():
+            return
+        self.hold()
+        state = self.io.gripper_state()
+        if state is not None and state.moving:
+            self.io.command_gripper(state.width, self.pick.grip_effort_n)
+        raise StageFailure(failures.REASON_CANCELED, f"canceled during {stage}")
 
     def grip(self, width: float, effort: float) -> GripperReading:
         """Command the jaws and wait until they stop moving; returns the final gripper state."""
@@ -224,6 +258,7 @@ class Arm:
         settled_since = None
         while True:
             stamp, _ = self.io.joint_state()
+            self._stop_if_cancelled("gripper")
             state = self.io.gripper_state()
             if state is not None and abs(state.target_width - width) < 1e-6 and not state.moving:
                 settled_since = stamp if settled_since is None else settled_since
@@ -239,9 +274,10 @@ class Arm:
 
     # ------------------------------------------------------------------------------------------ pick
     def execute_grasp(self, grasp: StampedPose, width_m: float, place_back: bool = False,
-                      feedback: Feedback = _no_feedback) -> PickResult:
+                      feedback: Feedback = _no_feedback, cancelled: Cancelled | None = None) -> PickResult:
         """Pick the object at ``grasp`` (grasp frame: +z approach, +y closing axis) with the jaws ``width_m`` apart
-        into the bin, or put it back (``place_back``). Never raises: failures are in the result."""
+        into the bin, or put it back (``place_back``). Never raises: failures are in the result; ``cancelled``
+        returning True ends it with reason ``canceled`` (the arm stopped within one poll)."""
         result = PickResult()
         measure = _Measurements()
 
@@ -250,7 +286,8 @@ class Arm:
             feedback(state)
 
         try:
-            self._pick(self.pose_in_base(grasp), float(width_m), place_back, measure, stage, result)
+            with self._cancellable(cancelled):
+                self._pick(self.pose_in_base(grasp), float(width_m), place_back, measure, stage, result)
             result.success = True
         except StageFailure as exc:
             result.success, result.failure_reason, result.message = False, exc.reason, str(exc)
@@ -299,6 +336,9 @@ class Arm:
                 raise
             reached = False
         shortfall = self._contact_shortfall(grasp, approach_start, reached)
+        if not reached or self.io.first_contact_since(approach_start) is not None:
+            self.log.info(f"approach: {'stopped' if not reached else 'reached the grasp'}, first contact "
+                          f"{shortfall * 100:.1f} cm before the grasp pose")
         if shortfall > cfg.early_contact_distance_m:
             self._retreat(measure, feedback)
             raise StageFailure(failures.REASON_COLLISION, f"contact {shortfall * 100:.1f} cm before the grasp pose")
@@ -393,14 +433,18 @@ class Arm:
 
     # ------------------------------------------------------------------------------------------ camera + home
     def move_camera(self, target: StampedPose, position_tolerance_m: float = 0.0,
-                    feedback: Feedback = _no_feedback) -> CameraMoveResult:
-        """Put the eye-in-hand camera's optical frame at ``target``; success when within the tolerance (0: 5 mm).
-        Only stage failures are caught."""
+                    feedback: Feedback = _no_feedback, cancelled: Cancelled | None = None) -> CameraMoveResult:
+        """Put the eye-in-hand camera's optical frame at ``target``; success when within the tolerance (0: 5 mm;
+        a negative or non-finite one is refused before anything moves). Only stage failures are caught."""
         result = CameraMoveResult()
         try:
+            if not (math.isfinite(position_tolerance_m) and position_tolerance_m >= 0):
+                raise StageFailure(failures.REASON_INVALID_GOAL, f"position tolerance {position_tolerance_m} is not "
+                                   "a finite distance >= 0")
             goal = self.pose_in_base(target)
             _, q = self.io.joint_state()
-            self.run_path(plan_camera_move(self.kin, q, goal), feedback)
+            with self._cancellable(cancelled):
+                self.run_path(plan_camera_move(self.kin, q, goal), feedback)
             _, q = self.io.joint_state()
             reached = self.kin.camera_pose(q)
             result.position_error_m, result.orientation_error_rad = (float(e) for e in reached.distance(goal))
@@ -410,6 +454,8 @@ class Arm:
             result.reached_stamp = self.io.joint_state()[0]
         except StageFailure as exc:
             result.success, result.message = False, f"{exc.reason}: {exc}"
+            result.canceled = exc.reason == failures.REASON_CANCELED
+            self.log.warning(f"camera move failed: {result.message}")
         return result
 
     def go_home(self, feedback: Feedback = _no_feedback) -> MoveResult:
