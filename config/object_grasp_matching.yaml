@@ -1,7 +1,7 @@
 # Parameters of the object_grasp_matching node and their defaults, written by scripts/config_files.py from the
-# settings in the code (the matching stage, the selection stage, ImageInputConfig; docs/architecture.md). To run with
-# other values, pass a copy of this file or override one value (graspseg-launch GRAPH --set
-# object_grasp_matching.NAME=VALUE).
+# settings in the code (the matching stage, the selection stage, ImageInputConfig, InstanceFilterConfig;
+# docs/architecture.md). To run with other values, pass a copy of this file or override one value (graspseg-launch
+# GRAPH --set object_grasp_matching.NAME=VALUE).
 /**:
   ros__parameters:
     matching:
@@ -13,3 +13,5 @@
       depth_tie_m: 0.005  # objects this much farther than the closest one still tie with it
       min_pixels: 0  # objects covering fewer pixels are never chosen
     max_image_pixels: 12582912  # larger images are refused with a warning
+    instances:
+      min_pixels: 10  # instances covering fewer pixels are not objects: matching and selection ignore them (with a warning)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -198,6 +198,23 @@ def grasp_candidate(msg: Any) -> GraspCandidate:
     return GraspCandidate(msg, rect, float(msg.quality), int(msg.instance_id))
 
 
+def grasp_candidates(msgs: Sequence[Any]) -> tuple[list[GraspCandidate], list[str]]:
+    """The Grasp messages that can be matched and executed as candidates, and the reason each other one was left out
+    for (`graspseg_ros.matching.validity.grasp_problem`)."""
+    from graspseg_ros.matching.validity import grasp_problem
+
+    kept, problems = [], []
+    for msg in msgs:
+        position, quaternion = pose_arrays(msg.pose)
+        problem = grasp_problem(position, quaternion, msg.width, msg.quality,
+                                (msg.center_u, msg.center_v, msg.angle, msg.rect_width, msg.rect_height))
+        if problem is None:
+            kept.append(grasp_candidate(msg))
+        else:
+            problems.append(problem)
+    return kept, problems
+
+
 # Services answer with the stamp of the capture they made as text ("... stamp 12.345678"): fewer digits than the
 # header's nanoseconds, so the stamp is found again among the received headers within this tolerance (s).
 PRINTED_STAMP_TOLERANCE = 2e-6
@@ -213,11 +230,29 @@ def match_stamp(stamps: Iterable[float], printed: float) -> float | None:
     return next((s for s in stamps if abs(s - printed) <= PRINTED_STAMP_TOLERANCE), None)
 
 
-def remember(store: "OrderedDict[float, Any]", msg: Any, keep: int = 4) -> float:
-    """Keep ``msg`` in ``store`` under its header stamp (s, rounded to ns), dropping the oldest beyond ``keep``;
-    returns the stamp. Nodes pair messages of one capture (depth, instances, grasps) by it."""
-    stamp = round(time_seconds(msg.header.stamp), 9)
+def stamp_of(msg: Any) -> float:
+    """The header stamp of ``msg`` (s, rounded to ns): the key of the stamp-keyed stores."""
+    return round(time_seconds(msg.header.stamp), 9)
+
+
+def remember(store: "OrderedDict[float, Any]", msg: Any, keep: int = 4,
+             dropped: Callable[[float, float], None] | None = None) -> float:
+    """Keep ``msg`` in ``store`` under its header stamp (`stamp_of`), dropping the oldest beyond ``keep``;
+    returns the stamp. Nodes pair messages of one capture (depth, instances, grasps) by it. ``dropped(stamp,
+    newest)`` is told of each entry pushed out (it never met its partners) and of the newest stamp kept."""
+    stamp = stamp_of(msg)
     store[stamp] = msg
     while len(store) > keep:
-        store.popitem(last=False)
+        old, _ = store.popitem(last=False)
+        if dropped is not None:
+            dropped(old, max(store))
     return stamp
+
+
+def unpaired_warning(warn: Callable[..., None], topic: str, partners: str) -> Callable[[float, float], None]:
+    """A ``dropped`` callback for `remember` that warns (throttled per topic) of a message of ``topic`` that aged
+    out before ``partners`` with its stamp came."""
+    def dropped(stamp: float, newest: float) -> None:
+        warn(f"{topic}: message of stamp {stamp:.6f} dropped unpaired, {newest - stamp:.3f} s older than the newest; "
+             f"no {partners} with its stamp came", key=f"unpaired {topic}")
+    return dropped

@@ -1,7 +1,8 @@
 """ROS 2 node ``grasp_detection``: grasp candidates on each segmented instance (or the scene) of a depth frame.
 
 Subscribes the depth image, its CameraInfo and ``/segmentation/instances``; a depth frame is processed when the
-instance image with the same stamp arrives (both are kept for a few frames). Runs the ``grasp_detection`` stage
+instance image with the same stamp arrives (both are kept for a few frames; one that ages out unpaired is logged),
+with the CameraInfo of its stamp (`camera_info_store`). Runs the ``grasp_detection`` stage
 (`graspseg_ros.grasping.methods`: ``mask_geometry`` from the instance masks, or ``net``, the grasp net; with
 ``grasp_detection.mode: scene``, net only, on the whole image without waiting for instances). Publishes
 ``/grasps/candidates`` (GraspArray with instance ids, camera optical frame, best first), ``/grasps/candidate_poses``
@@ -20,7 +21,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from visualization_msgs.msg import MarkerArray
 
 from graspseg_interfaces.msg import GraspArray
-from graspseg_nodes.conversions import depth_frame, image_msg, instance_labels, remember
+from graspseg_nodes.camera_info_store import CameraInfoStore, camera_info_qos
+from graspseg_nodes.conversions import depth_frame, image_msg, instance_labels, remember, unpaired_warning
 from graspseg_nodes.grasp_messages import grasp_arrays, grasp_markers
 from graspseg_nodes.io_settings import ImageNodeConfig
 from graspseg_nodes.runner import ThrottledWarnings, declare_settings, frame_or_none, run_node
@@ -49,13 +51,15 @@ class GraspDetectionNode(Node):
             self.get_logger().warning(note)
         self.scene = self.detector.mode == "scene"
         self.max_pixels, self.publish_overlay = io.max_image_pixels, io.publish_overlay
-        self._info: CameraInfo | None = None
         self._depth: OrderedDict[float, Image] = OrderedDict()
         self._labels: OrderedDict[float, Image] = OrderedDict()
         self._warn = ThrottledWarnings(self)
+        self._infos = CameraInfoStore(self._warn)
+        self._unpaired = {"depth": unpaired_warning(self._warn, contract.DEPTH_IMAGE, contract.SEG_INSTANCES),
+                          "labels": unpaired_warning(self._warn, contract.SEG_INSTANCES, contract.DEPTH_IMAGE)}
         sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, sensor)
-        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, sensor)
+        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, camera_info_qos())
         self.create_subscription(Image, contract.SEG_INSTANCES, self._on_instances, 5)
         self.pub_grasps = self.create_publisher(GraspArray, contract.GRASP_CANDIDATES, 5)
         self.pub_poses = self.create_publisher(PoseArray, contract.GRASP_CANDIDATE_POSES, 5)
@@ -65,35 +69,41 @@ class GraspDetectionNode(Node):
                                f"{self.detector.summary}; {self.detector.mode} mode")
 
     def _on_info(self, msg: CameraInfo) -> None:
-        first = self._info is None
-        self._info = msg
+        first = not self._infos
+        ready = self._infos.add(msg)
+        if ready is not None:  # scene mode: a depth image that came before its camera_info
+            self._process(ready, None)
         if first:  # pairs that were complete before the first camera_info
             for stamp in [t for t in self._depth if t in self._labels]:
                 self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
     def _on_depth(self, msg: Image) -> None:
-        stamp = remember(self._depth, msg)
-        if self.scene:
-            self._process(msg, None)
-        elif stamp in self._labels:
-            self._process(msg, self._labels.pop(stamp))
+        if self.scene:  # processed as it comes, once its camera_info is in
+            if self._infos.find(msg) is None:
+                self._infos.hold(msg)
+            else:
+                self._process(msg, None)
+            return
+        stamp = remember(self._depth, msg, dropped=self._unpaired["depth"])
+        if stamp in self._labels:
+            self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
     def _on_instances(self, msg: Image) -> None:
-        stamp = remember(self._labels, msg)
+        stamp = remember(self._labels, msg, dropped=self._unpaired["labels"])
         if not self.scene and stamp in self._depth:
             self._process(self._depth.pop(stamp), self._labels.pop(stamp))
 
     def detect(self, depth: Image, labels_msg: Image | None) -> tuple[list, np.ndarray, np.ndarray | None]:
         """Grasps of one frame (library objects), the depth in metres and the labels; raises InputError."""
-        metres, intr = depth_frame(depth, self._info, self.max_pixels)
+        metres, intr = depth_frame(depth, self._infos.for_image(depth), self.max_pixels)
         labels = None if labels_msg is None else instance_labels(labels_msg, metres.shape)
         return self.detector.detect(Frame(metres, intr), labels), metres, labels
 
     def _process(self, depth: Image, labels_msg: Image | None) -> None:
-        if self._info is None:  # keep the pair until the intrinsics arrive (topics race at start-up)
-            remember(self._depth, depth)
+        if not self._infos:  # keep the pair until the intrinsics arrive (topics race at start-up)
+            remember(self._depth, depth, dropped=self._unpaired["depth"])
             if labels_msg is not None:
-                remember(self._labels, labels_msg)
+                remember(self._labels, labels_msg, dropped=self._unpaired["labels"])
             self._warn("waiting for camera_info")
             return
         done = frame_or_none(self, self._warn, lambda: self.detect(depth, labels_msg))

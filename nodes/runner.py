@@ -132,13 +132,14 @@ def declare_settings(node: Node, infos: Sequence[SettingInfo]) -> dict[str, Any]
 
 
 class ThrottledWarnings:
-    """At most one warning every ``period`` s per kind of message (its first 48 characters)."""
+    """At most one warning every ``period`` s per kind of message (its first 48 characters, or the ``key`` given
+    for messages that begin with a number or a stamp)."""
 
     def __init__(self, node: Node, period: float = 5.0) -> None:
         self._node, self._period, self._last = node, period, {}
 
-    def __call__(self, message: str) -> None:
-        key = message[:48]
+    def __call__(self, message: str, key: str | None = None) -> None:
+        key = message[:48] if key is None else key
         now = time.monotonic()
         if now - self._last.get(key, -math.inf) >= self._period:
             self._last[key] = now

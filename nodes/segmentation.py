@@ -4,7 +4,8 @@ Subscribes a depth image (32FC1 metres or 16UC1 millimetres), its CameraInfo and
 the overlay; publishes ``/segmentation/instances`` (mono16, 0 = not an object, 1..K, header copied from the depth)
 and ``/segmentation/overlay`` (rgb8). ``/segmentation/segment`` (graspseg_interfaces/SegmentDepth) segments one
 depth image on request. Subscriptions are best-effort so they connect to reliable and best-effort drivers alike;
-only the newest frame is kept, so a slow CPU drops frames instead of queueing them.
+only the newest frame is kept, so a slow CPU drops frames instead of queueing them. A depth image is paired with the
+CameraInfo of its stamp (`camera_info_store`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image
 
 from graspseg_interfaces.srv import SegmentDepth
+from graspseg_nodes.camera_info_store import CameraInfoStore, camera_info_qos
 from graspseg_nodes.conversions import InputError, depth_frame, image_array, image_msg
 from graspseg_nodes.io_settings import ImageNodeConfig
 from graspseg_nodes.runner import ThrottledWarnings, declare_settings, frame_or_none, run_node
@@ -41,13 +43,12 @@ class SegmentationNode(Node):
         for note in getattr(self.segmenter, "notes", ()):
             self.get_logger().warning(note)
         self.max_pixels, self.publish_overlay = io.max_image_pixels, io.publish_overlay
-        self._info: CameraInfo | None = None
         self._color: Image | None = None
         self._warn = ThrottledWarnings(self)
-        self._waiting: Image | None = None
+        self._infos = CameraInfoStore(self._warn)
         latest = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         self.create_subscription(Image, contract.DEPTH_IMAGE, self._on_depth, latest)
-        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, latest)
+        self.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, camera_info_qos())
         self.create_subscription(Image, contract.COLOR_IMAGE, self._on_color, latest)
         self.pub_instances = self.create_publisher(Image, contract.SEG_INSTANCES, 5)
         self.pub_overlay = self.create_publisher(Image, contract.SEG_OVERLAY, 5)
@@ -57,11 +58,9 @@ class SegmentationNode(Node):
                                f"(loaded in {time.monotonic() - started:.1f} s)")
 
     def _on_info(self, msg: CameraInfo) -> None:
-        first = self._info is None
-        self._info = msg
-        if first and self._waiting is not None:  # a frame that came before the first camera_info
-            waiting, self._waiting = self._waiting, None
-            self._on_depth(waiting)
+        ready = self._infos.add(msg)
+        if ready is not None:  # a depth image that came before its camera_info
+            self._on_depth(ready)
 
     def _on_color(self, msg: Image) -> None:
         self._color = msg
@@ -73,11 +72,11 @@ class SegmentationNode(Node):
         return image_msg(result.labels, contract.INSTANCE_ENCODING, depth.header), result, metres
 
     def _on_depth(self, msg: Image) -> None:
-        if self._info is None:  # keep the newest frame until the intrinsics arrive (topics race at start-up)
-            self._waiting = msg
-            self._warn("waiting for camera_info")
+        info = self._infos.find(msg)
+        if info is None:  # keep the newest frame until its intrinsics arrive (the topics race)
+            self._infos.hold(msg)
             return
-        done = frame_or_none(self, self._warn, lambda: self.segment(msg, self._info))
+        done = frame_or_none(self, self._warn, lambda: self.segment(msg, info))
         if done is None:
             return
         instances, result, metres = done
@@ -103,8 +102,8 @@ class SegmentationNode(Node):
         return instance_overlay(background, labels)
 
     def _on_request(self, request: SegmentDepth.Request, response: SegmentDepth.Response) -> SegmentDepth.Response:
-        info = request.camera_info if request.camera_info.width else self._info
         try:
+            info = request.camera_info if request.camera_info.width else self._infos.for_image(request.depth)
             response.instances, result, _ = self.segment(request.depth, info)
         except InputError as exc:
             response.success, response.message = False, f"not segmented: {exc}"
