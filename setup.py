@@ -29,6 +29,7 @@ TOOL_ENTRY_POINTS = [
     "graspseg-demo = graspseg_ros.tasks.declutter.demo:main",
     "graspseg-snapshot = graspseg_nodes.snapshot_demo:main",
     "graspseg-bench-declutter = graspseg_benchmarks.declutter:main",
+    "graspseg-bench-soak = graspseg_benchmarks.soak:main",
     "graspseg-bench-sim = graspseg_benchmarks.sim:main",
     "graspseg-bench-ik = graspseg_benchmarks.ik:main",
     "graspseg-gen-uois = sim_bridge.datasets.uois:main",
