@@ -24,6 +24,9 @@
     planning_failures_end_episode: false  # no_ik / unreachable count towards max_consecutive_failures (they always count as attempts)
     retry_exclusion_radius_m: 0.03  # a grasp this close (world) to one that failed in the episode is not tried again
     collision_retry_radius_m: 0.1  # a grasp that met something on the way down may be tried again after a success this close to it; 0 = never, .inf = any success
+    give_up_after_failures: 3  # an object that failed this many times (planning failures left out) is set aside and reported as given up; 0 = never
+    object_match_radius_m: 0.04  # an object seen this close (world) to one seen before is the same object (failures are counted per object)
+    object_moved_radius_m: 0.15  # the object of the last failure, if nothing is that close, is the nearest new object within this (it rolled)
     max_attempts: 0  # 0 = 2 x objects + 5
     max_episode_time_s: 1800.0  # wall time of one episode
     use_ground_truth: true  # sim only: count objects on the table / in the bin, name the grasped object (evaluation, never used to decide)
@@ -46,5 +49,6 @@
     service_timeout_s: 30.0  # for go-home and capture
     reset_timeout_s: 300.0  # for a scene reset (a 100-object pile settles slowly)
     startup_timeout_s: 90.0  # to wait for expected_nodes before the first episode
+    node_restart_timeout_s: 60.0  # for a node that died to come back (the launcher respawns it) before the task gives up on it (node failure)
     expected_nodes: [sim_bridge, segmentation, grasp_detection, object_grasp_matching, arm_execution]  # nodes the task needs (named when one is gone)
     exit_when_done: true  # exit when every episode is done (code 0; 1 after a node failure)

@@ -4,6 +4,10 @@
 ``/sim/reset_scene`` and the ground truth, the arm over ``/arm/go_home`` and the ``/arm/move_camera`` and
 ``/arm/execute_grasp`` actions, perception as a capture and the chain's answer for its stamp (`RosDeclutterIO.observe`),
 the view alignment over ``/monozone/*``. Topics and services: docs/topics.md.
+
+A node that dies is respawned by the launcher; `NodeWatch` tells which process runs each node, so a call lost with
+a dead node is made again once its new process serves it, and a restarted sim ends the episode (docs/declutter.md,
+"When a node dies").
 """
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 import rclpy
@@ -28,16 +32,96 @@ from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray, SimObjectArray
 from graspseg_interfaces.srv import ResetScene
 from graspseg_nodes.conversions import depth_image_metres, image_array, match_stamp, pose_arrays, pose_msg, \
-    printed_stamp, remember
+    printed_stamp, remember, stamp_of
 from graspseg_nodes.declutter_messages import grasp_outcome, observation, world_objects
 from graspseg_ros import contract
 from graspseg_ros.settings import setting
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
-from graspseg_ros.tasks.declutter.io import (RECORDED_FIELDS, CameraPose, Capture, GraspOutcome, NodeFailure,
-                                             Observation, TaskGrasp, WorldObject)
+from graspseg_ros.tasks.declutter.io import (RECORDED_FIELDS, RESTARTED, CameraPose, Capture, GoalLost,
+                                             GraspOutcome, NodeFailure, NodeRestarted, Observation, TaskGrasp,
+                                             WorldLost, WorldObject, describe_changes, node_changes)
 from graspseg_ros.tasks.declutter.rules import Scenario
 
 GRAPH_NODES = ("sim_bridge", "segmentation", "grasp_detection", "object_grasp_matching", "arm_execution")
+SIM, ARM, ALIGNER = "sim_bridge", "arm_execution", "monozone_view_alignment"
+CHAIN = ("segmentation", "grasp_detection", "object_grasp_matching")  # the nodes that answer a capture
+ROSOUT = "/rosout"  # every rclpy node writes it: its writer tells which process runs the node
+
+
+def action_services(action: str) -> tuple[str, str]:
+    """The services behind an action that a client of it calls."""
+    return f"{action}/_action/send_goal", f"{action}/_action/get_result"
+
+
+# What the task calls on each node: a node that came back is ready once its new process serves all of these.
+TASK_SERVICES: dict[str, tuple[str, ...]] = {
+    SIM: (contract.RESET_SCENE, contract.CAPTURE),
+    ARM: (contract.GO_HOME, *action_services(contract.EXECUTE_GRASP), *action_services(contract.MOVE_CAMERA)),
+    ALIGNER: (contract.MONOZONE_ALIGN, contract.MONOZONE_RESET, contract.MONOZONE_AVOID_LAST),
+}
+RETRIES = 3  # calls of one step lost with a node that died (each death uses up one of the node's respawns)
+SETTLE_S = 1.0  # after a node is back: for the discovery of its endpoints to finish on both sides
+CANCEL_WAIT_S = 10.0  # for the arm to end a goal the task canceled
+WATCH_PERIOD_S = 0.2  # how often the graph is looked at while waiting
+LEASE_S = 25.0  # a dead process is gone from the graph by then (Fast DDS' participant lease: 20 s)
+
+
+def participant(gid: Sequence[int]) -> str:
+    """The DDS participant (one per node process) of an endpoint: the GUID prefix, the first 12 bytes of its gid."""
+    return bytes(gid[:12]).hex()
+
+
+def reply_topic(service: str) -> str:
+    """The DDS topic that a service's server writes its replies on (rmw_fastrtps' naming)."""
+    return f"rr{service}Reply"
+
+
+class NodeWatch:
+    """Which process runs each of ``names``: the participants of the node's /rosout writers. A respawned node is a
+    new participant at once, while a killed one stays listed until its lease runs out (about 20 s), so the node's
+    name alone says nothing for that long. ``known``: the processes taken as the working ones."""
+
+    def __init__(self, node: Node, names: Iterable[str]) -> None:
+        self.node, self.names = node, tuple(n for n in names if n)
+        self.known: dict[str, frozenset[str]] = {}
+        self._seen: dict[str, frozenset[str]] = {}
+        self._seen_at = -math.inf
+
+    def now(self) -> dict[str, frozenset[str]]:
+        """The processes running each node (looked up at most every ``WATCH_PERIOD_S``)."""
+        if time.monotonic() - self._seen_at >= WATCH_PERIOD_S:
+            found: dict[str, set[str]] = {n: set() for n in self.names}
+            for info in self.node.get_publishers_info_by_topic(ROSOUT):
+                if info.node_name in found:
+                    found[info.node_name].add(participant(info.endpoint_gid))
+            self._seen, self._seen_at = {n: frozenset(p) for n, p in found.items()}, time.monotonic()
+        return self._seen
+
+    def accept(self, names: Iterable[str] | None = None) -> None:
+        """The processes running ``names`` (all) now are the known ones."""
+        now = self.now()
+        for name in self.names if names is None else names:
+            if name in now:
+                self.known[name] = now[name]
+
+    def changes(self, names: Iterable[str] | None = None) -> dict[str, str]:
+        """`io.node_changes` of ``names`` (all watched ones); a node seen for the first time becomes known."""
+        now = self.now()
+        names = [n for n in (self.names if names is None else names) if n in now]
+        for name in names:
+            if not self.known.get(name):
+                self.known[name] = now[name]
+        return node_changes({n: self.known[n] for n in names}, now)
+
+    def serves(self, processes: frozenset[str], services: Sequence[str]) -> bool:
+        """Whether one of ``processes`` serves each of ``services``. A service whose reply topic shows no writer at
+        all (another middleware's naming) is not held against it."""
+        for service in services:
+            writers = {participant(i.endpoint_gid)
+                       for i in self.node.get_publishers_info_by_topic(reply_topic(service), no_mangle=True)}
+            if writers and not writers & processes:
+                return False
+        return True
 
 
 @dataclass(frozen=True)
@@ -55,6 +139,8 @@ class DeclutterNodeConfig(DeclutterConfig):
     service_timeout_s: float = setting(30.0, "for go-home and capture")
     reset_timeout_s: float = setting(300.0, "for a scene reset (a 100-object pile settles slowly)")
     startup_timeout_s: float = setting(90.0, "to wait for expected_nodes before the first episode")
+    node_restart_timeout_s: float = setting(60.0, "for a node that died to come back (the launcher respawns it) "
+                                                  "before the task gives up on it (node failure)")
     expected_nodes: tuple[str, ...] = setting(GRAPH_NODES, "nodes the task needs (named when one is gone)")
     exit_when_done: bool = setting(True, "exit when every episode is done (code 0; 1 after a node failure)")
 
@@ -66,6 +152,10 @@ class _Stamped:
         self.messages: OrderedDict[float, Any] = OrderedDict()
         self.arrival: dict[float, float] = {}
         self.keep = keep
+
+    def clear(self) -> None:
+        self.messages.clear()
+        self.arrival.clear()
 
     def add(self, msg: Any) -> float:
         stamp = remember(self.messages, msg, self.keep)
@@ -114,7 +204,7 @@ class RosDeclutterIO:
         for key, (topic, msg_type, qos) in topics.items():
             node.create_subscription(msg_type, topic, self._store(key), qos)
         self.gt_objects: SimObjectArray | None = None
-        self.gt_objects_at = -math.inf
+        self.gt_objects_at = self.gt_stamp = -math.inf
         if config.use_ground_truth:
             node.create_subscription(SimObjectArray, contract.GT_OBJECTS, self._on_gt_objects, reliable)
         self.reset_client = node.create_client(ResetScene, contract.RESET_SCENE)
@@ -126,62 +216,142 @@ class RosDeclutterIO:
         self.move_client = ActionClient(node, MoveCamera, contract.MOVE_CAMERA)
         self.execute_client = ActionClient(node, ExecuteGrasp, contract.EXECUTE_GRASP)
         self.camera_poses = _Stamped(keep=12)
-        node.create_subscription(PoseStamped, contract.CAMERA_POSE, self.camera_poses.add, reliable)
+        node.create_subscription(PoseStamped, contract.CAMERA_POSE, self._store("camera_pose"), reliable)
         self.log = node.get_logger()
+        self.watch = NodeWatch(node, config.expected_nodes)
+        # the sim restarted since the scene was made: the episode's scene is gone until a reset makes a new one;
+        # what the new sim sends meanwhile is not kept (its clock, hence its stamps, start again from 0)
+        self.world_lost = False
+        self.resetting = False
 
     # ------------------------------------------------------------------------------------------------ plumbing
     def _store(self, key: str) -> Callable[[Any], None]:
-        return lambda msg: self.stores[key].add(msg)
+        store = self.camera_poses if key == "camera_pose" else self.stores[key]
+        return lambda msg: None if self.world_lost else store.add(msg)
 
     def _on_gt_objects(self, msg: SimObjectArray) -> None:
-        self.gt_objects, self.gt_objects_at = msg, time.monotonic()
+        # The end of a lost episode is counted on the last state of its own world. A sim's clock never goes back, so
+        # an earlier stamp is another sim's (one that restarted, before the watch names it): not this world's.
+        stamp = stamp_of(msg)
+        if self.world_lost or stamp < self.gt_stamp:
+            return
+        self.gt_objects, self.gt_objects_at, self.gt_stamp = msg, time.monotonic(), stamp
 
-    def spin_until(self, done: Callable[[], bool], timeout: float) -> bool:
+    def spin_until(self, done: Callable[[], bool], timeout: float, watch: Sequence[str] = (),
+                   world: bool = True) -> bool:
+        """Spin until ``done()`` (True); False after ``timeout`` s, or as soon as a node of ``watch`` restarted or
+        is gone. `WorldLost` when the sim restarted meanwhile (``world``)."""
         deadline = time.monotonic() + timeout
-        while not done():
+        while True:
+            if world:
+                self.check_world()
+            if done():
+                return True
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
+            if remaining <= 0 or (watch and self.watch.changes(watch)):
                 return False
             rclpy.spin_once(self.node, timeout_sec=min(0.05, remaining))
-        return True
+
+    def check_world(self) -> None:
+        """`WorldLost` once the sim restarted since the scene was made, until a reset makes a new one."""
+        if self.resetting:
+            return
+        if not self.world_lost and self.watch.changes([SIM]).get(SIM) == RESTARTED:
+            self.world_lost = True
+            self.log.error(f"{SIM} restarted: the episode's scene is gone (the new sim built its own)")
+        if self.world_lost:
+            raise WorldLost(f"{SIM} restarted: the episode's scene is gone")
+
+    def forget_world(self) -> None:
+        """A new scene after a lost one: drop what the lost world sent (the new sim's stamps start again)."""
+        for store in (*self.stores.values(), self.camera_poses):
+            store.clear()
+        self.gt_objects, self.gt_objects_at, self.gt_stamp = None, -math.inf, -math.inf
+        self.world_lost = False
+
+    def ready(self, names: Iterable[str], doing: str) -> None:
+        """Before ``doing``: wait for any of ``names`` that restarted (or is gone) since it was known to work."""
+        self.check_world()
+        changes = self.watch.changes(names)
+        if changes:
+            self.wait_for(sorted(changes), f"{describe_changes(changes)} ({doing})")
+
+    def wait_for(self, names: Sequence[str], why: str) -> None:
+        """Wait, at most ``node_restart_timeout_s`` (one log line names the nodes and the time), until each of
+        ``names`` runs in a new process that serves what the task calls on it (`TASK_SERVICES`); NodeFailure names
+        those that did not come back."""
+        timeout = self.cfg.node_restart_timeout_s
+        before = {n: self.watch.known.get(n, frozenset()) for n in names}
+        started = time.monotonic()
+        self.log.warning(f"{why}: waiting up to {timeout:.0f} s for {', '.join(names)} to come back")
+
+        def back(name: str) -> bool:
+            new = self.watch.now().get(name, frozenset()) - before[name]
+            return bool(new) and self.watch.serves(new, TASK_SERVICES.get(name, ()))
+
+        if not self.spin_until(lambda: all(back(n) for n in names), timeout):
+            late = [n for n in names if not back(n)]
+            raise NodeFailure(f"{why}; {', '.join(late)} did not come back within {timeout:.0f} s")
+        self.spin_until(lambda: False, SETTLE_S)
+        self.watch.accept(names)
+        self.log.info(f"{', '.join(names)} back after {time.monotonic() - started:.1f} s")
 
     def missing_nodes(self) -> list[str]:
         running = set(self.node.get_node_names())
         return [n for n in self.cfg.expected_nodes if n and n not in running]
 
     def wait_for_nodes(self) -> None:
-        """Wait up to ``startup_timeout_s`` for the expected nodes (a warning names those not seen)."""
+        """Wait up to ``startup_timeout_s`` for the expected nodes (a warning names those not seen); the processes
+        running them then are the known ones."""
         if not self.spin_until(lambda: not self.missing_nodes(), self.cfg.startup_timeout_s):
             self.log.warning(f"starting without {', '.join(self.missing_nodes())} (not seen within "
                              f"{self.cfg.startup_timeout_s:.0f} s)")
+        self.watch.accept()
 
     def _failure(self, what: str) -> NodeFailure:
-        missing = self.missing_nodes()
-        suffix = f" (not running: {', '.join(missing)})" if missing else ""
-        return NodeFailure(f"{what}{suffix}")
+        changes = self.watch.changes()
+        missing = [n for n in self.missing_nodes() if n not in changes]
+        notes = ([describe_changes(changes)] if changes else []) + ([f"not running: {', '.join(missing)}"]
+                                                                     if missing else [])
+        return NodeFailure(f"{what} ({'; '.join(notes)})" if notes else what)
 
-    def call(self, client: Any, request: Any, timeout: float) -> Any:
-        if not client.wait_for_service(timeout_sec=min(timeout, 10.0)):
-            raise self._failure(f"service {client.srv_name} is not available")
-        future = client.call_async(request)
-        if not self.spin_until(future.done, timeout):
-            raise self._failure(f"service {client.srv_name} did not answer within {timeout:.0f} s")
-        return future.result()
+    def call(self, client: Any, request: Any, timeout: float, server: str) -> Any:
+        """Call a service of the node ``server``; a call lost with a server that died is made again once the server
+        is back (`ready`), up to ``RETRIES`` times."""
+        for _ in range(RETRIES):
+            self.ready([server], f"calling {client.srv_name}")
+            if not client.wait_for_service(timeout_sec=min(timeout, 10.0)):
+                raise self._failure(f"service {client.srv_name} is not available")
+            future = client.call_async(request)
+            if self.spin_until(future.done, timeout, (server,)):
+                return future.result()
+            client.remove_pending_request(future)
+            if not self.watch.changes([server]):
+                raise self._failure(f"service {client.srv_name} did not answer within {timeout:.0f} s")
+        raise self._failure(f"service {client.srv_name}: {server} kept dying")
 
     # ------------------------------------------------------------------------------------------------ world
     def reset_scene(self, scenario: Scenario, seed: int) -> None:
         request = ResetScene.Request(scene_type=scenario.scene_type, num_objects=scenario.num_objects, seed=seed,
                                      object_source=scenario.object_source, objects_dir=scenario.objects_dir,
                                      split=scenario.split, max_rest_width=float(scenario.max_rest_width))
-        response = self.call(self.reset_client, request, self.cfg.reset_timeout_s)
+        self.resetting = True  # a sim that restarts meanwhile is simply asked again: the scene is being made anew
+        try:
+            response = self.call(self.reset_client, request, self.cfg.reset_timeout_s, SIM)
+        finally:
+            self.resetting = False
         if not response.success:
             raise RuntimeError(f"scene reset refused: {response.message}")
+        self.watch.accept([SIM])  # the scene is this process's
+        if self.world_lost:
+            self.forget_world()
 
     def objects(self, after_s: float | None = None) -> list[WorldObject] | None:
+        """Never `WorldLost`: an attempt that ended as its world was lost is still counted (on the last state)."""
         if not self.cfg.use_ground_truth:
             return None
         if after_s is not None:
-            self.spin_until(lambda: self.gt_objects_at > after_s, 5.0)
+            self.spin_until(lambda: self.gt_objects_at > after_s, 5.0, world=False)
         return None if self.gt_objects is None else world_objects(self.gt_objects)
 
     def instance_labels(self, capture: Capture) -> np.ndarray | None:
@@ -190,63 +360,86 @@ class RosDeclutterIO:
 
     # ------------------------------------------------------------------------------------------------ arm
     def go_home(self) -> None:
-        self.call(self.home_client, Trigger.Request(), self.cfg.service_timeout_s)
+        response = self.call(self.home_client, Trigger.Request(), self.cfg.service_timeout_s, ARM)
+        if not response.success:
+            self.log.warning(f"go home: {response.message}")
 
     def move_camera(self, position: np.ndarray, quaternion_xyzw: np.ndarray) -> tuple[bool, str]:
+        """A MoveCamera goal; one lost with the arm is sent again once the arm is back."""
         target = PoseStamped(pose=pose_msg(position, quaternion_xyzw))
         target.header.frame_id = contract.WORLD_FRAME
-        if not self.move_client.wait_for_server(timeout_sec=10.0):
-            raise self._failure(f"action {contract.MOVE_CAMERA} is not available")
-        for _ in range(5):  # the arm takes one motion at a time: a goal right after the last one may be refused
-            send = self.move_client.send_goal_async(MoveCamera.Goal(target=target, position_tolerance=0.01))
-            if not self.spin_until(send.done, 10.0) or send.result() is None:
-                raise self._failure("the arm did not answer the camera move")
-            if send.result().accepted:
-                break
-            self.spin_until(lambda: False, 0.3)
-        else:
-            raise self._failure("the arm did not accept the camera move")
-        result = send.result().get_result_async()
-        if not self.spin_until(result.done, self.cfg.move_timeout_s):
-            raise self._failure(f"MoveCamera: no result within {self.cfg.move_timeout_s:.0f} s")
-        outcome = result.result().result
-        return bool(outcome.success), outcome.message
+        goal = MoveCamera.Goal(target=target, position_tolerance=0.01)
+        for _ in range(RETRIES):
+            self.ready([ARM], "before a camera move")
+            try:
+                handle = self.send_goal(self.move_client, goal, "MoveCamera")
+                outcome = self.goal_result(handle, self.cfg.move_timeout_s, "MoveCamera")
+            except _ArmRestarted:
+                continue
+            return bool(outcome.success), outcome.message
+        raise self._failure(f"MoveCamera: {ARM} kept dying")
 
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
-        """The grasp's message (stamped with its capture) as an ExecuteGrasp goal."""
-        if not self.execute_client.wait_for_server(timeout_sec=10.0):
-            raise self._failure(f"action {contract.EXECUTE_GRASP} is not available")
-        send = self.execute_client.send_goal_async(ExecuteGrasp.Goal(grasp=grasp.source, place_back=place_back))
-        timeout = self.cfg.execution_timeout_s
-        if not self.spin_until(send.done, 10.0) or send.result() is None:
-            raise self._failure("the arm did not accept the grasp goal")
-        handle = send.result()
-        if not handle.accepted:
-            raise NodeFailure("the arm rejected the grasp goal")
+        """The grasp's message (stamped with its capture) as an ExecuteGrasp goal. An arm that restarted since the
+        capture has no joint history of its time and one that died before taking the goal never started it: both
+        `NodeRestarted` (capture again). An arm that died during the goal: `GoalLost`, once it is back."""
+        goal = ExecuteGrasp.Goal(grasp=grasp.source, place_back=place_back)
+        try:
+            if self.watch.changes([ARM]):
+                raise _ArmRestarted()
+            handle = self.send_goal(self.execute_client, goal, "ExecuteGrasp")
+        except _ArmRestarted:
+            self.ready([ARM], "before a grasp")
+            raise NodeRestarted(f"{ARM} restarted before it took the grasp goal") from None
+        try:
+            return grasp_outcome(self.goal_result(handle, self.cfg.execution_timeout_s, "ExecuteGrasp"))
+        except _ArmRestarted:
+            self.ready([ARM], "ExecuteGrasp lost")  # NodeFailure (no_result) when the arm does not come back
+            raise GoalLost(f"ExecuteGrasp: {ARM} died during the grasp, so its outcome is unknown") from None
+
+    def send_goal(self, client: ActionClient, goal: Any, what: str) -> Any:
+        """The handle of ``goal`` once the arm accepted it; `_ArmRestarted` when the arm died before answering."""
+        if not client.wait_for_server(timeout_sec=10.0):
+            raise self._failure(f"action {what} is not available")
+        for _ in range(5):  # the arm takes one motion at a time: a goal right after the last one may be refused
+            send = client.send_goal_async(goal)
+            if not self.spin_until(send.done, 10.0, (ARM,)) or send.result() is None:
+                # a dead arm shows as restarted once its new process runs, or as gone when its lease ends
+                if self.spin_until(lambda: bool(self.watch.changes([ARM])), LEASE_S):
+                    raise _ArmRestarted()
+                raise self._failure(f"the arm did not answer the {what} goal")
+            if send.result().accepted:
+                return send.result()
+            self.spin_until(lambda: False, 0.3)
+        raise self._failure(f"the arm did not accept the {what} goal")
+
+    def goal_result(self, handle: Any, timeout: float, what: str) -> Any:
+        """The result of an accepted goal; `_ArmRestarted` when the arm died meanwhile (the goal died with it). A
+        goal the task gives up on (no result in time, the world restarted) is canceled and its end awaited: no goal
+        is left open on the arm."""
         result = handle.get_result_async()
-        gone_since: list[float] = []
+        try:
+            if self.spin_until(result.done, timeout, (ARM,)):
+                return result.result().result
+        except WorldLost:
+            self.cancel(handle, result, what)
+            raise
+        if self.watch.changes([ARM]):
+            raise _ArmRestarted()
+        self.cancel(handle, result, what)
+        raise self._failure(f"{what}: no result within {timeout:.0f} s")
 
-        def finished_or_gone() -> bool:  # a dead arm node never answers: notice it instead of waiting it out
-            if result.done():
-                return True
-            if self.execute_client.server_is_ready():
-                gone_since.clear()
-            elif not gone_since:
-                gone_since.append(time.monotonic())
-            return bool(gone_since) and time.monotonic() - gone_since[0] > 3.0
-
-        if not self.spin_until(finished_or_gone, timeout) or not result.done():
-            handle.cancel_goal_async()
-            what = "the arm action server went away" if gone_since else f"no result within {timeout:.0f} s"
-            raise self._failure(f"ExecuteGrasp: {what}")
-        return grasp_outcome(result.result().result)
+    def cancel(self, handle: Any, result: Any, what: str) -> None:
+        handle.cancel_goal_async()
+        if not self.spin_until(result.done, CANCEL_WAIT_S, (ARM,), world=False):
+            self.log.warning(f"{what}: the arm did not end the canceled goal within {CANCEL_WAIT_S:.0f} s")
 
     # ------------------------------------------------------------------------------------------------ perception
     def capture(self) -> float:
         """Take a capture; returns its stamp (s)."""
         timeout = self.cfg.service_timeout_s
         if self.cfg.trigger_capture:
-            response = self.call(self.capture_client, Trigger.Request(), timeout)
+            response = self.call(self.capture_client, Trigger.Request(), timeout, SIM)
             if not response.success:
                 raise NodeFailure(f"capture failed: {response.message}")
             return self.exact_stamp(printed_stamp(response.message))
@@ -281,9 +474,13 @@ class RosDeclutterIO:
         ``/grasps/per_object``, ``/grasps/selected``) with the capture's ``/camera/pose``. Images travel best-effort,
         so a frame can be lost: without an answer within ``recapture_after_s`` the capture is repeated, up to
         ``perception_timeout_s`` in all; then `NodeFailure` names the stage that did not answer and any node gone
-        from the graph."""
-        deadline = time.monotonic() + self.cfg.perception_timeout_s
+        from the graph. A node of the chain that restarted meanwhile is waited for, capturing again, up to
+        ``node_restart_timeout_s`` more."""
+        started = time.monotonic()
+        deadline = started + self.cfg.perception_timeout_s
         stamps: list[float] = []
+        chain = [n for n in CHAIN if n in self.watch.names]
+        waited: set[str] = set()
         while True:
             stamps.append(self.capture())
             wait = min(self.cfg.recapture_after_s, max(deadline - time.monotonic(), 0.0))
@@ -294,15 +491,29 @@ class RosDeclutterIO:
                 return bool(found)
 
             if self.spin_until(answered, wait):
+                self.watch.accept(chain)  # whichever processes run the chain now, they answer
                 return self.answer(found[0])
+            changes = {n: c for n, c in self.watch.changes(chain).items() if n not in waited}
+            if changes:
+                waited |= set(changes)
+                deadline = max(deadline, time.monotonic() + self.cfg.node_restart_timeout_s)
+                self.log.warning(f"no answer to the capture at {stamps[-1]:.3f}: {describe_changes(changes)}; "
+                                 f"waiting up to {self.cfg.node_restart_timeout_s:.0f} s for "
+                                 f"{', '.join(sorted(changes))}, capturing again every "
+                                 f"{self.cfg.recapture_after_s:g} s")
+                continue
+            stuck = self.stuck_at(stamps[-1])
             if time.monotonic() >= deadline:
-                chain = [("depth", "sim_bridge / camera"), ("instances", "segmentation"),
-                         ("candidates", "grasp_detection"), ("per_object", "object_grasp_matching")]
-                last = stamps[-1]
-                stuck = next((who for key, who in chain if last not in self.stores[key].messages), "?")
                 raise self._failure(f"no /grasps/per_object for {len(stamps)} capture(s) within "
-                                    f"{self.cfg.perception_timeout_s:.0f} s (stuck at {stuck})")
-            self.log.warning(f"no answer to the capture at {stamps[-1]:.3f} within {wait:.0f} s: capturing again")
+                                    f"{time.monotonic() - started:.0f} s (stuck at {stuck})")
+            self.log.warning(f"no answer to the capture at {stamps[-1]:.3f} within {wait:.0f} s (stuck at {stuck}): "
+                             f"capturing again, for up to {deadline - time.monotonic():.0f} s more")
+
+    def stuck_at(self, stamp: float) -> str:
+        """The first stage of the chain whose message for ``stamp`` did not come."""
+        chain = [("depth", "sim_bridge / camera"), ("instances", "segmentation"), ("candidates", "grasp_detection"),
+                 ("per_object", "object_grasp_matching")]
+        return next((who for key, who in chain if stamp not in self.stores[key].messages), "?")
 
     def answer(self, stamp: float) -> Observation:
         """/grasps/per_object of ``stamp`` and, when an object has grasps, /grasps/selected."""
@@ -322,6 +533,8 @@ class RosDeclutterIO:
         """The camera pose of a capture taken now (the arm stands still)."""
         try:
             stamp = self.capture()
+        except WorldLost:
+            raise
         except NodeFailure as exc:
             self.log.warning(f"observation camera pose unknown ({exc}): no extra views this episode")
             return None
@@ -373,10 +586,17 @@ class RosDeclutterIO:
     # ------------------------------------------------------------------------------------------------ alignment
     def align_and_observe(self) -> Observation:
         """The alignment node moves the camera, captures and detects; its answer comes on the matching node's topics
-        with the final capture's stamp, which its response names."""
-        response = self.call(self.align_client, Trigger.Request(), self.cfg.align_timeout_s)
+        with the final capture's stamp, which its response names. An alignment that failed because a node it needs
+        (the arm, segmentation) died is made again once that node is back."""
+        for _ in range(RETRIES):
+            response = self.call(self.align_client, Trigger.Request(), self.cfg.align_timeout_s, ALIGNER)
+            changes = self.watch.changes()
+            if response.success or not changes:
+                break
+            self.ready(list(changes), f"view alignment failed: {response.message}")
         if not response.success:
-            raise NodeFailure(f"view alignment failed: {response.message}")
+            raise self._failure(f"view alignment failed: {response.message}")
+        self.watch.accept([n for n in CHAIN if n in self.watch.names])  # the segmentation it used answered
         self.log.info(f"view alignment: {response.message}")
         stamp = self.exact_stamp(printed_stamp(response.message), "per_object", self.cfg.selection_timeout_s + 3.0)
         if stamp not in self.stores["per_object"].messages:
@@ -384,7 +604,11 @@ class RosDeclutterIO:
         return self.answer(stamp)
 
     def reset(self) -> None:
-        self.call(self.align_reset_client, Trigger.Request(), self.cfg.service_timeout_s)
+        self.call(self.align_reset_client, Trigger.Request(), self.cfg.service_timeout_s, ALIGNER)
 
     def avoid_last_target(self) -> None:
-        self.call(self.align_avoid_client, Trigger.Request(), self.cfg.service_timeout_s)
+        self.call(self.align_avoid_client, Trigger.Request(), self.cfg.service_timeout_s, ALIGNER)
+
+
+class _ArmRestarted(Exception):
+    """Inside `RosDeclutterIO`: the arm died (a new process runs it) while the task waited on one of its goals."""

@@ -370,3 +370,19 @@ def box_urdf(size: Sequence[float], mass: float = 0.1, name: str = "box") -> str
             f'    <inertial><mass value="{mass:g}"/>'
             f'<inertia ixx="{ixx:.6g}" ixy="0" ixz="0" iyy="{iyy:.6g}" iyz="0" izz="{izz:.6g}"/></inertial>\n'
             f'    <visual>{geometry}</visual>\n    <collision>{geometry}</collision>\n  </link>\n</robot>\n')
+
+
+def sphere_urdf(radius: float, mass: float, friction: float = 0.5, name: str = "sphere") -> str:
+    """The text of a one-link URDF of a solid sphere: radius (m), mass (kg), lateral friction; its inertia that of a
+    uniform ball. A light, slippery one squirts out of closing jaws (a hard case for the task's retries)."""
+    r, m, mu = float(radius), float(mass), float(friction)
+    if not (r > 0 and m > 0 and mu >= 0):
+        raise ValueError(f"a sphere needs a positive radius and mass and a friction >= 0, got {radius}, {mass}, "
+                         f"{friction}")
+    inertia = 0.4 * m * r * r
+    geometry = f'<geometry><sphere radius="{r:g}"/></geometry>'
+    return (f'<?xml version="1.0"?>\n<robot name="{name}">\n  <link name="base">\n'
+            f'    <contact><lateral_friction value="{mu:g}"/></contact>\n'
+            f'    <inertial><mass value="{m:g}"/>'
+            f'<inertia ixx="{inertia:.6g}" ixy="0" ixz="0" iyy="{inertia:.6g}" iyz="0" izz="{inertia:.6g}"/></inertial>\n'
+            f'    <visual>{geometry}</visual>\n    <collision>{geometry}</collision>\n  </link>\n</robot>\n')

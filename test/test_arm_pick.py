@@ -225,6 +225,23 @@ def test_a_motion_that_never_starts_is_a_timeout(cell, scene, monkeypatch):
     assert not result.success and result.message.startswith(f"{failures.REASON_TIMEOUT}: home: not reached")
 
 
+def test_a_clock_that_goes_back_mid_motion_fails_the_stage_at_once(cell, scene, monkeypatch):
+    sim, arm, obj = reset(cell, scene, 1)
+    real = arm.io.joint_state
+    calls = []
+
+    def restarted() -> tuple[float, np.ndarray]:  # after a few polls the stamps start again near 0
+        stamp, q = real()
+        calls.append(stamp)
+        return (stamp if len(calls) < 5 else stamp - 1000.0), q
+
+    monkeypatch.setattr(arm.io, "joint_state", restarted)
+    result = arm.move_camera(StampedPose(sim.camera_pose()[0] + np.array([0.05, 0.0, 0.0]), sim.camera_pose()[1],
+                                         "world"))
+    assert not result.success and "clock went back" in result.message, result.message
+    assert len(calls) < 20
+
+
 def test_the_configs_come_from_flat_parameters():
     arm, pick, gripper = arm_configs({"robot": "ur5", "pick.reach_tilts_deg": [], "gripper.max_opening_m": 0.1})
     assert arm.robot == "ur5" and pick.reach_tilts_deg == () and gripper.max_opening_m == 0.1

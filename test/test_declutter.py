@@ -277,21 +277,24 @@ class FakeIO:
 
     def __init__(self, objects: dict[str, dict], outcomes: list, fov: float = 0.2) -> None:
         self.things = {name: {"xy": o["xy"], "reach": o.get("reach", 1.0), "quality": o.get("quality", 0.8),
-                               "extra": o.get("extra", ()), "gone": False} for name, o in objects.items()}
+                               "extra": o.get("extra", ()), "gone": False, "fails": o.get("fails", ""),
+                               "rolls": o.get("rolls", (0.0, 0.0))} for name, o in objects.items()}
         self.outcomes, self.fov = list(outcomes), fov
         self.camera = np.array(HOME)
         self.stamp = 0.0
         self.poses: dict[float, tuple] = {}
         self.calls: list[tuple] = []
+        self.yaws: list[int] = []  # degrees, of each grasp tried on an object that always fails
 
     def _world(self, grasp: TaskGrasp) -> np.ndarray:
         return transform_points(np.array(grasp.position_m), *self.poses[grasp.source[1]])
 
-    def _grasp(self, name: str, xy: tuple[float, float], quality: float) -> TaskGrasp:
+    def _grasp(self, name: str, xy: tuple[float, float], quality: float, yaw: float = 0.0) -> TaskGrasp:
         c = self.camera
         label = sorted(self.things).index(name) + 1
-        return TaskGrasp((xy[0] - c[0], -(xy[1] - c[1]), c[2] - 0.02), (0.0, 0.0, 0.0, 1.0), 0.04, quality, label,
-                         GraspRectangle(10.0, 10.0, 0.0, 20.0, 8.0), (name, self.stamp))
+        quaternion = (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))  # turned about the camera's optical axis
+        return TaskGrasp((xy[0] - c[0], -(xy[1] - c[1]), c[2] - 0.02), quaternion, 0.04, quality, label,
+                         GraspRectangle(10.0, 10.0, yaw, 20.0, 8.0), (name, self.stamp))
 
     # world
     def reset_scene(self, scenario: Scenario, seed: int) -> None:
@@ -324,6 +327,11 @@ class FakeIO:
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
         world = self._world(grasp)
         self.calls.append(("execute", grasp.source[0], round(float(world[0]), 3), round(float(world[1]), 3)))
+        thing = self.things[grasp.source[0]]
+        if thing["fails"]:  # this object always fails, and may roll away from where it was
+            thing["xy"] = (thing["xy"][0] + thing["rolls"][0], thing["xy"][1] + thing["rolls"][1])
+            self.yaws.append(round(math.degrees(2 * math.atan2(grasp.quaternion_xyzw[2], grasp.quaternion_xyzw[3]))))
+            return GraspOutcome(False, thing["fails"], "lost it", planning_time_s=0.5, execution_time_s=5.0)
         outcome = self.outcomes.pop(0)
         if isinstance(outcome, Exception):
             raise outcome
@@ -344,8 +352,10 @@ class FakeIO:
             grasps = ()
             if d.max() <= o["reach"]:
                 x, y = o["xy"]
-                spots = [(o["xy"], o["quality"])] + [((x + dx, y + dy), q) for dx, dy, q in o["extra"]]
-                grasps = tuple(sorted((self._grasp(name, xy, q) for xy, q in spots), key=lambda g: -g.quality))
+                spots = [(o["xy"], o["quality"], 0.0)] + [((x + e[0], y + e[1]), e[2], e[3] if len(e) > 3 else 0.0)
+                                                          for e in o["extra"]]
+                grasps = tuple(sorted((self._grasp(name, xy, q, yaw) for xy, q, yaw in spots),
+                                      key=lambda g: -g.quality))
             c = self.camera
             seen.append(SeenObject(sorted(self.things).index(name) + 1,
                                    (o["xy"][0] - c[0], -(o["xy"][1] - c[1]), c[2] - 0.02), grasps))
@@ -460,6 +470,45 @@ def test_a_failed_grasp_is_swapped_for_the_best_clear_one_of_the_view(tmp_path: 
     worlds = [c[2:] for c in io.calls if c[0] == "execute"]
     assert worlds == [(0.45, 0.0), (0.45, 0.05)]  # 1 cm from the failure is not clear of it
     assert task.attempts[1].grasp_quality == pytest.approx(0.6) and task.attempts[1].success
+
+
+def test_an_object_that_keeps_failing_waits_for_the_others_then_is_set_aside(tmp_path: Path) -> None:
+    # the ball is the selection's favourite, the jaws lose it every time and it rolls 8 cm each time (its grasps
+    # are never within the grasp-level exclusion radius of the failed ones)
+    io = FakeIO({"ball": {"xy": (0.45, 0.0), "quality": 0.95, "fails": "empty_grasp", "rolls": (0.0, 0.05)},
+                 "box": {"xy": (0.40, -0.10)}, "can": {"xy": (0.52, -0.12)}, "cup": {"xy": (0.35, 0.12)}},
+                ["", "", ""])
+    task = _task(io, tmp_path, extra_views_m=())
+    task.run()
+    (episode,) = task.episodes
+    executed = _executed(io)
+    assert executed[0] == "ball" and set(executed[1:4]) == {"box", "can", "cup"}  # the others before a retry
+    assert executed.count("ball") == 3 and executed[-1] == "ball"
+    assert episode.stop_reason == STOP_NO_GRASP and episode.objects_removed == 3
+    (given_up,) = episode.objects_given_up
+    assert given_up["attempts"] == [1, 5, 6] and given_up["failure_reasons"] == ["empty_grasp"] * 3
+    assert given_up["y"] == pytest.approx(0.15, abs=0.01)  # tracked as it rolled, to where it was last seen
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes"][0]["objects_given_up"][0]["attempts"] == [1, 5, 6]
+
+
+def test_a_retry_on_the_same_object_turns_the_closing_axis(tmp_path: Path) -> None:
+    io = FakeIO({"egg": {"xy": (0.45, 0.0), "quality": 0.9, "fails": "empty_grasp",
+                         "extra": ((0.0, 0.0, 0.7, math.radians(10)), (0.0, 0.0, 0.6, math.radians(90)))}}, [])
+    task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0)
+    task.run()
+    assert io.yaws[:2] == [0, 90]  # not the 10-degree one: the same axis, practically
+    assert task.episodes[0].stop_reason in (STOP_CONSECUTIVE_FAILURES, STOP_NO_GRASP)
+
+
+def test_objects_are_not_given_up_with_give_up_after_0(tmp_path: Path) -> None:
+    io = FakeIO({"ball": {"xy": (0.45, 0.0), "fails": "empty_grasp"}}, [])
+    task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0, give_up_after_failures=0,
+                 max_consecutive_failures=5)
+    task.run()
+    (episode,) = task.episodes
+    assert episode.stop_reason == STOP_CONSECUTIVE_FAILURES and episode.attempts == 5
+    assert episode.objects_given_up == []
 
 
 @pytest.mark.parametrize("outcomes, limits, stop, attempts", [
@@ -587,26 +636,6 @@ def test_three_object_episode_clears_the_table(tmp_path: Path, domain_id: int) -
     for name in ("attempts.csv", "contact_sheet.png", "success_per_attempt.png", "stage_times.png"):
         assert (outcome.run_dir / name).is_file(), name
     assert all((outcome.run_dir / p).is_file() for p in first.images.values()) and "chosen_grasp" in first.images
-
-
-@pytest.mark.integration
-def test_node_dying_mid_episode_ends_it_with_a_failure_record(tmp_path: Path, domain_id: int) -> None:
-    from graspseg_ros.launch import GraphProcess
-
-    overrides = graph_overrides(Scenario("pile", "packed", 4, split="train", object_source="primitives", seed=5),
-                                MethodSet(), 1, tmp_path, "dies", save_images=False,
-                                extra={**FAST, "declutter": {"perception_timeout_s": 8.0}})
-    graph = GraphProcess(output=None, messages=None)
-    with graph.start("declutter", domain_id=domain_id, overrides=overrides, log_dir=tmp_path / "logs"):
-        graph.wait_for_output(r"episode 0 attempt 1:", node="declutter", timeout=300)
-        os.kill(graph.node_pids()["grasp_detection"], signal.SIGKILL)
-        code = graph.wait(timeout=120)  # not a hang: the task notices within its timeouts
-    assert code == 1
-    summary = json.loads((tmp_path / "dies" / "summary.json").read_text())
-    (episode,) = summary["episodes"]
-    assert episode["stop_reason"] == "node_failure"
-    assert "grasp_detection" in episode["message"]
-    assert episode["attempts"] >= 1
 
 
 def _log_tail(run_dir: Path, lines: int = 40) -> str:

@@ -9,8 +9,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from sim_bridge.hard_sets import write_light_ball_pile
 from sim_bridge.objects import (ObjectCatalog, ObjectSpec, PrimitiveParams, body_aabb, box_urdf,
-                                primitive_params, rest_width, split_of, spawn_object)
+                                primitive_params, rest_width, sphere_urdf, split_of, spawn_object)
 from sim_bridge.scene import (SceneConfig, TableConfig, catalog_for, object_poses, populate_scene,
                               populate_scene_detailed, remove_objects, reset_world)
 
@@ -201,6 +202,26 @@ def test_box_urdf_is_a_box_of_that_size_and_mass(tmp_path: Path, client: int) ->
                                  0.2 * (0.04 ** 2 + 0.08 ** 2) / 12), rtol=1e-3)
     with pytest.raises(ValueError):
         box_urdf((0.04, 0.0, 0.05))
+
+
+def test_sphere_urdf_is_a_ball_of_that_radius_mass_and_friction(tmp_path: Path, client: int) -> None:
+    path = tmp_path / "s.urdf"
+    path.write_text(sphere_urdf(0.0175, 0.003, 0.15, "s"))
+    body = p.loadURDF(str(path), physicsClientId=client)
+    low, high = body_aabb(client, body)
+    assert np.allclose(high - low, 0.035, atol=2e-3)
+    info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+    assert info[0] == pytest.approx(0.003) and info[1] == pytest.approx(0.15)
+    with pytest.raises(ValueError):
+        sphere_urdf(0.02, 0.0)
+
+
+def test_the_light_ball_pile_is_the_same_for_a_seed_and_loads_in_a_scene(tmp_path: Path) -> None:
+    first = write_light_ball_pile(tmp_path / "a")
+    second = write_light_ball_pile(tmp_path / "b")
+    assert len(first) == 15 and [f.read_text() for f in first] == [f.read_text() for f in second]
+    catalog = ObjectCatalog.from_source("dir", "all", tmp_path / "a")
+    assert len(catalog) == 15
 
 
 def test_rest_width_is_the_middle_side_for_primitives_and_urdfs(tmp_path: Path) -> None:

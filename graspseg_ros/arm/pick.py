@@ -128,6 +128,14 @@ def _never() -> bool:
     return False
 
 
+def _check_clock(stamp: float, start: float, stage: str) -> None:
+    """A stage times itself on the joint states' clock; one that went backwards (a restarted sim or robot driver)
+    would never end it, so the stage fails at once."""
+    if stamp < start:
+        raise StageFailure(failures.REASON_TIMEOUT, f"{stage}: the joint states' clock went back from {start:.3f} to "
+                           f"{stamp:.3f} s (a restarted robot or sim); the motion was lost")
+
+
 def lifted_object_scores(before: Mapping[int, ObjectBox], lifted_objects: Mapping[int, ObjectBox],
                          after: Mapping[int, ObjectBox]) -> tuple[float, float] | None:
     """OS/OE of the object that was lifted (the one whose height rose most, at least 5 cm), from ground-truth
@@ -200,6 +208,7 @@ class Arm:
         while True:
             stamp, q = self.io.joint_state()
             self._stop_if_cancelled(plan.name)
+            _check_clock(stamp, start, plan.name)
             if stop_when is not None and stop_when():
                 self.hold()
                 return False
@@ -259,6 +268,7 @@ class Arm:
         while True:
             stamp, _ = self.io.joint_state()
             self._stop_if_cancelled("gripper")
+            _check_clock(stamp, start, "gripper")
             state = self.io.gripper_state()
             if state is not None and abs(state.target_width - width) < 1e-6 and not state.moving:
                 settled_since = stamp if settled_since is None else settled_since

@@ -44,6 +44,12 @@ class DeclutterConfig:
                                                     "is not tried again")
     collision_retry_radius_m: float = setting(0.1, "a grasp that met something on the way down may be tried again "
                                                    "after a success this close to it; 0 = never, .inf = any success")
+    give_up_after_failures: int = setting(3, "an object that failed this many times (planning failures left "
+                                             "out) is set aside and reported as given up; 0 = never")
+    object_match_radius_m: float = setting(0.04, "an object seen this close (world) to one seen before is the same "
+                                                 "object (failures are counted per object)")
+    object_moved_radius_m: float = setting(0.15, "the object of the last failure, if nothing is that close, is the "
+                                                 "nearest new object within this (it rolled)")
     max_attempts: int = setting(0, "0 = 2 x objects + 5")
     max_episode_time_s: float = setting(1800.0, "wall time of one episode")
     use_ground_truth: bool = setting(True, "sim only: count objects on the table / in the bin, name the grasped "

@@ -2,9 +2,9 @@
 
 Per episode: a new scene (``reset_scene``), the arm to its observation pose, then attempts until a stop rule
 (`rules.EpisodeTracker`, `rules.perception_stop_reason`). Per attempt: home, then views in turn (`views`) until one
-shows a grasp worth trying (`failures`), or, with view alignment, the aligner's view; the grasp is executed and
-recorded (`records.AttemptRecord`, with the capture's images). The ground truth (`io.World.objects`) only counts and
-names objects. After every episode the run folder is written (`report.write_run_folder`).
+shows a grasp worth trying (`object_memory`, then `failures`), or, with view alignment, the aligner's view; the grasp is
+executed and recorded (`records.AttemptRecord`, with the capture's images). The ground truth (`io.World.objects`) only
+counts and names objects. After every episode the run folder is written (`report.write_run_folder`).
 """
 from __future__ import annotations
 
@@ -19,8 +19,9 @@ import numpy as np
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.failures import FailedGrasps
 from graspseg_ros.tasks.declutter.figures import save_attempt_images
-from graspseg_ros.tasks.declutter.io import (Arm, Capture, NodeFailure, Observation, PerceptionSource, TaskGrasp,
-                                             ViewAligner, World, WorldObject)
+from graspseg_ros.tasks.declutter.io import (Arm, Capture, GoalLost, NodeFailure, NodeRestarted, Observation,
+                                             PerceptionSource, TaskGrasp, ViewAligner, World, WorldLost, WorldObject)
+from graspseg_ros.tasks.declutter.object_memory import ObjectTracks, choose_object, closing_axis_angle, restricted
 from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord
 from graspseg_ros.tasks.declutter.report import write_run_folder
 from graspseg_ros.tasks.declutter.rules import (PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE,
@@ -64,7 +65,14 @@ class DeclutterTask:
         self.episodes: list[EpisodeRecord] = []
         self.attempts: list[AttemptRecord] = []
         self.failed = FailedGrasps(config.retry_exclusion_radius_m, config.collision_retry_radius_m)
+        self.tracks = self.new_tracks()
+        self._attempt_tracks: dict[int, Any] = {}  # instance id -> object track, of the last observation looked at
         self.home_camera: Any = None
+        self.world_lost = False  # the last episode ended because the world restarted (io.WorldLost)
+
+    def new_tracks(self) -> ObjectTracks:
+        cfg = self.config
+        return ObjectTracks(cfg.object_match_radius_m, cfg.object_moved_radius_m, cfg.give_up_after_failures)
 
     # ------------------------------------------------------------------------------------------------ run
     def write(self) -> dict:
@@ -89,7 +97,8 @@ class DeclutterTask:
                     for o in record.objects_left))
             if record.stop_reason == STOP_NODE_FAILURE:
                 code = 1
-                break
+                if not (self.world_lost and self.config.reset_scene and self.world is not None):
+                    break  # a restarted world gets a new scene next episode; a node that is gone stays gone
         self.log.info(
             f"run done: GSR {100 * metrics['gsr']:.1f} % ({metrics['successes']}/{metrics['attempts']}), DR "
             f"{100 * metrics['dr']:.1f} % ({metrics['objects_removed']}/{metrics['objects_present']}); "
@@ -136,6 +145,7 @@ class DeclutterTask:
         stop_reason, message, present = "", "", sc.num_objects
         tracker = EpisodeTracker(self.limits, sc.num_objects)
         self.failed = FailedGrasps(cfg.retry_exclusion_radius_m, cfg.collision_retry_radius_m)
+        self.tracks, self._attempt_tracks = self.new_tracks(), {}
         start = None
         try:
             if cfg.reset_scene and self.world is not None:
@@ -155,6 +165,7 @@ class DeclutterTask:
                 stop_reason = tracker.stop_reason(self.clock() - started) or self.attempt(index, tracker)
         except NodeFailure as exc:
             stop_reason, message = STOP_NODE_FAILURE, str(exc)
+            self.world_lost = isinstance(exc, WorldLost)
             self.log.error(f"episode {index} ended: {exc}")
         except Exception as exc:
             stop_reason, message = STOP_ERROR, f"{type(exc).__name__}: {exc}"
@@ -173,11 +184,13 @@ class DeclutterTask:
                              objects_removed=min(removed, present), attempts=tracker.attempts,
                              successes=tracker.successes, stop_reason=stop_reason,
                              wall_time_s=self.clock() - started, message=message,
-                             objects_left_graspable=left_graspable, objects_left=left or [])
+                             objects_left_graspable=left_graspable, objects_left=left or [],
+                             objects_given_up=[t.report() for t in self.tracks.given_up()])
 
     def attempt(self, episode: int, tracker: EpisodeTracker) -> str:
         """One attempt; returns a stop reason found by perception ('' = go on). Records the attempt if one was
-        made. NodeFailure propagates (after recording the attempt when it happened during execution)."""
+        made. NodeFailure propagates (after recording the attempt when it happened during execution), but for
+        `io.NodeRestarted` (no attempt was made) and `io.GoalLost` (recorded as failed; the arm is back)."""
         number = tracker.attempts + 1
         t_start = self.clock()
         self.arm.go_home()
@@ -203,25 +216,34 @@ class DeclutterTask:
             record.os_score, record.oe_score = float(result.os_score), float(result.oe_score)
             record.planning_time_s, record.execution_time_s = (float(result.planning_time_s),
                                                                float(result.execution_time_s))
-        except NodeFailure as exc:
+        except NodeRestarted as exc:  # the arm never took the goal: no attempt was made, look again
+            self.log.warning(f"episode {episode}: attempt {number} not made ({exc}); capturing again")
+            return ""
+        except NodeFailure as exc:  # the goal was sent: the attempt counts, once, as failed (exc.reason)
             failure = exc
-            record.failure_reason, record.message = "no_result", str(exc)
+            record.failure_reason, record.message = exc.reason, str(exc)
         done = self.clock()
         record.stage_times_s = self.stage_times(capture, requested, done)
         record.wall_time_s = done - t_start
-        if failure is None:
+        if failure is None or isinstance(failure, GoalLost):
             after = self.ground_truth(done)
             record.objects_on_table_after = -1 if after is None else len(after[0].on_table)
         record.images = self.save_images(episode, number, capture, grasp)
         tracker.record(record.success, record.failure_reason)
-        self.failed.record(grasp, view, self.perception.camera_pose(capture), record.success, record.failure_reason)
+        pose = self.perception.camera_pose(capture)
+        self.failed.record(grasp, view, pose, record.success, record.failure_reason)
+        track = self._attempt_tracks.get(int(grasp.instance_id))
+        if self.tracks.record(track, number, record.success, record.failure_reason, closing_axis_angle(grasp, pose)):
+            self.log.warning(f"episode {episode}: setting aside object {track.key} at {np.round(track.position, 3)}"
+                             f" after {track.failures} failures ({', '.join(track.reasons)}; attempts "
+                             f"{track.attempts})")  # type: ignore[union-attr]
         self.attempts.append(record)
         outcome = "success" if record.success else f"failed ({record.failure_reason or 'unknown'})"
         self.log.info(
             f"episode {episode} attempt {number}: {name or 'instance ' + str(record.instance_id)}, quality "
             f"{record.grasp_quality:.2f}, width {100 * record.grasp_width_m:.1f} cm: {outcome}, "
             f"{record.wall_time_s:.1f} s")
-        if failure is not None:
+        if failure is not None and not isinstance(failure, GoalLost):  # GoalLost: the arm is back, go on
             raise failure
         if self.config.view_alignment and record.failure_reason in PLANNING_FAILURES:
             # the aligner would hand the same target out again: tell it the arm cannot reach it
@@ -281,8 +303,7 @@ class DeclutterTask:
                 observation = self.perception.observe()
             grasp = observation.selected
             if grasp is not None and not cfg.view_alignment:  # the aligner keeps its own memory of failed targets
-                grasp, switched = self.failed.instead_of(grasp, observation, view,
-                                                         self.perception.camera_pose(observation.capture))
+                grasp, switched = self.grasp_to_try(episode, observation, grasp, view)
                 if switched:
                     self.log.info(f"episode {episode}: the selected grasp failed before; trying instance "
                                   f"{grasp.instance_id} instead")  # type: ignore[union-attr]
@@ -303,6 +324,26 @@ class DeclutterTask:
         reason = STOP_NO_GRASP if seen_any else STOP_TABLE_CLEAR
         self.log.info(f"episode {episode}: stopping ({reason})")
         return None, None, None, reason
+
+    def grasp_to_try(self, episode: int, observation: Observation, selected: TaskGrasp,
+                     view: View) -> tuple[TaskGrasp | None, bool]:
+        """The grasp to try from ``observation`` and whether it differs from the grasp-level choice: first the object
+        (`object_memory.choose_object`: the fewest failures), then the grasp on it clear of failed ones
+        (`failures.FailedGrasps.instead_of`); objects whose grasps are all ruled out give way to the next ones."""
+        pose = self.perception.camera_pose(observation.capture)
+        self._attempt_tracks = self.tracks.observe(observation, pose)
+        skip: set[int] = set()
+        while True:
+            choice = choose_object(observation, self._attempt_tracks, selected, pose, skip)
+            if choice.why:
+                self.log.info(f"episode {episode}: {choice.why}")
+            if choice.grasp is None:
+                return None, False
+            grasp, switched = self.failed.instead_of(choice.grasp, restricted(observation, choice.objects,
+                                                                              choice.grasp), view, pose)
+            if grasp is not None:
+                return grasp, switched
+            skip |= {o.instance_id for o in choice.objects}
 
     def go_to_view(self, view: int) -> bool:
         """Move the camera to extra view ``view`` (1-based). False (logged) when the observation camera pose is not

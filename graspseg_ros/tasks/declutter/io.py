@@ -4,13 +4,14 @@ The same loop (`graspseg_ros.tasks.declutter.episode`) runs under ROS (`graspseg
 graph's services, actions and topics) and in-process (over the sim). Positions are metres; world poses are
 (position (3,), quaternion (4,) xyzw) of the camera optical frame. Times (``after_s``, `PerceptionSource.stage_ends`)
 are on the loop's clock, `time.monotonic` unless the loop is given another. A stage that does not answer raises
-`NodeFailure`: the episode then ends with ``node_failure``.
+`NodeFailure`: the episode then ends with ``node_failure``. A node that died and came back is told apart
+(`NodeRestarted`, `GoalLost`, `WorldLost`; docs/declutter.md, "When a node dies").
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol, Sequence
+from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
@@ -25,7 +26,56 @@ RECORDED_FIELDS: dict[str, tuple[str, ...]] = {"segmentation": ("seeding",), "vi
 
 
 class NodeFailure(RuntimeError):
-    """A stage did not answer in time (its node died or hangs); the message names it."""
+    """A stage did not answer in time (its node died or hangs); the message names it. ``reason``: the failure reason
+    recorded for an attempt it cut short."""
+
+    reason = "no_result"
+
+
+class NodeRestarted(NodeFailure):
+    """The arm died before it took the grasp goal and is back: no attempt was made; the task captures again."""
+
+    reason = "node_restarted"
+
+
+class GoalLost(NodeFailure):
+    """The arm died while it executed the grasp and is back: the attempt was made, its outcome is unknown (recorded
+    once, as failed); the episode goes on."""
+
+    reason = "goal_lost"
+
+
+class WorldLost(NodeFailure):
+    """The world restarted (the sim node died and came back with a scene of its own): the episode's scene is gone,
+    so the episode ends; the next episode's reset makes a new one."""
+
+    reason = "world_lost"
+
+
+# Which process runs a node: ids of its processes (e.g. DDS participants) seen now, per node name.
+Incarnations = Mapping[str, frozenset[str]]
+RESTARTED, GONE = "restarted", "gone"
+
+
+def node_changes(known: Incarnations, now: Incarnations) -> dict[str, str]:
+    """The nodes of ``known`` not run by a known process any more: ``restarted`` (a new process runs it, so the
+    known one died, even while the dead one is still listed) or ``gone`` (none runs it). A node without a known
+    process (never seen) has no change."""
+    changes: dict[str, str] = {}
+    for name, processes in known.items():
+        current = now.get(name, frozenset())
+        if not processes:
+            continue
+        if current - processes:
+            changes[name] = RESTARTED
+        elif not current:
+            changes[name] = GONE
+    return changes
+
+
+def describe_changes(changes: Mapping[str, str]) -> str:
+    """``'arm_execution restarted, sim_bridge gone'``."""
+    return ", ".join(f"{name} {change}" for name, change in sorted(changes.items()))
 
 
 @dataclass(frozen=True)
@@ -106,7 +156,8 @@ class World(Protocol):
 
     def objects(self, after_s: float | None = None) -> Sequence[WorldObject] | None:
         """The ground-truth objects, from a state observed after the loop-clock time ``after_s`` where one comes
-        soon (else the last known); ``after_s`` None: the last known at once. None: no ground truth."""
+        soon (else the last known); ``after_s`` None: the last known at once. None: no ground truth. Never raises
+        `WorldLost` (the last state of a lost world is what its last attempt is counted on)."""
 
     def instance_labels(self, capture: Capture) -> np.ndarray | None:
         """The ground-truth instance image ``[H, W]`` of ``capture`` (labels of `WorldObject`); None: unknown."""

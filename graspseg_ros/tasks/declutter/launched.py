@@ -130,7 +130,8 @@ def run_folder_name(scenario: Scenario, methods: MethodSet) -> str:
 
 @dataclass
 class RunOutcome:
-    """One launched run: the launcher's exit code, its run folder and what it measured."""
+    """One launched run: the launcher's exit code, its run folder, what it measured and the nodes the launcher
+    respawned (name -> respawns, those respawned only)."""
 
     returncode: int
     run_dir: Path
@@ -139,6 +140,7 @@ class RunOutcome:
     attempts: list
     wall_time_s: float
     error: str = ""
+    restarts: dict[str, int] = field(default_factory=dict)
 
 
 class _LineFilter(io.TextIOBase):
@@ -196,9 +198,10 @@ def run_declutter(scenario: Scenario, methods: MethodSet, episodes: int, out_dir
     if not error and graph.failures:
         error = "; ".join(f.reason for f in graph.failures)
     wall = time.monotonic() - started
+    restarts = {name: n for name, n in graph.restart_counts().items() if n}
     try:
         eps, atts = load_run_folder(run_dir)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         return RunOutcome(code or 1, run_dir, episode_metrics([], []), [], [], wall,
-                          error or f"no results in {run_dir}: {exc}")
-    return RunOutcome(code, run_dir, episode_metrics(eps, atts), eps, atts, wall, error)
+                          error or f"no results in {run_dir}: {exc}", restarts)
+    return RunOutcome(code, run_dir, episode_metrics(eps, atts), eps, atts, wall, error, restarts)

@@ -29,6 +29,9 @@ STUCK_IN_HAND = "stuck_in_hand"
 # reached the object, so the pile is as it was. Such a grasp is not tried again from the same view, and by default
 # it does not count towards the consecutive-failure stop (it still counts as an attempt, and against GSR).
 PLANNING_FAILURES = ("no_ik", "unreachable")
+# Failures of the system, not of the grasp (a node died with the attempt in flight: `io.NodeFailure` and its kinds):
+# counted as attempts and against GSR, but neither towards the consecutive-failure stop nor against the object.
+SYSTEM_FAILURES = ("no_result", "goal_lost", "world_lost")
 # Failures after which the same grasp is not tried again from the same view: the planning failures, and a finger or
 # the palm touching something on the way down (the arm stops on contact and backs off, so the pile is as it was and
 # the same approach meets the same obstacle). After the others (empty_grasp, slips) the pile has changed.
@@ -203,13 +206,15 @@ class EpisodeTracker:
 
     def record(self, success: bool, failure_reason: str = "") -> None:
         """One attempt's outcome. A planning failure (PLANNING_FAILURES) leaves the consecutive-failure count as it
-        was unless ``limits.planning_failures_end_episode``."""
+        was unless ``limits.planning_failures_end_episode``; a system failure (SYSTEM_FAILURES) always does."""
         self.attempts += 1
         self.outcomes.append(bool(success))
         self.object_in_hand = failure_reason == STUCK_IN_HAND
         if success:
             self.successes += 1
             self.consecutive_failures = 0
+        elif failure_reason in SYSTEM_FAILURES:
+            pass
         elif failure_reason not in PLANNING_FAILURES or self.limits.planning_failures_end_episode:
             self.consecutive_failures += 1
 
