@@ -232,3 +232,19 @@ def test_write_benchmark_report(tmp_path, log) -> None:
     assert csv_rows[0]["methods"] == "grasping=ggcnn"
     with pytest.raises(ValueError, match="label"):
         write_benchmark_report(tmp_path, [{"metrics": {}}])
+
+
+def test_contact_sheets_come_in_pages_and_full_pages_are_not_built_again(tmp_path, monkeypatch) -> None:
+    import graspseg_ros.tasks.declutter.figures as figures
+
+    attempts = [_attempt(0, n, n % 3 != 0) for n in range(1, 61)]
+    built: list[int] = []
+    real = figures.write_contact_sheet
+    monkeypatch.setattr(figures, "write_contact_sheet",
+                        lambda path, folder, page, *args: (built.append(len(page)), real(path, folder, page, *args)))
+    paths = figures.write_contact_sheets(tmp_path, attempts)
+    assert [p.name for p in paths] == ["contact_sheet.png", "contact_sheet_p02.png", "contact_sheet_p03.png"]
+    assert built == [25, 25, 10] and all(p.is_file() for p in paths)
+    built.clear()
+    figures.write_contact_sheets(tmp_path, attempts + [_attempt(1, 1, True)])
+    assert built == [11]  # only the last page, which changed

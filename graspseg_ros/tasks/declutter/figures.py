@@ -169,6 +169,27 @@ def write_contact_sheet(path: str | Path, folder: str | Path, attempts: Sequence
         raise OSError(f"could not write {path}")
 
 
+def contact_sheet_page_name(page: int, first: str = "contact_sheet.png") -> str:
+    """The file of page ``page`` (0-based) of the contact sheets: ``first``, then ``contact_sheet_p02.png``, ..."""
+    stem, dot, ext = first.rpartition(".")
+    return first if page == 0 else f"{stem}_p{page + 1:02d}{dot}{ext}"
+
+
+def write_contact_sheets(folder: str | Path, attempts: Sequence[AttemptRecord], first: str = "contact_sheet.png",
+                         page_rows: int = 25, row_height: int = 160) -> list[Path]:
+    """The contact sheet in pages of ``page_rows`` attempts (`contact_sheet_page_name`), in ``folder``. Attempts are
+    only ever appended, so a full page that is already on disk is left as it is: each call builds at most the pages
+    that changed, and the memory it takes does not grow with the run. The paths of every page."""
+    root = Path(folder)
+    pages = max(1, -(-len(attempts) // page_rows))
+    paths = [root / contact_sheet_page_name(k, first) for k in range(pages)]
+    for k, path in enumerate(paths):
+        if k < pages - 1 and path.is_file():
+            continue
+        write_contact_sheet(path, root, attempts[k * page_rows:(k + 1) * page_rows], row_height, page_rows)
+    return paths
+
+
 def _figure(width_in: float, height_in: float) -> Any:
     """A matplotlib Figure drawn by the Agg canvas (no pyplot, no global backend state)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from graspseg_ros.tasks.declutter.figures import (plot_benchmark, plot_stage_times, plot_success_per_attempt,
-                                                  write_contact_sheet)
+                                                  write_contact_sheets)
 from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord, episode_metrics, json_safe
 from graspseg_ros.tasks.declutter.tables import (attempts_markdown, episodes_markdown, markdown_table,
                                                  metrics_markdown, write_attempts_csv, write_benchmark_csv)
@@ -36,7 +36,7 @@ def write_run_folder(folder: str | Path, episodes: Sequence[EpisodeRecord], atte
     Files: summary.json ({'title', 'metrics', 'episodes', 'attempts'}, strict JSON with NaN as null),
     attempts.csv (:func:`write_attempts_csv`), summary.md (metrics table, one row per episode, one per attempt),
     success_per_attempt.png, stage_times.png and contact_sheet.png (from the attempts' images, paths relative to
-    ``folder``; missing images are skipped with a warning). Every file is written even for an empty run.
+    ``folder``; missing images are skipped with a warning; 25 attempts a page, then contact_sheet_p02.png, ...). Every file is written even for an empty run.
     """
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)
@@ -52,7 +52,7 @@ def write_run_folder(folder: str | Path, episodes: Sequence[EpisodeRecord], atte
     (root / SUMMARY_MD).write_text("\n".join(md), encoding="utf-8")
     plot_success_per_attempt(root / SUCCESS_PLOT, attempts, title)
     plot_stage_times(root / STAGE_PLOT, attempts, title)
-    write_contact_sheet(root / CONTACT_SHEET, root, attempts)
+    write_contact_sheets(root, attempts, CONTACT_SHEET)
     return metrics
 
 
