@@ -114,6 +114,7 @@ EXPECTED_REASONS = {
     "REASON_TIMEOUT": "timeout",
     "REASON_INVALID_GOAL": "invalid_goal",
     "REASON_STUCK_IN_HAND": "stuck_in_hand",
+    "REASON_CANCELED": "canceled",
 }
 
 
