@@ -1,5 +1,5 @@
 """What the declutter task does when a node dies, without ROS: which process runs a node (`io.node_changes`,
-`declutter_io.NodeWatch` over a fake graph) and the episode loop over a fake cell whose arm loses a goal, restarts
+`node_watch.NodeWatch` over a fake graph) and the episode loop over a fake cell whose arm loses a goal, restarts
 before taking one, or whose world restarts (docs/declutter.md, "When a node dies")."""
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from graspseg_nodes import declutter_io
-from graspseg_nodes.declutter_io import NodeWatch, reply_topic
+from graspseg_nodes import node_watch
+from graspseg_nodes.node_watch import NodeWatch, reply_topic
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.episode import DeclutterTask
@@ -45,7 +45,7 @@ class FakeGraph:
 
 
 def test_the_watch_tells_processes_apart_by_participant(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(declutter_io, "WATCH_PERIOD_S", 0.0)
+    monkeypatch.setattr(node_watch, "WATCH_PERIOD_S", 0.0)
     graph = FakeGraph()
     graph.writers["/rosout"] = [("arm_execution", _gid(1, 1)), ("other", _gid(9, 1))]
     watch = NodeWatch(graph, ["arm_execution", "sim_bridge"])  # type: ignore[arg-type]
