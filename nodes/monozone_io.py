@@ -25,6 +25,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from graspseg_interfaces.action import MoveCamera
+from graspseg_nodes.camera_info_store import CameraInfoStore, camera_info_qos
 from graspseg_nodes.conversions import (InputError, depth_frame, image_array, match_stamp, pose_arrays, pose_msg,
                                         printed_stamp, remember)
 from graspseg_nodes.io_settings import ImageInputConfig
@@ -64,12 +65,14 @@ class RosCameraIO:
     def __init__(self, node: Node, config: MonozoneIOConfig, group: CallbackGroup) -> None:
         self.node, self.config = node, config
         self._lock = threading.Lock()
-        self._info: CameraInfo | None = None
+        self._infos = CameraInfoStore(lambda message, key=None: node.get_logger().warn(message,
+                                                                                        throttle_duration_sec=5.0))
         self._stores: dict[str, OrderedDict[float, Any]] = {k: OrderedDict() for k in ("depth", "pose", "instances")}
         sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         node.create_subscription(Image, contract.DEPTH_IMAGE, lambda m: self._keep("depth", m), sensor,
                                  callback_group=group)
-        node.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, sensor, callback_group=group)
+        node.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_info, camera_info_qos(),
+                                 callback_group=group)
         node.create_subscription(PoseStamped, contract.CAMERA_POSE, lambda m: self._keep("pose", m), 5,
                                  callback_group=group)
         node.create_subscription(Image, contract.SEG_INSTANCES, lambda m: self._keep("instances", m), sensor,
@@ -78,7 +81,14 @@ class RosCameraIO:
         self.move_client = ActionClient(node, MoveCamera, contract.MOVE_CAMERA, callback_group=group)
 
     def _on_info(self, msg: CameraInfo) -> None:
-        self._info = msg
+        with self._lock:
+            self._infos.add(msg)
+
+    def _complete(self, stamp: float, keys: tuple[str, ...]) -> bool:
+        """Whether the capture of ``stamp`` has all its messages and a CameraInfo of its stamp or size."""
+        with self._lock:
+            return all(stamp in self._stores[k] for k in keys) and self._infos.find(self._stores["depth"][stamp]) \
+                is not None
 
     def _keep(self, key: str, msg: Any) -> None:
         with self._lock:
@@ -96,18 +106,19 @@ class RosCameraIO:
         while True:
             stamp = self._take()
             wait = min(cfg.recapture_after_s, max(deadline - time.monotonic(), 0.1))
-            if _wait(lambda: all(stamp in self._stores[k] for k in keys), wait):
+            if _wait(lambda: self._complete(stamp, keys), wait):
                 break
             if time.monotonic() >= deadline:
-                missing = [k for k in keys if stamp not in self._stores[k]]
+                missing = [k for k in keys if stamp not in self._stores[k]] or ["a camera_info of its stamp or size"]
                 raise CameraIOError(f"capture {stamp:.3f} incomplete after {cfg.capture_timeout_s:.0f} s (missing "
                                     f"{missing})")
             self.node.get_logger().warn(f"capture {stamp:.3f} incomplete after {wait:.0f} s: capturing again")
         with self._lock:
             depth_msg, pose = self._stores["depth"][stamp], self._stores["pose"][stamp]
             labels_msg = self._stores["instances"].get(stamp) if with_labels else None
+            info = self._infos.find(depth_msg)
         try:
-            metres, intr = depth_frame(depth_msg, self._info, cfg.max_image_pixels)
+            metres, intr = depth_frame(depth_msg, info, cfg.max_image_pixels)
         except InputError as exc:
             raise CameraIOError(f"depth frame: {exc}") from None
         labels = None if labels_msg is None else np.array(image_array(labels_msg)).astype(np.int32)
