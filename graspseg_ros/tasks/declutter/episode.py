@@ -16,6 +16,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from graspseg_ros.runtime.memory import release_free_memory
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.failures import FailedGrasps
 from graspseg_ros.tasks.declutter.figures import save_attempt_images
@@ -77,8 +78,10 @@ class DeclutterTask:
     # ------------------------------------------------------------------------------------------------ run
     def write(self) -> dict:
         sc = self.scenario
-        return write_run_folder(self.run_dir, self.episodes, self.attempts,
-                                title=f"declutter {sc.name}: {sc.num_objects} objects, {sc.split} split")
+        metrics = write_run_folder(self.run_dir, self.episodes, self.attempts,
+                                   title=f"declutter {sc.name}: {sc.num_objects} objects, {sc.split} split")
+        release_free_memory()  # the folder's files are built whole from every record: do not keep that peak
+        return metrics
 
     def run(self) -> int:
         """Every episode, writing the run folder after each; 1 if an episode ended in a node failure."""
