@@ -14,14 +14,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray
 from graspseg_nodes.camera_info_store import CameraInfoStore
 from graspseg_nodes.capture_client import spin_until
-from graspseg_nodes.conversions import (InputError, camera_info_msg, grasp_msg, header, image_msg, remember,
+from graspseg_nodes.conversions import (InputError, camera_info_msg, header, image_msg, remember,
                                         time_seconds)
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
-from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.launch import graph_from_dict
+from matching_scenes import INTR, grasp, matching_inputs, scene
 
-INTR = CameraIntrinsics.realsense_d435(160, 120)
 BIG = CameraIntrinsics.realsense_d435(320, 240)
 
 
@@ -85,22 +84,6 @@ def test_remember_tells_of_each_entry_that_ages_out_unpaired():
 
 
 # ----------------------------------------------------------------------------------------------------- through topics
-def scene() -> tuple[np.ndarray, np.ndarray]:
-    """Table at 0.6 m; object 1 alone on the left, objects 2 and 3 side by side on the right (as test_matching_node)."""
-    depth = np.full((120, 160), 0.6, np.float32)
-    labels = np.zeros((120, 160), np.uint16)
-    for label, (r0, r1, c0, c1), z in ((1, (40, 70, 20, 40), 0.55), (2, (40, 70, 90, 110), 0.56),
-                                       (3, (40, 70, 111, 131), 0.54)):
-        labels[r0:r1, c0:c1] = label
-        depth[r0:r1, c0:c1] = z
-    return depth, labels
-
-
-def grasp(u: float, v: float, angle: float, width: float, quality: float, hdr) -> Grasp:
-    return grasp_msg(GraspRectangle(u, v, angle, width, 8.0, quality), (0.0, 0.0, 0.55), (1.0, 0.0, 0.0, 0.0),
-                     0.03, quality, -1, hdr)
-
-
 def good_candidates(hdr) -> list[Grasp]:
     """On object 1 (isolated, selected), across 2 with a jaw on 3 (rejected), and on object 3."""
     return [grasp(30, 55, 0.0, 26, 0.6, hdr), grasp(100, 55, 0.0, 26, 0.9, hdr),
@@ -128,12 +111,7 @@ def matcher(module_domain_id, launch_graph):
         s.node.create_subscription(ObjectGraspsArray, contract.GRASPS_PER_OBJECT, got["objects"].append, 5)
         s.node.create_subscription(Grasp, contract.GRASP_SELECTED, got["selected"].append, 5)
         s.node.create_subscription(Log, "/rosout", got["logs"].append, 50)
-        pubs = {"grasps": s.node.create_publisher(GraspArray, contract.GRASP_CANDIDATES, 5),
-                "labels": s.node.create_publisher(Image, contract.SEG_INSTANCES, 10),
-                "depth": s.node.create_publisher(Image, contract.DEPTH_IMAGE, 5),
-                "info": s.node.create_publisher(CameraInfo, contract.DEPTH_INFO, 5)}
-        assert spin_until(None, lambda: all(p.get_subscription_count() > 0 for p in pubs.values()), 60.0,
-                          s.executor), "matching node did not come up"
+        pubs = matching_inputs(s.node, s.executor)
         s.graph.wait_for_output("object_grasp_matching ready", node="object_grasp_matching", timeout=30.0)
         yield s, pubs, got
 
