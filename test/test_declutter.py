@@ -485,6 +485,8 @@ def test_an_object_that_keeps_failing_waits_for_the_others_then_is_set_aside(tmp
     assert executed[0] == "ball" and set(executed[1:4]) == {"box", "can", "cup"}  # the others before a retry
     assert executed.count("ball") == 3 and executed[-1] == "ball"
     assert episode.stop_reason == STOP_NO_GRASP and episode.objects_removed == 3
+    (ball,) = episode.objects_left
+    assert ball["name"] == "ball" and ball["why"] == "set aside after 3 failures"
     (given_up,) = episode.objects_given_up
     assert given_up["attempts"] == [1, 5, 6] and given_up["failure_reasons"] == ["empty_grasp"] * 3
     assert given_up["y"] == pytest.approx(0.15, abs=0.01)  # tracked as it rolled, to where it was last seen
@@ -547,6 +549,7 @@ def test_ground_truth_counts_the_objects_carried_into_the_bin_and_names_those_le
     (episode,) = task.episodes
     assert io.calls[0] == ("reset", 0) and episode.objects_present == 2 and episode.objects_removed == 1
     assert [o["name"] for o in episode.objects_left] == ["slab"] and episode.objects_left_graspable == 1
+    assert episode.objects_left[0]["why"] == "no grasp from any view"
     assert task.attempts[0].objects_on_table_before == 2 and task.attempts[0].objects_on_table_after == 1
 
 

@@ -74,7 +74,7 @@ def test_records_validate_and_round_trip_dicts() -> None:
         AttemptRecord.from_dict({"episode": 1, "attempt": 1, "bogus": 3})
     slab = {"name": "slab", "footprint_width_m": np.float32(0.125), "x": 0.5, "y": -0.1}
     episode = EpisodeRecord(1, objects_present=2, stop_reason="no_grasp", objects_left=[slab])
-    assert episode.to_dict()["objects_left"] == [{"name": "slab", "footprint_width_m": 0.125, "x": 0.5, "y": -0.1}]
+    assert episode.to_dict()["objects_left"] == [{"name": "slab", "footprint_width_m": 0.125, "x": 0.5, "y": -0.1, "why": ""}]
     assert EpisodeRecord.from_dict(episode.to_dict()) == episode
     with pytest.raises(ValueError, match="stop_reason"):
         EpisodeRecord(1, stop_reason="bored")

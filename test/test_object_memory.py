@@ -9,7 +9,7 @@ import pytest
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.tasks.declutter.io import Capture, Observation, SeenObject, TaskGrasp
 from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, axis_difference, choose_object,
-                                                        closing_axis_angle)
+                                                        closing_axis_angle, why_left)
 
 DOWN = (np.array([0.45, 0.0, 0.6]), np.array([1.0, 0.0, 0.0, 0.0]))  # a camera looking straight down
 
@@ -136,3 +136,12 @@ def test_axis_angles_are_undirected_and_in_the_world():
     # axis is (-0.5, -0.87, 0), at -120 deg = 60 deg as an undirected axis; without a pose, in the camera: 120 deg
     assert math.degrees(closing_axis_angle(grasp(1, yaw_deg=30), DOWN)) == pytest.approx(60.0)
     assert math.degrees(closing_axis_angle(grasp(1, yaw_deg=30), None)) == pytest.approx(120.0)
+
+
+def test_why_an_object_was_left():
+    tracks = ObjectTracks(0.04, 0.15, 1)
+    ball = tracks.observe(observation(seen(1, (0.45, 0.0))), DOWN)[1]
+    tracks.record(ball, 1, False, "empty_grasp", 0.0)
+    assert why_left((0.46, 0.01, 0.02), 0.035, 0.065, tracks.given_up()) == "set aside after 1 failure"
+    assert why_left((0.30, 0.10, 0.02), 0.14, 0.065, tracks.given_up()) == "wider than the hand opens"
+    assert why_left((0.30, 0.10, 0.02), 0.04, 0.065, tracks.given_up()) == "no grasp from any view"

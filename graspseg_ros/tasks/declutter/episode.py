@@ -22,7 +22,8 @@ from graspseg_ros.tasks.declutter.failures import FailedGrasps
 from graspseg_ros.tasks.declutter.figures import save_attempt_images
 from graspseg_ros.tasks.declutter.io import (Arm, Capture, GoalLost, NodeFailure, NodeRestarted, Observation,
                                              PerceptionSource, TaskGrasp, ViewAligner, World, WorldLost, WorldObject)
-from graspseg_ros.tasks.declutter.object_memory import ObjectTracks, choose_object, closing_axis_angle, restricted
+from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, choose_object, closing_axis_angle, restricted,
+                                                        why_left)
 from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord
 from graspseg_ros.tasks.declutter.report import write_run_folder
 from graspseg_ros.tasks.declutter.rules import (PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE,
@@ -95,9 +96,9 @@ class DeclutterTask:
                 f"{record.objects_removed}/{record.objects_present} objects removed "
                 f"({record.objects_left_graspable} graspable ones left), {record.wall_time_s:.0f} s")
             if record.objects_left:
-                self.log.info("left on the table (footprint width, at world x, y): " + ", ".join(
-                    f"{o['name']} {100 * o['footprint_width_m']:.1f} cm at ({o['x']:+.2f}, {o['y']:+.2f}) m"
-                    for o in record.objects_left))
+                self.log.info("left on the table (footprint width, at world x, y: why): " + ", ".join(
+                    f"{o['name']} {100 * o['footprint_width_m']:.1f} cm at ({o['x']:+.2f}, {o['y']:+.2f}) m: "
+                    f"{o['why']}" for o in record.objects_left))
             if record.stop_reason == STOP_NODE_FAILURE:
                 code = 1
                 if not (self.world_lost and self.config.reset_scene and self.world is not None):
@@ -120,13 +121,20 @@ class DeclutterTask:
         return census([o.label for o in objects], positions.reshape(-1, 3), self.table, self.bin), objects
 
     def objects_left(self, end: tuple[ObjectCensus, Sequence[WorldObject]]) -> list[dict[str, Any]]:
-        """Name, horizontal footprint width (m) and world x, y (m) of each object still on the table."""
+        """Name, horizontal footprint width (m), world x, y (m) and why (`object_memory.why_left`) of each object
+        still on the table."""
         on_table = set(end[0].on_table)
-        return [{"name": o.name or f"label {int(o.label)}", "x": float(o.position[0]), "y": float(o.position[1]),
-                 "footprint_width_m": float(footprint_width(o.local_aabb_min, o.local_aabb_max,
-                                                            np.asarray(o.position, float),
-                                                            np.asarray(o.quaternion_xyzw, float)))}
-                for o in end[1] if int(o.label) in on_table]
+        given_up = self.tracks.given_up()
+        out = []
+        for o in end[1]:
+            if int(o.label) not in on_table:
+                continue
+            width = float(footprint_width(o.local_aabb_min, o.local_aabb_max, np.asarray(o.position, float),
+                                          np.asarray(o.quaternion_xyzw, float)))
+            out.append({"name": o.name or f"label {int(o.label)}", "x": float(o.position[0]),
+                        "y": float(o.position[1]), "footprint_width_m": width,
+                        "why": why_left(o.position, width, float(self.config.graspable_width_m), given_up)})
+        return out
 
     def object_name(self, capture: Capture, u: float, v: float) -> str:
         """Name of the ground-truth object under pixel (u, v) of ``capture`` ('' unknown)."""

@@ -186,3 +186,15 @@ def choose_object(observation: Observation, tracks: dict[int, TrackedObject], se
 def restricted(observation: Observation, objects: Sequence[SeenObject], grasp: TaskGrasp) -> Observation:
     """``observation`` with only ``objects`` and ``grasp`` as its selection."""
     return Observation(observation.capture, tuple(objects), grasp)
+
+
+def why_left(xy: Sequence[float], footprint_width_m: float, graspable_width_m: float,
+             given_up: Sequence[TrackedObject], radius_m: float = 0.05) -> str:
+    """Why an object was still on the table at the end (world x, y in m; the ground truth's footprint): set aside
+    (a set-aside object within ``radius_m``), too wide for a top-down grasp, or else no grasp from any view."""
+    for track in given_up:
+        if float(np.hypot(*(np.asarray(xy[:2], float) - track.position[:2]))) <= radius_m:
+            return f"set aside after {track.failures} failure{'' if track.failures == 1 else 's'}"
+    if footprint_width_m > graspable_width_m:
+        return "wider than the hand opens"
+    return "no grasp from any view"

@@ -202,7 +202,8 @@ class EpisodeRecord(_Record):
     objects_left_graspable: int = -1  # objects still on the table at the end that a top-down grasp could hold
     #   (ground truth: a horizontal footprint width within the hand's opening); -1 = not known
     objects_left: list[dict[str, Any]] = field(default_factory=list)  # each object still on the table at the end
-    #   (ground truth): {"name", "footprint_width_m" (horizontal, m), "x", "y" (world, m)}; empty when not known
+    #   (ground truth): {"name", "footprint_width_m" (horizontal, m), "x", "y" (world, m), "why"}; empty when not
+    #   known
     objects_given_up: list[dict[str, Any]] = field(default_factory=list)  # each object the task set aside after
     #   failing on it (object_memory.TrackedObject.report): {"object", "x", "y", "z" (world, m; camera frame where
     #   the camera pose is unknown), "attempts" (numbers), "failure_reasons"}
@@ -210,8 +211,8 @@ class EpisodeRecord(_Record):
     def __post_init__(self) -> None:
         self.episode = int(self.episode)
         self.objects_left_graspable = int(self.objects_left_graspable)
-        self.objects_left = [{"name": str(o["name"]), **{k: float_or_nan(o[k]) for k in LEFT_OBJECT_FIELDS}}
-                             for o in self.objects_left]
+        self.objects_left = [{"name": str(o["name"]), **{k: float_or_nan(o[k]) for k in LEFT_OBJECT_FIELDS},
+                              "why": str(o.get("why", ""))} for o in self.objects_left]
         self.objects_given_up = [dict(o) for o in self.objects_given_up]
         self.scenario = dict(self.scenario)
         self.methods = {str(k): str(v) for k, v in dict(self.methods).items()}

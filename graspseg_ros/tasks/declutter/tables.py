@@ -81,12 +81,13 @@ def metrics_markdown(metrics: Mapping[str, Any]) -> str:
 
 def episodes_markdown(episodes: Sequence[EpisodeRecord]) -> str:
     """A Markdown table with one row per episode: its seed, stop reason, counts and the objects left on the table
-    (name, footprint width, world x, y), when known."""
+    (name, footprint width, world x, y and why), when known."""
     header = ("ep", "seed", "stop", "attempts", "successes", "removed / present", "left on the table")
     body = [(e.episode, e.scenario.get("seed", ""), e.stop_reason, e.attempts, e.successes,
              f"{e.objects_removed} / {e.objects_present}",
              ", ".join(f"{o['name']} {fmt(100.0 * o['footprint_width_m'], 1)} cm at ({fmt(o['x'])}, {fmt(o['y'])})"
-                       for o in e.objects_left) or "-") for e in episodes]
+                       + (f" ({o['why']})" if o.get("why") else "") for o in e.objects_left) or "-")
+            for e in episodes]
     return _md_table(header, body)
 
 
