@@ -26,6 +26,9 @@ from graspseg_ros.arm.joint_history import JointHistory
 from graspseg_ros.arm.trajectories import JointPath
 
 
+STATE_QUEUE = 200  # joint and gripper states kept for the callbacks: 4 s at 50 Hz
+
+
 class RosArmIO:
     """The arm's topics on ``node``; ``arm_joints`` in the kinematics' order."""
 
@@ -38,8 +41,10 @@ class RosArmIO:
         self._gripper: GripperReading | None = None
         self.contacts = ContactLog()
         self._objects: SimObjectArray | None = None
-        node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, 20, callback_group=group)
-        node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, 10, callback_group=group)
+        # every state counts (the joint history, the contact log): queues for a burst of a sim that runs ahead
+        node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, STATE_QUEUE, callback_group=group)
+        node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, STATE_QUEUE,
+                                 callback_group=group)
         node.create_subscription(SimObjectArray, contract.GT_OBJECTS, self._on_objects, 5, callback_group=group)
         self.pub_trajectory = node.create_publisher(JointTrajectory, contract.ARM_TRAJECTORY, 10)
         self.pub_gripper = node.create_publisher(GripperCommand, contract.GRIPPER_COMMAND, 10)
