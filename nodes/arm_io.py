@@ -26,7 +26,7 @@ from graspseg_ros.arm.joint_history import JointHistory
 from graspseg_ros.arm.trajectories import JointPath
 
 
-STATE_QUEUE = 200  # joint and gripper states kept for the callbacks: 4 s at 50 Hz
+GRIPPER_QUEUE = 200  # gripper states kept for the callbacks: 4 s at 50 Hz
 
 
 class RosArmIO:
@@ -41,9 +41,10 @@ class RosArmIO:
         self._gripper: GripperReading | None = None
         self.contacts = ContactLog()
         self._objects: SimObjectArray | None = None
-        # every state counts (the joint history, the contact log): queues for a burst of a sim that runs ahead
-        node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, STATE_QUEUE, callback_group=group)
-        node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, STATE_QUEUE,
+        # a short joint queue keeps the newest state fresh when a sim runs ahead (older ones may drop: the history
+        # interpolates); every gripper reading counts (the contact log), so its queue holds a burst
+        node.create_subscription(JointState, contract.JOINT_STATES, self._on_joints, 20, callback_group=group)
+        node.create_subscription(GripperState, contract.GRIPPER_STATE, self._on_gripper, GRIPPER_QUEUE,
                                  callback_group=group)
         node.create_subscription(SimObjectArray, contract.GT_OBJECTS, self._on_objects, 5, callback_group=group)
         self.pub_trajectory = node.create_publisher(JointTrajectory, contract.ARM_TRAJECTORY, 10)

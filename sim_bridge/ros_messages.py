@@ -22,7 +22,7 @@ from sim_bridge.rendering import Capture
 from sim_bridge.simulation import Simulation
 from sim_bridge.trajectory import JointTrajectorySpec, TrajectoryPoint
 
-STATE_QUEUE = 200  # joint and gripper states kept for late readers: 4 s at 50 Hz
+GRIPPER_QUEUE = 200  # gripper states kept for a slow reader: 4 s at 50 Hz
 OVERHEAD_FRAME = "overhead_camera_optical_frame"
 OVERHEAD_TOPICS = ("/overhead_camera/color/image_raw", "/overhead_camera/depth/image_raw",
                    "/overhead_camera/color/camera_info")
@@ -64,9 +64,9 @@ class SimPublishers:
         self.pose = pub(PoseStamped, contract.CAMERA_POSE, reliable)
         self.instances = pub(Image, contract.GT_INSTANCES, reliable)
         self.objects = pub(SimObjectArray, contract.GT_OBJECTS, reliable)
-        # states are small and every one counts downstream (the arm's joint history and contact log)
-        self.joints = pub(JointState, contract.JOINT_STATES, STATE_QUEUE)
-        self.gripper = pub(GripperState, contract.GRIPPER_STATE, STATE_QUEUE)
+        self.joints = pub(JointState, contract.JOINT_STATES, 10)
+        # every gripper reading counts downstream (the arm's contact log): a slow reader must not lose one
+        self.gripper = pub(GripperState, contract.GRIPPER_STATE, GRIPPER_QUEUE)
         self.clock = pub(Clock, contract.CLOCK, 10)
         self.overhead: tuple[Any, ...] | None = None
         if overhead:
