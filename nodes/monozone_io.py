@@ -29,6 +29,7 @@ from graspseg_nodes.camera_info_store import CameraInfoStore, camera_info_qos
 from graspseg_nodes.conversions import (InputError, depth_frame, image_array, match_stamp, pose_arrays, pose_msg,
                                         printed_stamp, remember)
 from graspseg_nodes.io_settings import ImageInputConfig
+from graspseg_nodes.runner import ThrottledWarnings
 from graspseg_ros import contract
 from graspseg_ros.mcigp.aligner import CameraIOError
 from graspseg_ros.perception.frame import Frame
@@ -65,8 +66,7 @@ class RosCameraIO:
     def __init__(self, node: Node, config: MonozoneIOConfig, group: CallbackGroup) -> None:
         self.node, self.config = node, config
         self._lock = threading.Lock()
-        self._infos = CameraInfoStore(lambda message, key=None: node.get_logger().warn(message,
-                                                                                        throttle_duration_sec=5.0))
+        self._infos = CameraInfoStore(ThrottledWarnings(node))
         self._stores: dict[str, OrderedDict[float, Any]] = {k: OrderedDict() for k in ("depth", "pose", "instances")}
         sensor = QoSProfile(depth=2, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         node.create_subscription(Image, contract.DEPTH_IMAGE, lambda m: self._keep("depth", m), sensor,

@@ -20,7 +20,7 @@ LIGHT_BALL = {"radius": 0.0175, "mass": 0.003, "friction": 0.15}  # m, kg
 
 
 def write_light_ball_pile(folder: Path | str, seed: int = 7, boxes: int = 14) -> list[Path]:
-    """``boxes`` boxes (narrow side 2.5-5.5 cm, 5-20 dag) and the light ball as URDFs in ``folder``; the paths."""
+    """``boxes`` boxes (narrow side 2.5-5.5 cm, 50-200 g) and the light ball as URDFs in ``folder``; the paths."""
     out = Path(folder)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)

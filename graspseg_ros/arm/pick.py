@@ -219,14 +219,14 @@ class Arm:
                                    f"(max joint error {np.max(np.abs(q - goal)):.3f} rad)")
             self.io.sleep(POLL_S)
 
-    def _contact_shortfall(self, grasp: Pose, since: float, reached: bool) -> float:
-        """How far before the grasp pose (m, along the approach) the fingers first touched something since
-        ``since``; 0 without a contact. Read at the first touch's stamp, so a contact seen late still counts where it
-        began; where the joint history no longer holds that stamp, at the stop (a stopped approach) or 0."""
+    def _contact_shortfall(self, grasp: Pose, onset: float | None, reached: bool) -> float:
+        """How far before the grasp pose (m, along the approach) the fingers first touched something, at stamp
+        ``onset`` (None: no contact; 0 then unless the approach stopped short). Read at the first touch's stamp, so a
+        contact seen late still counts where it began; where the joint history no longer holds that stamp, at the
+        stop (a stopped approach) or 0."""
         def depth(q: np.ndarray) -> float:
             return float(np.dot(grasp.position - self.kin.fk(q).position, grasp.rotation()[:, 2]))
 
-        onset = self.io.first_contact_since(since)
         if onset is not None:  # the joint states can lag the gripper's (another topic): let them reach the onset
             for _ in range(JOINT_LAG_POLLS):
                 if self.io.joint_state()[0] >= onset:
@@ -345,8 +345,9 @@ class Arm:
             if exc.reason != failures.REASON_TIMEOUT or self.io.first_contact_since(approach_start) is None:
                 raise
             reached = False
-        shortfall = self._contact_shortfall(grasp, approach_start, reached)
-        if not reached or self.io.first_contact_since(approach_start) is not None:
+        onset = self.io.first_contact_since(approach_start)
+        shortfall = self._contact_shortfall(grasp, onset, reached)
+        if not reached or onset is not None:
             self.log.info(f"approach: {'stopped' if not reached else 'reached the grasp'}, first contact "
                           f"{shortfall * 100:.1f} cm before the grasp pose")
         if shortfall > cfg.early_contact_distance_m:

@@ -81,7 +81,6 @@ class ObjectTracks:
             return {}
         centres = np.array([c for _, c in seen])
         world = transform_points(centres, *pose) if pose is not None else centres
-        world = np.asarray(world, float).reshape(-1, 3)
         out: dict[int, TrackedObject] = {}
         taken: set[int] = set()
         # the others first: the object of the last failure is the one likely to have moved, and a neighbour now
@@ -99,11 +98,9 @@ class ObjectTracks:
                     out[seen[k][0]] = group[j]
         for k, (instance_id, _) in enumerate(seen):
             if k not in taken:
-                track = TrackedObject(key=self._next_key, position=world[k].copy())
+                out[instance_id] = TrackedObject(key=self._next_key, position=world[k])
                 self._next_key += 1
-                self.tracks.append(track)
-                out[instance_id] = track
-        for k, (instance_id, _) in enumerate(seen):
+                self.tracks.append(out[instance_id])
             out[instance_id].position = world[k].copy()
         # a track that holds no failure lives for one observation only: kept longer, the track of an object that
         # was taken away or hidden would claim whatever comes to lie where it was (a rolling ball, say)
