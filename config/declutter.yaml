@@ -6,8 +6,8 @@
     scenario: mid  # named scene (graspseg_ros.tasks.declutter.rules.SCENARIOS) (mid | high | dense | packed | pile)
     scene_type: ""  # layout (pile, packed); '' = the scenario's
     num_objects: 0  # 0 = the scenario's
-    split: ""  # object split (train, val, test, all); '' = the scenario's (test)
-    object_source: ""  # object set (mixed, random_urdfs, primitives, dir); '' = the scenario's (mixed)
+    split: ""  # object split (train, val, test, novel, all); '' = the scenario's (test)
+    object_source: ""  # object set (random_urdfs, primitives, mixed, dir, household, mixed_household); '' = the scenario's (mixed)
     objects_dir: ""  # folder of object URDFs with object_source dir
     robot: panda  # recorded with the results (the sim's and the arm's own robot decide) (panda | ur5)
     seed: 0  # episode i uses seed + i

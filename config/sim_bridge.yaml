@@ -37,8 +37,8 @@
       type: pile  # dropped heap or upright and separated (pile | packed)
       num_objects: 10  # objects asked for (1..100)
       seed: 0  # object choice and placement
-      source: mixed  # the object catalogue (random_urdfs | primitives | mixed | dir)
-      split: train  # the catalogue's split (train | val | test | all)
+      source: mixed  # the object catalogue (random_urdfs | primitives | mixed | dir | household | mixed_household)
+      split: train  # the catalogue's split (train | val | test | novel | all)
       objects_dir: ""  # folder searched for *.urdf when source = dir
       random_urdf_scale: 0.6  # scale of pybullet's random_urdfs
       settle_time_s: 2.0  # sim time to let a pile come to rest

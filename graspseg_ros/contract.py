@@ -40,6 +40,11 @@ DEPTH_OPTICAL_FRAME = CAMERA_OPTICAL_FRAME  # depth is published aligned to colo
 TCP_FRAME = "graspseg_tcp"  # grasp frame: +z approach, +y jaw-closing axis, origin between the finger pads
 
 # Encodings.
+# The sim's object sets (ResetScene.object_source / split; docs/household_objects.md): 'novel' is the household
+# categories held out of train / val / test.
+OBJECT_SOURCES = ("random_urdfs", "primitives", "mixed", "dir", "household", "mixed_household")
+OBJECT_SPLITS = ("train", "val", "test", "novel", "all")
+
 COLOR_ENCODING = "rgb8"
 DEPTH_ENCODING = "32FC1"  # metres, NaN where invalid (16UC1 millimetres, 0 = invalid, is accepted by every consumer)
 DEPTH_ENCODINGS_ACCEPTED = ("32FC1", "16UC1", "mono16")

@@ -1,12 +1,15 @@
-"""Object sets for the simulated scenes: pybullet_data's random_urdfs, procedural primitives, or a directory of URDFs.
+"""Object sets for the simulated scenes: pybullet_data's random_urdfs, procedural primitives, procedural household
+objects (``sim_bridge.household``, docs/household_objects.md), or a directory of URDFs.
 
-Every object has a stable key (``random_urdfs/042``, ``primitives/0137``, ``dir/<path relative to objects_dir>``) and a
-train / val / test split derived from a SHA-256 of that key, so splits agree across machines and Python versions.
+Every object has a stable key (``random_urdfs/042``, ``primitives/0137``, ``household/bowl/0003``,
+``dir/<path relative to objects_dir>``) and a train / val / test split derived from a SHA-256 of that key, so splits
+agree across machines and Python versions; household objects of the held-out categories form the split 'novel'.
 
 Sizes: pybullet_data's ``random_urdfs`` are blobs of about 10-19 cm along their longest axis (median bounding box
 about 10 x 11 x 10 cm; measured on pybullet 3.2.7), too big for an 8 cm parallel gripper and for packing 100 of them
 on a table. They are therefore loaded with ``globalScaling = random_urdf_scale`` (default 0.6, giving about 6-11 cm,
-median narrow side about 5 cm). Primitives are generated at graspable sizes directly; ``dir`` objects are used as is.
+median narrow side about 5 cm). Primitives and household objects are generated at graspable sizes directly (household
+URDFs on demand, in their cache folder); ``dir`` objects are used as is.
 """
 from __future__ import annotations
 
@@ -15,22 +18,27 @@ import functools
 import hashlib
 import os
 import struct
+import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 import pybullet as p
 import pybullet_data
 
-SOURCES = ("random_urdfs", "primitives", "mixed", "dir")
+from graspseg_ros import contract
+
+SOURCES = contract.OBJECT_SOURCES
 SPLITS = ("train", "val", "test")
-SPLIT_CHOICES = SPLITS + ("all",)
+SPLIT_CHOICES = contract.OBJECT_SPLITS
 PRIMITIVE_SHAPES = ("box", "cylinder", "sphere", "capsule")
 NUM_RANDOM_URDFS = 1000
 
 # Contact parameters given to every spawned object. Bullet multiplies the lateral friction of the two bodies (the
 # table keeps pybullet's default 1.0); the rolling / spinning friction (m) make spheres and cylinders come to rest.
+# 'dir' and household URDFs that declare a <contact><lateral_friction> keep theirs; pybullet_data's random_urdfs all
+# declare the same generic 1.0 and get LATERAL_FRICTION like the primitives.
 LATERAL_FRICTION = 0.9
 ROLLING_FRICTION = 0.002
 SPINNING_FRICTION = 0.002
@@ -93,7 +101,7 @@ class PrimitiveParams:
         return cyl + (4.0 / 3.0 * np.pi * radius ** 3 if self.shape == "capsule" else 0.0)
 
 
-def _unit_floats(key: str, n: int) -> list[float]:
+def unit_floats(key: str, n: int) -> list[float]:
     """n numbers in [0, 1) derived from SHA-256 of ``key`` (stable everywhere)."""
     out: list[float] = []
     counter = 0
@@ -116,7 +124,7 @@ def primitive_params(index: int) -> PrimitiveParams:
     """
     if int(index) != index or index < 0:
         raise ValueError(f"primitive index must be a non-negative integer, got {index}")
-    t = _unit_floats(f"primitive/{int(index)}", 11)
+    t = unit_floats(f"primitive/{int(index)}", 11)
     shape = PRIMITIVE_SHAPES[next(i for i, c in enumerate(_SHAPE_CUMULATIVE) if t[0] < c)]
     if shape == "box":
         sizes = [_lerp(t[1], _NARROW_RANGE), _lerp(t[2], _WIDE_RANGE), _lerp(t[3], _WIDE_RANGE)]
@@ -141,8 +149,9 @@ def primitive_params(index: int) -> PrimitiveParams:
 class ObjectSpec:
     """One catalogue entry: what to spawn and where it came from.
 
-    key: stable id; source: 'random_urdfs' | 'primitives' | 'dir'; split: 'train' | 'val' | 'test';
-    urdf_path: the URDF file (None for primitives); primitive: the shape (None for URDFs);
+    key: stable id; source: 'random_urdfs' | 'primitives' | 'household' | 'dir'; split: 'train' | 'val' | 'test'
+    ('novel' for household objects of held-out categories); urdf_path: the URDF file (None for primitives; for
+    household objects its place in the cache, written on first spawn); primitive: the shape (None for URDFs);
     scale: uniform scale applied when spawning (URDF globalScaling, or multiplied into the primitive dims).
     """
 
@@ -191,6 +200,17 @@ def _primitive_specs(count: int) -> list[ObjectSpec]:
     return specs
 
 
+def _household_specs(per_category: int, household_dir: str | Path | None) -> list[ObjectSpec]:
+    from sim_bridge.household.catalog import default_root, household_split, instance_keys
+    from sim_bridge.household.files import urdf_path
+
+    if int(per_category) != per_category or per_category < 0:
+        raise ValueError(f"num_household_per_category must be a non-negative integer, got {per_category}")
+    root = default_root() if household_dir is None or str(household_dir) == "" else Path(household_dir).expanduser()
+    return [ObjectSpec(key, "household", household_split(key), urdf_path(root, key), None, 1.0)
+            for key in instance_keys(int(per_category))]
+
+
 def _dir_specs(objects_dir: str | Path | None) -> list[ObjectSpec]:
     if objects_dir is None or str(objects_dir) == "":
         raise ValueError("object source 'dir' needs objects_dir")
@@ -215,11 +235,15 @@ class ObjectCatalog:
 
     @classmethod
     def from_source(cls, source: str, split: str = "train", objects_dir: str | Path | None = None,
-                    random_urdf_scale: float = 0.6, num_primitives: int = 1000) -> "ObjectCatalog":
-        """Build the catalogue of one source ('random_urdfs' | 'primitives' | 'mixed' | 'dir') and split.
+                    random_urdf_scale: float = 0.6, num_primitives: int = 1000, num_household_per_category: int = 40,
+                    household_dir: str | Path | None = None) -> "ObjectCatalog":
+        """Build the catalogue of one source and split.
 
-        ``split`` is 'train' | 'val' | 'test' | 'all'. 'dir' takes every ``*.urdf`` below ``objects_dir``
-        (recursively). Raises ValueError for unknown names, a missing / empty directory, or an empty split.
+        source: 'random_urdfs' | 'primitives' | 'mixed' (both) | 'household' | 'mixed_household' (all three) | 'dir'.
+        ``split`` is 'train' | 'val' | 'test' | 'novel' (household objects of held-out categories) | 'all'. 'dir'
+        takes every ``*.urdf`` below ``objects_dir`` (recursively); 'household' takes instances 0..N-1 of every
+        category, their URDFs in ``household_dir`` (default ``$GRASPSEG_HOUSEHOLD_DIR`` or the user cache).
+        Raises ValueError for unknown names, a missing / empty directory, or an empty split.
         """
         if source not in SOURCES:
             raise ValueError(f"object source {source!r} is not one of {SOURCES}")
@@ -228,10 +252,12 @@ class ObjectCatalog:
         if not (np.isfinite(random_urdf_scale) and random_urdf_scale > 0):
             raise ValueError(f"random_urdf_scale must be > 0, got {random_urdf_scale}")
         specs: list[ObjectSpec] = []
-        if source in ("random_urdfs", "mixed"):
+        if source in ("random_urdfs", "mixed", "mixed_household"):
             specs += _random_urdf_specs(float(random_urdf_scale))
-        if source in ("primitives", "mixed"):
+        if source in ("primitives", "mixed", "mixed_household"):
             specs += _primitive_specs(int(num_primitives))
+        if source in ("household", "mixed_household"):
+            specs += _household_specs(num_household_per_category, household_dir)
         if source == "dir":
             specs += _dir_specs(objects_dir)
         if split != "all":
@@ -288,19 +314,43 @@ def _primitive_shapes(client: int, prim: PrimitiveParams, scale: float) -> tuple
     return col, vis
 
 
-def set_object_friction(client: int, body_id: int) -> None:
-    """Give every link of a body the standard object friction (lateral, rolling, spinning)."""
+@functools.lru_cache(maxsize=4096)
+def declared_lateral_friction(urdf_path: str) -> dict[str, float]:
+    """Link name -> the ``<contact><lateral_friction value=...>`` that a URDF file declares for it (links that
+    declare none are absent). ValueError for a file that is not readable URDF."""
+    try:
+        root = ElementTree.parse(urdf_path).getroot()
+        declared = {}
+        for link in root.iter("link"):
+            element = link.find("contact/lateral_friction")
+            if element is not None and element.get("value") is not None:
+                declared[str(link.get("name"))] = float(element.get("value", ""))
+        return declared
+    except (OSError, ElementTree.ParseError, ValueError) as exc:
+        raise ValueError(f"cannot read the contact friction of URDF {urdf_path}: {exc}") from exc
+
+
+def set_object_friction(client: int, body_id: int, declared: Mapping[str, float] | None = None) -> None:
+    """Give every link of a body the standard object friction (lateral, rolling, spinning); a link named in
+    ``declared`` (link name -> lateral friction, see :func:`declared_lateral_friction`) keeps that lateral value."""
+    declared = declared or {}
     for link in range(-1, p.getNumJoints(body_id, physicsClientId=client)):
-        p.changeDynamics(body_id, link, lateralFriction=LATERAL_FRICTION, rollingFriction=ROLLING_FRICTION,
-                         spinningFriction=SPINNING_FRICTION, physicsClientId=client)
+        if link == -1:
+            name = p.getBodyInfo(body_id, physicsClientId=client)[0].decode()
+        else:
+            name = p.getJointInfo(body_id, link, physicsClientId=client)[12].decode()
+        p.changeDynamics(body_id, link, lateralFriction=declared.get(name, LATERAL_FRICTION),
+                         rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION, physicsClientId=client)
 
 
 def spawn_object(client: int, spec: ObjectSpec, position: Sequence[float],
                  orientation_xyzw: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> int:
     """Create the object's body at a world pose (base frame position m, quaternion xyzw); returns the body id.
 
-    URDFs are loaded with ``globalScaling = spec.scale`` (inertia computed by pybullet from the collision shapes);
-    primitives are built from collision + visual shapes with their mass and colour. Friction: see module constants.
+    URDFs are loaded with ``globalScaling = spec.scale`` (inertia computed by pybullet from the collision shapes,
+    except for household objects, which bring the inertia of their mesh); primitives are built from collision +
+    visual shapes with their mass and colour. A household object whose URDF is missing is generated first (into its
+    cache folder, see ``sim_bridge.household``). Friction: see module constants.
     """
     pos = [float(v) for v in position]
     orn = [float(v) for v in orientation_xyzw]
@@ -312,16 +362,38 @@ def spawn_object(client: int, spec: ObjectSpec, position: Sequence[float],
                                  baseVisualShapeIndex=vis, basePosition=pos, baseOrientation=orn,
                                  physicsClientId=client)
     elif spec.urdf_path is not None:
+        flags = 0
+        if spec.source == "household":
+            _ensure_household_urdf(spec)
+            flags = p.URDF_USE_INERTIA_FROM_FILE
         if not os.path.isfile(spec.urdf_path):
             raise FileNotFoundError(f"URDF of {spec.key} not found: {spec.urdf_path}")
         body = p.loadURDF(str(spec.urdf_path), basePosition=pos, baseOrientation=orn, globalScaling=spec.scale,
-                          physicsClientId=client)
+                          flags=flags, physicsClientId=client)
     else:
         raise ValueError(f"object spec {spec.key} has neither a URDF nor a primitive")
     if body < 0:
         raise RuntimeError(f"pybullet could not spawn {spec.key}")
-    set_object_friction(client, body)
+    if spec.source == "household" and spec.scale != 1.0:  # the file's inertia is not scaled by pybullet
+        inertia = p.getDynamicsInfo(body, -1, physicsClientId=client)[2]
+        p.changeDynamics(body, -1, localInertiaDiagonal=[v * spec.scale ** 2 for v in inertia],
+                         physicsClientId=client)
+    keeps_own = spec.urdf_path is not None and spec.source in ("dir", "household")
+    set_object_friction(client, body, declared_lateral_friction(str(spec.urdf_path)) if keeps_own else None)
     return body
+
+
+def _ensure_household_urdf(spec: ObjectSpec) -> None:
+    """Generate a household object's files into the cache folder its spec points at, if they are missing."""
+    from sim_bridge.household.files import build_object, urdf_path
+
+    path = Path(str(spec.urdf_path))
+    if path.is_file():
+        return
+    root = path.parents[2]
+    if urdf_path(root, spec.key) != path:
+        raise ValueError(f"household spec {spec.key} points at {path}, not at its place in a cache folder")
+    build_object(spec.key, root)
 
 
 def body_aabb(client: int, body_id: int) -> tuple[np.ndarray, np.ndarray]:
@@ -337,9 +409,14 @@ def body_aabb(client: int, body_id: int) -> tuple[np.ndarray, np.ndarray]:
 def rest_width(spec: ObjectSpec) -> float:
     """The middle side (m) of the object's bounding box in its own frame, at its scale: how wide the narrower
     horizontal side is when the object lies on its largest face, its most stable pose. URDFs are measured once
-    in a private DIRECT client (an upper bound for meshes not aligned with their frame)."""
+    in a private DIRECT client (an upper bound for meshes not aligned with their frame); household objects from
+    their mesh alone, without files."""
     if spec.primitive is not None:
         return float(sorted(spec.primitive.full_size())[1] * spec.scale)
+    if spec.source == "household":
+        from sim_bridge.household.catalog import household_extents
+
+        return float(sorted(household_extents(spec.key))[1] * spec.scale)
     if spec.urdf_path is None:
         raise ValueError(f"object spec {spec.key} has neither a URDF nor a primitive")
     return _urdf_rest_width(str(spec.urdf_path), float(spec.scale))

@@ -17,6 +17,7 @@ from typing import Mapping
 import numpy as np
 import pybullet as p
 
+from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.depth_noise import DepthNoiseParams, noisy_depth
 from sim_bridge.objects import body_aabb
@@ -30,8 +31,8 @@ LOG = logging.getLogger(__name__)
 
 PHYSICS_RATE_HZ = 240.0
 SCENE_TYPES = ("pile", "packed")
-OBJECT_SOURCES = ("random_urdfs", "primitives", "mixed", "dir")
-SPLITS = ("train", "val", "test", "all")
+OBJECT_SOURCES = contract.OBJECT_SOURCES
+SPLITS = contract.OBJECT_SPLITS
 MAX_OBJECTS = 100
 
 

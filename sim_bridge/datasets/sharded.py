@@ -24,11 +24,11 @@ import numpy as np
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.segmentation import data as sd
 from sim_bridge.datasets.worker_pool import exit_on_sigterm, spawn_pool
+from sim_bridge.objects import SOURCES, SPLIT_CHOICES
 
 LOG = logging.getLogger(__name__)
 
-SOURCE_CHOICES = ("mixed", "random_urdfs", "primitives", "dir")
-SPLIT_CHOICES = ("train", "val", "test", "all")
+SOURCE_CHOICES = SOURCES
 
 
 def scene_rng(seed: int, scene_index: int, salt: int) -> np.random.Generator:

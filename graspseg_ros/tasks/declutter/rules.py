@@ -13,6 +13,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from graspseg_ros import contract
+
 STOP_TABLE_CLEAR = "table_clear"
 STOP_NO_GRASP = "no_grasp"
 STOP_CONSECUTIVE_FAILURES = "consecutive_failures"
@@ -42,8 +44,8 @@ NO_RETRY_FAILURES = PLANNING_FAILURES + ("collision_on_approach",)
 PILE_DEPENDENT_FAILURES = ("collision_on_approach",)
 
 SCENE_TYPES = ("pile", "packed")
-SPLITS = ("train", "val", "test", "all")
-SOURCES = ("mixed", "random_urdfs", "primitives", "dir")
+SPLITS = contract.OBJECT_SPLITS
+SOURCES = contract.OBJECT_SOURCES
 ROBOTS = ("panda", "ur5")
 
 # m: the widest object side the Panda hand grips from above: its opening (graspseg_ros.gripper.PANDA_HAND) less the
