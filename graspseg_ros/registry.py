@@ -25,7 +25,7 @@ STAGES: dict[str, str] = {
 }
 
 METHOD_MODULES: dict[str, tuple[str, ...]] = {
-    "segmentation": ("graspseg_ros.segmentation.methods",),
+    "segmentation": ("graspseg_ros.segmentation.methods", "graspseg_ros.segmentation.refined"),
     "grasp_detection": ("graspseg_ros.grasping.methods",),
     "matching": ("graspseg_ros.matching.methods",),
     "selection": ("graspseg_ros.matching.methods", "graspseg_ros.matching.largest_first"),

@@ -7,7 +7,8 @@ import pytest
 
 from graspseg_ros.segmentation.model import TABLE, SegmentationUNet, UNetConfig
 from graspseg_ros.segmentation.segmenter import FastUOISSegmenter
-from graspseg_ros.segmentation.table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
+from graspseg_ros.segmentation.table_plane import (Plane, TablePlaneConfig, enclosed_by_instance, fill_holes,
+                                                    fit_table_plane, off_table)
 
 
 def tilted_plane_points(n: int, rng: np.random.Generator, noise_m: float = 0.001) -> tuple[np.ndarray, np.ndarray,
@@ -135,3 +136,108 @@ def test_fit_on_an_organised_cloud_with_a_mask():
     assert fit_table_plane(xyz, TablePlaneConfig(min_points=100), mask=np.zeros_like(labels, bool)) is None
     with pytest.raises(ValueError, match="mask"):
         fit_table_plane(xyz, mask=labels[:-1] == 0)
+
+
+def bowl_scene(gap: bool = False) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The table z = 0.6 seen straight down with a bowl-like object: a ring wall (radius 8-12 px, 5 cm high) around
+    an inner bottom 3 mm above the table; the net's label covers the bowl and spills 2 px onto the table. With
+    ``gap`` the wall is open on one side (a C), so it encloses nothing."""
+    h, w = 48, 64
+    xyz = np.zeros((h, w, 3), np.float32)
+    xyz[..., 0], xyz[..., 1] = np.meshgrid(np.linspace(-0.2, 0.2, w), np.linspace(-0.15, 0.15, h))
+    xyz[..., 2] = 0.6
+    yy, xx = np.mgrid[:h, :w]
+    radius = np.hypot(yy - 24, xx - 30)
+    parts = {"wall": (radius >= 8) & (radius <= 12), "bottom": radius < 8, "spill": (radius > 12) & (radius <= 14)}
+    if gap:
+        parts["wall"] &= ~((abs(yy - 24) <= 2) & (xx > 30))
+    xyz[parts["wall"], 2] = 0.55
+    xyz[parts["bottom"], 2] = 0.597
+    labels = (radius <= 14).astype(np.uint16)
+    return xyz, labels, parts
+
+
+TABLE_AT_60CM = Plane(np.array([0.0, 0.0, 1.0]), -0.6)
+
+
+def test_an_instances_enclosed_inner_bottom_is_kept_and_its_spill_removed():
+    xyz, labels, parts = bowl_scene()
+    mask = labels > 0
+    kept = off_table(xyz, mask, TABLE_AT_60CM, 0.005, labels)
+    assert np.array_equal(kept, parts["wall"] | parts["bottom"])  # the inner bottom stays, the spill goes
+    today = off_table(xyz, mask, TABLE_AT_60CM, 0.005)  # without the instances: every near pixel goes
+    assert np.array_equal(today, parts["wall"])
+
+
+def test_an_open_wall_encloses_nothing():
+    xyz, labels, parts = bowl_scene(gap=True)
+    kept = off_table(xyz, labels > 0, TABLE_AT_60CM, 0.005, labels)
+    assert np.array_equal(kept, parts["wall"])
+
+
+def test_enclosure_is_per_instance():
+    """A flat false instance lying inside the bowl's hole is not enclosed by its own pixels: it goes; the bowl keeps
+    its bottom around it."""
+    xyz, labels, parts = bowl_scene()
+    labels[22:27, 28:33] = 2  # inside the inner bottom
+    kept = off_table(xyz, labels > 0, TABLE_AT_60CM, 0.005, labels)
+    assert not kept[labels == 2].any()
+    assert np.array_equal(kept, (parts["wall"] | parts["bottom"]) & (labels == 1))
+    assert not enclosed_by_instance(labels, np.zeros_like(kept)).any()
+
+
+def test_fill_holes_closes_a_wall_with_diagonal_steps():
+    ring = np.zeros((7, 7), bool)
+    for r, c in [(1, 3), (2, 2), (3, 1), (4, 2), (5, 3), (4, 4), (3, 5), (2, 4)]:  # a diamond: 8-connected only
+        ring[r, c] = True
+    filled = fill_holes(ring)
+    assert filled[3, 3] and filled[2, 3] and filled[3, 2] and not filled[0, 0]
+    assert np.array_equal(filled & ~ring, np.isin(np.arange(49).reshape(7, 7), [17, 23, 24, 25, 31]))
+    assert np.array_equal(fill_holes(np.zeros((3, 3), bool)), np.zeros((3, 3), bool))
+
+
+def test_off_table_checks_the_labels():
+    xyz, labels, _ = bowl_scene()
+    with pytest.raises(ValueError, match="same"):
+        off_table(xyz, labels > 0, TABLE_AT_60CM, 0.005, labels[:-1])
+    with pytest.raises(ValueError, match="integer"):
+        enclosed_by_instance(labels.astype(np.float32), labels > 0)
+
+
+@pytest.mark.parametrize("keep_enclosed", [True, False])
+def test_segment_keeps_the_inner_bottom_unless_told_not_to(keep_enclosed):
+    """segment() with a network that labels the whole bowl plus a spill: the table step keeps the inner bottom with
+    keep_enclosed (the default), and removes it as before without."""
+    from graspseg_ros.segmentation.model import OBJECT
+    from graspseg_ros.segmentation.segmenter import NetworkOutput
+
+    model = SegmentationUNet(UNetConfig(base_channels=8, depth=3, groups=4, max_channels=32))
+    xyz, labels, parts = bowl_scene()
+    seg = FastUOISSegmenter(model, inference_size=(64, 48), threads=None, warmup_runs=0, min_cluster_fraction=None,
+                            table_plane=TablePlaneConfig(min_points=100, keep_enclosed=keep_enclosed))
+    bowl = labels > 0
+    centre = xyz[bowl].mean(axis=0)
+
+    def fake_network(small: np.ndarray) -> NetworkOutput:
+        semantic = np.where(bowl, OBJECT, TABLE).astype(np.uint8)
+        offsets = np.where(bowl[..., None], centre - small, 0.0).astype(np.float32)
+        return NetworkOutput(small, semantic, offsets, bowl.copy())
+
+    seg.run_network = fake_network
+    result = seg.segment(xyz)
+    assert result.num_instances == 1
+    expected = parts["wall"] | parts["bottom"] if keep_enclosed else parts["wall"]
+    assert np.array_equal(result.labels > 0, expected)
+    assert (result.semantic[parts["bottom"]] == (OBJECT if keep_enclosed else TABLE)).all()
+
+
+def test_the_methods_setting_reaches_the_table_step(monkeypatch):
+    from graspseg_ros import registry
+    from graspseg_ros.segmentation import segmenter
+
+    made = {}
+    monkeypatch.setattr(segmenter, "FastUOISSegmenter", lambda *args, **kwargs: made.update(kwargs))
+    for value in (True, False):
+        registry.choice("segmentation", {"segmentation.table_keep_enclosed": value}).build()
+        assert made["table_plane"].keep_enclosed is value
+    assert TablePlaneConfig().keep_enclosed

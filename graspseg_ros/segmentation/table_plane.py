@@ -3,14 +3,18 @@ labels that lie on it (our addition to Fast UOIS, after the RANSAC table-plane b
 ../shared/seeds/sogd-object-grasp-alignment.txt).
 
 At a working resolution below the input's the net's object masks spill over onto the table, and label upsampling
-cannot take those pixels back; a point within ``margin_m`` of the plane is table, whatever the net says
-(docs/segmentation.md). Pure numpy; points are ``[N, 3]`` metres in any one frame (here the camera optical frame).
+cannot take those pixels back; a point within ``margin_m`` of the plane is table, whatever the net says, unless its
+own instance encloses it (``keep_enclosed``: the inner bottom of a bowl, plate or tray lies within a few millimetres
+of the table, inside the object's outline; the spill lies outside it). docs/segmentation.md. numpy and OpenCV;
+points are ``[N, 3]`` metres in any one frame (here the camera optical frame).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 
 @dataclass(frozen=True)
@@ -29,7 +33,8 @@ class Plane:
 
 @dataclass(frozen=True)
 class TablePlaneConfig:
-    """margin_m: object-labelled points closer than this to the table plane become background (0 = off).
+    """margin_m: object-labelled points closer than this to the table plane become background (0 = off), except,
+    with keep_enclosed, those their own instance's off-plane pixels surround (`enclosed_by_instance`).
     inlier_m: RANSAC inlier threshold. iterations: RANSAC hypotheses. max_points: the fit uses at most this many table
     points (a fixed-seed sample). min_points / min_inlier_fraction: fewer table points, or a best plane holding fewer
     of them, give no plane (and no removal). seed: of the sample and the hypotheses (the result is deterministic)."""
@@ -41,6 +46,7 @@ class TablePlaneConfig:
     min_points: int = 200
     min_inlier_fraction: float = 0.5
     seed: int = 0
+    keep_enclosed: bool = True
 
     def __post_init__(self) -> None:
         for name in ("margin_m", "inlier_m"):
@@ -105,14 +111,59 @@ def fit_table_plane(points: np.ndarray, config: TablePlaneConfig = TablePlaneCon
     return Plane(normal, offset, count)
 
 
-def off_table(xyz: np.ndarray, mask: np.ndarray, plane: Plane | None, margin_m: float) -> np.ndarray:
+def fill_holes(region: np.ndarray) -> np.ndarray:
+    """``region [H, W]`` bool with its holes filled: the pixels no 4-connected path of non-region pixels joins to
+    the image border (the complement's connectivity for an 8-connected region, so a wall with diagonal steps
+    still closes)."""
+    padded = np.zeros((region.shape[0] + 2, region.shape[1] + 2), np.uint8)
+    padded[1:-1, 1:-1] = region
+    cv2.floodFill(padded, None, (0, 0), 2, flags=4)  # the outside, reached from the padding
+    return padded[1:-1, 1:-1] != 2
+
+
+def enclosed_by_instance(labels: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """``[H, W]`` bool: the pixels of ``near`` inside the outline of their own instance's other pixels, i.e. of
+    ``labels [H, W]`` (0 = none) where the instance's pixels off ``near`` enclose them (`fill_holes` of that region
+    on the instance's bounding box). A bowl's inner bottom is enclosed by its rim; a mask spilling onto the table
+    lies outside its object's outline; an instance with no pixel off ``near`` encloses nothing."""
+    labels = np.asarray(labels)
+    if not np.issubdtype(labels.dtype, np.integer):
+        raise ValueError(f"labels must be an integer label map, got dtype {labels.dtype}")
+    near = np.asarray(near, dtype=bool)
+    out = np.zeros(labels.shape, bool)
+    candidates = near & (labels > 0)
+    if not candidates.any():
+        return out
+    which = np.flatnonzero(np.bincount(labels[candidates].ravel()))  # the instances with near pixels
+    boxes = ndimage.find_objects(labels, max_label=int(which[-1]))
+    for label in which:
+        box = boxes[label - 1]
+        if box is None:
+            continue
+        own = labels[box] == label
+        near_own = own & near[box]
+        rest = own & ~near_own
+        if not rest.any():
+            continue
+        out[box] |= near_own & fill_holes(rest)
+    return out
+
+
+def off_table(xyz: np.ndarray, mask: np.ndarray, plane: Plane | None, margin_m: float,
+              labels: np.ndarray | None = None) -> np.ndarray:
     """``mask`` without the pixels whose point of ``xyz [H, W, 3]`` lies within ``margin_m`` of ``plane`` (a copy;
-    unchanged when there is no plane or the margin is 0)."""
+    unchanged when there is no plane or the margin is 0). With ``labels [H, W]`` (the instances, > 0 where ``mask``
+    is), the near pixels an instance encloses stay (`enclosed_by_instance`)."""
     out = np.array(mask, dtype=bool, copy=True)
     if plane is None or margin_m <= 0 or not out.any():
         return out
     cloud = np.asarray(xyz, dtype=np.float32)
     # the whole image in one matrix-vector product: cheaper than gathering the masked points first
     near = (plane.distance(cloud.reshape(-1, 3)) < margin_m).reshape(out.shape)  # NaN points compare False: kept
+    near &= out
+    if labels is not None:
+        if np.shape(labels) != out.shape:
+            raise ValueError(f"labels {np.shape(labels)} and mask {out.shape} must have the same [H, W] shape")
+        near &= ~enclosed_by_instance(labels, near)
     out &= ~near
     return out
