@@ -34,7 +34,9 @@ TOOL_ENTRY_POINTS = [
     "graspseg-bench-ik = graspseg_benchmarks.ik:main",
     "graspseg-gen-uois = sim_bridge.datasets.uois:main",
     "graspseg-train-uois = graspseg_ros.segmentation.train:main",
+    "graspseg-train-refiner = graspseg_ros.segmentation.refinement_train:main",
     "graspseg-bench-segmentation = graspseg_benchmarks.segmentation:main",
+    "graspseg-bench-segmentation-methods = graspseg_benchmarks.segmentation_methods:main",
     "graspseg-gen-grasps = sim_bridge.datasets.grasp_labels:main",
     "graspseg-train-grasps = graspseg_ros.grasping.train:main",
     "graspseg-bench-grasping = graspseg_benchmarks.grasping:main",
@@ -57,6 +59,7 @@ setup(
                                             if not p.endswith(".last.pt"))),
     ],
     install_requires=["setuptools"],
+    extras_require={"ray": ["ray>=2.40"]},
     zip_safe=False,
     entry_points={"console_scripts": NODE_ENTRY_POINTS + TOOL_ENTRY_POINTS},
 )

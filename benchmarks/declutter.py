@@ -48,8 +48,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", default="mid", help=f"comma list of {sorted(SCENARIOS)}")
     parser.add_argument("--robots", default="panda", help="comma list of panda, ur5")
-    parser.add_argument("--split", default="test", help="object split: train | val | test | all")
-    parser.add_argument("--objects-dir", default="", help="folder of object URDFs instead of a built-in split")
+    parser.add_argument("--split", default="", help="object split: train | val | test | novel | all (default: test; "
+                                                    "all with --objects-dir)")
+    parser.add_argument("--source", default="", help="built-in object set: mixed (the scenarios' own), household, "
+                                                     "mixed_household, random_urdfs, primitives")
+    parser.add_argument("--objects-dir", default="", help="folder of object URDFs instead of a built-in set")
     parser.add_argument("--scene-type", default="", help="override the scenarios' layout: pile | packed")
     parser.add_argument("--num-objects", type=int, default=0, help="override the scenarios' object count")
     parser.add_argument("--max-rest-width", type=float, default=0.0,
@@ -90,8 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in [s.strip() for s in args.scenarios.split(",") if s.strip()]:
             for robot in [r.strip() for r in args.robots.split(",") if r.strip()]:
                 scenarios.append(scenario_from(
-                    name, robot=robot, split=args.split, seed=args.seed,
-                    object_source="dir" if args.objects_dir else None, objects_dir=args.objects_dir or None,
+                    name, robot=robot, split=args.split or ("all" if args.objects_dir else "test"), seed=args.seed,
+                    object_source="dir" if args.objects_dir else (args.source or None),
+                    objects_dir=args.objects_dir or None,
                     scene_type=args.scene_type or None, num_objects=args.num_objects or None,
                     max_rest_width=GRASPABLE_REST_WIDTH if args.graspable_only else args.max_rest_width))
         if args.rounds < 1:

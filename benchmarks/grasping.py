@@ -24,6 +24,7 @@ from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGH
 from graspseg_ros.grasping.methods import mask_geometry, net
 from graspseg_ros.perception.pipeline import PerceptionPipeline
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from sim_bridge.objects import SOURCES, SPLIT_CHOICES
 
 
 # The host's speed reference: this net on one 224 x 224 crop, timed in every run with physical trials. The host is
@@ -56,7 +57,15 @@ def trial_opening(grasp, gripper=PANDA_HAND) -> float:
     return gripper.opening_for(grasp.width_m)
 
 
-def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int) -> dict:
+def object_set(args: argparse.Namespace) -> dict:
+    """The object catalogue of the physical trials: ``--objects-dir`` (every URDF in it unless ``--split`` says
+    otherwise) or ``--source`` and ``--split`` (default: the test split)."""
+    if args.objects_dir:
+        return {"source": "dir", "objects_dir": str(args.objects_dir), "split": args.split or "all"}
+    return {"source": args.source, "split": args.split or "test"}
+
+
+def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int, objects: dict | None = None) -> dict:
     """The selected grasp of each of ``scenes`` fresh held-out scenes tried with the floating hand. Three passes: the
     scenes are built and rendered; ``pipeline`` (segmentation, grasp detection, matching and selection as the nodes
     are configured) runs on the views back to back, as the nodes run on a stream of frames, each stage timed
@@ -68,8 +77,8 @@ def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int) -> dic
     from sim_bridge.floating_gripper import GraspTester
     from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
-    labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, split="test",
-                                            shard_size=1))
+    labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=1, seed=seed, shard_size=1,
+                                            **(objects or {"split": "test"})))
     intr = labeler.intrinsics
     outcomes: dict[str, int] = {}
     timings: dict[str, list[float]] = {"segmentation": [], "grasp_detection": [], "matching": [], "total": []}
@@ -115,7 +124,8 @@ def physical_trials(pipeline: PerceptionPipeline, scenes: int, seed: int) -> dic
             "latency_ms": {k: stats(v) for k, v in timings.items()}}
 
 
-def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int = 2) -> dict:
+def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int = 2,
+                  objects: dict | None = None) -> dict:
     """Per object, the top-1 grasp of each detector (ground-truth instance, as the rectangle metric) tried with the
     floating hand in fresh held-out scenes of test-split objects; success = that object lifted and held through the
     shake. {method: {objects, success_rate, outcomes}}."""
@@ -124,7 +134,7 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
     from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=views_per_scene, seed=seed,
-                                            split="test", shard_size=views_per_scene))
+                                            shard_size=views_per_scene, **(objects or {"split": "test"})))
     tally = {name: {"objects": 0, "successes": 0, "outcomes": {}} for name in detectors}
     try:
         for scene in range(scenes):
@@ -227,6 +237,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--network-graph", default=None, choices=NETWORK_GRAPHS,
                         help="= --methods grasp_detection.network_graph=G, everywhere the net runs")
     add_methods_option(parser)
+    parser.add_argument("--source", default="mixed", choices=[s for s in SOURCES if s != "dir"],
+                        help="objects of the physical trials (the rectangle metric uses --labels)")
+    parser.add_argument("--split", default="", choices=("",) + tuple(SPLIT_CHOICES),
+                        help="their split (default: test; all with --objects-dir)")
+    parser.add_argument("--objects-dir", default=None, help="a folder of object URDFs for the physical trials")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     limit_blas_threads(1)  # as the nodes (graspseg_ros.runtime.cpu_threads)
@@ -267,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
                                             matcher, selector) for method in pipeline_methods}
     configured = pipeline_choices["net"].config
     results: dict = {"labels": None if args.no_rectangle else str(args.labels), "policy": args.policy,
+                     "physical_objects": object_set(args),
                      "weights": {"grasp_net": str(net_path),
                                  "segmentation": str(resolve_weights(segmentation.config.weights,
                                                                      DEFAULT_SEGMENTATION_WEIGHTS))},
@@ -303,7 +319,8 @@ def main(argv: list[str] | None = None) -> int:
           f"({per_crop['p90']:.1f} p90)", flush=True)
     if args.top1_scenes > 0:
         chosen = {"net": detector, "net_gco": with_gco, "mask_geometry": geometry}
-        top1 = results["physical_top1"] = physical_top1(chosen, args.top1_scenes, args.top1_seed)
+        top1 = results["physical_top1"] = physical_top1(chosen, args.top1_scenes, args.top1_seed,
+                                                        objects=object_set(args))
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
@@ -314,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
         reference_times = crop_times(reference)
     for method in pipeline_methods:
         ph = results["physical" if method == "net" else f"physical_{method}"] = physical_trials(
-            pipelines[method], args.scenes, args.seed)
+            pipelines[method], args.scenes, args.seed, objects=object_set(args))
         lat = ph["latency_ms"]
         print(f"[{method}] physical trials of the selected grasp in {ph['scenes']} held-out scenes: success "
               f"{100 * ph['success_rate']:.1f} % ({ph['outcomes']})")

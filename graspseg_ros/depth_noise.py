@@ -1,10 +1,11 @@
-"""Depth-sensor noise model used for sim-to-real training of unseen-object instance segmentation (UOIS).
+"""Depth-sensor noise models: the UOIS training noise, and an active-stereo (RealSense D435-like) sensor for evaluation.
 
 Written from the description in Xie et al. (UOIS-Net), which Fast UOIS also trains with (numpy + OpenCV): a
 multiplicative gamma noise on the whole depth image (`add_gamma_noise`: one factor of shape k and scale 1/k, mean 1,
 a global depth scale error) and a Gaussian-process-like noise (`gp_noise_field`: i.i.d. normal noise on a coarse grid
-upsampled bicubically, a smooth, spatially correlated field added to the valid points only). Invalid pixels (NaN, inf
-or <= 0 depth) stay invalid (NaN).
+upsampled bicubically, a smooth, spatially correlated field added to the valid points only). `add_stereo_noise`: depth
+error growing with the square of the distance, stereo shadows beside near edges, dropouts on depth steps and holes.
+Invalid pixels (NaN, inf or <= 0 depth) stay invalid (NaN).
 """
 from __future__ import annotations
 
@@ -100,3 +101,80 @@ def noisy_depth(depth: np.ndarray, rng: np.random.Generator, params: DepthNoiseP
         d = d + gp_noise_field(d.shape[0], d.shape[1], 1, rng, params)[..., 0]
     d[~valid | ~(d > 0)] = np.nan
     return d.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class StereoNoiseParams:
+    """An active-stereo sensor like the RealSense D435, for evaluation on clean rendered depth.
+
+    baseline_m: stereo baseline (D435: 50 mm). subpixel_px: RMS disparity error in the depth imager's own pixels
+    (D435 datasheet: <= 0.08 px), focal_px: that imager's focal length (D435 at 848x480: 424 px); the depth error is
+    ``z^2 * subpixel_px / (focal_px * baseline_m)``: 1.4 mm at 0.6 m, 3.8 mm at 1 m, whatever size the image has.
+    correlation_px: the noise is white noise smoothed over this many image pixels (block matching correlates it).
+    shadow: invalidate the pixels of a farther surface that the right imager cannot see past a nearer edge (the
+    band of missing depth left of every object). edge_dropout: chance a pixel on a depth step loses its depth.
+    hole_fraction: isolated pixels without depth. max_shift_px: the widest shadow band looked for.
+    """
+
+    baseline_m: float = 0.05
+    subpixel_px: float = 0.08
+    focal_px: float = 424.0
+    correlation_px: float = 2.0
+    shadow: bool = True
+    edge_step_m: float = 0.01
+    edge_dropout: float = 0.3
+    hole_fraction: float = 0.002
+    max_shift_px: int = 32
+
+    def __post_init__(self) -> None:
+        for name in ("baseline_m", "subpixel_px", "focal_px", "correlation_px", "edge_step_m"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.baseline_m == 0 or self.focal_px == 0:
+            raise ValueError("baseline_m and focal_px must be > 0")
+        for name in ("edge_dropout", "hole_fraction"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)!r}")
+        if int(self.max_shift_px) != self.max_shift_px or self.max_shift_px < 1:
+            raise ValueError(f"max_shift_px must be an int >= 1, got {self.max_shift_px!r}")
+
+
+def stereo_shadow(depth: np.ndarray, fx: float, baseline_m: float, max_shift_px: int) -> np.ndarray:
+    """Pixels (H, W bool) that the right imager of a stereo pair with this baseline cannot see: a pixel is shadowed
+    when a pixel up to ``max_shift_px`` to its right is nearer by more than the shift in disparity."""
+    d = _check_2d(depth).astype(np.float32)
+    disparity = np.where(_valid(d), np.float32(fx * baseline_m) / np.where(_valid(d), d, 1.0), 0.0)
+    shadow = np.zeros(d.shape, dtype=bool)
+    for shift in range(1, int(max_shift_px) + 1):
+        shadow[:, :-shift] |= disparity[:, shift:] - disparity[:, :-shift] > shift
+    return shadow
+
+
+def add_stereo_noise(depth: np.ndarray, fx: float, rng: np.random.Generator,
+                     params: StereoNoiseParams = StereoNoiseParams()) -> np.ndarray:
+    """Clean depth (H, W, metres) as an active-stereo camera would report it (`StereoNoiseParams`; ``fx``: the
+    image's focal length, px, for the shadow bands); float32 metres, NaN where invalid. Quantisation to millimetres
+    is the caller's (a 16UC1 image does it)."""
+    d = _check_2d(depth).astype(np.float64)
+    if not (np.isfinite(fx) and fx > 0):
+        raise ValueError(f"fx must be > 0 px, got {fx!r}")
+    valid = _valid(d)
+    white = rng.standard_normal(d.shape).astype(np.float32)
+    if params.correlation_px > 0:
+        white = cv2.GaussianBlur(white, (0, 0), params.correlation_px)
+        white /= max(float(white.std()), 1e-6)
+    safe = np.where(valid, d, 0.0)
+    noisy = safe + white * (safe ** 2 * params.subpixel_px / (params.focal_px * params.baseline_m))
+    invalid = ~valid
+    if params.shadow:
+        invalid |= stereo_shadow(np.where(valid, d, np.nan), fx, params.baseline_m, params.max_shift_px)
+    if params.edge_dropout > 0:
+        filled = np.where(valid, d, 0.0).astype(np.float32)
+        step = np.maximum(cv2.dilate(filled, np.ones((3, 3), np.uint8)) - filled,
+                          filled - cv2.erode(np.where(valid, filled, np.float32(1e3)), np.ones((3, 3), np.uint8)))
+        invalid |= (step > params.edge_step_m) & (rng.uniform(size=d.shape) < params.edge_dropout)
+    if params.hole_fraction > 0:
+        invalid |= rng.uniform(size=d.shape) < params.hole_fraction
+    noisy[invalid | ~(noisy > 0)] = np.nan
+    return noisy.astype(np.float32)

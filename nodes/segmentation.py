@@ -1,7 +1,7 @@
-"""ROS 2 node ``segmentation``: unseen-object instance segmentation from depth (Fast UOIS).
+"""ROS 2 node ``segmentation``: unseen-object instance segmentation (the registered method; Fast UOIS by default).
 
-Subscribes a depth image (32FC1 metres or 16UC1 millimetres), its CameraInfo and, optionally, the colour image for
-the overlay; publishes ``/segmentation/instances`` (mono16, 0 = not an object, 1..K, header copied from the depth)
+Subscribes a depth image (32FC1 metres or 16UC1 millimetres), its CameraInfo and, optionally, the colour image
+(rgb8 / bgr8 registered to the depth; the newest one) for the methods that use colour and for the overlay; publishes ``/segmentation/instances`` (mono16, 0 = not an object, 1..K, header copied from the depth)
 and ``/segmentation/overlay`` (rgb8). ``/segmentation/segment`` (graspseg_interfaces/SegmentDepth) segments one
 depth image on request. Subscriptions are best-effort so they connect to reliable and best-effort drivers alike;
 only the newest frame is kept, so a slow CPU drops frames instead of queueing them. A depth image is paired with the
@@ -68,7 +68,9 @@ class SegmentationNode(Node):
     def segment(self, depth: Image, info: CameraInfo | None) -> tuple[Image, SegmentationResult, np.ndarray]:
         """Instances of one depth frame as a mono16 image with the depth's header; raises InputError."""
         metres, intr = depth_frame(depth, info, self.max_pixels)
-        result = self.segmenter.segment_frame(Frame(metres, intr))
+        rgb = self._colour()
+        rgb = rgb if rgb is not None and rgb.shape[:2] == metres.shape else None  # colour not registered to depth
+        result = self.segmenter.segment_frame(Frame(metres, intr, rgb))
         return image_msg(result.labels, contract.INSTANCE_ENCODING, depth.header), result, metres
 
     def _on_depth(self, msg: Image) -> None:
@@ -88,16 +90,19 @@ class SegmentationNode(Node):
             self.pub_overlay.publish(image_msg(self._overlay(result.labels, metres), contract.COLOR_ENCODING,
                                                msg.header))
 
+    def _colour(self) -> np.ndarray | None:
+        """The newest colour image as rgb [H, W, 3] uint8, or None (none yet, another encoding, a broken one)."""
+        if self._color is None or self._color.encoding not in ("rgb8", "bgr8"):
+            return None
+        try:
+            rgb = np.array(image_array(self._color))
+        except ValueError:
+            return None
+        return np.ascontiguousarray(rgb[..., ::-1]) if self._color.encoding == "bgr8" else rgb
+
     def _overlay(self, labels: np.ndarray, metres: np.ndarray) -> np.ndarray:
-        background = None
-        if self._color is not None and self._color.encoding in ("rgb8", "bgr8"):
-            try:
-                background = np.array(image_array(self._color))
-                if self._color.encoding == "bgr8":
-                    background = background[..., ::-1]
-            except ValueError:
-                background = None
-        if background is None:
+        background = self._colour()
+        if background is None or background.shape[:2] != labels.shape:
             background = colourise_depth(metres)
         return instance_overlay(background, labels)
 

@@ -246,3 +246,19 @@ def test_dataset_horizontal_flip_is_a_mirrored_camera(tiny: Path) -> None:
     v_idx, u_idx = np.nonzero(valid)
     u = fx * xyz[0, v_idx, u_idx] / xyz[2, v_idx, u_idx] + cx
     np.testing.assert_allclose(u, u_idx, atol=1e-3)
+
+
+def test_dataset_stereo_views_are_filled_and_differ_from_the_plain_noise(tiny: Path) -> None:
+    from graspseg_ros.segmentation.data import stereo_camera_depth
+
+    view = load_view(tiny / "shard_00000.npz", 0)
+    holed = stereo_camera_depth(view.depth, view.intrinsics, np.random.default_rng(0))
+    assert np.isnan(holed).sum() > np.isnan(view.depth).sum()  # shadows and dropouts at the objects' edges
+    stereo = UOISDataset(tiny, train=True, seed=3, stereo_prob=1.0)[0]
+    plain = UOISDataset(tiny, train=True, seed=3)[0]
+    # the holes are filled as the segmenter fills them: every pixel with a clean point has an input point
+    assert torch.equal(stereo["valid"], plain["valid"])
+    assert not torch.allclose(stereo["xyz"], plain["xyz"])
+    torch.testing.assert_close(stereo["offsets"], plain["offsets"])
+    with pytest.raises(ValueError):
+        UOISDataset(tiny, stereo_prob=1.5)

@@ -22,7 +22,9 @@ import torch
 from torch.utils.data import Dataset
 
 from graspseg_ros.camera_model import CameraIntrinsics, backproject
-from graspseg_ros.depth_noise import DepthNoiseParams, add_gamma_noise, add_gp_noise_to_xyz
+from graspseg_ros.depth_noise import (DepthNoiseParams, StereoNoiseParams, add_gamma_noise, add_gp_noise_to_xyz,
+                                     add_stereo_noise)
+from graspseg_ros.segmentation.model import fill_invalid_nearest
 
 BACKGROUND = 0
 TABLE = 1
@@ -112,6 +114,14 @@ def noisy_xyz(depth: np.ndarray, intrinsics: CameraIntrinsics, rng: np.random.Ge
     ``depth`` is (H, W) optical Z in metres; returns (H, W, 3) float32 in the camera optical frame, NaN where invalid.
     """
     return augment_xyz(backproject(augment_depth(depth, rng, params), intrinsics), rng, params)
+
+
+def stereo_camera_depth(depth: np.ndarray, intrinsics: CameraIntrinsics, rng: np.random.Generator) -> np.ndarray:
+    """Clean depth as a randomly drawn active-stereo camera reports it (`depth_noise.add_stereo_noise`: disparity
+    noise 0.04-0.12 px, edge dropout 0-50 %, holes 0-0.5 %)."""
+    params = StereoNoiseParams(subpixel_px=float(rng.uniform(0.04, 0.12)), edge_dropout=float(rng.uniform(0.0, 0.5)),
+                               hole_fraction=float(rng.uniform(0.0, 0.005)))
+    return add_stereo_noise(depth, intrinsics.fx, rng, params)
 
 
 # ------------------------------------------------------------------------------------------------- shard files
@@ -265,23 +275,29 @@ class UOISDataset(Dataset):
     'instances' [H, W] long; 'offsets' [3, H, W] float32 centre offsets computed from the CLEAN cloud; 'valid'
     [H, W] bool (finite input point); 'intrinsics' [4] float32 (fx, fy, cx, cy, after any flip); 'index' long.
 
-    ``noise`` None disables the augmentation even when ``train``. ``hflip_prob`` (train only) mirrors the view
-    left-right, adjusting the points and cx accordingly (see :func:`flip_horizontal`); 0 by default. ``seed`` None
-    draws the noise from OS entropy (different in every DataLoader worker and epoch); an int makes the noise a
-    deterministic function of (seed, index, access count in this process). Opened shards are kept in an LRU cache
+    ``noise`` None disables the augmentation even when ``train``; ``stereo_prob``: the share of views that first get
+    an active-stereo camera's holes and noise (`stereo_camera_depth`), holes then filled as the segmenter fills them.
+    ``hflip_prob`` (train only) mirrors the view left-right, adjusting the points and cx accordingly (see
+    :func:`flip_horizontal`); 0 by default. ``seed`` None draws the noise from OS entropy (different in every
+    DataLoader worker and epoch); an int makes the noise a deterministic function of (seed, index, access count in
+    this process). Opened shards are kept in an LRU cache
     of ``cache_size`` files per process (re-opened after a fork).
     """
 
     def __init__(self, root: str | Path, train: bool = True, noise: DepthNoiseParams | None = DepthNoiseParams(),
-                 hflip_prob: float = 0.0, seed: int | None = None, cache_size: int = 4) -> None:
+                 hflip_prob: float = 0.0, seed: int | None = None, cache_size: int = 4,
+                 stereo_prob: float = 0.0) -> None:
         if not 0.0 <= hflip_prob <= 1.0:
             raise ValueError(f"hflip_prob must be in [0, 1], got {hflip_prob}")
+        if not 0.0 <= stereo_prob <= 1.0:
+            raise ValueError(f"stereo_prob must be in [0, 1], got {stereo_prob}")
         if int(cache_size) != cache_size or cache_size < 1:
             raise ValueError(f"cache_size must be a positive integer, got {cache_size}")
         self.root = Path(root)
         self.train = bool(train)
         self.noise = noise
         self.hflip_prob = float(hflip_prob)
+        self.stereo_prob = float(stereo_prob)
         self.seed = seed
         self.cache_size = int(cache_size)
         shards = list_shards(self.root)
@@ -338,7 +354,12 @@ class UOISDataset(Dataset):
         if self.train:
             rng = self._rng(index)
             if self.noise is not None:
-                xyz = noisy_xyz(view.depth, intr, rng, self.noise)
+                depth = view.depth
+                if self.stereo_prob > 0 and rng.uniform() < self.stereo_prob:
+                    depth = stereo_camera_depth(depth, intr, rng)
+                xyz = noisy_xyz(depth, intr, rng, self.noise)
+                if depth is not view.depth:
+                    xyz = fill_invalid_nearest(xyz)
             if self.hflip_prob > 0 and rng.uniform() < self.hflip_prob:
                 xyz, offsets, semantic, instances, clean = flip_horizontal(xyz, offsets, semantic, instances, clean)
                 cx = intr.width - 1 - intr.cx

@@ -1,4 +1,5 @@
-"""Registered segmentation methods: ``fast_uois`` (the U-Net + adaptive clustering of Fast UOIS)."""
+"""Registered segmentation methods: ``fast_uois`` (the U-Net + adaptive clustering of Fast UOIS, the default) and
+``geometric`` (table plane, heights and depth edges; no network)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,6 +8,7 @@ from graspseg_ros.registry import register
 from graspseg_ros.runtime.fused_graph import NETWORK_GRAPHS
 from graspseg_ros.runtime.precision import PRECISIONS
 from graspseg_ros.segmentation.clustering import SEEDING_MODES, TUNED_CLUSTERING
+from graspseg_ros.segmentation.geometric import GeometricConfig
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_ros.settings import setting
 
@@ -38,9 +40,15 @@ class FastUOISConfig:
     label_upsampling: str = setting("depth", "labels to the input size: depth (near borders the nearest working "
                                              "pixel in 3D) or nearest", choices=("depth", "nearest"))
     table_margin_m: float = setting(TablePlaneConfig.margin_m, "object pixels this close to the table plane "
-                                    "(RANSAC on the net's table pixels) become background; 0: off, as the paper")
+                                    "(RANSAC on the net's table pixels) become background unless their instance "
+                                    "encloses them (table_keep_enclosed); 0: off, as the paper")
     table_inlier_m: float = setting(TablePlaneConfig.inlier_m, "RANSAC inlier threshold of the table plane")
     table_ransac_iterations: int = setting(TablePlaneConfig.iterations, "RANSAC hypotheses of the table plane")
+    table_keep_enclosed: bool = setting(TablePlaneConfig.keep_enclosed, "object pixels near the table plane that "
+                                        "their own instance's pixels off it enclose (a bowl's inner bottom) stay "
+                                        "object; false: every near pixel becomes background")
+    fill_invalid: bool = setting(True, "invalid depth pixels (a stereo camera's holes and shadows) take their "
+                                       "nearest valid pixel's point before the net, which never saw holes")
     threads: int = setting(2, "torch threads")
     precision: str = setting("auto", "auto: bf16 only where the CPU has native bf16 (AVX512-BF16 / AMX), else "
                                      "float32", choices=PRECISIONS)
@@ -67,10 +75,19 @@ def fast_uois(config: FastUOISConfig, **_context: object):
                                   merge_radius=config.merge_radius_m, seed_spacing=config.seed_spacing_m,
                                   density_spread=config.density_spread_m, unsteady_weight=config.unsteady_weight)
     table = TablePlaneConfig(margin_m=config.table_margin_m, inlier_m=config.table_inlier_m,
-                             iterations=config.table_ransac_iterations)
+                             iterations=config.table_ransac_iterations, keep_enclosed=config.table_keep_enclosed)
     return FastUOISSegmenter(resolve_weights(config.weights, DEFAULT_WEIGHTS),
                              inference_size=size if size[0] > 0 else None, clustering=clustering,
                              threads=config.threads, bf16=config.precision,
                              min_cluster_fraction=config.min_cluster_fraction,
                              label_upsampling=config.label_upsampling, table_plane=table,
-                             network_graph=config.network_graph)
+                             network_graph=config.network_graph, fill_invalid=config.fill_invalid)
+
+
+@register("segmentation", "geometric", GeometricConfig,
+          summary="no learning: RANSAC table plane, points above it, connected components cut at depth edges")
+def geometric(config: GeometricConfig, **_context: object):
+    """The `GeometricSegmenter` of ``config`` (it has ``segment_frame``)."""
+    from graspseg_ros.segmentation.geometric import GeometricSegmenter
+
+    return GeometricSegmenter(config)

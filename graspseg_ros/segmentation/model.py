@@ -176,6 +176,27 @@ def valid_mask(xyz: np.ndarray) -> np.ndarray:
     return np.isfinite(np.asarray(xyz)).all(axis=-1)
 
 
+def fill_invalid_nearest(xyz: np.ndarray, max_fraction: float = 0.5) -> np.ndarray:
+    """An organised cloud ``[H, W, 3]`` whose invalid pixels take the point of their nearest valid pixel (a copy;
+    unchanged when nothing is invalid, or when more than ``max_fraction`` is: then there is too little to fill from).
+
+    The net was trained on complete rendered depth; a real stereo camera leaves holes at object edges and in the
+    shadows beside them, and an invalid pixel reaches the net as a point at the camera centre."""
+    xyz = np.asarray(xyz, dtype=np.float32)
+    valid = valid_mask(xyz)
+    missing = int(valid.size - np.count_nonzero(valid))
+    if missing == 0 or missing > max_fraction * valid.size:
+        return xyz
+    _, nearest = cv2.distanceTransformWithLabels(np.where(valid, 0, 255).astype(np.uint8), cv2.DIST_L2, 3,
+                                                 labelType=cv2.DIST_LABEL_PIXEL)
+    # labels number the valid (zero) pixels 1..N in row-major order
+    source = np.flatnonzero(valid.ravel())
+    out = xyz.reshape(-1, 3).copy()
+    holes = np.flatnonzero(~valid.ravel())
+    out[holes] = out[source[nearest.ravel()[holes] - 1]]
+    return out.reshape(xyz.shape)
+
+
 def resize_cloud(xyz: np.ndarray, size: tuple[int, int], mode: str = "nearest") -> np.ndarray:
     """Resample an organised cloud ``[H, W, 3]`` (NaN = invalid) to ``size = (width, height)``.
 

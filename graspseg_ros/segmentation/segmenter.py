@@ -24,8 +24,8 @@ from graspseg_ros.runtime.fused_graph import check_network_graph, choose_network
 from graspseg_ros.runtime.precision import use_bf16
 
 from graspseg_ros.segmentation.clustering import ClusteringConfig, cluster_with_info
-from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, load_model, prepare_input,
-                                             resize_cloud, valid_mask)
+from graspseg_ros.segmentation.model import (OBJECT, RESIZE_MODES, TABLE, SegmentationUNet, fill_invalid_nearest,
+                                             load_model, prepare_input, resize_cloud, valid_mask)
 from graspseg_ros.segmentation.postprocess import (PostprocessConfig, postprocess, relabel_sequential, resize_labels,
                                                    upsample_labels_by_depth)
 from graspseg_ros.segmentation.table_plane import Plane, TablePlaneConfig, fit_table_plane, off_table
@@ -80,7 +80,7 @@ class FastUOISSegmenter:
     """Fast UOIS: U-Net + adaptive clustering + clean-up. `segment` runs:
 
     1. preprocess: resample to the working resolution ``inference_size = (width, height)`` (`resize_cloud`, nearest
-       by default), NaN -> 0;
+       by default), holes filled from their nearest valid pixel (``fill_invalid``), any NaN left -> 0;
     2. network: the U-Net under ``torch.inference_mode`` and channels_last, in bf16 autocast where the CPU has native
        bf16 (`graspseg_ros.runtime.precision`), else in float32, there as a oneDNN-fused graph for the working size
        (``network_graph``, `graspseg_ros.runtime.fused_graph`; same outputs); semantic = argmax of the logits,
@@ -92,7 +92,8 @@ class FastUOISSegmenter:
        the label of the nearest working pixel in 3D);
     5. table-plane removal (``table_plane``, a `table_plane.TablePlaneConfig`): a plane fitted by RANSAC to the
        working-resolution points the net calls table; input pixels labelled as an object whose point lies within
-       ``margin_m`` of it become 0 (and table in the semantics), and the labels are renumbered 1..K.
+       ``margin_m`` of it become 0 (and table in the semantics), except, with ``keep_enclosed``, those that their
+       instance's pixels off the plane enclose (a bowl's inner bottom), and the labels are renumbered 1..K.
 
     Pixels that are invalid in the input get the label of their nearest working-resolution pixel (nearest
     upsampling), not 0; mask them with ``np.isfinite(xyz).all(-1)`` if only measured points are wanted.
@@ -110,7 +111,8 @@ class FastUOISSegmenter:
     table_plane: step 5 (None or a zero margin: off). network_graph: how the net runs: 'eager' (the module itself),
     'fused' (`graspseg_ros.runtime.fused_graph.fuse_for_cpu` for the working size; float32 only) or 'auto' = fused
     when the model was loaded here from a checkpoint and runs in float32, else eager (a module passed in may still be
-    trained, and its weights would be copied into the graph).
+    trained, and its weights would be copied into the graph). fill_invalid: invalid working-resolution pixels take
+    their nearest valid neighbour's point before the net (`model.fill_invalid_nearest`; the net never saw holes).
     ``network_graph_used`` says which one runs.
     """
 
@@ -119,7 +121,8 @@ class FastUOISSegmenter:
                  postprocessing: PostprocessConfig = PostprocessConfig(), threads: int | None = 2,
                  bf16: bool | str | None = "auto", min_cluster_fraction: float | None = DEFAULT_MIN_CLUSTER_FRACTION,
                  resize_mode: str = "nearest", warmup_runs: int = 1, label_upsampling: str = "nearest",
-                 table_plane: TablePlaneConfig | None = None, network_graph: str = "auto") -> None:
+                 table_plane: TablePlaneConfig | None = None, network_graph: str = "auto",
+                 fill_invalid: bool = True) -> None:
         metadata: dict = {}
         from_checkpoint = isinstance(model, (str, Path))
         if from_checkpoint:
@@ -147,6 +150,7 @@ class FastUOISSegmenter:
         self.bf16 = use_bf16(bf16)
         check_network_graph(network_graph, self.bf16)
         self.resize_mode = resize_mode
+        self.fill_invalid = bool(fill_invalid)
         self.label_upsampling = label_upsampling
         self.postprocessing = postprocessing
         if table_plane is not None and not isinstance(table_plane, TablePlaneConfig):
@@ -178,8 +182,9 @@ class FastUOISSegmenter:
         return semantic, np.ascontiguousarray(offsets[0].permute(1, 2, 0).float().numpy())
 
     def preprocess(self, xyz: np.ndarray) -> np.ndarray:
-        """The input cloud resampled to the working resolution."""
-        return resize_cloud(_check_cloud(xyz), self.inference_size, self.resize_mode)
+        """The input cloud resampled to the working resolution, its holes filled when ``fill_invalid`` is on."""
+        small = resize_cloud(_check_cloud(xyz), self.inference_size, self.resize_mode)
+        return fill_invalid_nearest(small) if self.fill_invalid else small
 
     def run_network(self, xyz_small: np.ndarray) -> NetworkOutput:
         """Network on a working-resolution cloud ``[h, w, 3]`` (see `NetworkOutput`)."""
@@ -222,11 +227,13 @@ class FastUOISSegmenter:
         return fit_table_plane(output.xyz, config, mask=output.semantic == TABLE)
 
     def remove_table(self, labels: np.ndarray, xyz: np.ndarray, plane: Plane | None, margin_m: float,
-                     semantic: np.ndarray | None = None) -> np.ndarray:
+                     semantic: np.ndarray | None = None,
+                     keep_enclosed: bool = TablePlaneConfig.keep_enclosed) -> np.ndarray:
         """Input-size ``labels`` without the pixels whose point of ``xyz`` lies within ``margin_m`` of ``plane``,
+        except (``keep_enclosed``) those their own instance's off-plane pixels enclose (`table_plane.off_table`),
         renumbered 1..K (uint16). ``semantic`` (input size), when given, is set to table there, in place."""
         objects = labels > 0
-        keep = off_table(xyz, objects, plane, margin_m)
+        keep = off_table(xyz, objects, plane, margin_m, labels if keep_enclosed else None)
         removed = objects & ~keep
         if not removed.any():
             return labels
@@ -244,7 +251,7 @@ class FastUOISSegmenter:
         t0 = time.perf_counter()
         xyz = _check_cloud(xyz)
         height, width = xyz.shape[:2]
-        small = resize_cloud(xyz, self.inference_size, self.resize_mode)
+        small = self.preprocess(xyz)
         t1 = time.perf_counter()
         output = self.run_network(small)
         t2 = time.perf_counter()
@@ -254,7 +261,8 @@ class FastUOISSegmenter:
         semantic = resize_labels(output.semantic, (width, height))
         if self.table_plane is not None:
             semantic = semantic.copy()
-            labels = self.remove_table(labels, xyz, self.fit_table(output), self.table_plane.margin_m, semantic)
+            labels = self.remove_table(labels, xyz, self.fit_table(output), self.table_plane.margin_m, semantic,
+                                       self.table_plane.keep_enclosed)
         t4 = time.perf_counter()
         num = int(labels.max()) if labels.size else 0
         timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3, "clustering": info["clustering_ms"],

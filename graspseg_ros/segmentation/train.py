@@ -117,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
                         help="WxH: resample every view to this size (nearest) before cropping, i.e. train for that "
                              "inference resolution (multiples of 16); the checkpoint's input_size then says it. "
                              "Default: the data's own size (320x240)")
+    parser.add_argument("--inference-size", default="",
+                        help="WxH the segmenter should run the net at (the checkpoint's inference_size; default: "
+                             "its input size); validation runs at it too")
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--loss-weights", default="3,5,1,1", help="semantic, offset, clustering, separation")
     parser.add_argument("--base-channels", type=int, default=16)
@@ -130,12 +133,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="weight of the distillation loss next to the four losses (needs --teacher)")
     parser.add_argument("--eval-every", type=int, default=500)
     parser.add_argument("--eval-views", type=int, default=40)
+    parser.add_argument("--stereo-noise", type=float, default=0.0,
+                        help="share of training views that first get an active-stereo camera's holes and noise")
     add_run_arguments(parser)
     args = parser.parse_args(argv)
+    if not 0.0 <= args.stereo_noise <= 1.0:
+        parser.error("--stereo-noise must be in [0, 1]")
     rng = start_run(args)
     weights = tuple(float(w) for w in args.loss_weights.split(","))
     loss_config = LossConfig(weights=weights)  # validates the four weights
-    train_set = ConcatDataset([UOISDataset(root, train=True, seed=args.seed, cache_size=10_000) for root in args.train])
+    train_set = ConcatDataset([UOISDataset(root, train=True, seed=args.seed, cache_size=10_000,
+                                             stereo_prob=args.stereo_noise) for root in args.train])
     val_set = UOISDataset(args.val, train=False, cache_size=10_000)
     config = UNetConfig(base_channels=args.base_channels, depth=args.depth, groups=args.groups,
                         max_channels=args.max_channels)
@@ -143,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         full_w, full_h = (data_w, data_h) if not args.input_size else parse_size(args.input_size, config.multiple)
         crop = (full_w, full_h) if args.crop == "full" else parse_size(args.crop)
+        working = (full_w, full_h) if not args.inference_size else parse_size(args.inference_size)
     except ValueError as error:
         parser.error(str(error))
     if crop[0] > full_w or crop[1] > full_h:
@@ -170,8 +179,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def metadata() -> dict:
         return {"batch": args.batch, "crop": list(crop), "lr": args.lr, "loss_weights": list(weights),
-                "input_size": [full_w, full_h], "train_views": len(train_set), "val_views": len(val_set),
-                "train_data": [str(root) for root in args.train], "seed": args.seed,
+                "input_size": [full_w, full_h], "inference_size": list(working), "train_views": len(train_set), "val_views": len(val_set),
+                "train_data": [str(root) for root in args.train], "seed": args.seed, "stereo_noise": args.stereo_noise,
                 "teacher": None if args.teacher is None else str(args.teacher),
                 "distill_weight": args.distill_weight if args.teacher is not None else 0.0,
                 "command": "graspseg-train-uois " + " ".join(argv if argv is not None else sys.argv[1:])}
@@ -204,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
                             progress=not args.no_progress)
     state = run_training(model, optimizer, batch_loss, lambda path, meta: save_model(path, model, metadata=meta),
                          settings, state,
-                         evaluate=lambda: evaluate_segmenter(model, val_set, args.eval_views, (full_w, full_h)),
+                         evaluate=lambda: evaluate_segmenter(model, val_set, args.eval_views, working),
                          metadata=metadata)
     summary = {"steps": state.step, "minutes": state.seconds / 60, "best_val_f": state.best_or_none()}
     print(json.dumps(summary))
