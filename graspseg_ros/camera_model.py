@@ -109,6 +109,17 @@ def pixel_rays(intr: CameraIntrinsics) -> np.ndarray:
     return rays
 
 
+def check_cloud(xyz: np.ndarray) -> np.ndarray:
+    """An organised cloud ``[H, W, 3]`` of floating-point metres (NaN = invalid) as float32 (no copy when it is
+    already); ValueError for another shape or an integer dtype."""
+    xyz = np.asarray(xyz)
+    if xyz.ndim != 3 or xyz.shape[2] != 3:
+        raise ValueError(f"expected an organised cloud [H, W, 3], got shape {xyz.shape}")
+    if not np.issubdtype(xyz.dtype, np.floating):
+        raise ValueError(f"the cloud must be floating point metres (NaN = invalid), got dtype {xyz.dtype}")
+    return xyz.astype(np.float32, copy=False)
+
+
 def backproject(depth: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:
     """Back-project a depth image (H, W) of optical Z in metres to (H, W, 3) float32 XYZ in the optical frame.
 

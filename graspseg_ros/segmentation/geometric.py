@@ -31,6 +31,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from graspseg_ros.camera_model import check_cloud
 from graspseg_ros.segmentation.model import OBJECT, TABLE
 from graspseg_ros.segmentation.postprocess import relabel_sequential, remove_small
 from graspseg_ros.segmentation.segmenter import SegmentationResult
@@ -73,15 +74,6 @@ class GeometricConfig:
             raise ValueError(f"plane_ransac_iterations must be >= 1, got {self.plane_ransac_iterations!r}")
         if not 0.0 <= self.plane_min_inlier_fraction <= 1.0:
             raise ValueError(f"plane_min_inlier_fraction must be in [0, 1], got {self.plane_min_inlier_fraction!r}")
-
-
-def _check_cloud(xyz: np.ndarray) -> np.ndarray:
-    xyz = np.asarray(xyz)
-    if xyz.ndim != 3 or xyz.shape[2] != 3:
-        raise ValueError(f"expected an organised cloud [H, W, 3], got shape {xyz.shape}")
-    if not np.issubdtype(xyz.dtype, np.floating):
-        raise ValueError(f"the cloud must be floating point metres (NaN = invalid), got dtype {xyz.dtype}")
-    return xyz.astype(np.float32, copy=False)
 
 
 def _pair(a: np.ndarray, dy: int, dx: int) -> tuple[np.ndarray, np.ndarray]:
@@ -183,7 +175,7 @@ class GeometricSegmenter:
     def fit_plane(self, xyz: np.ndarray) -> Plane | None:
         """The dominant plane of the valid points of ``xyz [H, W, 3]``, its normal toward the camera (the optical
         frame's origin is on its positive side); None when there is none."""
-        xyz = _check_cloud(xyz)
+        xyz = check_cloud(xyz)
         step = max(1, int(math.sqrt(xyz.shape[0] * xyz.shape[1] / PLANE_SAMPLE_POINTS)))
         sample = xyz[::step, ::step]
         plane = fit_table_plane(sample, self.plane_config, mask=np.isfinite(sample).all(axis=2))
@@ -195,7 +187,7 @@ class GeometricSegmenter:
         """Segment one organised cloud ``[H, W, 3]`` (metres, camera optical frame, NaN invalid)."""
         t0 = time.perf_counter()
         cfg = self.config
-        xyz = _check_cloud(xyz)
+        xyz = check_cloud(xyz)
         shape = xyz.shape[:2]
         plane = self.last_plane = self.fit_plane(xyz)
         if plane is None:

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from graspseg_ros.camera_model import check_cloud
 from graspseg_ros.runtime.fused_graph import check_network_graph, choose_network_graph, fuse_for_cpu
 from graspseg_ros.runtime.precision import use_bf16
 
@@ -65,15 +66,6 @@ class NetworkOutput:
     semantic: np.ndarray
     offsets: np.ndarray
     foreground: np.ndarray
-
-
-def _check_cloud(xyz: np.ndarray) -> np.ndarray:
-    xyz = np.asarray(xyz)
-    if xyz.ndim != 3 or xyz.shape[2] != 3:
-        raise ValueError(f"expected an organised cloud [H, W, 3], got shape {xyz.shape}")
-    if not np.issubdtype(xyz.dtype, np.floating):
-        raise ValueError(f"the cloud must be floating point metres (NaN = invalid), got dtype {xyz.dtype}")
-    return xyz.astype(np.float32, copy=False)
 
 
 class FastUOISSegmenter:
@@ -183,12 +175,12 @@ class FastUOISSegmenter:
 
     def preprocess(self, xyz: np.ndarray) -> np.ndarray:
         """The input cloud resampled to the working resolution, its holes filled when ``fill_invalid`` is on."""
-        small = resize_cloud(_check_cloud(xyz), self.inference_size, self.resize_mode)
+        small = resize_cloud(check_cloud(xyz), self.inference_size, self.resize_mode)
         return fill_invalid_nearest(small) if self.fill_invalid else small
 
     def run_network(self, xyz_small: np.ndarray) -> NetworkOutput:
         """Network on a working-resolution cloud ``[h, w, 3]`` (see `NetworkOutput`)."""
-        xyz_small = _check_cloud(xyz_small)
+        xyz_small = check_cloud(xyz_small)
         semantic, offsets = self._forward(xyz_small)
         foreground = (semantic == OBJECT) & valid_mask(xyz_small)
         return NetworkOutput(xyz_small, semantic, offsets, foreground)
@@ -249,7 +241,7 @@ class FastUOISSegmenter:
     def segment(self, xyz: np.ndarray) -> SegmentationResult:
         """Segment one organised cloud ``[H, W, 3]`` (metres, camera optical frame, NaN invalid)."""
         t0 = time.perf_counter()
-        xyz = _check_cloud(xyz)
+        xyz = check_cloud(xyz)
         height, width = xyz.shape[:2]
         small = self.preprocess(xyz)
         t1 = time.perf_counter()
