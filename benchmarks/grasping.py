@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
                              "weights/grasp_net_lite_context.pt)")
     parser.add_argument("--segmentation-weights", default="",
                         help="default: the segmentation node's (config/segmentation.yaml; '' there = "
-                             "weights/fast_uois_lowres.pt)")
+                             "weights/fast_uois_household.pt)")
     parser.add_argument("--labels", type=Path, default=Path("data/grasps/test"),
                         help="labelled held-out views (test-split objects, docs/grasp_labels.md)")
     parser.add_argument("--scenes", type=int, default=30, help="scenes for the physical trials (0: none)")

@@ -144,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default="",
-                        help="checkpoint path or shipped file name (default: the node's, weights/fast_uois_lowres.pt)")
+                        help="checkpoint path or shipped file name (default: the node's, weights/fast_uois_household.pt)")
     parser.add_argument("--scenes", type=int, default=50)
     parser.add_argument("--seed", type=int, default=1000, help="scene seed (the training data used 0, val 1)")
     parser.add_argument("--split", default="test", choices=["test", "val", "train"])

@@ -5,7 +5,7 @@
   ros__parameters:
     segmentation:
       method: fast_uois  # segmentation method: depth (and colour) image -> instance labels of unseen objects (fast_uois | geometric | fast_uois_refined)
-      weights: ""  # checkpoint: '' = the shipped fast_uois_lowres.pt (run at 192x144), a shipped file name (fast_uois.pt, fast_uois_lite.pt) or a path
+      weights: ""  # checkpoint: '' = the shipped fast_uois_household.pt (run at 192x144), a shipped file name (fast_uois_lowres.pt, fast_uois.pt, fast_uois_lite.pt) or a path
       inference_width_px: 0  # the net runs at this width and the labels are upsampled (0 x 0: the checkpoint's own size)
       inference_height_px: 0  # the net's working height (0 x 0: the checkpoint's own size)
       kernel_size_px: 13  # k of the adaptive seeding's k x k max-pooling, at the working size

@@ -36,7 +36,7 @@ def test_no_rectangle_needs_no_labels_and_records_the_precision(tmp_path):
     assert figures["precision"] == {"segmentation": "fp32", "grasp_net": "fp32"} and "bf16" in figures["cpu"]
     # the nets it ran: the defaults, config/segmentation.yaml's weights ('' = the shipped low-resolution net)
     assert figures["weights"]["grasp_net"].endswith("grasp_net_lite_context.pt")
-    assert figures["weights"]["segmentation"].endswith("fast_uois_lowres.pt")
+    assert figures["weights"]["segmentation"].endswith("fast_uois_household.pt")
     assert figures["net_ms_per_crop"]["n"] == 30
     assert "host_reference" not in figures  # timed with the physical trials only
     assert figures["test_time_flips"] == 1  # config/grasp_detection.yaml's

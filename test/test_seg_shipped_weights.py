@@ -21,7 +21,8 @@ from graspseg_benchmarks.segmentation import render_views
 # well below it and still far above what a broken net gives (near 0).
 SHIPPED = {"fast_uois.pt": ((16, 32, 64, 128, 128), [320, 240], (320, 240), 0.75),
            "fast_uois_lite.pt": ((8, 16, 32, 64, 64), [320, 240], (320, 240), 0.70),
-           "fast_uois_lowres.pt": ((16, 32, 64, 128, 128), [240, 176], (192, 144), 0.75)}
+           "fast_uois_lowres.pt": ((16, 32, 64, 128, 128), [240, 176], (192, 144), 0.75),
+           "fast_uois_household.pt": ((16, 32, 64, 128, 128), [240, 176], (192, 144), 0.75)}
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,13 @@ from graspseg_ros.segmentation.geometric import GeometricConfig
 from graspseg_ros.segmentation.table_plane import TablePlaneConfig
 from graspseg_ros.settings import setting
 
-DEFAULT_WEIGHTS = "fast_uois_lowres.pt"
+DEFAULT_WEIGHTS = "fast_uois_household.pt"
 
 
 @dataclass(frozen=True)
 class FastUOISConfig:
-    weights: str = setting("", "checkpoint: '' = the shipped fast_uois_lowres.pt (run at 192x144), a shipped file "
-                               "name (fast_uois.pt, fast_uois_lite.pt) or a path")
+    weights: str = setting("", "checkpoint: '' = the shipped fast_uois_household.pt (run at 192x144), a shipped file "
+                               "name (fast_uois_lowres.pt, fast_uois.pt, fast_uois_lite.pt) or a path")
     inference_width_px: int = setting(0, "the net runs at this width and the labels are upsampled (0 x 0: the "
                                          "checkpoint's own size)")
     inference_height_px: int = setting(0, "the net's working height (0 x 0: the checkpoint's own size)")

@@ -152,7 +152,7 @@ class TabletopGenerator(ShardGenerator):
         scaled by one random factor, around a random point of the table (at most ``spawn_reach_m`` from its centre
         per axis, the spawn area ``spawn_margin_m`` inside its edges). A layout where every object fell off is
         drawn again. Returns (static world, placed objects, meta)."""
-        from sim_bridge.objects import ObjectCatalog, split_of
+        from sim_bridge.objects import ObjectCatalog
         from sim_bridge.scene import BinConfig, SceneConfig, populate_scene_detailed, reset_world
 
         scale = rng.uniform(*rnd.object_scale)
@@ -176,7 +176,7 @@ class TabletopGenerator(ShardGenerator):
             if result.objects:
                 break
         if params.split != "all":
-            wrong = [o.spec.key for o in result.objects if split_of(o.spec.key) != params.split]
+            wrong = [o.spec.key for o in result.objects if o.spec.split != params.split]
             if wrong:
                 raise RuntimeError(f"objects outside split {params.split!r} were placed: {wrong}")
         meta = {"scene_type": scene_type, "num_requested": num, "num_placed": len(result.objects),
