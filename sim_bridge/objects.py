@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import colorsys
 import functools
-import hashlib
 import os
-import struct
 import xml.etree.ElementTree as ElementTree
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +26,7 @@ import pybullet as p
 import pybullet_data
 
 from graspseg_ros import contract
+from sim_bridge.object_keys import split_of, unit_floats
 
 SOURCES = contract.OBJECT_SOURCES
 SPLITS = ("train", "val", "test")
@@ -101,17 +100,6 @@ class PrimitiveParams:
         return cyl + (4.0 / 3.0 * np.pi * radius ** 3 if self.shape == "capsule" else 0.0)
 
 
-def unit_floats(key: str, n: int) -> list[float]:
-    """n numbers in [0, 1) derived from SHA-256 of ``key`` (stable everywhere)."""
-    out: list[float] = []
-    counter = 0
-    while len(out) < n:
-        digest = hashlib.sha256(f"{key}#{counter}".encode("utf-8")).digest()
-        out.extend(v / 2.0 ** 64 for v in struct.unpack(">4Q", digest))
-        counter += 1
-    return out[:n]
-
-
 def _lerp(t: float, bounds: tuple[float, float]) -> float:
     return bounds[0] + t * (bounds[1] - bounds[0])
 
@@ -166,17 +154,6 @@ class ObjectSpec:
     def name(self) -> str:
         """Short human-readable name: the key without its source prefix."""
         return self.key.split("/", 1)[1] if "/" in self.key else self.key
-
-
-def split_of(key: str, fractions: Sequence[float] = (0.7, 0.15, 0.15)) -> str:
-    """'train' | 'val' | 'test' for a key, from the first 8 bytes of its SHA-256 (stable; never Python's hash())."""
-    fr = [float(f) for f in fractions]
-    if len(fr) != 3 or min(fr) < 0 or abs(sum(fr) - 1.0) > 1e-6:
-        raise ValueError(f"split fractions must be 3 non-negative numbers summing to 1, got {tuple(fractions)}")
-    x = int.from_bytes(hashlib.sha256(key.encode("utf-8")).digest()[:8], "big") / 2.0 ** 64
-    if x < fr[0]:
-        return "train"
-    return "val" if x < fr[0] + fr[1] else "test"
 
 
 def _random_urdf_specs(scale: float) -> list[ObjectSpec]:

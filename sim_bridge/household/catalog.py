@@ -19,7 +19,7 @@ from sim_bridge.household import assorted, blocks, revolved, tools
 from sim_bridge.household.draw import Draw, Shape
 from sim_bridge.household.mesh import Mesh, mass_properties
 from sim_bridge.household.texture import TEXTURE_KINDS, Texture, draw_texture
-from sim_bridge.objects import split_of
+from sim_bridge.object_keys import split_of
 
 # Bump when any shape, material or file format changes: it names the cache folder.
 GENERATOR_VERSION = "2"

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from typing import Sequence, TypeVar
 
 from sim_bridge.household.mesh import Mesh
-from sim_bridge.objects import unit_floats
+from sim_bridge.object_keys import unit_floats
 
 T = TypeVar("T")
 
