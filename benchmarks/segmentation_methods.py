@@ -19,6 +19,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from graspseg_benchmarks.segmentation import stats
 from graspseg_benchmarks.sim import write_figures
 
 NOISE_MODELS = ("stereo", "uois", "none")
@@ -134,7 +135,6 @@ def summarise(per_view: list[dict[str, Any]]) -> dict[str, Any]:
     """Mean scores, timing and per-category outcomes of one method's per-view records."""
     from graspseg_ros.segmentation.metrics import mean_metrics
 
-    times = np.asarray([r["ms"] for r in per_view])
     categories: dict[str, dict[str, float]] = {}
     for record in per_view:
         for category, iou, pieces in record["objects"]:
@@ -148,7 +148,7 @@ def summarise(per_view: list[dict[str, Any]]) -> dict[str, Any]:
              for name, c in sorted(categories.items())}
     return {"metrics": mean_metrics([r["scores"] for r in per_view]),
             "instances_found": float(np.mean([r["found"] for r in per_view])),
-            "frame_ms": {"median": float(np.median(times)), "p90": float(np.percentile(times, 90))},
+            "frame_ms": stats([r["ms"] for r in per_view]),
             "categories": table}
 
 

@@ -158,10 +158,6 @@ class RefinementNet(nn.Module):
         return logits + prior if self.config.mask_prior > 0 else logits
 
 
-def count_parameters(model: nn.Module) -> int:
-    return sum(p.numel() for p in model.parameters() if p.requires_grad)
-
-
 def save_refiner(path: str | Path, model: RefinementNet, metadata: Mapping[str, Any] | None = None) -> None:
     """Write the net as ``{'state_dict', 'config', 'metadata'}`` (`graspseg_ros.checkpoints`)."""
     save_checkpoint(path, model, dataclasses.asdict(model.config), metadata)

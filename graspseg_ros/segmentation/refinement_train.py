@@ -18,8 +18,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from graspseg_ros.segmentation.refinement import (RefinementConfig, RefinementNet, count_parameters, load_refiner,
-                                                  save_refiner)
+from graspseg_ros.segmentation.model import count_parameters
+from graspseg_ros.segmentation.refinement import RefinementConfig, RefinementNet, load_refiner, save_refiner
 from graspseg_ros.segmentation.refinement_data import ExampleBatch, RefinementExamples, mask_iou
 from graspseg_ros.training_loop import (LoopSettings, TrainingState, add_run_arguments, last_checkpoint_path,
                                         run_training, start_run)

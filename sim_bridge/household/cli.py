@@ -127,12 +127,16 @@ def _list(args: argparse.Namespace) -> int:
         print(f"{category:12s} {kind:6s} " + " ".join(f"{by_split[s]:6d}" for s in HOUSEHOLD_SPLITS))
     totals = [sum(c[s] for c in counts.values()) for s in HOUSEHOLD_SPLITS]
     print(f"{'total':12s} {'':6s} " + " ".join(f"{t:6d}" for t in totals)
-          + f"   ({args.per_category} per category, cache {args.root or default_root()})")
+          + f"   ({args.per_category} per category, cache {_root(args)})")
     return 0
 
 
+def _root(args: argparse.Namespace) -> Path:
+    return Path(args.root).expanduser() if args.root else default_root()
+
+
 def _build(args: argparse.Namespace) -> int:
-    root = Path(args.root).expanduser() if args.root else default_root()
+    root = _root(args)
     keys = _selected_keys(args)
     start = time.perf_counter()
     results = build_keys(keys, root, args.workers, args.ray)
@@ -143,7 +147,7 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    root = Path(args.root).expanduser() if args.root else default_root()
+    root = _root(args)
     keys = _selected_keys(args)
     build_keys(keys, root, args.workers, args.ray)
     count = export_split(Path(args.dest).expanduser(), keys, root)
@@ -157,7 +161,7 @@ def _check(args: argparse.Namespace) -> int:
     from sim_bridge.household.catalog import household_object
     from sim_bridge.objects import ObjectSpec
 
-    root = Path(args.root).expanduser() if args.root else default_root()
+    root = _root(args)
     keys = _selected_keys(args)
     built = {r.key: r for r in build_keys(keys, root, args.workers, args.ray)}
     by_category: dict[str, list[tuple[float, bool]]] = {}
