@@ -40,6 +40,7 @@ TOOL_ENTRY_POINTS = [
     "graspseg-gen-grasps = sim_bridge.datasets.grasp_labels:main",
     "graspseg-train-grasps = graspseg_ros.grasping.train:main",
     "graspseg-bench-grasping = graspseg_benchmarks.grasping:main",
+    "graspseg-bench-category-grasps = graspseg_benchmarks.category_grasps:main",
 ]
 
 setup(

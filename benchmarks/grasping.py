@@ -24,6 +24,7 @@ from graspseg_ros.grasping.methods import DEFAULT_WEIGHTS as DEFAULT_GRASP_WEIGH
 from graspseg_ros.grasping.methods import mask_geometry, net
 from graspseg_ros.perception.pipeline import PerceptionPipeline
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
+from sim_bridge.object_keys import category_of
 from sim_bridge.objects import SOURCES, SPLIT_CHOICES
 
 
@@ -128,20 +129,22 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
                   objects: dict | None = None) -> dict:
     """Per object, the top-1 grasp of each detector (ground-truth instance, as the rectangle metric) tried with the
     floating hand in fresh held-out scenes of test-split objects; success = that object lifted and held through the
-    shake. {method: {objects, success_rate, outcomes}}."""
+    shake. {method: {objects, success_rate, outcomes, categories}}, categories: {category: {objects, successes,
+    outcomes}} (`object_keys.category_of` of each object's key)."""
     from graspseg_ros.arm.kinematics import Pose
     from sim_bridge.floating_gripper import GraspTester
     from sim_bridge.datasets.grasp_labels import GenerationParams, GraspLabeler, scene_rng
 
     labeler = GraspLabeler(GenerationParams(num_scenes=scenes, views_per_scene=views_per_scene, seed=seed,
                                             shard_size=views_per_scene, **(objects or {"split": "test"})))
-    tally = {name: {"objects": 0, "successes": 0, "outcomes": {}} for name in detectors}
+    tally = {name: {"objects": 0, "successes": 0, "outcomes": {}, "categories": {}} for name in detectors}
     try:
         for scene in range(scenes):
             rng = scene_rng(seed, scene)
             world, objects, _ = labeler.build_scene(rng)
             views = labeler.render_views(rng, world, objects)
             body_of = {o.label: o.body_id for o in objects}
+            category = {o.label: category_of(o.spec.key) for o in objects}
             tester = GraspTester(labeler.client)
             try:
                 for view in views:
@@ -151,27 +154,32 @@ def physical_top1(detectors: dict, scenes: int, seed: int, views_per_scene: int 
                         if label == 0 or label not in body_of:
                             continue
                         for name, det in detectors.items():
-                            t = tally[name]
-                            t["objects"] += 1
                             try:
                                 grasps = det.detect_instance(cap.depth, instances, int(label), labeler.intrinsics)
                             except ValueError:
                                 grasps = []
-                            if not grasps:
-                                t["outcomes"]["no_grasp"] = t["outcomes"].get("no_grasp", 0) + 1
-                                continue
-                            g = grasps[0]
-                            pose = camera @ Pose(g.position, g.quaternion)
-                            result = tester.test(pose.position, pose.quaternion, trial_opening(g),
-                                                 target_body=body_of[int(label)])
-                            t["outcomes"][result.outcome] = t["outcomes"].get(result.outcome, 0) + 1
-                            t["successes"] += bool(result.success)
+                            if grasps:
+                                g = grasps[0]
+                                pose = camera @ Pose(g.position, g.quaternion)
+                                result = tester.test(pose.position, pose.quaternion, trial_opening(g),
+                                                     target_body=body_of[int(label)])
+                                outcome, success = result.outcome, bool(result.success)
+                            else:
+                                outcome, success = "no_grasp", False
+                            t = tally[name]
+                            per_category = t["categories"].setdefault(
+                                category[int(label)], {"objects": 0, "successes": 0, "outcomes": {}})
+                            for counts in (t, per_category):
+                                counts["objects"] += 1
+                                counts["successes"] += success
+                                counts["outcomes"][outcome] = counts["outcomes"].get(outcome, 0) + 1
             finally:
                 tester.close()
     finally:
         labeler.close()
     return {name: {"objects": t["objects"], "success_rate": t["successes"] / max(t["objects"], 1),
-                   "outcomes": t["outcomes"]} for name, t in tally.items()}
+                   "outcomes": t["outcomes"], "categories": dict(sorted(t["categories"].items()))}
+            for name, t in tally.items()}
 
 
 def _rectangle_line(r: dict) -> str:
@@ -324,6 +332,9 @@ def main(argv: list[str] | None = None) -> int:
         for name, t in top1.items():
             print(f"[{name}] top-1 grasp tried on {t['objects']} held-out objects: success "
                   f"{100 * t['success_rate']:.1f} % ({t['outcomes']})", flush=True)
+            if len(t["categories"]) > 1:
+                print(f"[{name}] per category: " + ", ".join(
+                    f"{c} {c_t['successes']}/{c_t['objects']}" for c, c_t in t["categories"].items()), flush=True)
     if pipeline_methods:  # the host's speed reference, timed before and after the pipelines
         reference_path = resolve_weights(HOST_REFERENCE_WEIGHTS, HOST_REFERENCE_WEIGHTS)
         reference = detector if Path(reference_path) == Path(net_path) else net(stage_alone(dataclasses.replace(

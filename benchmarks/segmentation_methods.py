@@ -21,6 +21,7 @@ import numpy as np
 from graspseg_ros.runtime.cpu_threads import limit_blas_threads
 from graspseg_benchmarks.segmentation import stats
 from graspseg_benchmarks.sim import write_figures
+from sim_bridge.object_keys import category_of
 
 NOISE_MODELS = ("stereo", "uois", "none")
 SPLIT_FRACTION = 0.1  # an instance covering this much of an object counts as a piece of it
@@ -34,12 +35,6 @@ class View:
     frame: Any
     instances: np.ndarray
     keys: tuple[str, ...]
-
-
-def category_of(key: str) -> str:
-    """The category of an object key: ``household/<category>/NNNN`` -> category; other sources -> the source."""
-    parts = key.split("/")
-    return parts[1] if parts[0] == "household" and len(parts) >= 3 else parts[0]
 
 
 def object_outcomes(pred: np.ndarray, gt: np.ndarray) -> dict[int, tuple[float, int]]:

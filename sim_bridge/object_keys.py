@@ -27,3 +27,10 @@ def split_of(key: str, fractions: Sequence[float] = (0.7, 0.15, 0.15)) -> str:
     if x < fr[0]:
         return "train"
     return "val" if x < fr[0] + fr[1] else "test"
+
+
+def category_of(key: str) -> str:
+    """The category of an object key: ``household/<category>/NNNN`` -> category; other sources -> the source
+    (``random_urdfs/012`` -> ``random_urdfs``)."""
+    parts = key.split("/")
+    return parts[1] if parts[0] == "household" and len(parts) >= 3 else parts[0]

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from graspseg_benchmarks.segmentation_methods import category_of, main as bench_main, object_outcomes
+from graspseg_benchmarks.segmentation_methods import main as bench_main, object_outcomes
+from sim_bridge.object_keys import category_of
 
 
 def test_category_of_keys():
