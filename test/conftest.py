@@ -134,6 +134,18 @@ def launch_graph():
 
 
 @pytest.fixture
+def two_boxes_dir(tmp_path: Any) -> Any:
+    """A folder of two box URDFs (4 x 6 x 5 cm and 3 x 8 x 4 cm, 100 g): a user's own object set."""
+    from sim_bridge.objects import box_urdf
+
+    objects = tmp_path / "objects"
+    objects.mkdir()
+    for i, size in enumerate(((0.04, 0.06, 0.05), (0.03, 0.08, 0.04))):
+        (objects / f"box{i}.urdf").write_text(box_urdf(size, 0.1, f"box{i}"))
+    return objects
+
+
+@pytest.fixture
 def one_box_grasp_labels(tmp_path: Any) -> Any:
     """Factory: ``make(out, scenes=2, width=160, height=120, seed=1, antipodal=6, perturbed=2, random=2)`` labels
     scenes of one box (4 x 7 x 5 cm) lying alone on the table with the floating hand, one view each, and returns

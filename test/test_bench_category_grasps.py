@@ -8,13 +8,8 @@ import pytest
 from graspseg_benchmarks.category_grasps import main as bench_main
 
 
-def test_boxes_alone_are_picked_and_counted_per_category(tmp_path):
-    from sim_bridge.objects import box_urdf
-
-    objects = tmp_path / "objects"
-    objects.mkdir()
-    for i, size in enumerate(((0.04, 0.06, 0.05), (0.03, 0.08, 0.04))):
-        (objects / f"box{i}.urdf").write_text(box_urdf(size, 0.1, f"box{i}"))
+def test_boxes_alone_are_picked_and_counted_per_category(tmp_path, two_boxes_dir):
+    objects = two_boxes_dir
     out = tmp_path / "figures.json"
     assert bench_main(["--objects-dir", str(objects), "--scenes", "2", "--physical-methods", "mask_geometry",
                        "--json", str(out)]) == 0
@@ -29,12 +24,7 @@ def test_boxes_alone_are_picked_and_counted_per_category(tmp_path):
     assert len(tally["widths_mm"]) == 2 and all(25.0 < w < 70.0 for w in tally["widths_mm"])
 
 
-def test_an_unknown_category_is_a_usage_error(tmp_path, capsys):
-    from sim_bridge.objects import box_urdf
-
-    objects = tmp_path / "objects"
-    objects.mkdir()
-    (objects / "box.urdf").write_text(box_urdf((0.04, 0.06, 0.05), 0.1, "box"))
+def test_an_unknown_category_is_a_usage_error(two_boxes_dir, capsys):
     with pytest.raises(SystemExit) as exc:
-        bench_main(["--objects-dir", str(objects), "--categories", "bowl", "--scenes", "1"])
+        bench_main(["--objects-dir", str(two_boxes_dir), "--categories", "bowl", "--scenes", "1"])
     assert exc.value.code == 2 and "no objects of categories ['bowl']" in capsys.readouterr().err

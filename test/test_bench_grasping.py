@@ -71,13 +71,8 @@ def test_physical_trials_run_the_node_configured_pipeline_and_time_its_stages(tm
     assert latency["total"]["median"] >= latency["segmentation"]["median"] + latency["grasp_detection"]["median"]
 
 
-def test_physical_trials_take_a_folder_of_objects(tmp_path):
-    from sim_bridge.objects import box_urdf
-
-    objects = tmp_path / "objects"
-    objects.mkdir()
-    for i, size in enumerate(((0.04, 0.06, 0.05), (0.03, 0.08, 0.04))):
-        (objects / f"box{i}.urdf").write_text(box_urdf(size, 0.1, f"box{i}"))
+def test_physical_trials_take_a_folder_of_objects(tmp_path, two_boxes_dir):
+    objects = two_boxes_dir
     out = tmp_path / "figures.json"
     assert bench_main(["--no-rectangle", "--scenes", "1", "--top1-scenes", "0", "--physical-methods", "mask_geometry",
                        "--threads", "1", "--precision", "fp32", "--objects-dir", str(objects),
