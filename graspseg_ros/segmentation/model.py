@@ -90,6 +90,20 @@ class ConvGNReLU(nn.Sequential):
         )
 
 
+
+def unet_features(x: Tensor, encoder: nn.ModuleList, decoder: nn.ModuleList) -> Tensor:
+    """A U-Net pass: each encoder block's output is kept as a skip; each decoder block takes the coarser features,
+    upsampled (nearest) to the next skip's size, concatenated with that skip (innermost skip first)."""
+    skips: list[Tensor] = []
+    for block in encoder:
+        x = block(x)
+        skips.append(x)
+    x = skips.pop()
+    for block in decoder:
+        skip = skips.pop()
+        x = block(torch.cat((F.interpolate(x, size=skip.shape[-2:], mode="nearest"), skip), dim=1))
+    return x
+
 class SegmentationUNet(nn.Module):
     """U-Net: ``forward(xyz [B,3,H,W]) -> (logits [B,3,H,W], offsets [B,3,H,W])``.
 
@@ -130,16 +144,7 @@ class SegmentationUNet(nn.Module):
         height, width = xyz.shape[-2:]
         m = self.config.multiple
         pad_h, pad_w = (-height) % m, (-width) % m
-        x = F.pad(xyz, (0, pad_w, 0, pad_h)) if (pad_h or pad_w) else xyz
-        skips: list[Tensor] = []
-        for block in self.encoder:
-            x = block(x)
-            skips.append(x)
-        x = skips.pop()
-        for block in self.decoder:
-            skip = skips.pop()
-            x = F.interpolate(x, size=skip.shape[-2:], mode="nearest")
-            x = block(torch.cat((x, skip), dim=1))
+        x = unet_features(F.pad(xyz, (0, pad_w, 0, pad_h)) if (pad_h or pad_w) else xyz, self.encoder, self.decoder)
         with torch.autocast(device_type=x.device.type, enabled=False):
             features = x.float()
             logits = self.semantic_head(features)

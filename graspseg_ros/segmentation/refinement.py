@@ -37,6 +37,7 @@ from scipy import ndimage
 from torch import Tensor, nn
 
 from graspseg_ros.checkpoints import config_from_dict, load_checkpoint, save_checkpoint
+from graspseg_ros.segmentation.model import unet_features
 
 RGB_MEAN = 0.5
 RGB_STD = 0.25
@@ -145,15 +146,7 @@ class RefinementNet(nn.Module):
         if x.dim() != 4 or tuple(x.shape[1:]) != (self.config.in_channels, size, size):
             raise ValueError(f"expected input [B, {self.config.in_channels}, {size}, {size}], got {tuple(x.shape)}")
         prior = x[:, -1:] * (2.0 * self.config.mask_prior) - self.config.mask_prior
-        x = F.pixel_unshuffle(x, STEM_FACTOR)
-        skips: list[Tensor] = []
-        for block in self.encoder:
-            x = block(x)
-            skips.append(x)
-        x = skips.pop()
-        for block in self.decoder:
-            skip = skips.pop()
-            x = block(torch.cat((F.interpolate(x, size=skip.shape[-2:], mode="nearest"), skip), dim=1))
+        x = unet_features(F.pixel_unshuffle(x, STEM_FACTOR), self.encoder, self.decoder)
         logits = F.pixel_shuffle(self.head(x), STEM_FACTOR)
         return logits + prior if self.config.mask_prior > 0 else logits
 
