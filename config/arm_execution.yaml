@@ -37,6 +37,7 @@
     gripper:
       max_opening_m: 0.08  # largest distance between the finger pads
       finger_length_m: 0.036  # from the TCP up to the palm's underside
+      tip_beyond_tcp_m: 0.0088  # the finger tips reach this far past the TCP along the approach (the TCP is the pads' middle, not their lower end)
       finger_thickness_m: 0.02  # a finger along the closing axis at its tip, from the pad outwards
       finger_base_thickness_m: 0.027  # the same where the finger meets the palm (it flares upwards)
       finger_width_m: 0.024  # a finger across the closing axis

@@ -13,7 +13,7 @@
       nms_distance_px: 10  # grasps at least this far apart (crop px; full-image px between crops)
       smoothing_sigma_px: 2.0  # Gaussian smoothing of the quality and angle maps before the peaks
       grasp_depth_offset_m: 0.015  # the TCP goes this far below the visible surface
-      table_clearance_m: 0.005  # the TCP stays at least this far above the table fitted under the instance
+      table_clearance_m: 0.002  # the finger tips stay at least this far above the table fitted under the instance
       depth_window_px: 5  # the surface depth is the median of a square this wide around the centre
       instance_margin: 0.25  # an instance's crop window reaches this share of its longest box side beyond the box on each side (at least crop_size_px wide)
       background: plane  # what replaces everything but the instance: the table plane fitted in the window or the table pixels' median depth (plane | median)
@@ -41,6 +41,7 @@
     gripper:
       max_opening_m: 0.08  # largest distance between the finger pads
       finger_length_m: 0.036  # from the TCP up to the palm's underside
+      tip_beyond_tcp_m: 0.0088  # the finger tips reach this far past the TCP along the approach (the TCP is the pads' middle, not their lower end)
       finger_thickness_m: 0.02  # a finger along the closing axis at its tip, from the pad outwards
       finger_base_thickness_m: 0.027  # the same where the finger meets the palm (it flares upwards)
       finger_width_m: 0.024  # a finger across the closing axis

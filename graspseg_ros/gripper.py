@@ -15,6 +15,8 @@ from graspseg_ros.settings import setting
 class GripperSpec:
     max_opening_m: float = setting(0.08, "largest distance between the finger pads")
     finger_length_m: float = setting(0.036, "from the TCP up to the palm's underside")
+    tip_beyond_tcp_m: float = setting(0.0088, "the finger tips reach this far past the TCP along the approach (the "
+                                              "TCP is the pads' middle, not their lower end)")
     finger_thickness_m: float = setting(0.020, "a finger along the closing axis at its tip, from the pad outwards")
     finger_base_thickness_m: float = setting(0.027, "the same where the finger meets the palm (it flares upwards)")
     finger_width_m: float = setting(0.024, "a finger across the closing axis")
@@ -32,7 +34,7 @@ class GripperSpec:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            least = 0.0 if f.name == "open_margin_m" else math.ulp(0.0)
+            least = 0.0 if f.name in ("open_margin_m", "tip_beyond_tcp_m") else math.ulp(0.0)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= least):
                 raise ValueError(f"gripper {f.name} must be a finite length {'>=' if least == 0 else '>'} 0 m, "
                                  f"got {value!r}")

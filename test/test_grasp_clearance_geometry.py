@@ -118,10 +118,11 @@ def test_the_flared_finger_meets_tall_neighbours_further_out_than_low_ones() -> 
         stick, part = blocking_depth(render([target_box(xc), neighbour]), INTR, grasp_at(xc), TCP, WIDTH, gripper)
         assert (stick > 0) == blocked, (top_above_tcp, stick, part)
     slices = gripper.finger_slices()
-    assert slices[0][1] == 0.0 and slices[-1][0] == pytest.approx(gripper.hand.finger_base_thickness_m)
+    assert slices[0][1] == -gripper.hand.tip_beyond_tcp_m
+    assert slices[-1][0] == pytest.approx(gripper.hand.finger_base_thickness_m)
     assert [t for t, _ in slices] == sorted(t for t, _ in slices)
     one = GripperClearance(config=ClearanceConfig(finger_segments=1))
-    assert one.finger_slices() == [(gripper.hand.finger_base_thickness_m, 0.0)]
+    assert one.finger_slices() == [(gripper.hand.finger_base_thickness_m, -gripper.hand.tip_beyond_tcp_m)]
     with pytest.raises(ValueError):
         ClearanceConfig(finger_segments=0)
 
@@ -177,6 +178,12 @@ def test_the_gripper_model_covers_the_sim_hand() -> None:
             assert max(occupied) <= opening / 2.0 + thickness + 0.001, (height, max(occupied))
             assert min(occupied) >= opening / 2.0 - 0.002, (height, min(occupied))
             assert not solid(gripper.hand.finger_width_m / 2.0 + 0.001, opening / 2.0 + 0.005, height)
+        # the tips end tip_beyond_tcp_m below the TCP, where the lowest slice starts
+        tip = gripper.hand.tip_beyond_tcp_m
+        assert gripper.finger_slices()[0][1] == pytest.approx(-tip)
+        at_tip = [y for y in ys for x in (-0.009, 0.0, 0.009) if solid(x, y, -tip + 0.0015)]
+        assert at_tip and min(at_tip) >= opening / 2.0 - 0.002
+        assert not any(solid(x, y, -tip - 0.002) for y in ys for x in (-0.009, 0.0, 0.009))
         # nothing of the hand between the fingers below the palm's underside; the palm is there just above it
         assert not any(solid(0.0, y, gripper.hand.finger_length_m - 0.002) for y in np.arange(0.0, 0.015, 0.002))
         assert solid(0.0, 0.0, gripper.hand.finger_length_m + 0.003)

@@ -10,7 +10,7 @@ import torch
 
 from graspseg_ros.camera_model import CameraIntrinsics, backproject, quaternion_to_matrix
 from graspseg_ros.grasping.configs import InstanceGraspConfig, stage_alone
-from graspseg_ros.grasping.crops import CropWindow, resize_depth
+from graspseg_ros.grasping.crops import CropWindow, TableModel, resize_depth
 from graspseg_ros.grasping.detector import Grasp2D3D, GraspDetector
 from graspseg_ros.grasping.grasp_maps import GraspMaps, detect_grasps
 from graspseg_ros.grasping.model import GraspNet, GraspNetConfig
@@ -167,13 +167,93 @@ def test_large_instance_window_is_downscaled_and_mapped_back():
     assert g.rectangle.width == pytest.approx(40.0 * window.scale, rel=0.03)
 
 
-def test_thin_object_tcp_stays_above_the_table():
-    depth, labels = scene([(140, 100, 40, 40, TABLE_Z - 0.01)])
-    det = detector(grasp_depth_offset_m=0.015, table_clearance_m=0.005)
-    window = det.instance_window(labels, 1)
-    patch_network(det, lambda i: hand_made_maps(224, [crop_coords(window, 160, 120) + (0.9, 0.0, 30.0)]))
-    g = det.detect_instance(depth, labels, 1, INTR)[0]
-    assert g.position[2] == pytest.approx(TABLE_Z - 0.005, abs=1e-4)
+def test_thin_object_finger_tips_stay_above_the_table():
+    tip = PANDA_HAND.tip_beyond_tcp_m
+    # the finger tips stop 5 mm above the table; on the 1 cm object the TCP (the pads' middle) lies above its top
+    for height, tcp in ((0.02, TABLE_Z - 0.005 - tip), (0.01, TABLE_Z - 0.005 - tip)):
+        depth, labels = scene([(140, 100, 40, 40, TABLE_Z - height)])
+        det = detector(grasp_depth_offset_m=0.015, table_clearance_m=0.005)
+        window = det.instance_window(labels, 1)
+        patch_network(det, lambda i: hand_made_maps(224, [crop_coords(window, 160, 120) + (0.9, 0.0, 30.0)]))
+        g = det.detect_instance(depth, labels, 1, INTR)[0]
+        assert g.position[2] == pytest.approx(tcp, abs=1e-4), height
+
+
+def test_tcp_depths_keep_the_tips_off_the_table_and_never_above_the_surface():
+    place = detector(grasp_depth_offset_m=0.015, table_clearance_m=0.002).placement
+    tip = PANDA_HAND.tip_beyond_tcp_m
+    table = TableModel.constant(0.6)  # seen from straight above
+    surface = np.array([0.55, 0.59, 0.597])
+    u, v, angle, width_px = INTR.cx, INTR.cy, 0.3, np.array([40.0, 40.0, 10.0])
+    expected = [0.565, 0.6 - 0.002 - tip, 0.6 - 0.002 - tip]  # tall: the offset; low and thin: the tips 2 mm up
+    assert place.tcp_depths(surface, table, u, v, angle, width_px, INTR) == pytest.approx(expected)
+    assert place.tcp_depths(surface, None, u, v, angle, width_px, INTR) == pytest.approx(surface + 0.015)
+    # a table fitted nearer than the object (wrong): the tips stop at the object's surface, not above it
+    assert float(place.tcp_depths(0.59, TableModel.constant(0.57), u, v, angle, 40.0, INTR)) == pytest.approx(0.59 - tip)
+
+
+def test_from_a_tilted_view_the_lower_finger_tip_keeps_the_clearance():
+    from graspseg_ros.grasping.placement import tip_depth_limits
+
+    hand, clearance = PANDA_HAND, 0.002
+    tilt = math.radians(20.0)
+    # the table plane n . P = 1 with its normal tilted by 20 degrees about the camera's y axis, 0.6 m along the axis
+    normal = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+    n = normal / (0.6 * math.cos(tilt))
+    fx, fy, cx, cy = INTR.fx, INTR.fy, INTR.cx, INTR.cy
+    table = TableModel(n[0] / fx, n[1] / fy, n[2] - n[0] * cx / fx - n[1] * cy / fy)
+    u, v, opening = 200.0, 100.0, 0.05
+    for angle in (0.0, math.pi / 2.0, 0.7):
+        z = float(tip_depth_limits(table, u, v, angle, opening, INTR, hand, clearance))
+        ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+        closing = np.array([math.cos(angle), math.sin(angle), 0.0])
+        across = np.array([math.sin(angle), -math.cos(angle), 0.0])
+        heights = []  # every tip corner's height above the table with the TCP at z
+        for sc in (-1.0, 1.0):
+            for t in (0.0, hand.finger_thickness_m):
+                for sa in (-1.0, 1.0):
+                    corner = (z * ray + sc * (opening / 2.0 + t) * closing + sa * hand.finger_width_m / 2.0 * across
+                              + np.array([0.0, 0.0, hand.tip_beyond_tcp_m]))
+                    heights.append((1.0 - n @ corner) / np.linalg.norm(n))
+        assert min(heights) == pytest.approx(clearance, abs=1e-9), angle
+    # closing along the slope lifts the TCP by about (opening / 2 + thickness) * sin(tilt) against closing across it
+    along = float(tip_depth_limits(table, u, v, 0.0, opening, INTR, hand, clearance))
+    square = float(tip_depth_limits(table, u, v, math.pi / 2.0, opening, INTR, hand, clearance))
+    ray = np.array([(u - cx) / fx, (v - cy) / fy, 1.0])
+    lifted = (square - along) * float(normal @ ray)  # along the table's normal
+    assert lifted == pytest.approx((opening / 2.0 + hand.finger_thickness_m - hand.finger_width_m / 2.0)
+                                   * math.sin(tilt), rel=1e-6)
+
+
+def test_a_grasp_held_up_by_the_table_approaches_along_its_normal():
+    from graspseg_ros.grasping.placement import Grasp2D3D, table_normal
+    from graspseg_ros.grasping.rectangles import GraspRectangle, rectangle_to_grasp
+
+    place = detector(grasp_depth_offset_m=0.015, table_clearance_m=0.002).placement
+    tip = PANDA_HAND.tip_beyond_tcp_m
+    tilt = math.radians(20.0)
+    normal = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+    n = normal / (0.6 * math.cos(tilt))
+    fx, fy, cx, cy = INTR.fx, INTR.fy, INTR.cx, INTR.cy
+    table = TableModel(n[0] / fx, n[1] / fy, n[2] - n[0] * cx / fx - n[1] * cy / fy)
+    assert table_normal(table, INTR) == pytest.approx(n)
+    rect = GraspRectangle(180.0, 110.0, 0.4, 30.0, 10.0, 0.8)
+    table_z = float(table.depth(rect.u, rect.v))
+    for height, moved in ((0.004, True), (0.06, False)):  # a 4 mm thin object; a 6 cm tall one keeps its grasp
+        surface = table_z - height
+        g = Grasp2D3D(rect, 0.8, rectangle_to_grasp(rect, surface + 0.015, INTR), surface, 1)
+        out = place.at_table(g, table, INTR)
+        if not moved:
+            assert out is g
+            continue
+        rotation = quaternion_to_matrix(out.grasp.quaternion)
+        assert rotation[:, 2] == pytest.approx(normal, abs=1e-9)  # approach: into the table
+        ray = np.array([(rect.u - cx) / fx, (rect.v - cy) / fy, 1.0])
+        assert np.cross(out.grasp.position, ray) == pytest.approx(np.zeros(3), abs=1e-12)  # on the same ray
+        height_tcp = (1.0 - n @ out.grasp.position) / np.linalg.norm(n)
+        assert height_tcp == pytest.approx(0.002 + tip)  # every tip 2 mm above the table
+        assert out.grasp.width == g.grasp.width and out.rectangle == rect and out.quality == g.quality
+    assert place.at_table(g, None, INTR) is g
 
 
 def test_choose_instances_order():

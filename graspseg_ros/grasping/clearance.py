@@ -55,11 +55,13 @@ class GripperClearance:
         return self.hand.open_margin_m
 
     def finger_slices(self) -> list[tuple[float, float]]:
-        """(thickness m, height m of its lower end above the TCP) of each checked slice of a finger, tip first: the
-        thickness runs linearly from the tip's to the base's, and each slice takes the larger of its ends'."""
+        """(thickness m, height m of its lower end above the TCP, negative below it) of each checked slice of a
+        finger, from the tip (``tip_beyond_tcp_m`` below the TCP) up to the palm's underside: the thickness runs
+        linearly from the tip's to the base's, and each slice takes the larger of its ends'."""
         n = int(self.config.finger_segments)
         tip, base = self.hand.finger_thickness_m, self.hand.finger_base_thickness_m
-        return [(max(tip + (base - tip) * k / n, tip + (base - tip) * (k + 1) / n), self.hand.finger_length_m * k / n)
+        low, span = -self.hand.tip_beyond_tcp_m, self.hand.finger_length_m + self.hand.tip_beyond_tcp_m
+        return [(max(tip + (base - tip) * k / n, tip + (base - tip) * (k + 1) / n), low + span * k / n)
                 for k in range(n)]
 
 
@@ -156,12 +158,13 @@ def _outside_image(shape: tuple[int, int], centres: np.ndarray, axis: np.ndarray
 def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: np.ndarray, axis: np.ndarray,
                     half_along: np.ndarray, half_across: np.ndarray, tcp_depths: np.ndarray,
                     clearance: GripperClearance) -> np.ndarray:
-    """(N,) True where a finger's prism leaves the image between the palm's depth and the TCP's: the camera cannot
-    see all of the way down (the finger prisms ``centres`` (N, K, 2) etc. on the axial map at ``reference_m``). A
-    prism shows furthest out at its near end, nearest the centre at the TCP."""
+    """(N,) True where a finger's prism leaves the image between the palm's depth and the finger tips': the camera
+    cannot see all of the way down (the finger prisms ``centres`` (N, K, 2) etc. on the axial map at
+    ``reference_m``). A prism shows furthest out at its near end, nearest the centre at the tips."""
     n, k = centres.shape[:2]
     out = np.zeros(n, bool)
-    for z in (np.maximum(tcp_depths - clearance.hand.finger_length_m, 0.05), tcp_depths):
+    for z in (np.maximum(tcp_depths - clearance.hand.finger_length_m, 0.05),
+              tcp_depths + clearance.hand.tip_beyond_tcp_m):
         scale = (reference_m / z)[:, None]
         image_centres = from_axial_map(centres.reshape(-1, 2), np.repeat(z, k), intrinsics,
                                        reference_m).reshape(n, k, 2)
@@ -225,8 +228,8 @@ def grippers_fit(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence
 def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,
                  width_m: float, clearance: GripperClearance = GripperClearance()) -> bool:
     """True when neither open finger nor the palm meets a surface on the way down to the grasp: inside the prism of
-    each open finger every surface must lie deeper than the TCP, and inside the palm's deeper than the palm's
-    underside (``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation
+    each open finger every surface must lie deeper than the finger tips (``tip_beyond_tcp_m`` past the TCP), and
+    inside the palm's deeper than the palm's underside (``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation
     10 compares the jaw-side depth with the centre; here the comparison is with the depth the fingers must reach)
     with the palm added. The fingers are checked in slices (`GripperClearance.finger_slices`): a Panda finger is
     thicker near the palm than at its tip. The TCP depth fixes the grasp's lateral position (the rectangle's centre

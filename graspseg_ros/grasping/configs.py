@@ -32,7 +32,7 @@ class InstanceGraspConfig:
     nms_distance_px: int = setting(10, "grasps at least this far apart (crop px; full-image px between crops)")
     smoothing_sigma_px: float = setting(2.0, "Gaussian smoothing of the quality and angle maps before the peaks")
     grasp_depth_offset_m: float = setting(0.015, "the TCP goes this far below the visible surface")
-    table_clearance_m: float = setting(0.005, "the TCP stays at least this far above the table fitted under the "
+    table_clearance_m: float = setting(0.002, "the finger tips stay at least this far above the table fitted under the "
                                               "instance")
     depth_window_px: int = setting(5, "the surface depth is the median of a square this wide around the centre")
     instance_margin: float = setting(0.25, "an instance's crop window reaches this share of its longest box side "

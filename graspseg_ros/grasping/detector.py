@@ -110,7 +110,8 @@ class GraspDetector:
         self.crops = config.crop_maker()
         self.peaks = PeakSearch(config.quality_threshold, config.top_k, config.nms_distance_px,
                                 config.smoothing_sigma_px, 0.0 if maps.constant_angle else config.smoothing_sigma_px)
-        self.placement = GraspPlacement(config.grasp_depth_offset_m, config.table_clearance_m, config.depth_window_px,
+        self.placement = GraspPlacement(config.grasp_depth_offset_m, config.table_clearance_m, gripper,
+                                        config.depth_window_px,
                                         gripper.pad_width_m, gripper.max_opening_m, maps.label_open_margin_m)
         self.clearance = GripperClearance(gripper, config.clearance) if config.collision_check else None
         if max_fitting_width_m is None:
@@ -290,7 +291,7 @@ class GraspDetector:
             results = [self.placement.refined_widths(gs, labels, intrinsics, boxes) for gs in results]
         if self.fit is not None:
             results = self.fit.apply(results, crops, depth, labels, intrinsics, boxes)
-        return results
+        return [[self.placement.at_table(g, crop.table, intrinsics) for g in gs] for crop, gs in zip(crops, results)]
 
     def _record(self, t0: float, t1: float, t2: float, t3: float) -> None:
         self.last_timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,

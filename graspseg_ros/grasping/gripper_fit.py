@@ -131,11 +131,7 @@ class GripperFit:
                 mask_origin=origin, per_angle=budget, separation_px=SEARCH_SEPARATION_PX,
                 max_normal_deg=SEARCH_MAX_NORMAL_DEG)
             surface = place.surface_depths(depth, u, v, labels, crop.instance_id)
-            tcp = surface + place.grasp_depth_offset_m
-            if crop.table is not None:
-                table_depth = crop.table.depth(u, v)
-                capped = np.maximum(np.minimum(tcp, table_depth - place.table_clearance_m), surface)
-                tcp = np.where(np.isfinite(table_depth), capped, tcp)
+            tcp = place.tcp_depths(surface, crop.table, u, v, angle, chord, intrinsics)
             with np.errstate(invalid="ignore"):
                 ok = np.isfinite(surface) & (chord * tcp / focal <= widest)
             for i in np.flatnonzero(ok):

@@ -15,9 +15,10 @@ import numpy as np
 
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.clearance import mask_chord_px
-from graspseg_ros.grasping.crops import Boxes, Crop, local_mask
+from graspseg_ros.grasping.crops import Boxes, Crop, TableModel, local_mask
 from graspseg_ros.grasping.grasp_maps import GraspMaps, detect_grasps, smoothing_reach_px
 from graspseg_ros.grasping.rectangles import Grasp3D, GraspRectangle, rectangle_to_grasp
+from graspseg_ros.gripper import GripperSpec
 from graspseg_ros.instances import mask_box
 
 
@@ -110,6 +111,38 @@ def suppress(grasps: Sequence[Grasp2D3D], nms_distance_px: float, top_k: int) ->
     return kept
 
 
+def table_normal(table: TableModel, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """n (camera frame, not unit) of the table plane 1/Z = a u + b v + c written as n . P = 1; it points from the
+    camera into the table."""
+    return np.array([table.a * intrinsics.fx, table.b * intrinsics.fy,
+                     table.a * intrinsics.cx + table.b * intrinsics.cy + table.c])
+
+
+def tip_depth_limits(table: TableModel, u: np.ndarray, v: np.ndarray, angle: np.ndarray, opening_m: np.ndarray,
+                     intrinsics: CameraIntrinsics, hand: GripperSpec, clearance_m: float) -> np.ndarray:
+    """The deepest TCP depth (m, optical Z; NaN where the table plane is not in front of the ray) of grasps at image
+    pixels (u, v), approach along the optical axis, closing axis at ``angle`` (rad, image +u towards +v), the jaws
+    open ``opening_m``, at which every corner of both finger tips (``hand.tip_beyond_tcp_m`` past the TCP,
+    ``finger_thickness_m`` outwards from the pads, ``finger_width_m`` across) stays ``clearance_m`` above
+    ``table``. The TCP moves along its viewing ray. Seen from straight above that is the table's depth less the
+    clearance and the tips' reach; from a tilted view the finger on the side that slopes down towards the table
+    reaches it first, by up to (opening / 2 + thickness) * sin(tilt)."""
+    fx, fy, cx, cy = intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy
+    n = table_normal(table, intrinsics)  # the camera (P = 0) lies on the plane's n . P < 1 side
+    norm = float(np.linalg.norm(n))
+    u, v, angle, opening = np.broadcast_arrays(*(np.asarray(x, np.float64) for x in (u, v, angle, opening_m)))
+    n_ray = n[0] * (u - cx) / fx + n[1] * (v - cy) / fy + n[2]  # = 1 / the table's depth along the ray
+    closing = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=-1)
+    across = np.stack([np.sin(angle), -np.cos(angle), np.zeros_like(angle)], axis=-1)
+    closing_n, across_n = closing @ n, across @ n
+    # the corner that reaches deepest towards the table: the largest n . offset over both fingers' tip corners
+    reach = (np.abs(closing_n) * (opening / 2.0 + hand.finger_thickness_m) + np.abs(across_n) * hand.finger_width_m
+             / 2.0 + n[2] * hand.tip_beyond_tcp_m)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        limit = (1.0 - clearance_m * norm - reach) / n_ray
+    return np.where(n_ray > 1e-9, limit, np.nan)
+
+
 @dataclass(frozen=True)
 class GraspPlacement:
     """How a crop rectangle becomes a 3D grasp. ``label_open_margin_m``: how much wider than the contact width the
@@ -118,19 +151,66 @@ class GraspPlacement:
     The rectangle is mapped back to full-image pixels (centre and width scaled by the window's resampling factor);
     surface depth = median of the valid depths in a ``depth_window_px`` square around the centre (instance mode: only
     the instance's pixels), else the crop's resampled depth there (grasps without a depth are dropped); TCP depth =
-    surface + ``grasp_depth_offset_m`` (the pads close below the top of the object), in instance mode at most the
-    table depth under the centre - ``table_clearance_m`` (and never above the surface). The TCP is the
-    back-projection of the centre at the TCP depth, approach = camera +z, closing axis = the rectangle's angle,
+    surface + ``grasp_depth_offset_m`` (the pads close below the top of the object), in instance mode `tcp_depths`:
+    the finger tips stay ``table_clearance_m`` above the table under the centre. The TCP is the
+    back-projection of the centre at the TCP depth, approach = camera +z (`at_table` turns a grasp the table holds up
+    to the table's normal once the clearance check has passed it), closing axis = the rectangle's angle,
     width (m) = width (px) * Z_tcp / f less ``label_open_margin_m`` (`rectangles.rectangle_to_grasp`) capped at
     ``max_width_m``; the rectangle's height (jaw size, px) = ``jaw_size_m`` * f / Z_tcp.
     """
 
     grasp_depth_offset_m: float
     table_clearance_m: float
+    hand: GripperSpec  # where the finger tips lie around the TCP
     depth_window_px: int
     jaw_size_m: float
     max_width_m: float
     label_open_margin_m: float
+
+    def tcp_depths(self, surface: np.ndarray, table: TableModel | None, u: np.ndarray, v: np.ndarray,
+                   angle: np.ndarray, width_px: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+        """The TCP depth (m) of grasps at image pixels (u, v) with closing-axis angle ``angle`` (rad) and width
+        ``width_px`` whose surface depth is ``surface`` (arrays or floats): surface + ``grasp_depth_offset_m``, raised
+        until every finger tip of the open hand is ``table_clearance_m`` above ``table`` (`tip_depth_limits`; None:
+        no table known), but never so far that the tips stay above the surface (a wrong table nearer than the
+        object). On an object thinner than about 1 cm the TCP lies above its top and the pads close on its sides
+        from the tips up."""
+        surface = np.asarray(surface, np.float64)
+        tcp = surface + self.grasp_depth_offset_m
+        if table is None:
+            return tcp
+        opening = np.minimum(np.asarray(width_px, np.float64) * tcp / intrinsics.focal_px + self.hand.open_margin_m,
+                             self.hand.max_opening_m)
+        limit = tip_depth_limits(table, u, v, angle, opening, intrinsics, self.hand, self.table_clearance_m)
+        with np.errstate(invalid="ignore"):
+            raised = np.maximum(np.minimum(tcp, limit), surface - self.hand.tip_beyond_tcp_m)
+        return np.where(np.isfinite(limit), raised, tcp)
+
+    def at_table(self, g: Grasp2D3D, table: TableModel | None, intrinsics: CameraIntrinsics) -> Grasp2D3D:
+        """``g`` as it is, or, where the table holds its TCP up (surface + ``grasp_depth_offset_m`` would put a finger
+        tip below the clearance: a low object), approaching along the table's normal instead of the optical axis,
+        the TCP on the same viewing ray with every tip ``table_clearance_m`` above the table: from a tilted view
+        both fingers then reach the table together, where along the optical axis the upper one stays above a thin
+        object. The clearance check has tested the optical-axis approach, which differs by the view's tilt."""
+        if table is None or not math.isfinite(g.surface_depth_m):
+            return g
+        rect = g.rectangle
+        nominal = g.surface_depth_m + self.grasp_depth_offset_m
+        opening = min(g.grasp.width + self.hand.open_margin_m, self.hand.max_opening_m)
+        limit = float(tip_depth_limits(table, rect.u, rect.v, rect.angle, opening, intrinsics, self.hand,
+                                       self.table_clearance_m))
+        if not (math.isfinite(limit) and nominal > limit):
+            return g
+        n = table_normal(table, intrinsics)
+        ray = np.array([(rect.u - intrinsics.cx) / intrinsics.fx, (rect.v - intrinsics.cy) / intrinsics.fy, 1.0])
+        norm = float(np.linalg.norm(n))
+        tcp = (1.0 - (self.table_clearance_m + self.hand.tip_beyond_tcp_m) * norm) / float(n @ ray)
+        tcp = max(tcp, g.surface_depth_m - self.hand.tip_beyond_tcp_m)
+        try:
+            grasp = rectangle_to_grasp(rect, tcp, intrinsics, approach=tuple(float(x) for x in n / norm))
+        except ValueError:
+            return g
+        return dataclasses.replace(g, grasp=dataclasses.replace(grasp, width=g.grasp.width, quality=g.grasp.quality))
 
     def surface_depths(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, labels: np.ndarray | None,
                        instance_id: int) -> np.ndarray:
@@ -172,11 +252,7 @@ class GraspPlacement:
             if not (math.isfinite(fallback) and fallback > 0):
                 return None
             surface = fallback
-        tcp_depth = surface + self.grasp_depth_offset_m
-        if crop.table is not None:
-            table_depth = float(crop.table.depth(u, v))
-            if math.isfinite(table_depth):
-                tcp_depth = max(min(tcp_depth, table_depth - self.table_clearance_m), surface)
+        tcp_depth = float(self.tcp_depths(surface, crop.table, u, v, rect_crop.angle, width_px, intrinsics))
         quality = float(rect_crop.quality)
         focal = intrinsics.focal_px
         if self.label_open_margin_m > 0:  # the net predicts the jaw opening of its labels: report the contact width

@@ -17,10 +17,11 @@ import numpy as np
 
 from graspseg_ros.camera_model import matrix_to_quaternion
 from graspseg_ros.grasping.grasp_maps import CANDIDATE_KINDS
+from graspseg_ros.gripper import PANDA_HAND
 from sim_bridge.datasets.grasp_params import CandidateParams
 
 ANTIPODAL, PERTURBED, RANDOM = range(len(CANDIDATE_KINDS))
-FINGERTIP_BEYOND_TCP = 0.0538 - 0.045  # m: the pad tips reach this far past the TCP along the approach
+FINGERTIP_BEYOND_TCP = PANDA_HAND.tip_beyond_tcp_m  # m: the pad tips reach this far past the TCP along the approach
 FINGER_HALF_WIDTH = 0.0105  # m: half the fingers' extent along the grasp x axis
 FINGERTIP_THICKNESS = 0.0143  # m: the tip's extent behind the pad face (along the closing axis)
 
