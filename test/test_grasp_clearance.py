@@ -38,6 +38,18 @@ def test_a_lone_bar_fits_and_a_tall_neighbour_beside_a_jaw_blocks_the_finger() -
     assert gripper_fits(scene(BAR, (300, 320, 340, 350, 0.01)), INTR, RECT, TCP, WIDTH)
 
 
+def test_a_low_neighbour_between_the_tcp_and_the_finger_tips_blocks() -> None:
+    # a 4 mm thin bar grasped low: TCP 9 mm above the table, the tips 0.2 mm above it; a 9 mm tall neighbour under
+    # a finger lies deeper than the TCP but not than the tips, and must block
+    thin = (305, 180, 335, 300, 0.004)
+    tcp = TABLE - 0.009
+    assert gripper_fits(scene(thin), INTR, RECT, tcp, WIDTH)
+    stick, part = blocking_depth(scene(thin, (345, 220, 375, 260, 0.009)), INTR, RECT, tcp, WIDTH)
+    tips = tcp + GripperClearance().hand.tip_beyond_tcp_m
+    # how far the neighbour's top sticks up above the tips, less the check's tolerance
+    assert part == "finger" and stick == pytest.approx(tips - (TABLE - 0.009) - 0.004, abs=0.0005)
+
+
 def test_a_tall_object_under_the_palm_blocks_and_a_too_wide_target_blocks_its_own_grasp() -> None:
     tower = (395, 225, 415, 255, 0.12)  # 12 cm tall, 8 cm along the closing axis: under the palm, not the fingers
     stick, part = blocking_depth(scene(BAR, tower), INTR, RECT, TCP, WIDTH)

@@ -67,9 +67,9 @@ class GripperClearance:
 
 class ClearanceDepth:
     """A depth image prepared for the clearance check: the image (for the image-border test) and its re-projection
-    along the optical axis (`axial_depth.axial_depth_map`), made when first needed and again only when a query's TCP
-    lies deeper than every surface it holds: it holds the surfaces nearer than the deepest TCP of the query that
-    made it (nothing deeper can be in the way), re-projected to 5 cm below that TCP.
+    along the optical axis (`axial_depth.axial_depth_map`), made when first needed and again only when a query's
+    finger tips reach deeper than every surface it holds: it holds the surfaces nearer than the deepest finger tip
+    of the query that made it (nothing deeper can be in the way), re-projected to 5 cm below that tip.
     ``depth``: [H, W] metres, read once. Figures depend on the re-projection only by its rounding to whole pixels
     (half a pixel, 0.5 mm at 0.6 m)."""
 
@@ -188,7 +188,8 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
     if prepared.shape != (intrinsics.height, intrinsics.width):
         raise ValueError(f"depth of shape {prepared.shape} does not match the {intrinsics.width}x"
                          f"{intrinsics.height} intrinsics")
-    reference, image = prepared.axial(intrinsics, float(tcp.max()))
+    # the finger tips reach past the TCP: surfaces down to the deepest tip can be in the way
+    reference, image = prepared.axial(intrinsics, float(tcp.max()) + clearance.hand.tip_beyond_tcp_m)
     centres, axis, half_along, half_across, must_reach = _footprints(intrinsics, reference, rects, tcp, widths,
                                                                      clearance)
     k = centres.shape[1]
