@@ -15,6 +15,7 @@
       grasp_depth_offset_m: 0.015  # the TCP goes this far below the visible surface
       table_clearance_m: 0.002  # the finger tips stay at least this far above the table fitted under the instance
       depth_window_px: 5  # the surface depth is the median of a square this wide around the centre
+      hollow_depth_m: 0.02  # where that surface lies this much deeper than the instance's nearest along the closing line (a cup's inside), the grasp goes under the nearest (the rim) instead; 0: off
       instance_margin: 0.25  # an instance's crop window reaches this share of its longest box side beyond the box on each side (at least crop_size_px wide)
       background: plane  # what replaces everything but the instance: the table plane fitted in the window or the table pixels' median depth (plane | median)
       background_margin_m: 0.02  # without table pixels in the window, the fill lies this far below the instance's deepest pixel
@@ -24,9 +25,11 @@
       clearance:
         finger_segments: 4  # slices of a finger checked, each as thick as its thicker end (the finger flares from its tip to the palm; 1: one slice as thick as the base)
         tolerance_m: 0.004  # surfaces this much above what a part must reach still pass (depth noise)
+        grip_depth_m: 0.01  # a finger that lands on something below the TCP stops the hand there: it passes while the tips, that much higher, still reach this far below the target's top between the pads
         unseen_blocks: true  # a finger coming down past the image border blocks (what the camera cannot see may be in the way)
       width_margin_m: 0.015  # mask_geometry: objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
       top_band_m: 0.03  # mask_geometry: an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)
+      rim_band_m: 0.008  # mask_geometry: then on its part within this depth of its top (a band around a lower inside, as a bowl's or a plate's rim, is closed on across its wall; 0: off)
       weights: ""  # net: the checkpoint, '' = the shipped grasp_net_lite_context.pt, a shipped file name (grasp_net_context.pt, grasp_net_dense.pt, ...; weights/README.md) or a path
       mode: instances  # net: instances: each segmented instance cut out; scene: the whole image (instances | scene)
       scene_mode: centre  # net: scene mode's windows: one crop at the image centre, or tiles over the whole image (centre | tiles)

@@ -32,7 +32,7 @@ def test_a_lone_bar_fits_and_a_tall_neighbour_beside_a_jaw_blocks_the_finger() -
     # a 4 cm tall box 1 cm beside the bar, where the open finger (opening 5 cm) comes down
     neighbour = (345, 220, 375, 260, 0.04)
     stick, part = blocking_depth(scene(BAR, neighbour), INTR, RECT, TCP, WIDTH)
-    assert part == "finger" and stick > 0.02
+    assert part == "finger" and stick > 0.015
     assert not gripper_fits(scene(BAR, neighbour), INTR, RECT, TCP, WIDTH)
     # the same neighbour along the bar (beyond the jaws' ends, a low box) does not block
     assert gripper_fits(scene(BAR, (300, 320, 340, 350, 0.01)), INTR, RECT, TCP, WIDTH)
@@ -48,6 +48,53 @@ def test_a_low_neighbour_between_the_tcp_and_the_finger_tips_blocks() -> None:
     tips = tcp + GripperClearance().hand.tip_beyond_tcp_m
     # how far the neighbour's top sticks up above the tips, less the check's tolerance
     assert part == "finger" and stick == pytest.approx(tips - (TABLE - 0.009) - 0.004, abs=0.0005)
+    # knowing the table changes nothing here: the tips stay above it
+    from graspseg_ros.grasping.clearance import blocking_depths
+    from graspseg_ros.grasping.crops import TableModel
+
+    with_table, _ = blocking_depths(scene(thin, (345, 220, 375, 260, 0.009)), INTR, [RECT], [tcp], [WIDTH],
+                                    tables=[TableModel.constant(TABLE)])
+    assert with_table[0] == pytest.approx(stick, abs=1e-6)
+
+
+def test_a_finger_may_land_early_while_the_pads_still_grip_deep_enough() -> None:
+    # the hand stops where a finger lands: on a 1.8 cm neighbour beside the 3 cm bar the tips stay 1.2 cm below the
+    # bar's top, deeper than grip_depth_m (1 cm), so the grasp passes
+    low = (345, 220, 375, 260, 0.018)
+    assert gripper_fits(scene(BAR, low), INTR, RECT, TCP, WIDTH)
+    strict = GripperClearance(config=ClearanceConfig(grip_depth_m=0.02))  # the pads must grip 2 cm deep
+    assert not gripper_fits(scene(BAR, low), INTR, RECT, TCP, WIDTH, strict)
+    # a 5 mm bar grasped at the table: the same neighbour, 1 cm lower, stops the tips above the bar's top
+    thin = (305, 180, 335, 300, 0.005)
+    tcp = TABLE - 0.011
+    assert gripper_fits(scene(thin), INTR, RECT, tcp, WIDTH)
+    assert not gripper_fits(scene(thin, (345, 220, 375, 260, 0.01)), INTR, RECT, tcp, WIDTH)
+    with pytest.raises(ValueError, match="grip_depth_m"):
+        ClearanceConfig(grip_depth_m=-0.01)
+
+
+def test_a_tilted_table_under_a_low_grasp_never_blocks_when_the_check_knows_it() -> None:
+    from graspseg_ros.grasping.crops import TableModel
+
+    # a table seen 25 degrees off square: its depth changes about 2.3 cm per 5 cm across the image, so beside a
+    # grasp whose tips are 2 mm above it at the centre it comes nearer than the tips under one finger
+    v, u = np.mgrid[0:480, 0:640].astype(np.float64)
+    slope = np.tan(np.radians(25.0))
+    table = TableModel(-slope / (TABLE * 600.0), 0.0, (1.0 + slope * 319.5 / 600.0) / TABLE)
+    depth = table.depth(u, v).astype(np.float32)
+    assert float(depth[240, 320]) == pytest.approx(TABLE, abs=1e-3)
+    tcp = TABLE - 0.002 - GripperClearance().hand.tip_beyond_tcp_m
+    rect = GraspRectangle(319.5, 239.5, 0.0, 20.0, 20.0)
+    stick, part = blocking_depth(depth, INTR, rect, tcp, 0.02)
+    assert part == "finger" and stick > 0
+    assert gripper_fits(depth, INTR, rect, tcp, 0.02) is False
+    from graspseg_ros.grasping.clearance import grippers_fit
+    assert grippers_fit(depth, INTR, [rect], [tcp], [0.02], tables=[table]).tolist() == [True]
+    # a 3 cm neighbour on that table under the finger where it rises still blocks (the check takes the table's
+    # nearest point under a finger: there a neighbour must stand higher than the table's rise across the finger)
+    bump = depth.copy()
+    bump[220:260, 265:295] = depth[220:260, 265:295] - 0.03
+    assert grippers_fit(bump, INTR, [rect], [tcp], [0.02], tables=[table]).tolist() == [False]
 
 
 def test_a_tall_object_under_the_palm_blocks_and_a_too_wide_target_blocks_its_own_grasp() -> None:

@@ -14,6 +14,8 @@ from graspseg_ros.grasping.rectangles import GraspRectangle
 
 INTR = CameraIntrinsics(640, 480, 600.0, 600.0, 319.5, 239.5)
 TABLE = 0.6
+# the prisms' geometry alone: every surface in a prism above what its part must reach blocks (no grip allowance)
+STRICT = GripperClearance(config=ClearanceConfig(grip_depth_m=1.0))
 
 
 def render(boxes: list[tuple[float, float, float, float, float]]) -> np.ndarray:
@@ -86,7 +88,7 @@ def grasp_at(xc: float) -> GraspRectangle:
 @pytest.mark.parametrize("xc", [0.0, 0.2, -0.2])
 @pytest.mark.parametrize("side", [1.0, -1.0])
 def test_a_finger_prism_is_exact_off_the_image_centre(xc: float, side: float) -> None:
-    gripper = GripperClearance()
+    gripper = STRICT
     opening = WIDTH + gripper.open_margin_m
     # an obstacle whose top is 2.5 cm above the TCP (under the palm's underside, 3.6 cm up): the finger slices whose
     # lower end is below 2.5 cm meet it; the thickest of those sets the prism's outer face
@@ -108,7 +110,7 @@ def test_a_finger_prism_is_exact_off_the_image_centre(xc: float, side: float) ->
 
 
 def test_the_flared_finger_meets_tall_neighbours_further_out_than_low_ones() -> None:
-    gripper = GripperClearance()
+    gripper = STRICT
     xc = 0.1
     opening = WIDTH + gripper.open_margin_m
     # a neighbour 2.35 cm beside the open finger's pad: beyond the tip's 2.0 cm, within the base's 2.7 cm

@@ -66,7 +66,7 @@ def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
     mask = labels == 1
     cols = np.flatnonzero(mask[240])
     assert (cols[-1] - cols[0]) * 0.45 / INTR.fx > 0.09  # the mask across the box, at the top's depth
-    assert geometry(top_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
+    assert geometry(top_band_m=0.0, rim_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
     found = geometry().detect_instance(depth, labels, 1, INTR)
     assert found
     g = found[0]
@@ -74,6 +74,47 @@ def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
     assert 0.055 < g.grasp.width < 0.075 and g.grasp.position[0] == pytest.approx(0.2, abs=0.015)
     with pytest.raises(ValueError, match="top_band_m"):
         geometry(top_band_m=-0.01)
+
+
+def test_a_plate_too_wide_to_grasp_whole_is_grasped_by_its_rim():
+    # a 20 cm plate seen from straight above: its rim ring (8-10 cm from the centre) 2 cm tall, its floor 4 mm;
+    # the whole plate lies within the 3 cm top band, the 1.2 cm rim band is the ring
+    v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
+    radius = np.hypot(u - INTR.cx, v - INTR.cy) * TABLE_Z / INTR.fx
+    height = np.where(radius <= 0.10, np.where(radius >= 0.08, 0.02, 0.004), 0.0)
+    depth = (TABLE_Z - height).astype(np.float32)
+    labels = (radius <= 0.10).astype(np.int32)
+    assert geometry(rim_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
+    found = geometry().detect_instance(depth, labels, 1, INTR)
+    assert found
+    g = found[0]
+    r = math.hypot(g.rectangle.u - INTR.cx, g.rectangle.v - INTR.cy) * TABLE_Z / INTR.fx
+    assert 0.08 <= r <= 0.10 and g.grasp.width < 0.03  # on the ring, across its wall
+    radial = math.atan2(g.rectangle.v - INTR.cy, g.rectangle.u - INTR.cx)
+    assert math.degrees(angle_difference(g.rectangle.angle, radial)) < 10.0
+    # a solid 20 cm disc 2 cm tall with a 5 cm wide step 1.5 cm high on top: its rim band, the step, would fit, but it
+    # encloses no lower inside
+    solid = (TABLE_Z - np.where(radius <= 0.10, np.where(radius <= 0.025, 0.035, 0.02), 0.0)).astype(np.float32)
+    assert geometry(top_band_m=0.0).detect_instance(solid, labels, 1, INTR) == []
+    with pytest.raises(ValueError, match="rim_band_m"):
+        geometry(rim_band_m=-0.01)
+
+
+def test_an_upright_cup_grasped_whole_is_held_under_its_rim_not_its_bottom():
+    # a 5.4 cm cup 8 cm tall seen from straight above: 4 mm walls, its inside's bottom 5 mm above the table
+    v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
+    radius = np.hypot(u - INTR.cx, v - INTR.cy) * TABLE_Z / INTR.fx
+    height = np.where(radius <= 0.027, np.where(radius >= 0.023, 0.08, 0.005), 0.0)
+    depth = (TABLE_Z - height).astype(np.float32)
+    labels = (radius <= 0.027).astype(np.int32)
+    rim_tcp = TABLE_Z - 0.08 + MaskGeometryConfig().grasp_depth_offset_m
+    (g, *_) = geometry().detect_instance(depth, labels, 1, INTR)
+    assert g.grasp.position[2] == pytest.approx(rim_tcp, abs=0.003)
+    assert g.surface_depth_m == pytest.approx(TABLE_Z - 0.08, abs=0.002)
+    (flat, *_) = geometry(hollow_depth_m=0.0).detect_instance(depth, labels, 1, INTR)
+    assert flat.grasp.position[2] > rim_tcp + 0.05  # under the bottom: the palm would sit on the rim
+    with pytest.raises(ValueError, match="hollow_depth_m"):
+        geometry(hollow_depth_m=-0.01)
 
 
 def test_top_surface_mask_keeps_the_band_below_the_nearest_surface():

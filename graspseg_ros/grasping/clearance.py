@@ -17,6 +17,7 @@ import numpy as np
 from graspseg_ros.camera_model import CameraIntrinsics
 
 from graspseg_ros.grasping.axial_depth import axial_depth_map, from_axial_map, to_axial_map
+from graspseg_ros.grasping.crops import TableModel
 from graspseg_ros.grasping.footprints import FootprintDepth
 from graspseg_ros.grasping.rectangles import GraspRectangle, wrap_angle
 from graspseg_ros.gripper import PANDA_HAND, GripperSpec
@@ -31,12 +32,17 @@ class ClearanceConfig:
     finger_segments: int = setting(4, "slices of a finger checked, each as thick as its thicker end (the finger "
                                       "flares from its tip to the palm; 1: one slice as thick as the base)")
     tolerance_m: float = setting(0.004, "surfaces this much above what a part must reach still pass (depth noise)")
+    grip_depth_m: float = setting(0.01, "a finger that lands on something below the TCP stops the hand there: it "
+                                        "passes while the tips, that much higher, still reach this far below the "
+                                        "target's top between the pads")
     unseen_blocks: bool = setting(True, "a finger coming down past the image border blocks (what the camera cannot "
                                         "see may be in the way)")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.tolerance_m) and self.tolerance_m >= 0):
-            raise ValueError(f"tolerance_m must be a finite value >= 0 m, got {self.tolerance_m}")
+        for name in ("tolerance_m", "grip_depth_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
         if int(self.finger_segments) != self.finger_segments or self.finger_segments < 1:
             raise ValueError(f"finger_segments must be an integer >= 1, got {self.finger_segments}")
 
@@ -111,7 +117,8 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
                 clearance: GripperClearance) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The prisms of each grasp on the axial map at ``reference_m``: the slices of both open fingers
     (`GripperClearance.finger_slices`, each on both sides), then the palm (the last). Returns centres (N, K, 2), axes
-    (N, 2), half sizes along / across the closing axis (N, K) map px and the depth each part must reach (N, K)."""
+    (N, 2), half sizes along / across the closing axis (N, K) map px and the depth each part must reach (N, K); a last
+    box (K + 1-th) is the space between the pads, whose nearest surface is the target's top there."""
     f = intrinsics.focal_px
     n = len(rects)
     centre_image = np.array([[r.u, r.v] for r in rects], np.float64).reshape(n, 2)
@@ -121,7 +128,7 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     opening = np.minimum(widths + clearance.hand.open_margin_m, clearance.hand.max_opening_m)
     px_per_m = f / reference_m
     slices = clearance.finger_slices()
-    k = 2 * len(slices) + 1
+    k = 2 * len(slices) + 2
     centres = np.empty((n, k, 2))
     half_along = np.empty((n, k))
     half_across = np.empty((n, k))
@@ -139,6 +146,10 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     half_along[:, j] = clearance.hand.palm_length_m / 2.0 * px_per_m
     half_across[:, j] = clearance.hand.palm_width_m / 2.0 * px_per_m
     must_reach[:, j] = tcp_depths - clearance.hand.finger_length_m
+    centres[:, j + 1] = centre
+    half_along[:, j + 1] = widths / 2.0 * px_per_m
+    half_across[:, j + 1] = clearance.hand.pad_width_m / 2.0 * px_per_m
+    must_reach[:, j + 1] = np.inf  # never blocks: only read for the target's top
     return centres, axis, half_along, half_across, must_reach
 
 
@@ -173,10 +184,42 @@ def _fingers_unseen(intrinsics: CameraIntrinsics, reference_m: float, centres: n
     return out
 
 
+def _table_near_depths(tables: Sequence[TableModel | None], intrinsics: CameraIntrinsics, reference_m: float,
+                       centres: np.ndarray, axis: np.ndarray, half_along: np.ndarray,
+                       half_across: np.ndarray) -> np.ndarray:
+    """(N, K) the nearest depth of each grasp's table (``tables[i]``, a plane 1/Z = a u + b v + c; None: +inf) along
+    the optical axis inside each box on the axial map at ``reference_m``: on a line parallel to the axis the plane's
+    depth is linear in the line's map position, so the nearest lies at a corner."""
+    n, k = half_along.shape
+    out = np.full((n, k), np.inf)
+    b = np.stack([-axis[:, 1], axis[:, 0]], axis=1)
+    for i, table in enumerate(tables):
+        if table is None:
+            continue
+        denom = table.a * intrinsics.cx + table.b * intrinsics.cy + table.c
+        if not denom > 1e-9:
+            continue
+        a_vec = axis[i][None, :] * half_along[i][:, None]
+        b_vec = b[i][None, :] * half_across[i][:, None]
+        nearest = np.full(k, np.inf)
+        for corner in (centres[i] - a_vec - b_vec, centres[i] + a_vec - b_vec, centres[i] + a_vec + b_vec,
+                       centres[i] - a_vec + b_vec):
+            # Z = (1 - a fx X - b fy Y) / denom, with X = (mu - cx) R / fx and Y = (mv - cy) R / fy
+            z = (1.0 - table.a * (corner[:, 0] - intrinsics.cx) * reference_m
+                 - table.b * (corner[:, 1] - intrinsics.cy) * reference_m) / denom
+            nearest = np.minimum(nearest, z)
+        out[i] = nearest
+    return out
+
+
 def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                     tcp_depths_m: Sequence[float], widths_m: Sequence[float],
-                    clearance: GripperClearance = GripperClearance()) -> tuple[np.ndarray, list[str]]:
-    """`blocking_depth` of many grasps on one image in one batch: ((N,) metres, N part names)."""
+                    clearance: GripperClearance = GripperClearance(),
+                    tables: Sequence[TableModel | None] | None = None) -> tuple[np.ndarray, list[str]]:
+    """`blocking_depth` of many grasps on one image in one batch: ((N,) metres, N part names). ``tables``: each
+    grasp's table under its object (`crops.TableModel`, None: unknown) or None: the table itself never blocks a
+    part (the placement keeps the tips above it, `placement.tip_depth_limits`), so a part need not reach deeper
+    than the table's nearest point under it (from a tilted view the table rises across a finger's footprint)."""
     n = len(rects)
     tcp = np.asarray(tcp_depths_m, np.float64).reshape(n)
     widths = np.asarray(widths_m, np.float64).reshape(n)
@@ -195,16 +238,32 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
     k = centres.shape[1]
     nearest = image.nearest(centres.reshape(-1, 2), np.repeat(axis, k, axis=0), half_along.reshape(-1),
                             half_across.reshape(-1)).reshape(n, k)
+    target_top, nearest, must_reach = nearest[:, -1], nearest[:, :-1], must_reach[:, :-1]
+    k -= 1
+    tolerance = clearance.config.tolerance_m
+    if tables is not None:
+        if len(tables) != n:
+            raise ValueError(f"{len(tables)} tables for {n} grasps")
+        table_near = _table_near_depths(tables, intrinsics, reference, centres[:, :-1], axis, half_along[:, :-1],
+                                        half_across[:, :-1])
+        must_reach = np.minimum(must_reach, table_near)
     with np.errstate(invalid="ignore"):
         stick_up = np.where(np.isfinite(nearest), must_reach - nearest, -np.inf)  # > 0: nearer than the part may go
+        # the finger slices below the TCP may land early by h: the tips then grip the target h less deep, and the
+        # hand stops at most as high as the TCP's depth
+        grip = np.where(np.isfinite(target_top), tcp + clearance.hand.tip_beyond_tcp_m - target_top, 0.0)
+    spare = np.clip(grip - clearance.config.grip_depth_m, 0.0, clearance.hand.tip_beyond_tcp_m)
+    below_tcp = np.array([low < 0.0 for _, low in clearance.finger_slices() for _ in (0, 1)] + [False])  # + palm
+    allowance = np.where(below_tcp[None, :], np.maximum(spare, 0.0)[:, None] + tolerance, tolerance)
+    stick_up = stick_up - allowance
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value
-    result = np.where(np.isfinite(worst), worst - clearance.config.tolerance_m, -np.inf)
+    result = np.where(np.isfinite(worst), worst, -np.inf)
     parts = [("palm" if j == k - 1 else "finger") if math.isfinite(worst[i]) else ""
              for i, j in enumerate(part_index)]
     if clearance.config.unseen_blocks:
-        unseen = _fingers_unseen(intrinsics, reference, centres[:, :-1], axis, half_along[:, :-1],
-                                 half_across[:, :-1], tcp, clearance)
+        unseen = _fingers_unseen(intrinsics, reference, centres[:, :-2], axis, half_along[:, :-2],
+                                 half_across[:, :-2], tcp, clearance)
         for i in np.flatnonzero(unseen):  # a finger would come down where the camera cannot see
             result[i], parts[i] = math.inf, "outside"
     return result, parts
@@ -221,9 +280,10 @@ def blocking_depth(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRe
 
 def grippers_fit(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                  tcp_depths_m: Sequence[float], widths_m: Sequence[float],
-                 clearance: GripperClearance = GripperClearance()) -> np.ndarray:
-    """`gripper_fits` of many grasps on one image: (N,) bool."""
-    return blocking_depths(depth, intrinsics, rects, tcp_depths_m, widths_m, clearance)[0] <= 0.0
+                 clearance: GripperClearance = GripperClearance(),
+                 tables: Sequence[TableModel | None] | None = None) -> np.ndarray:
+    """`gripper_fits` of many grasps on one image: (N,) bool (``tables`` as `blocking_depths`)."""
+    return blocking_depths(depth, intrinsics, rects, tcp_depths_m, widths_m, clearance, tables)[0] <= 0.0
 
 
 def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRectangle, tcp_depth_m: float,

@@ -35,6 +35,9 @@ class InstanceGraspConfig:
     table_clearance_m: float = setting(0.002, "the finger tips stay at least this far above the table fitted under the "
                                               "instance")
     depth_window_px: int = setting(5, "the surface depth is the median of a square this wide around the centre")
+    hollow_depth_m: float = setting(0.02, "where that surface lies this much deeper than the instance's nearest along "
+                                          "the closing line (a cup's inside), the grasp goes under the nearest "
+                                          "(the rim) instead; 0: off")
     instance_margin: float = setting(0.25, "an instance's crop window reaches this share of its longest box side "
                                            "beyond the box on each side (at least crop_size_px wide)")
     background: str = setting("plane", "what replaces everything but the instance: the table plane fitted in the "
@@ -58,7 +61,7 @@ class InstanceGraspConfig:
             if getattr(self, name) < least:
                 raise ValueError(f"{name} must be >= {least}, got {getattr(self, name)}")
         for name in ("smoothing_sigma_px", "grasp_depth_offset_m", "table_clearance_m", "instance_margin",
-                     "background_margin_m"):
+                     "background_margin_m", "hollow_depth_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0, got {value}")
@@ -103,10 +106,13 @@ class MaskGeometryConfig(InstanceGraspConfig):
                                            "grasp, and no turn or chord closes on more")
     top_band_m: float = setting(0.03, "mask_geometry: an instance whose mask fits nowhere is tried again on its part "
                                       "within this depth of its top (0: off)")
+    rim_band_m: float = setting(0.008, "mask_geometry: then on its part within this depth of its top (a band around "
+                                       "a lower inside, as a bowl's or a plate's rim, is closed on across its wall; "
+                                       "0: off)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("width_margin_m", "top_band_m"):
+        for name in ("width_margin_m", "top_band_m", "rim_band_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")

@@ -112,7 +112,8 @@ class GraspDetector:
                                 config.smoothing_sigma_px, 0.0 if maps.constant_angle else config.smoothing_sigma_px)
         self.placement = GraspPlacement(config.grasp_depth_offset_m, config.table_clearance_m, gripper,
                                         config.depth_window_px,
-                                        gripper.pad_width_m, gripper.max_opening_m, maps.label_open_margin_m)
+                                        gripper.pad_width_m, gripper.max_opening_m, maps.label_open_margin_m,
+                                        config.hollow_depth_m)
         self.clearance = GripperClearance(gripper, config.clearance) if config.collision_check else None
         if max_fitting_width_m is None:
             margin = self.clearance.open_margin_m if self.clearance is not None else 0.0

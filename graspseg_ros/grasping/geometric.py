@@ -19,8 +19,8 @@ from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_pixel, peak_quality
 from graspseg_ros.grasping.rectangles import wrap_angle
 from graspseg_ros.instances import mask_box
 
-__all__ = ["MaskGeometryMaps", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "top_surface_mask",
-           "touches_unseen"]
+__all__ = ["MaskGeometryMaps", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "rim_centre", "rim_grasp_maps",
+           "top_height_mask", "top_surface_mask", "touches_unseen"]
 
 TOP_PERCENTILE = 5.0  # the depth percentile of an instance taken as its nearest surface (robust to stray pixels)
 
@@ -210,6 +210,61 @@ def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np
     return top if 0 < kept < int(mask.sum()) else None
 
 
+def top_height_mask(mask: np.ndarray, height_m: np.ndarray, band_m: float) -> np.ndarray | None:
+    """`top_surface_mask` by height above the table (``height_m`` [S, S], m, NaN invalid) instead of depth: the
+    pixels of ``mask`` within ``band_m`` below its highest surface (the (100 - `TOP_PERCENTILE`)-th percentile of its
+    heights); from a tilted view a plate's rim lies at one height, not at one depth."""
+    mask = np.asarray(mask, dtype=bool)
+    height = np.asarray(height_m, dtype=np.float32)
+    with np.errstate(invalid="ignore"):
+        valid = mask & np.isfinite(height)
+        if not valid.any():
+            return None
+        top = valid & (height >= np.percentile(height[valid], 100.0 - TOP_PERCENTILE) - band_m)
+    kept = int(top.sum())
+    return top if 0 < kept < int(mask.sum()) else None
+
+
+def rim_centre(mask: np.ndarray, band: np.ndarray, min_fraction: float = 0.05) -> tuple[float, float] | None:
+    """Where ``band`` (the top band of ``mask``, both [S, S] bool) encloses pixels of ``mask`` outside it that make up
+    at least ``min_fraction`` of the band's area, the band is a rim around a lower inside (a bowl, a plate): the
+    (column, row) centroid of that inside; None for the top of a solid object."""
+    band_u8 = np.asarray(band, np.uint8)
+    contours, _ = cv2.findContours(band_u8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return None
+    filled = np.zeros_like(band_u8)
+    cv2.drawContours(filled, contours, -1, 1, thickness=cv2.FILLED)
+    rows, cols = np.nonzero((filled > 0) & ~np.asarray(band, bool) & np.asarray(mask, bool))
+    if rows.size == 0 or rows.size < min_fraction * int(band_u8.sum()):
+        return None
+    return float(cols.mean()), float(rows.mean())
+
+
+RIM_SECTORS = 12  # closing axes of a rim's maps, one per 15 degrees
+
+
+def rim_grasp_maps(rim: np.ndarray, centre: tuple[float, float], depth_m: np.ndarray, metres_per_px_at_1m: float,
+                   max_width_m: float, max_width_px: float, unseen: np.ndarray | None = None) -> GraspMaps:
+    """`mask_grasp_maps` of a rim (``rim`` [S, S] bool) with the closing axis across its wall at every pixel: the
+    direction from ``centre`` (column, row) to the pixel, to the nearest of `RIM_SECTORS` axes; each sector's
+    pixels take that axis's maps."""
+    rim = np.asarray(rim, bool)
+    zeros = np.zeros(rim.shape, np.float32)
+    quality, width, cos2, sin2 = zeros, zeros.copy(), zeros.copy(), zeros.copy()
+    rows, cols = np.nonzero(rim)
+    radial = np.arctan2(rows - centre[1], cols - centre[0])
+    sector = np.rint(np.mod(radial, math.pi) / (math.pi / RIM_SECTORS)).astype(np.int64) % RIM_SECTORS
+    for k in np.unique(sector):
+        angle = wrap_angle(k * math.pi / RIM_SECTORS)
+        maps = mask_grasp_maps(rim, depth_m, metres_per_px_at_1m, max_width_m, max_width_px, angle=angle,
+                               unseen=unseen)
+        r, c = rows[sector == k], cols[sector == k]
+        quality[r, c], width[r, c] = maps.quality[r, c], maps.width[r, c]
+        cos2[r, c], sin2[r, c] = math.cos(2.0 * angle), math.sin(2.0 * angle)
+    return GraspMaps(quality, cos2, sin2, width, float(max_width_px))
+
+
 class MaskGeometryMaps:
     """The geometric maps of instance crops (`mask_grasp_maps`, `_crop_maps`), a map predictor of
     `detector.GraspDetector`; instance mode only (a detector with these maps raises ValueError for scene detection).
@@ -217,12 +272,12 @@ class MaskGeometryMaps:
     ``max_fitting_width_m`` (m): the widest metric chord still graspable (the hand's opening less the method's
     width margin); ``crop_size``: the crops' side (px; the width maps' normaliser ``max_width_px`` is sqrt(2) times
     it, the longest chord a crop can hold); ``quality_threshold`` and ``smoothing_sigma`` (crop px): the detector's
-    peak search, which the cut-off rule anticipates; ``top_band_m`` (m, >= 0; 0 = off): the band of the top-band
-    retry.
+    peak search, which the cut-off rule anticipates; ``top_band_m`` and ``rim_band_m`` (m, >= 0; 0 = off): the
+    bands of the top-band retries, in that order.
     """
 
     name = "mask_geometry"
-    constant_angle = True  # one closing axis per crop: smoothing the angle maps would change nothing
+    constant_angle = True  # one closing axis per crop (a rim's per sector): the peak search does not smooth them
     scene = False  # the maps need an instance mask
     neighbours = False
     rgb_input = False
@@ -230,17 +285,19 @@ class MaskGeometryMaps:
     summary = "model-free, from the instance masks"
 
     def __init__(self, max_fitting_width_m: float, crop_size: int, quality_threshold: float, smoothing_sigma: float,
-                 top_band_m: float) -> None:
+                 top_band_m: float, rim_band_m: float = 0.0) -> None:
         if not (math.isfinite(max_fitting_width_m) and max_fitting_width_m > 0):
             raise ValueError(f"max_fitting_width_m must be > 0 m, got {max_fitting_width_m}")
-        if not (math.isfinite(top_band_m) and top_band_m >= 0):
-            raise ValueError(f"top_band_m must be >= 0 m, got {top_band_m}")
+        for name, band in (("top_band_m", top_band_m), ("rim_band_m", rim_band_m)):
+            if not (math.isfinite(band) and band >= 0):
+                raise ValueError(f"{name} must be >= 0 m, got {band}")
         self.max_fitting_width_m = float(max_fitting_width_m)
         self.crop_size = int(crop_size)
         self.max_width_px = math.sqrt(2.0) * crop_size
         self.quality_threshold = float(quality_threshold)
         self.smoothing_sigma = float(smoothing_sigma)
         self.top_band_m = float(top_band_m)
+        self.rim_band_m = float(rim_band_m)
         self.notes: list[str] = []
 
     def prepare(self, crops: Sequence[Crop]) -> None:
@@ -253,14 +310,17 @@ class MaskGeometryMaps:
         return [self._crop_maps(c, c.window.scale / focal) for c in crops]
 
     def _crop_maps(self, crop: Crop, metres_per_px_at_1m: float) -> GraspMaps:
-        """The maps of one crop: for the whole mask, then its top band, the maps along the turned axis where
-        `_turn_at_border` takes them, else those of its own axis when their quality reaches the threshold somewhere;
-        else the last maps made.
+        """The maps of one crop: for the whole mask, then its top band, then its rim band, the maps along the
+        turned axis (or a rim's, across its wall) where `_turn_at_border` takes them, else those of its own axis when their quality reaches the
+        threshold somewhere; else the last maps made.
 
         Top band: from a tilted view the mask of a box holds its side faces too, which the jaws never close on, so a
         mask that fits nowhere is tried again on its part within ``top_band_m`` of its nearest surface
-        (`top_surface_mask`). Cut-off instances (`touches_unseen`): a chord that ends at the image border is only a
-        lower bound of the object's width (`_turn_at_border`)."""
+        (`top_surface_mask`), then on its part within ``rim_band_m`` of its highest point above the table
+        (`top_height_mask`). A band that encloses a lower inside
+        (`rim_centre`: a bowl or a plate too wide to grasp whole) is a rim, closed on across its wall
+        (`rim_grasp_maps`). Cut-off instances (`touches_unseen`): a
+        chord that ends at the image border is only a lower bound of the object's width (`_turn_at_border`)."""
         limit = self.max_fitting_width_m
         cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
 
@@ -279,12 +339,31 @@ class MaskGeometryMaps:
         found = chosen(crop.mask, maps)
         if found is not None:
             return found
-        top = top_surface_mask(crop.mask, crop.depth, self.top_band_m) if self.top_band_m > 0 else None
-        if top is None:
-            return maps
-        top_maps = mask_grasp_maps(top, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
-        found = chosen(top, top_maps)
-        return top_maps if found is None else found
+        for band, rim_only in ((self.top_band_m, False), (self.rim_band_m, True)):
+            if band <= 0:
+                continue
+            if rim_only and crop.table is not None:
+                n = crop.depth.shape[0]
+                us, vs = crop.window.to_full(np.arange(n, dtype=np.float64)[None, :],
+                                             np.arange(n, dtype=np.float64)[:, None])
+                top = top_height_mask(crop.mask, crop.table.depth(us, vs) - crop.depth, band)
+            else:
+                top = top_surface_mask(crop.mask, crop.depth, band)
+            if top is None:
+                continue
+            centre = rim_centre(crop.mask, top)
+            if centre is None and rim_only:
+                continue
+            if centre is None:
+                maps = mask_grasp_maps(top, crop.depth, metres_per_px_at_1m, limit, self.max_width_px)
+                found = chosen(top, maps)
+            else:
+                maps = rim_grasp_maps(top, centre, crop.depth, metres_per_px_at_1m, limit, self.max_width_px,
+                                      crop.unseen)
+                found = maps if float(maps.quality.max()) >= self.quality_threshold else None
+            if found is not None:
+                return found
+        return maps
 
     def _turn_at_border(self, crop: Crop, mask: np.ndarray, own: GraspMaps, metres_per_px_at_1m: float,
                         limit: float) -> GraspMaps | None:

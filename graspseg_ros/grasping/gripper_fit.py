@@ -62,8 +62,9 @@ class GripperFit:
         if not flat:
             return self._search_blocked(per_crop, crops, None, depth, labels, intrinsics, boxes)
         image = prepare_depth(depth)
+        table_of = {c.instance_id: c.table for c in crops if c.instance_id >= 0}
         fits = grippers_fit(image, intrinsics, [g.rectangle for g in flat], [float(g.grasp.position[2]) for g in flat],
-                            [g.width_m for g in flat], self.clearance)
+                            [g.width_m for g in flat], self.clearance, [table_of.get(g.instance_id) for g in flat])
         focal = intrinsics.focal_px
         masks: dict[int, tuple[np.ndarray, tuple[int, int]]] = {}
         turns: dict[int, list[tuple[GraspRectangle, float]]] = {}  # index in flat -> its turns, in order
@@ -78,7 +79,8 @@ class GripperFit:
         tried = [(k, rect, width) for k, options in turns.items() for rect, width in options]
         turned_fits = grippers_fit(image, intrinsics, [t[1] for t in tried],
                                    [float(flat[t[0]].grasp.position[2]) for t in tried], [t[2] for t in tried],
-                                   self.clearance) if tried else np.zeros(0, bool)
+                                   self.clearance, [table_of.get(flat[t[0]].instance_id) for t in tried]
+                                   ) if tried else np.zeros(0, bool)
         first_fit: dict[int, tuple[GraspRectangle, float]] = {}
         for (k, rect, width), ok in zip(tried, turned_fits):
             if ok and k not in first_fit:
@@ -130,7 +132,7 @@ class GripperFit:
                 mask, SEARCH_ANGLES_RAD, SEARCH_SPACING_PX, SEARCH_MIN_CHORD_PX, widest * focal / float(z.min()),
                 mask_origin=origin, per_angle=budget, separation_px=SEARCH_SEPARATION_PX,
                 max_normal_deg=SEARCH_MAX_NORMAL_DEG)
-            surface = place.surface_depths(depth, u, v, labels, crop.instance_id)
+            surface = place.grasp_surfaces(depth, u, v, angle, chord, labels, crop.instance_id)
             tcp = place.tcp_depths(surface, crop.table, u, v, angle, chord, intrinsics)
             with np.errstate(invalid="ignore"):
                 ok = np.isfinite(surface) & (chord * tcp / focal <= widest)
@@ -141,7 +143,8 @@ class GripperFit:
         if not tried:
             return per_crop
         fits = grippers_fit(prepare_depth(depth) if image is None else image, intrinsics, [t[1] for t in tried],
-                            [t[2] for t in tried], [t[1].width * t[2] / focal for t in tried], self.clearance)
+                            [t[2] for t in tried], [t[1].width * t[2] / focal for t in tried], self.clearance,
+                            [crops[t[0]].table for t in tried])
         found: dict[int, list[Grasp2D3D]] = {}
         for (j, rect, tcp_depth, surface), ok in zip(tried, fits):
             if ok:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -166,6 +167,7 @@ class GraspPlacement:
     jaw_size_m: float
     max_width_m: float
     label_open_margin_m: float
+    hollow_depth_m: float = 0.0  # > 0: `grasp_surfaces` places a grasp over a hollow under the rim
 
     def tcp_depths(self, surface: np.ndarray, table: TableModel | None, u: np.ndarray, v: np.ndarray,
                    angle: np.ndarray, width_px: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
@@ -239,6 +241,36 @@ class GraspPlacement:
         middle = np.where(count % 2 == 1, low, (low + high) / np.asarray(2, ordered.dtype))
         return np.where(count > 0, middle.astype(np.float64), np.nan)
 
+    def grasp_surfaces(self, depth: np.ndarray, us: np.ndarray, vs: np.ndarray, angles: np.ndarray,
+                       widths_px: np.ndarray, labels: np.ndarray | None, instance_id: int) -> np.ndarray:
+        """`surface_depths` of grasps centred at (us[i], vs[i]) closing along ``angles`` over ``widths_px`` (image
+        px), but where that surface lies more than ``hollow_depth_m`` deeper than the nearest surface on both sides
+        of the centre along the closing line (each side's nearest valid depth, the deeper side's;
+        with ``labels``, the instance's only), as over the inside of a cup, that: the jaws close below the rim, not
+        below the cup's bottom. A grasp on a bowl's rim, with the rim on one side only, keeps its own surface."""
+        surface = self.surface_depths(depth, us, vs, labels, instance_id)
+        if self.hollow_depth_m <= 0 or len(surface) == 0:
+            return surface
+        h, w = depth.shape
+        t = np.linspace(-0.5, 0.5, 33)[None, :]
+        widths = np.asarray(widths_px, np.float64)[:, None]
+        cols = np.rint(np.asarray(us, np.float64)[:, None] + t * widths * np.cos(angles)[:, None]).astype(np.int64)
+        rows = np.rint(np.asarray(vs, np.float64)[:, None] + t * widths * np.sin(angles)[:, None]).astype(np.int64)
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        rows, cols = np.clip(rows, 0, h - 1), np.clip(cols, 0, w - 1)
+        line = depth[rows, cols].astype(np.float64)
+        ok = inside & np.isfinite(line) & (line > 0)
+        if labels is not None:
+            ok &= labels[rows, cols] == instance_id
+        values = np.where(ok, line, np.nan)
+        half = t.shape[1] // 2
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a half with no valid depth: NaN
+            # a wall on each side: the deeper of the two sides' nearest surfaces
+            nearest = np.maximum(np.nanmin(values[:, :half], axis=1), np.nanmin(values[:, half + 1:], axis=1))
+        hollow = np.isfinite(nearest) & (surface - nearest > self.hollow_depth_m)
+        return np.where(hollow, nearest, surface)
+
     def grasp(self, rect_crop: GraspRectangle, crop: Crop, intrinsics: CameraIntrinsics,
               surface: float) -> Grasp2D3D | None:
         """The grasp of a crop rectangle whose centre's surface depth (`surface_depths`) is ``surface``."""
@@ -270,7 +302,9 @@ class GraspPlacement:
         if not rects:
             return []
         centres = np.array([crop.window.to_full(r.u, r.v) for r in rects], np.float64)  # (N, 2) image u, v
-        surfaces = self.surface_depths(depth, centres[:, 0], centres[:, 1], labels, crop.instance_id)
+        surfaces = self.grasp_surfaces(depth, centres[:, 0], centres[:, 1], np.array([r.angle for r in rects]),
+                                       np.array([r.width for r in rects]) * crop.window.scale, labels,
+                                       crop.instance_id)
         return [g for g in (self.grasp(r, crop, intrinsics, float(z)) for r, z in zip(rects, surfaces))
                 if g is not None]
 
