@@ -76,14 +76,19 @@ def test_a_side_wall_in_view_is_left_out_when_the_whole_mask_is_too_wide():
         geometry(top_band_m=-0.01)
 
 
-def test_a_plate_too_wide_to_grasp_whole_is_grasped_by_its_rim():
-    # a 20 cm plate seen from straight above: its rim ring (8-10 cm from the centre) 2 cm tall, its floor 4 mm;
-    # the whole plate lies within the 3 cm top band, the 1.2 cm rim band is the ring
+def stepped_disc(outer_m: float, step_m: float, outside_h: float, inside_h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(depth, labels) of a disc of radius ``outer_m`` centred under the camera looking straight down: ``outside_h``
+    (m) tall beyond radius ``step_m``, ``inside_h`` within it."""
     v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
     radius = np.hypot(u - INTR.cx, v - INTR.cy) * TABLE_Z / INTR.fx
-    height = np.where(radius <= 0.10, np.where(radius >= 0.08, 0.02, 0.004), 0.0)
-    depth = (TABLE_Z - height).astype(np.float32)
-    labels = (radius <= 0.10).astype(np.int32)
+    height = np.where(radius <= outer_m, np.where(radius >= step_m, outside_h, inside_h), 0.0)
+    return (TABLE_Z - height).astype(np.float32), (radius <= outer_m).astype(np.int32)
+
+
+def test_a_plate_too_wide_to_grasp_whole_is_grasped_by_its_rim():
+    # a 20 cm plate seen from straight above: its rim ring (8-10 cm from the centre) 2 cm tall, its floor 4 mm;
+    # the whole plate lies within the 3 cm top band, the rim band is the ring
+    depth, labels = stepped_disc(0.10, 0.08, 0.02, 0.004)
     assert geometry(rim_band_m=0.0).detect_instance(depth, labels, 1, INTR) == []
     found = geometry().detect_instance(depth, labels, 1, INTR)
     assert found
@@ -94,7 +99,7 @@ def test_a_plate_too_wide_to_grasp_whole_is_grasped_by_its_rim():
     assert math.degrees(angle_difference(g.rectangle.angle, radial)) < 10.0
     # a solid 20 cm disc 2 cm tall with a 5 cm wide step 1.5 cm high on top: its rim band, the step, would fit, but it
     # encloses no lower inside
-    solid = (TABLE_Z - np.where(radius <= 0.10, np.where(radius <= 0.025, 0.035, 0.02), 0.0)).astype(np.float32)
+    solid, _ = stepped_disc(0.10, 0.025, 0.02, 0.035)
     assert geometry(top_band_m=0.0).detect_instance(solid, labels, 1, INTR) == []
     with pytest.raises(ValueError, match="rim_band_m"):
         geometry(rim_band_m=-0.01)
@@ -102,11 +107,7 @@ def test_a_plate_too_wide_to_grasp_whole_is_grasped_by_its_rim():
 
 def test_an_upright_cup_grasped_whole_is_held_under_its_rim_not_its_bottom():
     # a 5.4 cm cup 8 cm tall seen from straight above: 4 mm walls, its inside's bottom 5 mm above the table
-    v, u = np.mgrid[0:INTR.height, 0:INTR.width].astype(np.float64)
-    radius = np.hypot(u - INTR.cx, v - INTR.cy) * TABLE_Z / INTR.fx
-    height = np.where(radius <= 0.027, np.where(radius >= 0.023, 0.08, 0.005), 0.0)
-    depth = (TABLE_Z - height).astype(np.float32)
-    labels = (radius <= 0.027).astype(np.int32)
+    depth, labels = stepped_disc(0.027, 0.023, 0.08, 0.005)
     rim_tcp = TABLE_Z - 0.08 + MaskGeometryConfig().grasp_depth_offset_m
     (g, *_) = geometry().detect_instance(depth, labels, 1, INTR)
     assert g.grasp.position[2] == pytest.approx(rim_tcp, abs=0.003)
