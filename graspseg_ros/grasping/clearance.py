@@ -153,14 +153,20 @@ def _footprints(intrinsics: CameraIntrinsics, reference_m: float, rects: Sequenc
     return centres, axis, half_along, half_across, must_reach
 
 
+def _box_corners(centres: np.ndarray, axis: np.ndarray, half_along: np.ndarray,
+                 half_across: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The four corners (each (N, K, 2)) of rotated boxes: centres (N, K, 2), axes (N, 2), half sizes (N, K)."""
+    a = axis[:, None, :] * half_along[..., None]
+    b = np.stack([-axis[:, 1], axis[:, 0]], axis=1)[:, None, :] * half_across[..., None]
+    return centres - a - b, centres + a - b, centres + a + b, centres - a + b
+
+
 def _outside_image(shape: tuple[int, int], centres: np.ndarray, axis: np.ndarray, half_along: np.ndarray,
                    half_across: np.ndarray) -> np.ndarray:
     """(N, K) True where a rotated box (centres (N, K, 2), axes (N, 2), half sizes (N, K)) reaches past the image."""
     h, w = shape
-    a = axis[:, None, :] * half_along[..., None]
-    b = np.stack([-axis[:, 1], axis[:, 0]], axis=1)[:, None, :] * half_across[..., None]
     out = np.zeros(half_along.shape, bool)
-    for corner in (centres - a - b, centres + a - b, centres + a + b, centres - a + b):
+    for corner in _box_corners(centres, axis, half_along, half_across):
         out |= ((corner[..., 0] < -0.5) | (corner[..., 0] > w - 0.5) | (corner[..., 1] < -0.5)
                 | (corner[..., 1] > h - 0.5))
     return out
@@ -190,26 +196,18 @@ def _table_near_depths(tables: Sequence[TableModel | None], intrinsics: CameraIn
     """(N, K) the nearest depth of each grasp's table (``tables[i]``, a plane 1/Z = a u + b v + c; None: +inf) along
     the optical axis inside each box on the axial map at ``reference_m``: on a line parallel to the axis the plane's
     depth is linear in the line's map position, so the nearest lies at a corner."""
-    n, k = half_along.shape
-    out = np.full((n, k), np.inf)
-    b = np.stack([-axis[:, 1], axis[:, 0]], axis=1)
-    for i, table in enumerate(tables):
-        if table is None:
-            continue
-        denom = table.a * intrinsics.cx + table.b * intrinsics.cy + table.c
-        if not denom > 1e-9:
-            continue
-        a_vec = axis[i][None, :] * half_along[i][:, None]
-        b_vec = b[i][None, :] * half_across[i][:, None]
-        nearest = np.full(k, np.inf)
-        for corner in (centres[i] - a_vec - b_vec, centres[i] + a_vec - b_vec, centres[i] + a_vec + b_vec,
-                       centres[i] - a_vec + b_vec):
-            # Z = (1 - a fx X - b fy Y) / denom, with X = (mu - cx) R / fx and Y = (mv - cy) R / fy
-            z = (1.0 - table.a * (corner[:, 0] - intrinsics.cx) * reference_m
-                 - table.b * (corner[:, 1] - intrinsics.cy) * reference_m) / denom
-            nearest = np.minimum(nearest, z)
-        out[i] = nearest
-    return out
+    known = [t is not None for t in tables]
+    a, b, c = (np.array([getattr(t, name) if t is not None else 0.0 for t in tables])[:, None]
+               for name in ("a", "b", "c"))
+    denom = a * intrinsics.cx + b * intrinsics.cy + c
+    nearest = np.full(half_along.shape, np.inf)
+    for corner in _box_corners(centres, axis, half_along, half_across):
+        # Z = (1 - a fx X - b fy Y) / denom, with X = (mu - cx) R / fx and Y = (mv - cy) R / fy
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = (1.0 - a * (corner[..., 0] - intrinsics.cx) * reference_m
+                 - b * (corner[..., 1] - intrinsics.cy) * reference_m) / denom
+        nearest = np.minimum(nearest, z)
+    return np.where((np.array(known) & (denom[:, 0] > 1e-9))[:, None], nearest, np.inf)
 
 
 def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
@@ -254,7 +252,7 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
         grip = np.where(np.isfinite(target_top), tcp + clearance.hand.tip_beyond_tcp_m - target_top, 0.0)
     spare = np.clip(grip - clearance.config.grip_depth_m, 0.0, clearance.hand.tip_beyond_tcp_m)
     below_tcp = np.array([low < 0.0 for _, low in clearance.finger_slices() for _ in (0, 1)] + [False])  # + palm
-    allowance = np.where(below_tcp[None, :], np.maximum(spare, 0.0)[:, None] + tolerance, tolerance)
+    allowance = np.where(below_tcp[None, :], spare[:, None] + tolerance, tolerance)
     stick_up = stick_up - allowance
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value
@@ -290,11 +288,12 @@ def gripper_fits(depth: DepthLike, intrinsics: CameraIntrinsics, rect: GraspRect
                  width_m: float, clearance: GripperClearance = GripperClearance()) -> bool:
     """True when neither open finger nor the palm meets a surface on the way down to the grasp: inside the prism of
     each open finger every surface must lie deeper than the finger tips (``tip_beyond_tcp_m`` past the TCP), and
-    inside the palm's deeper than the palm's underside (``finger_length_m`` above the TCP). This is the jaw-side depth test of the MCIGP paper (its equation
-    10 compares the jaw-side depth with the centre; here the comparison is with the depth the fingers must reach)
-    with the palm added. The fingers are checked in slices (`GripperClearance.finger_slices`): a Panda finger is
-    thicker near the palm than at its tip. The TCP depth fixes the grasp's lateral position (the rectangle's centre
-    back-projected to that depth)."""
+    inside the palm's deeper than the palm's underside (``finger_length_m`` above the TCP), less the allowances of
+    `blocking_depths` (depth noise; a finger below the TCP landing early while the grasp stays deep enough). This is
+    the jaw-side depth test of the MCIGP paper (its equation 10 compares the jaw-side depth with the centre; here the
+    comparison is with the depth the fingers must reach) with the palm added. The fingers are checked in slices
+    (`GripperClearance.finger_slices`): a Panda finger is thicker near the palm than at its tip. The TCP depth fixes
+    the grasp's lateral position (the rectangle's centre back-projected to that depth)."""
     return bool(grippers_fit(depth, intrinsics, [rect], [tcp_depth_m], [width_m], clearance)[0])
 
 

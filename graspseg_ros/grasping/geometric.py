@@ -196,6 +196,22 @@ def touches_unseen(mask: np.ndarray, unseen: np.ndarray | None, margin_px: int =
     return bool(np.any(near & np.asarray(mask, bool)))
 
 
+def _top_band(mask: np.ndarray, values: np.ndarray, valid: np.ndarray, band_m: float,
+              top_is_low: bool) -> np.ndarray | None:
+    """The pixels of ``mask`` (with ``valid`` ``values``) within ``band_m`` of its top: the `TOP_PERCENTILE`-th
+    percentile of the values from the top's side (the lowest depths when ``top_is_low``, else the highest heights);
+    None when that leaves out nothing or keeps nothing (or no value is valid)."""
+    with np.errstate(invalid="ignore"):
+        if not valid.any():
+            return None
+        if top_is_low:
+            top = valid & (values <= np.percentile(values[valid], TOP_PERCENTILE) + band_m)
+        else:
+            top = valid & (values >= np.percentile(values[valid], 100.0 - TOP_PERCENTILE) - band_m)
+    kept = int(top.sum())
+    return top if 0 < kept < int(mask.sum()) else None
+
+
 def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np.ndarray | None:
     """The pixels of ``mask`` whose depth lies within ``band_m`` of its nearest surface (the `TOP_PERCENTILE`-th
     percentile of its valid depths); None when that leaves out nothing or keeps nothing (or no depth is valid)."""
@@ -203,11 +219,7 @@ def top_surface_mask(mask: np.ndarray, depth_m: np.ndarray, band_m: float) -> np
     depth = np.asarray(depth_m, dtype=np.float32)
     with np.errstate(invalid="ignore"):
         valid = mask & np.isfinite(depth) & (depth > 0)
-        if not valid.any():
-            return None
-        top = valid & (depth <= np.percentile(depth[valid], TOP_PERCENTILE) + band_m)
-    kept = int(top.sum())
-    return top if 0 < kept < int(mask.sum()) else None
+    return _top_band(mask, depth, valid, band_m, top_is_low=True)
 
 
 def top_height_mask(mask: np.ndarray, height_m: np.ndarray, band_m: float) -> np.ndarray | None:
@@ -216,13 +228,7 @@ def top_height_mask(mask: np.ndarray, height_m: np.ndarray, band_m: float) -> np
     heights); from a tilted view a plate's rim lies at one height, not at one depth."""
     mask = np.asarray(mask, dtype=bool)
     height = np.asarray(height_m, dtype=np.float32)
-    with np.errstate(invalid="ignore"):
-        valid = mask & np.isfinite(height)
-        if not valid.any():
-            return None
-        top = valid & (height >= np.percentile(height[valid], 100.0 - TOP_PERCENTILE) - band_m)
-    kept = int(top.sum())
-    return top if 0 < kept < int(mask.sum()) else None
+    return _top_band(mask, height, mask & np.isfinite(height), band_m, top_is_low=False)
 
 
 def rim_centre(mask: np.ndarray, band: np.ndarray, min_fraction: float = 0.05) -> tuple[float, float] | None:
@@ -311,16 +317,15 @@ class MaskGeometryMaps:
 
     def _crop_maps(self, crop: Crop, metres_per_px_at_1m: float) -> GraspMaps:
         """The maps of one crop: for the whole mask, then its top band, then its rim band, the maps along the
-        turned axis (or a rim's, across its wall) where `_turn_at_border` takes them, else those of its own axis when their quality reaches the
-        threshold somewhere; else the last maps made.
+        turned axis (or a rim's, across its wall) where `_turn_at_border` takes them, else those of its own axis
+        when their quality reaches the threshold somewhere; else the last maps made.
 
         Top band: from a tilted view the mask of a box holds its side faces too, which the jaws never close on, so a
         mask that fits nowhere is tried again on its part within ``top_band_m`` of its nearest surface
         (`top_surface_mask`), then on its part within ``rim_band_m`` of its highest point above the table
-        (`top_height_mask`). A band that encloses a lower inside
-        (`rim_centre`: a bowl or a plate too wide to grasp whole) is a rim, closed on across its wall
-        (`rim_grasp_maps`). Cut-off instances (`touches_unseen`): a
-        chord that ends at the image border is only a lower bound of the object's width (`_turn_at_border`)."""
+        (`top_height_mask`). A band that encloses a lower inside (`rim_centre`: a bowl or a plate too wide to grasp
+        whole) is a rim, closed on across its wall (`rim_grasp_maps`). Cut-off instances (`touches_unseen`): a chord
+        that ends at the image border is only a lower bound of the object's width (`_turn_at_border`)."""
         limit = self.max_fitting_width_m
         cut_off = crop.mask is not None and touches_unseen(crop.mask, crop.unseen)
 
