@@ -12,6 +12,7 @@
     renderer: tiny  # pybullet's TinyRenderer on the CPU, or OpenGL (needs the GUI or EGL) (tiny | opengl)
     publish_tf: true  # /tf when tf2_msgs is importable (not with the PyPI wheels)
     sleep_resting_objects: true  # Bullet stops simulating an object that has been still for 2 s until something touches it (a 100-object packed scene steps about 10x faster)
+    empty_bin: true  # an object that has rested in the bin for 1 s leaves the world and is reported where it lay: the bin never fills up and its pile costs no physics
     camera:
       width_px: 640  # image width
       height_px: 480  # image height

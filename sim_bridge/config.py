@@ -131,6 +131,8 @@ class SimBridgeConfig:
     sleep_resting_objects: bool = setting(True, "Bullet stops simulating an object that has been still for 2 s "
                                                 "until something touches it (a 100-object packed scene steps "
                                                 "about 10x faster)")
+    empty_bin: bool = setting(True, "an object that has rested in the bin for 1 s leaves the world and is reported "
+                                    "where it lay: the bin never fills up and its pile costs no physics")
     camera: CameraSettings = field(default_factory=CameraSettings)
     hand_eye: HandEyeSettings = field(default_factory=HandEyeSettings)
     noise: NoiseSettings = field(default_factory=NoiseSettings)
@@ -157,4 +159,5 @@ def sim_config(config: SimBridgeConfig) -> SimConfig:
                      noise=DepthNoiseParams() if config.noise.enabled else None, noise_seed=config.noise.seed,
                      table=TableConfig(size_x=config.table.size_x_m, size_y=config.table.size_y_m),
                      scene=config.scene.scene_config(), renderer=config.renderer,
-                     sleep_resting_objects=config.sleep_resting_objects)
+                     sleep_resting_objects=config.sleep_resting_objects,
+                     empty_bin=config.empty_bin)

@@ -20,6 +20,7 @@ import pybullet as p
 from graspseg_ros import contract
 from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.depth_noise import DepthNoiseParams, noisy_depth
+from sim_bridge.bin_rest import CHECK_EVERY_STEPS, BinRestWatch
 from sim_bridge.objects import body_aabb
 from sim_bridge.rendering import Capture, render
 from sim_bridge.robots import RobotDescription, SimRobot, build_robot_description, joint_limits
@@ -71,6 +72,8 @@ class SimConfig:
     renderer: str = "tiny"  # 'tiny' (CPU TinyRenderer) or 'opengl' (needs a GUI or EGL context)
     # Bullet deactivates an object that stays still for 2 s; a touch, a push or a moving neighbour in contact wakes it
     sleep_resting_objects: bool = True
+    # an object that rests in the bin for 1 s leaves the world and is reported where it lay (sim_bridge.bin_rest)
+    empty_bin: bool = True
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,8 @@ class Simulation:
         self.robot: SimRobot
         self.objects: list[PlacedObject] = []
         self._local_bounds: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._bin_watch: BinRestWatch | None = None
+        self.emptied: list[ObjectState] = []  # objects taken out of the bin, as they lay there
         self.reset(config.scene)
 
     # ----------------------------------------------------------------------------------------------- lifecycle
@@ -192,6 +197,8 @@ class Simulation:
             for o in self.objects:
                 p.changeDynamics(o.body_id, -1, activationState=p.ACTIVATION_STATE_ENABLE_SLEEPING,
                                  physicsClientId=c)
+        self._bin_watch = BinRestWatch(c, self.config.bin, self.robot.body_id) if self.config.empty_bin else None
+        self.emptied = []
         self.scene_config = scene
         return self.objects
 
@@ -229,6 +236,18 @@ class Simulation:
                     self.robot.set_joint_targets(targets)
             p.stepSimulation(physicsClientId=self.client)
             self._count_step()
+            if self._bin_watch is not None and self.steps % CHECK_EVERY_STEPS == 0:
+                self._empty_bin(self._bin_watch.check([o.body_id for o in self.objects], self.time))
+
+    def _empty_bin(self, bodies: list[int]) -> None:
+        if not bodies:
+            return
+        leaving = set(bodies)
+        self.emptied += [s for s in self._live_object_states() if s.body_id in leaving]
+        for body in bodies:
+            p.removeBody(body, physicsClientId=self.client)
+            del self._local_bounds[body]
+        self.objects = [o for o in self.objects if o.body_id not in leaving]
 
     def advance_to(self, t: float, max_steps: int | None = None) -> int:
         """Step until the simulation time reaches ``t`` (at most ``max_steps`` steps); returns the steps taken."""
@@ -294,6 +313,10 @@ class Simulation:
         return np.asarray(pos, dtype=float), np.asarray(quat, dtype=float)
 
     def object_states(self) -> list[ObjectState]:
+        """Every object of the scene: those in the world, then those taken out of the bin (their last pose)."""
+        return self._live_object_states() + self.emptied
+
+    def _live_object_states(self) -> list[ObjectState]:
         states = []
         for obj, (pos, quat) in zip(self.objects, object_poses(self.client, self.objects)):
             lower, upper = self._local_bounds[obj.body_id]
