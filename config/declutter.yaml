@@ -16,6 +16,7 @@
     reset_scene: true  # a new scene (/sim/reset_scene) before each episode (sim only)
     view_alignment: false  # each attempt asks the view alignment (monozone_view_alignment) to move the camera and detect, instead of the fixed and object views
     extra_views_m: [0.15, 0.0, -0.15, 0.0, 0.0, 0.2, 0.0, -0.2]  # (dx, dy) pairs: world offsets of the camera from its observation pose, looked from in turn when that view shows nothing to grasp; [] = the observation pose only (and no object views)
+    start_at_last_grasp_view: true  # an attempt looks first from the view that showed the last attempt's grasp, then from the others in turn
     object_views: 4  # then up to this many views from straight above objects that showed no grasp
     object_view_pullbacks_m: [0.05, 0.1, 0.15]  # an object view the arm cannot reach is tried this much nearer the robot's base, in turn
     object_view_spacing_m: 0.08  # an object this close to where the camera already looked gets no view of its own

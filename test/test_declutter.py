@@ -435,6 +435,21 @@ def test_views_go_from_the_extra_views_to_above_the_objects_they_showed_without_
     assert "ep00_att01_chosen_grasp.png" in names and "ep00_att01_nograsp_view2_depth.png" not in names
 
 
+@pytest.mark.parametrize("sticky", [True, False])
+def test_an_attempt_looks_first_from_the_view_that_showed_the_last_grasp(tmp_path: Path, sticky: bool) -> None:
+    # two objects only the second extra view shows: the second attempt goes there first, or starts over from home
+    io = FakeIO({"can": {"xy": (0.45, 0.5)}, "jar": {"xy": (0.5, 0.55)}}, ["", ""], fov=0.15)
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0, 0.0, 0.5), object_views=0,
+                 start_at_last_grasp_view=sticky)
+    task.run()
+    assert _executed(io) == ["can", "jar"] and task.episodes[0].objects_removed == 2
+    looks = [c[1:] for c in io.calls if c[0] in ("observe", "execute")]
+    first = [(0.45, 0.0), (0.6, 0.0), (0.45, 0.5)]  # home, extra view 1, extra view 2: the can
+    assert looks[:3] == first and looks[3][0] == "can"
+    second = looks[4:looks.index(("jar", 0.5, 0.55))]
+    assert second == ([(0.45, 0.5)] if sticky else first)
+
+
 def test_a_grasp_that_failed_is_not_tried_again_from_another_view(tmp_path: Path) -> None:
     # the box's only grasp meets something on the way down; from the extra view it is the same grasp in the world
     # (another place in that camera's frame) and is left out; the ball, seen only from there, is tried instead

@@ -31,6 +31,8 @@ class DeclutterConfig:
         (0.15, 0.0, -0.15, 0.0, 0.0, 0.2, 0.0, -0.2),
         "(dx, dy) pairs: world offsets of the camera from its observation pose, looked from in turn when that view "
         "shows nothing to grasp; [] = the observation pose only (and no object views)")
+    start_at_last_grasp_view: bool = setting(True, "an attempt looks first from the view that showed the last "
+                                                   "attempt's grasp, then from the others in turn")
     object_views: int = setting(4, "then up to this many views from straight above objects that showed no grasp")
     object_view_pullbacks_m: tuple[float, ...] = setting(
         (0.05, 0.1, 0.15), "an object view the arm cannot reach is tried this much nearer the robot's base, in turn")

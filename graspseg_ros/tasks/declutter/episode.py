@@ -70,6 +70,7 @@ class DeclutterTask:
         self.tracks = self.new_tracks()
         self._attempt_tracks: dict[int, Any] = {}  # instance id -> object track, of the last observation looked at
         self.home_camera: Any = None
+        self.grasp_view: View | None = None  # where the last attempt's grasp was seen (in this episode)
         self.world_lost = False  # the last episode ended because the world restarted (io.WorldLost)
 
     def new_tracks(self) -> ObjectTracks:
@@ -157,6 +158,7 @@ class DeclutterTask:
         tracker = EpisodeTracker(self.limits, sc.num_objects)
         self.failed = FailedGrasps(cfg.retry_exclusion_radius_m, cfg.collision_retry_radius_m)
         self.tracks, self._attempt_tracks = self.new_tracks(), {}
+        self.grasp_view = None
         start = None
         try:
             if cfg.reset_scene and self.world is not None:
@@ -297,8 +299,9 @@ class DeclutterTask:
         ``attempt`` would have had (keys ``nograsp_view<i>_*``, i counting the views looked from)."""
         cfg = self.config
         seen_any = False
-        views = ViewSequence(len(self.extra_views), cfg.object_views, cfg.object_view_spacing_m, self.table,
-                             not cfg.view_alignment and self.home_camera is not None)
+        allowed = not cfg.view_alignment and self.home_camera is not None
+        views = ViewSequence(len(self.extra_views), cfg.object_views, cfg.object_view_spacing_m, self.table, allowed,
+                             self.grasp_view if allowed and cfg.start_at_last_grasp_view else None)
         for view in views:
             if isinstance(view, tuple):
                 if not self.move_camera_above(view):
@@ -326,6 +329,7 @@ class DeclutterTask:
             reason = perception_stop_reason(len(objects), with_grasps if grasp is not None else 0)
             seen_any |= len(objects) > 0
             if not reason:
+                self.grasp_view = view
                 return observation, grasp, view, ""
             if objects and observation.capture.stamp >= 0:
                 self.save_images(episode, attempt, observation.capture, None, prefix=f"nograsp_view{views.index}_")

@@ -4,7 +4,8 @@ A view is ``0`` (the observation pose), ``i`` >= 1 (extra view i: the observatio
 the world, same height and orientation) or a world ``(x, y)`` (an object view: straight above that point at the
 observation pose's height). When the views so far show no grasp, up to ``object_views`` views are added above the
 objects they showed without one (`rules.object_view_targets`), each where the arm cannot reach it pulled back
-towards the base (`rules.pulled_back`).
+towards the base (`rules.pulled_back`). The view that showed the last attempt's grasp may go first: late in an
+episode the objects left lie away from the observation pose's view, and looking there first saves the moves.
 """
 from __future__ import annotations
 
@@ -60,11 +61,14 @@ def seen_from(observation: Observation,
 class ViewSequence:
     """The views of one attempt in the order to look from them (module docstring). Iterate it; after a view that
     showed no grasp, tell it what that view saw (`showed_no_grasp`) so that object views can follow the fixed
-    ones. ``object_views_allowed`` False (no observation camera pose, or view alignment): the fixed views only."""
+    ones. ``object_views_allowed`` False (no observation camera pose, or view alignment): the fixed views only.
+    ``first``: a view to look from before the others (where the last grasp was found)."""
 
     def __init__(self, extra_views: int, object_views: int, spacing_m: float, table: WorldBox,
-                 object_views_allowed: bool) -> None:
+                 object_views_allowed: bool, first: View | None = None) -> None:
         self.views: list[View] = list(range(extra_views + 1))
+        if first is not None and first != 0:  # the view that showed the last grasp goes first (an object view too)
+            self.views = [first] + [v for v in self.views if v != first]
         self.fixed = len(self.views)
         self.object_views, self.spacing_m, self.table = int(object_views), float(spacing_m), table
         self.allowed = object_views_allowed
