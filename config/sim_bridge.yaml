@@ -45,3 +45,4 @@
       random_urdf_scale: 0.6  # scale of pybullet's random_urdfs
       settle_time_s: 2.0  # sim time to let a pile come to rest
       max_rest_width_m: 0.0  # > 0: only objects whose narrower side lying flat is at most this (0 = all)
+      max_reach_m: 0.78  # packed objects lie with their centre at most this far (horizontally) from the robot's base, where a top-down grasp reaches them; 0 = the whole table

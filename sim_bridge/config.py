@@ -105,12 +105,14 @@ class SceneSettings:
     settle_time_s: float = setting(2.0, "sim time to let a pile come to rest")
     max_rest_width_m: float = setting(0.0, "> 0: only objects whose narrower side lying flat is at most this "
                                            "(0 = all)")
+    max_reach_m: float = setting(0.78, "packed objects lie with their centre at most this far (horizontally) from "
+                                       "the robot's base, where a top-down grasp reaches them; 0 = the whole table")
 
     def scene_config(self) -> SceneConfig:
         return SceneConfig(scene_type=self.type, num_objects=self.num_objects, seed=self.seed, source=self.source,
                            split=self.split, objects_dir=self.objects_dir or None,
                            random_urdf_scale=self.random_urdf_scale, settle_time=self.settle_time_s,
-                           max_rest_width=self.max_rest_width_m)
+                           max_rest_width=self.max_rest_width_m, max_reach=self.max_reach_m)
 
 
 @dataclass(frozen=True)

@@ -103,7 +103,9 @@ class SceneConfig:
     spawn_center_xy / spawn_half_extents: the spawn area on the table (m); drop_height: height of the lowest point of
     a dropped object above the table (m); settle_time: maximum simulated settling time (s); random_urdf_scale: scale
     of pybullet's random_urdfs; max_rest_width: when > 0, only objects whose width lying on their largest face is
-    at most this (m) are drawn (see ObjectCatalog.resting_within), 0 = every object of the split.
+    at most this (m) are drawn (see ObjectCatalog.resting_within), 0 = every object of the split; max_reach: when
+    > 0, packed objects are placed with their centre at most this far (m, horizontally) from the robot's base at the
+    world origin, where the arm can reach them (a 100-object packing otherwise covers the whole table).
     """
 
     scene_type: str = "pile"
@@ -118,6 +120,7 @@ class SceneConfig:
     settle_time: float = 2.0
     random_urdf_scale: float = 0.6
     max_rest_width: float = 0.0
+    max_reach: float = 0.0
 
     def __post_init__(self) -> None:
         if self.scene_type not in SCENE_TYPES:
@@ -135,6 +138,8 @@ class SceneConfig:
                              f"{self.settle_time}")
         if not (np.isfinite(self.max_rest_width) and self.max_rest_width >= 0):
             raise ValueError(f"max_rest_width must be >= 0 m (0 = no limit), got {self.max_rest_width}")
+        if not (np.isfinite(self.max_reach) and self.max_reach >= 0):
+            raise ValueError(f"max_reach must be >= 0 m (0 = no limit), got {self.max_reach}")
 
 
 @dataclass
@@ -498,8 +503,9 @@ def _clip_area(centre: np.ndarray, half: np.ndarray, table: TableConfig) -> tupl
 
 
 def _place_footprint(fp: _Footprint, placed: _Placed2D, area: tuple[np.ndarray, np.ndarray],
-                     rng: np.random.Generator, attempts: int) -> tuple[np.ndarray, float] | None:
-    """Rejection-sample (outline centre, yaw) inside the area that overlaps nothing placed; None if none found."""
+                     rng: np.random.Generator, attempts: int, reach: float = 0.0) -> tuple[np.ndarray, float] | None:
+    """Rejection-sample (outline centre, yaw) inside the area, within ``reach`` of the origin when that is > 0, that
+    overlaps nothing placed; None if none found."""
     centre, half = area
     for _ in range(attempts):
         yaw = float(rng.uniform(-math.pi, math.pi))
@@ -508,6 +514,8 @@ def _place_footprint(fp: _Footprint, placed: _Placed2D, area: tuple[np.ndarray, 
         if np.any(room < 0):
             continue
         candidate = centre + u * room
+        if reach > 0 and math.hypot(float(candidate[0]), float(candidate[1])) > reach:
+            continue
         if not placed.overlaps(candidate, fp, yaw, PACKED_GAP):
             return candidate, yaw
     return None
@@ -528,12 +536,13 @@ def _populate_packed(client: int, config: SceneConfig, table: TableConfig, specs
     keep = np.ones(len(specs), dtype=bool)
     for k in order:
         fp = footprints[k]
-        spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_PER_AREA)
+        reach = config.max_reach
+        spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_PER_AREA, reach)
         while spot is None and not np.allclose(area[1], table_area[1]):
             area = _clip_area(area[0], area[1] * PACKED_GROWTH, table)
-            spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_PER_AREA)
+            spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_PER_AREA, reach)
         if spot is None:
-            spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_ON_TABLE)
+            spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_ON_TABLE, reach)
         if spot is None:
             keep[k] = False
             continue

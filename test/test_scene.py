@@ -163,6 +163,18 @@ def test_packed_100_fits_on_default_table(client: int) -> None:
     assert np.all(xy >= lo) and np.all(xy <= hi)
 
 
+def test_packed_100_within_reach_of_the_base(client: int) -> None:
+    # unbounded, the packing of 100 objects spreads over the whole table, corners the arm cannot reach included
+    reset_world(client)
+    result = populate_scene_detailed(client, SceneConfig(scene_type="packed", num_objects=100, seed=7,
+                                                         max_reach=0.78))
+    assert len(result.objects) >= 97, [s.key for s in result.dropped]
+    xy = np.array([pq[0][:2] for pq in object_poses(client, result.objects)])
+    assert np.hypot(xy[:, 0], xy[:, 1]).max() <= 0.78 + 0.01  # the base frame sits where the outline centre was
+    with pytest.raises(ValueError, match="max_reach"):
+        SceneConfig(max_reach=-0.1)
+
+
 def test_objects_off_the_table_are_removed(client: int) -> None:
     reset_world(client)
     config = SceneConfig(scene_type="pile", num_objects=3, seed=0, spawn_center_xy=(1.6, 0.0),
