@@ -44,6 +44,13 @@ def test_time_going_backwards_restarts_the_log():
     assert log.first_since(0.0) is None
 
 
+def test_a_reading_a_little_out_of_order_is_dropped_and_the_log_kept():
+    log = ContactLog()
+    for t, touching in [(10.0, False), (10.02, True), (10.01, False), (10.03, True)]:  # 10.01 came late
+        log.add(t, touching)
+    assert log.first_since(10.0) == 10.02
+
+
 def test_only_the_newest_runs_are_kept():
     log = ContactLog()
     for i in range(KEEP_RUNS + 10):

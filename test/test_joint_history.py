@@ -64,3 +64,11 @@ def test_time_going_backwards_restarts_the_history():
     h = history([(100.0, [1.0]), (101.0, [2.0]), (0.5, [7.0])])
     assert len(h) == 1 and h.latest()[0] == 0.5
     np.testing.assert_array_equal(h.q_at(0.5), [7.0])
+
+
+def test_a_sample_a_little_out_of_order_takes_its_place_and_keeps_the_history():
+    # two joint-state callbacks of a multi-threaded executor may finish in the other order: 399.85 came after 400.0
+    h = history([(399.80, [0.0]), (399.90, [1.0]), (400.0, [2.0]), (399.95, [1.5]), (400.05, [2.5])])
+    assert len(h) == 5 and h.latest()[0] == 400.05
+    np.testing.assert_allclose(h.q_at(399.85), [0.5])
+    np.testing.assert_allclose(h.q_at(399.925), [1.25])

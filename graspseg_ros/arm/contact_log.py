@@ -8,12 +8,15 @@ from __future__ import annotations
 import threading
 from collections import deque
 
+from graspseg_ros.arm.joint_history import RESTART_JUMP_S
+
 KEEP_RUNS = 64  # contact intervals kept (the oldest drop first)
 
 
 class ContactLog:
-    """Contact intervals [first, last stamp] from successive readings; a stamp older than the newest restarts the
-    log (time went backwards: a restarted sim). Thread-safe: one thread adds while another reads."""
+    """Contact intervals [first, last stamp] from successive readings; a stamp more than `RESTART_JUMP_S` older
+    than the newest restarts the log (time went backwards: a restarted sim), a slightly older one (callbacks that
+    raced) is dropped. Thread-safe: one thread adds while another reads."""
 
     def __init__(self) -> None:
         self._runs: deque[list[float]] = deque(maxlen=KEEP_RUNS)
@@ -23,9 +26,11 @@ class ContactLog:
 
     def add(self, stamp: float, contact: bool) -> None:
         with self._lock:
-            if stamp < self._newest:
+            if stamp < self._newest - RESTART_JUMP_S:
                 self._runs.clear()
                 self._open = False
+            elif stamp < self._newest:
+                return
             self._newest = stamp
             if contact and self._open:
                 self._runs[-1][1] = stamp

@@ -6,6 +6,7 @@ adds samples while another reads.
 """
 from __future__ import annotations
 
+import bisect
 import threading
 from collections import deque
 
@@ -14,13 +15,15 @@ import numpy as np
 from graspseg_ros.arm.failures import REASON_INVALID_GOAL, StageFailure
 
 FUTURE_TOLERANCE_S = 0.5  # a stamp up to this far past the newest sample is read as the newest
+RESTART_JUMP_S = 1.0  # a sample this much older than the newest means time went back (a restarted sim)
 MIN_KEEP_S = 5.0  # samples are kept for at least this long (plus a second), whatever the stamp tolerance
 
 
 class JointHistory:
     """Joint positions by stamp; samples older than the newest by more than ``stamp_tolerance_s`` (at least
-    `MIN_KEEP_S`) plus a second are dropped. A stamp older than the newest sample restarts the history (time went
-    backwards: a restarted sim)."""
+    `MIN_KEEP_S`) plus a second are dropped. A stamp more than `RESTART_JUMP_S` older than the newest sample restarts
+    the history (time went backwards: a restarted sim); a slightly older one (two callbacks of a multi-threaded
+    executor that raced) is put in its place."""
 
     def __init__(self, stamp_tolerance_s: float) -> None:
         self.stamp_tolerance_s = float(stamp_tolerance_s)
@@ -32,8 +35,13 @@ class JointHistory:
 
     def add(self, stamp: float, q: np.ndarray) -> None:
         with self._lock:
-            if self._samples and stamp < self._samples[-1][0]:
+            newest = self._samples[-1][0] if self._samples else None
+            if newest is not None and stamp < newest - RESTART_JUMP_S:
                 self._samples.clear()
+            if newest is not None and newest - RESTART_JUMP_S <= stamp < newest:
+                i = bisect.bisect_right([s for s, _ in self._samples], stamp)
+                self._samples.insert(i, (stamp, q))
+                return
             self._samples.append((stamp, q))
             keep_from = stamp - max(self.stamp_tolerance_s, MIN_KEEP_S) - 1.0
             while self._samples and self._samples[0][0] < keep_from:
