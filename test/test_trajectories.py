@@ -171,3 +171,15 @@ def test_a_fast_but_continuous_joint_motion_is_sampled_finer_and_a_branch_flip_s
     flip = _LineKinematics(lambda x: 0.0 if x < 0.05 else 1.0)  # another IK branch: no step is small enough
     with pytest.raises(PathError, match="jumps"):
         cartesian_line(flip, [0.0], start, end, step=0.005, max_joint_step=0.1)
+
+
+def test_no_segment_of_a_line_is_faster_than_the_velocity_limit():
+    # the joint turns 0.09 rad within one 5 mm sample and not at all elsewhere: the central differences at the two
+    # samples around it see half that segment's speed, a controller that checks each segment sees all of it
+    start, end = Pose(np.zeros(3), np.array([0, 0, 0, 1.0])), Pose(np.array([0.1, 0, 0]), np.array([0, 0, 0, 1.0]))
+    kink = _LineKinematics(lambda x: 0.09 * min(max((x - 0.05) / 0.005, 0.0), 1.0))
+    kink.velocity_limits = np.array([0.5])
+    path = cartesian_line(kink, [0.0], start, end, step=0.005, max_joint_step=0.1, velocity_scale=0.8)
+    segment_speeds = np.abs(np.diff(path.positions[:, 0])) / np.diff(path.times)
+    assert np.max(segment_speeds) <= 0.8 * 0.5 + 1e-9
+    assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)  # stretched just enough

@@ -190,7 +190,8 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     IK branch), including from ``q0`` to the first sample.
 
     Timing: rest-to-rest quintic profile along the line with peak linear speed ``speed`` (m/s) and peak angular
-    speed ``angular_speed`` (rad/s); stretched if a joint would exceed ``velocity_scale`` times its velocity limit.
+    speed ``angular_speed`` (rad/s); stretched if a joint's velocity at a sample or its mean speed between two would
+    exceed ``velocity_scale`` times its velocity limit.
     Velocities are finite differences (zero at both ends). Extra keyword arguments go to :meth:`RobotKinematics.ik`.
     """
     for name, value in (("speed", speed), ("step", step), ("max_joint_step", max_joint_step),
@@ -207,7 +208,11 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     duration = max(peak * length / speed, peak * angle / angular_speed, 1e-3)
     times = _quintic_times(fractions, duration)
     velocities = _finite_differences(times, positions)
-    ratio = float(np.max(np.abs(velocities) / (velocity_scale * kin.velocity_limits)))
+    # the samples' velocities and each segment's mean speed (what a controller checks: a fast segment between two
+    # slow ones, near a singularity, hides from the central differences)
+    segment_speeds = np.abs(np.diff(positions, axis=0)) / np.maximum(np.diff(times), 1e-12)[:, None]
+    ratio = float(max(np.max(np.abs(velocities) / (velocity_scale * kin.velocity_limits)),
+                      np.max(segment_speeds / (velocity_scale * kin.velocity_limits), initial=0.0)))
     if ratio > 1.0:  # stretch time uniformly: velocities scale by 1 / ratio
         times = times * ratio
         velocities = velocities / ratio
