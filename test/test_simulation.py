@@ -133,7 +133,9 @@ def test_node_settings_make_the_simulation_config():
     assert config.overhead.xyz == (0.5, 0.0, 1.0)
     assert config.noise == DepthNoiseParams() and config.noise_seed == 7 and config.robot == "ur5"
     assert (config.table.size_x, config.table.size_y) == (0.7, 1.2)
-    assert config.scene == SceneConfig(num_objects=4, settle_time=0.5, max_rest_width=0.05, objects_dir=None)
+    assert config.scene == SceneConfig(num_objects=4, settle_time=0.5, max_rest_width=0.05, objects_dir=None,
+                                       max_reach=0.78)
+    assert config.empty_bin and config.sleep_resting_objects
     plain = sim_config(SimBridgeConfig())
     assert plain.overhead is None and plain.noise is None and plain.eye_in_hand == CameraMount()
 
