@@ -183,3 +183,26 @@ def test_no_segment_of_a_line_is_faster_than_the_velocity_limit():
     segment_speeds = np.abs(np.diff(path.positions[:, 0])) / np.diff(path.times)
     assert np.max(segment_speeds) <= 0.8 * 0.5 + 1e-9
     assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)  # stretched just enough
+
+
+def test_a_lift_the_straight_line_cannot_follow_becomes_a_slow_joint_move(robot, monkeypatch):
+    from graspseg_ros.arm import pick_planning
+
+    description, kin = robot
+    q = kin.ik(Pose.from_rotation([0.5, 0.1, 0.05], TOP_DOWN), np.array(description.home)).q
+    config = pick_planning.PickConfig()
+    assert pick_planning.plan_lift(kin, q, config).ok  # the straight line, here
+
+    def no_line(*args, **kwargs):
+        raise PathError("IK failed at 0.183 of the line")
+
+    monkeypatch.setattr(pick_planning, "cartesian_line", no_line)
+    lift = pick_planning.plan_lift(kin, q, config)
+    assert lift.ok and lift.name == "lift"
+    start, end = kin.fk(q), kin.fk(lift.path.positions[-1])
+    np.testing.assert_allclose(end.position - start.position, [0.0, 0.0, config.lift_height_m], atol=1e-3)
+    assert start.distance(end)[1] < math.radians(0.5)
+    assert lift.path.duration >= 15 / 8 * config.lift_height_m / config.lift_speed_mps - 1e-9
+    high = pick_planning.PickConfig(lift_height_m=2.0)  # out of reach: the line's own failure stays
+    refused = pick_planning.plan_lift(kin, q, high)
+    assert not refused.ok and "0.183 of the line" in refused.message

@@ -187,8 +187,23 @@ def plan_approach(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, config: 
                      config.approach_speed_mps)
 
 
+MAX_LIFT_JOINT_CHANGE = 1.0  # rad: a joint-space lift that turns a joint further than this is refused (a swing)
+
+
 def plan_lift(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:
-    return plan_line("lift", kin, q_now, lifted(kin.fk(q_now), config.lift_height_m), config.lift_speed_mps)
+    """Straight up by ``lift_height_m``; where the straight line cannot be followed (near the base a sample runs into
+    a joint limit), the same lift as a joint move to the pose above, as slow as the line would be, unless it turns a
+    joint by more than `MAX_LIFT_JOINT_CHANGE`."""
+    start = kin.fk(q_now)
+    above = lifted(start, config.lift_height_m)
+    line = plan_line("lift", kin, q_now, above, config.lift_speed_mps)
+    if line.ok:
+        return line
+    result = kin.ik(above, q_now)
+    if not result.success or float(np.max(np.abs(result.q - q_now))) > MAX_LIFT_JOINT_CHANGE:
+        return line
+    slowest = 15.0 / 8.0 * config.lift_height_m / config.lift_speed_mps  # the quintic line's duration
+    return StagePlan("lift", joint_move(q_now, result.q, kin.velocity_limits, min_duration=slowest))
 
 
 def plan_to_bin(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:
