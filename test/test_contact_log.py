@@ -44,11 +44,15 @@ def test_time_going_backwards_restarts_the_log():
     assert log.first_since(0.0) is None
 
 
-def test_a_reading_a_little_out_of_order_is_dropped_and_the_log_kept():
+def test_a_reading_a_little_out_of_order_keeps_the_log_and_its_touch_counts():
     log = ContactLog()
     for t, touching in [(10.0, False), (10.02, True), (10.01, False), (10.03, True)]:  # 10.01 came late
         log.add(t, touching)
     assert log.first_since(10.0) == 10.02
+    late = ContactLog()
+    for t, touching in [(10.0, False), (10.02, False), (10.01, True), (10.03, False)]:  # the only touch came late
+        late.add(t, touching)
+    assert late.first_since(10.0) == 10.01 and late.first_since(10.015) is None
 
 
 def test_only_the_newest_runs_are_kept():

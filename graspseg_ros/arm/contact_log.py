@@ -15,8 +15,8 @@ KEEP_RUNS = 64  # contact intervals kept (the oldest drop first)
 
 class ContactLog:
     """Contact intervals [first, last stamp] from successive readings; a stamp more than `RESTART_JUMP_S` older
-    than the newest restarts the log (time went backwards: a restarted sim), a slightly older one (callbacks that
-    raced) is dropped. Thread-safe: one thread adds while another reads."""
+    than the newest restarts the log (time went backwards: a restarted sim); a slightly older one (callbacks that
+    raced) adds its touch, if it saw one, in its place. Thread-safe: one thread adds while another reads."""
 
     def __init__(self) -> None:
         self._runs: deque[list[float]] = deque(maxlen=KEEP_RUNS)
@@ -29,7 +29,11 @@ class ContactLog:
             if stamp < self._newest - RESTART_JUMP_S:
                 self._runs.clear()
                 self._open = False
-            elif stamp < self._newest:
+            elif stamp < self._newest:  # a reading that raced a newer one: a touch it saw still counts
+                if contact and not any(first <= stamp <= last for first, last in self._runs):
+                    runs = sorted([*self._runs, [stamp, stamp]], key=lambda run: run[0])
+                    self._runs.clear()
+                    self._runs.extend(runs[-KEEP_RUNS:])
                 return
             self._newest = stamp
             if contact and self._open:
