@@ -534,9 +534,9 @@ def _populate_packed(client: int, config: SceneConfig, table: TableConfig, specs
     placed = _Placed2D()
     order = sorted(range(len(specs)), key=lambda k: -footprints[k].area)  # biggest first packs best
     keep = np.ones(len(specs), dtype=bool)
+    reach = config.max_reach
     for k in order:
         fp = footprints[k]
-        reach = config.max_reach
         spot = _place_footprint(fp, placed, area, rng, PACKED_ATTEMPTS_PER_AREA, reach)
         while spot is None and not np.allclose(area[1], table_area[1]):
             area = _clip_area(area[0], area[1] * PACKED_GROWTH, table)

@@ -243,7 +243,7 @@ class Simulation:
         if not bodies:
             return
         leaving = set(bodies)
-        self.emptied += [s for s in self._live_object_states() if s.body_id in leaving]
+        self.emptied += self._states_of([o for o in self.objects if o.body_id in leaving])
         for body in bodies:
             p.removeBody(body, physicsClientId=self.client)
             del self._local_bounds[body]
@@ -314,11 +314,11 @@ class Simulation:
 
     def object_states(self) -> list[ObjectState]:
         """Every object of the scene: those in the world, then those taken out of the bin (their last pose)."""
-        return self._live_object_states() + self.emptied
+        return self._states_of(self.objects) + self.emptied
 
-    def _live_object_states(self) -> list[ObjectState]:
+    def _states_of(self, objects: list[PlacedObject]) -> list[ObjectState]:
         states = []
-        for obj, (pos, quat) in zip(self.objects, object_poses(self.client, self.objects)):
+        for obj, (pos, quat) in zip(objects, object_poses(self.client, objects)):
             lower, upper = self._local_bounds[obj.body_id]
             states.append(ObjectState(obj.body_id, obj.label, obj.spec.key, obj.spec.source, obj.spec.split,
                                       np.asarray(pos, dtype=float), np.asarray(quat, dtype=float), lower, upper))

@@ -35,13 +35,12 @@ class JointHistory:
 
     def add(self, stamp: float, q: np.ndarray) -> None:
         with self._lock:
-            newest = self._samples[-1][0] if self._samples else None
-            if newest is not None and stamp < newest - RESTART_JUMP_S:
-                self._samples.clear()
-            if newest is not None and newest - RESTART_JUMP_S <= stamp < newest:
-                i = bisect.bisect_right([s for s, _ in self._samples], stamp)
-                self._samples.insert(i, (stamp, q))
-                return
+            if self._samples and stamp < self._samples[-1][0]:
+                if stamp < self._samples[-1][0] - RESTART_JUMP_S:
+                    self._samples.clear()
+                else:
+                    self._samples.insert(bisect.bisect_right([s for s, _ in self._samples], stamp), (stamp, q))
+                    return
             self._samples.append((stamp, q))
             keep_from = stamp - max(self.stamp_tolerance_s, MIN_KEEP_S) - 1.0
             while self._samples and self._samples[0][0] < keep_from:

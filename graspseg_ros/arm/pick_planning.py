@@ -16,7 +16,7 @@ import numpy as np
 
 from graspseg_ros.arm.failures import REASON_INVALID_GOAL, REASON_NO_IK, REASON_UNREACHABLE
 from graspseg_ros.arm.kinematics import IKResult, Pose, RobotKinematics
-from graspseg_ros.arm.trajectories import JointPath, PathError, cartesian_line, joint_move
+from graspseg_ros.arm.trajectories import JointPath, PathError, cartesian_line, joint_move, line_duration
 from graspseg_ros.settings import setting
 
 @dataclass(frozen=True)
@@ -202,7 +202,7 @@ def plan_lift(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> St
     result = kin.ik(above, q_now)
     if not result.success or float(np.max(np.abs(result.q - q_now))) > MAX_LIFT_JOINT_CHANGE:
         return line
-    slowest = 15.0 / 8.0 * config.lift_height_m / config.lift_speed_mps  # the quintic line's duration
+    slowest = line_duration(config.lift_height_m, config.lift_speed_mps)
     return StagePlan("lift", joint_move(q_now, result.q, kin.velocity_limits, min_duration=slowest))
 
 

@@ -155,6 +155,13 @@ def joint_move(q0: Sequence[float], q1: Sequence[float], velocity_limits: Sequen
 # ----------------------------------------------------------------------------------------------------------------
 
 
+def line_duration(length: float, speed: float, angle: float = 0.0, angular_speed: float = math.inf) -> float:
+    """Seconds of a rest-to-rest quintic move along ``length`` m (and ``angle`` rad) with peak speeds ``speed``
+    (m/s) and ``angular_speed`` (rad/s), before any stretch for the joints' velocity limits."""
+    peak = _PEAK_VELOCITY["quintic"]
+    return max(peak * length / speed, peak * angle / angular_speed, 1e-3)
+
+
 def _line_fractions(length: float, angle: float, step: float, angle_step: float) -> np.ndarray:
     count = max(1, int(math.ceil(max(length / step, angle / angle_step) - 1e-9)))
     return np.linspace(0.0, 1.0, count + 1)
@@ -204,9 +211,7 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     length, angle = start.distance(end)
     fractions = _line_fractions(length, angle, step, angle_step)
     fractions, positions = _solve_line(kin, q_start, start, end, fractions, max_joint_step, frame, ik_options)
-    peak = _PEAK_VELOCITY["quintic"]
-    duration = max(peak * length / speed, peak * angle / angular_speed, 1e-3)
-    times = _quintic_times(fractions, duration)
+    times = _quintic_times(fractions, line_duration(length, speed, angle, angular_speed))
     velocities = _finite_differences(times, positions)
     # the samples' velocities and each segment's mean speed (what a controller checks: a fast segment between two
     # slow ones, near a singularity, hides from the central differences)
