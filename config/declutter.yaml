@@ -18,9 +18,11 @@
     extra_views_m: [0.15, 0.0, -0.15, 0.0, 0.0, 0.2, 0.0, -0.2]  # (dx, dy) pairs: world offsets of the camera from its observation pose, looked from in turn when that view shows nothing to grasp; [] = the observation pose only (and no object views)
     start_at_last_grasp_view: true  # an attempt looks first from the view that showed the last attempt's grasp, then from the others in turn
     object_views: 4  # then up to this many views from straight above objects that showed no grasp
+    coverage_views: 8  # then up to this many views above the parts of the table no view showed yet (from the camera's footprint, CameraInfo); 0 = none
     object_view_pullbacks_m: [0.05, 0.1, 0.15]  # an object view the arm cannot reach is tried this much nearer the robot's base, in turn
     object_view_spacing_m: 0.08  # an object this close to where the camera already looked gets no view of its own
     place_back: false  # put each object back after the lift (OS / OE mode)
+    clear_stuck_hand: true  # an object that stays on the open fingers after every release is taken off the hand by the world (the sim; a person would) and the episode goes on; without it, or in a world that cannot, the episode ends object_in_hand
     max_consecutive_failures: 3  # failed attempts in a row that end an episode (Fast UOIS: 3, VGN: 2)
     planning_failures_end_episode: false  # no_ik / unreachable count towards max_consecutive_failures (they always count as attempts)
     retry_exclusion_radius_m: 0.03  # a grasp this close (world) to one that failed in the episode is not tried again

@@ -82,6 +82,7 @@ GRIPPER_COMMAND = "/gripper/command"
 GRIPPER_STATE = "/gripper/state"
 RESET_SCENE = "/sim/reset_scene"
 CAPTURE = "/sim/capture"
+CLEAR_HAND = "/sim/clear_hand"
 ROBOT_DESCRIPTION = "/robot_description"  # std_msgs/String, the URDF the sim loaded; latched (transient local)
 TF = "/tf"  # the camera and the robot's links, only where tf2_msgs imports (a full ROS install): not an Endpoint
 
@@ -141,6 +142,9 @@ SIM_ENDPOINTS: tuple[Endpoint, ...] = (
              "rebuild the scene: type, object count, seed, object source, split, rest-width limit"),
     Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.SERVICE, "sim_bridge",
              "render and publish one capture now"),
+    Endpoint(CLEAR_HAND, "std_srvs/srv/Trigger", Direction.SERVICE, "sim_bridge",
+             "take the objects touching the robot out of the scene (what a person does for a hand that cannot "
+             "let go); the message names them"),
 )
 
 ARM_ENDPOINTS: tuple[Endpoint, ...] = (
@@ -242,6 +246,8 @@ DECLUTTER_ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint(CAPTURE, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
              "sim: one capture per attempt (a real camera streams; trigger_capture false)"),
     Endpoint(GO_HOME, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter", "observation pose before each capture"),
+    Endpoint(CLEAR_HAND, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",
+             "sim only: an object stuck on the open fingers is taken off (clear_stuck_hand)"),
     Endpoint(EXECUTE_GRASP, "graspseg_interfaces/action/ExecuteGrasp", Direction.CLIENT, "declutter",
              "the selected grasp, in the camera frame at the capture stamp"),
     Endpoint(DEPTH_IMAGE, "sensor_msgs/msg/Image", Direction.SUBSCRIBE, "declutter",
@@ -259,6 +265,8 @@ DECLUTTER_ENDPOINTS: tuple[Endpoint, ...] = (
              "with view_alignment: one alignment + detection per attempt instead of a capture"),
     Endpoint(MOVE_CAMERA, "graspseg_interfaces/action/MoveCamera", Direction.CLIENT, "declutter",
              "extra views when the observation pose shows nothing to grasp"),
+    Endpoint(DEPTH_INFO, "sensor_msgs/msg/CameraInfo", Direction.SUBSCRIBE, "declutter",
+             "the camera's footprint on the table (coverage views)"),
     Endpoint(CAMERA_POSE, "geometry_msgs/msg/PoseStamped", Direction.SUBSCRIBE, "declutter",
              "the camera pose at the observation pose (extra views are offsets from it)"),
     Endpoint(MONOZONE_RESET, "std_srvs/srv/Trigger", Direction.CLIENT, "declutter",

@@ -25,17 +25,19 @@ from rclpy.action import ActionClient
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from graspseg_interfaces.action import ExecuteGrasp, MoveCamera
 from graspseg_interfaces.msg import Grasp, GraspArray, ObjectGraspsArray, SimObjectArray
 from graspseg_interfaces.srv import ResetScene
-from graspseg_nodes.conversions import depth_image_metres, image_array, match_stamp, pose_arrays, pose_msg, \
-    printed_stamp, remember, stamp_of
+from graspseg_nodes.camera_info_store import camera_info_qos
+from graspseg_nodes.conversions import depth_image_metres, image_array, intrinsics_from_camera_info, match_stamp, \
+    pose_arrays, pose_msg, printed_stamp, remember, stamp_of
 from graspseg_nodes.declutter_messages import grasp_outcome, observation, world_objects
 from graspseg_nodes.node_watch import NodeWatch
 from graspseg_ros import contract
+from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.settings import setting
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.io import (RECORDED_FIELDS, RESTARTED, CameraPose, Capture, GoalLost,
@@ -151,6 +153,7 @@ class RosDeclutterIO:
         self.reset_client = node.create_client(ResetScene, contract.RESET_SCENE)
         self.capture_client = node.create_client(Trigger, contract.CAPTURE)
         self.home_client = node.create_client(Trigger, contract.GO_HOME)
+        self.clear_hand_client = node.create_client(Trigger, contract.CLEAR_HAND)
         self.align_client = node.create_client(Trigger, contract.MONOZONE_ALIGN)
         self.align_reset_client = node.create_client(Trigger, contract.MONOZONE_RESET)
         self.align_avoid_client = node.create_client(Trigger, contract.MONOZONE_AVOID_LAST)
@@ -158,6 +161,8 @@ class RosDeclutterIO:
         self.execute_client = ActionClient(node, ExecuteGrasp, contract.EXECUTE_GRASP)
         self.camera_poses = _Stamped(keep=12)
         node.create_subscription(PoseStamped, contract.CAMERA_POSE, self._store("camera_pose"), reliable)
+        self.intrinsics: CameraIntrinsics | None = None
+        node.create_subscription(CameraInfo, contract.DEPTH_INFO, self._on_camera_info, camera_info_qos())
         self.log = node.get_logger()
         self.watch = NodeWatch(node, config.expected_nodes)
         # the sim restarted since the scene was made: the episode's scene is gone until a reset makes a new one;
@@ -298,6 +303,20 @@ class RosDeclutterIO:
     def instance_labels(self, capture: Capture) -> np.ndarray | None:
         msg = self.stores["gt_instances"].messages.get(capture.stamp)
         return None if msg is None else np.asarray(image_array(msg))
+
+    def clear_hand(self) -> list[str] | None:
+        """``/sim/clear_hand``; None where no node offers it (a real robot's cell) or the call fails."""
+        if not self.clear_hand_client.wait_for_service(timeout_sec=2.0):
+            self.log.warning(f"{contract.CLEAR_HAND} is not offered: what stays on the fingers stays there")
+            return None
+        try:
+            response = self.call(self.clear_hand_client, Trigger.Request(), self.cfg.service_timeout_s, SIM)
+        except WorldLost:
+            raise
+        except NodeFailure as exc:
+            self.log.warning(f"{contract.CLEAR_HAND} failed: {exc}")
+            return None
+        return [key for key in response.message.split(", ") if key] if response.success else None
 
     # ------------------------------------------------------------------------------------------------ arm
     def go_home(self) -> None:
@@ -469,6 +488,15 @@ class RosDeclutterIO:
     def camera_pose(self, capture: Capture) -> CameraPose | None:
         msg = self.camera_poses.messages.get(capture.stamp)
         return None if msg is None else pose_arrays(msg.pose)
+
+    def _on_camera_info(self, msg: CameraInfo) -> None:
+        try:
+            self.intrinsics = intrinsics_from_camera_info(msg)
+        except ValueError as exc:
+            self.log.warning(f"{contract.DEPTH_INFO} ignored: {exc}", throttle_duration_sec=10.0)
+
+    def camera_intrinsics(self) -> CameraIntrinsics | None:
+        return self.intrinsics
 
     def current_camera_pose(self) -> CameraPose | None:
         """The camera pose of a capture taken now (the arm stands still)."""

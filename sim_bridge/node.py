@@ -47,6 +47,7 @@ class SimBridgeNode(Node):
         self.create_subscription(GripperCommand, contract.GRIPPER_COMMAND, self._on_gripper, 10)
         self.create_service(ResetScene, contract.RESET_SCENE, self._on_reset)
         self.create_service(Trigger, contract.CAPTURE, self._on_capture)
+        self.create_service(Trigger, contract.CLEAR_HAND, self._on_clear_hand)
         self.pacing.reanchor()
         self.create_timer(self.pacing.timer_period_s, self._tick)
 
@@ -122,6 +123,14 @@ class SimBridgeNode(Node):
             return response
         self.pacing.reanchor()
         response.success, response.message = True, f"capture published with stamp {stamp:.6f}"
+        return response
+
+
+    def _on_clear_hand(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        taken = self.sim.clear_hand()
+        response.success, response.message = True, ", ".join(taken)
+        if taken:
+            self.get_logger().warn(f"taken off the robot: {response.message}")
         return response
 
 

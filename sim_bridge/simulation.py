@@ -206,18 +206,29 @@ class Simulation:
         """Objects touching the robot once it is home (a pile object can end up resting on the hand) are taken out
         of the scene with a warning, as populate does with objects that fell off the table: an episode must start
         with the gripper free."""
+        gone = self._take_off_robot()
+        if gone:
+            LOG.warning("%d object(s) removed from the scene (resting on the robot at home): %s", len(gone),
+                        ", ".join(o.spec.key for o in gone))
+
+    def clear_hand(self) -> list[str]:
+        """What a person does for a robot that cannot let go: every object touching the robot is taken out of the
+        scene (it is neither on the table nor in the bin from then on). Returns their keys."""
+        gone = self._take_off_robot()
+        if gone:
+            LOG.warning("%d object(s) taken off the robot: %s", len(gone), ", ".join(o.spec.key for o in gone))
+        return [o.spec.key for o in gone]
+
+    def _take_off_robot(self) -> list[PlacedObject]:
         ids = {o.body_id for o in self.objects}
         touching = {c[2] for c in p.getContactPoints(bodyA=self.robot.body_id, physicsClientId=self.client)} & ids
         p.performCollisionDetection(physicsClientId=self.client)
         touching |= {c[2] for c in p.getContactPoints(bodyA=self.robot.body_id, physicsClientId=self.client)} & ids
-        if not touching:
-            return
         gone = [o for o in self.objects if o.body_id in touching]
         for o in gone:
             p.removeBody(o.body_id, physicsClientId=self.client)
         self.objects = [o for o in self.objects if o.body_id not in touching]
-        LOG.warning("%d object(s) removed from the scene (resting on the robot at home): %s", len(gone),
-                    ", ".join(o.spec.key for o in gone))
+        return gone
 
     # ------------------------------------------------------------------------------------------------- stepping
     def _count_step(self) -> None:

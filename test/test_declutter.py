@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from graspseg_nodes.declutter import SETTINGS
-from graspseg_ros.camera_model import transform_points
+from graspseg_ros.camera_model import CameraIntrinsics, transform_points
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.episode import DeclutterTask
@@ -285,6 +285,8 @@ class FakeIO:
         self.poses: dict[float, tuple] = {}
         self.calls: list[tuple] = []
         self.yaws: list[int] = []  # degrees, of each grasp tried on an object that always fails
+        self.can_clear_hand = False  # a real robot's cell: nothing takes an object off the hand
+        self.in_hand: str | None = None  # the object of the last grasp that ended stuck_in_hand
 
     def _world(self, grasp: TaskGrasp) -> np.ndarray:
         return transform_points(np.array(grasp.position_m), *self.poses[grasp.source[1]])
@@ -301,11 +303,22 @@ class FakeIO:
         self.calls.append(("reset", seed))
 
     def objects_on_table(self) -> list[str]:
-        return [n for n, o in self.things.items() if not o["gone"]]
+        return [n for n, o in self.things.items() if not o["gone"] and not o.get("taken")]
+
+    def clear_hand(self) -> list[str] | None:
+        if not self.can_clear_hand:
+            return None
+        self.calls.append(("clear_hand", self.in_hand))
+        taken, self.in_hand = [self.in_hand] if self.in_hand else [], None
+        for name in taken:
+            self.things[name]["taken"] = True
+        return taken
 
     def objects(self, after_s: float | None = None) -> list[WorldObject]:
         out = []
         for label, (name, o) in enumerate(sorted(self.things.items()), start=1):
+            if o.get("taken"):
+                continue
             position = (-0.06, 0.55, -0.15) if o["gone"] else (o["xy"][0], o["xy"][1], 0.02)
             out.append(WorldObject(label, name, position, (0.0, 0.0, 0.0, 1.0), (-0.02, -0.03, -0.02),
                                    (0.02, 0.03, 0.02)))
@@ -337,6 +350,8 @@ class FakeIO:
             raise outcome
         if not outcome:
             self.things[grasp.source[0]]["gone"] = True
+        if outcome == "stuck_in_hand":
+            self.in_hand = grasp.source[0]
         return GraspOutcome(not outcome, outcome, outcome or "lifted", planning_time_s=0.5, execution_time_s=5.0)
 
     # perception
@@ -368,6 +383,12 @@ class FakeIO:
 
     def current_camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return self.camera.copy(), np.array(DOWN)
+
+    def camera_intrinsics(self) -> CameraIntrinsics:
+        """A square image whose footprint on the table region's floor (z = -0.03) from HOME's height is the fake's
+        +-fov box."""
+        f = 50.0 * (HOME[2] - DEFAULT_TABLE_REGION.lower[2]) / self.fov
+        return CameraIntrinsics(width=100, height=100, fx=f, fy=f, cx=50.0, cy=50.0)
 
     def images(self, capture: Capture) -> dict[str, np.ndarray]:
         return {"depth": np.full((20, 20), 0.5, np.float32), "seg_overlay": np.zeros((20, 20, 3), np.uint8)}
@@ -411,13 +432,52 @@ def _moves(io: FakeIO) -> list[tuple[float, float]]:
 
 def test_an_empty_table_is_looked_at_from_every_extra_view_and_ends_table_clear(tmp_path: Path) -> None:
     io = FakeIO({}, [])
-    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0, 0.0, -0.2))
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0, 0.0, -0.2), coverage_views=0)
     assert task.run() == 0
     (episode,) = task.episodes
     assert episode.stop_reason == STOP_TABLE_CLEAR and episode.attempts == 0
     assert _moves(io) == [(0.6, 0.0), (0.45, -0.2)]  # the observation camera shifted by each (dx, dy)
     assert episode.methods == {"grasp_detection.method": "fake"}
     assert (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_an_empty_table_is_looked_at_all_over_before_it_ends_table_clear(tmp_path: Path) -> None:
+    io = FakeIO({}, [], fov=0.3)
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0), coverage_views=20)
+    task.run()
+    assert task.episodes[0].stop_reason == STOP_TABLE_CLEAR
+    cameras = np.array([HOME[:2], *_moves(io)])
+    table = DEFAULT_TABLE_REGION
+    xs, ys = np.meshgrid(np.linspace(table.lower[0], table.upper[0], 30), np.linspace(table.lower[1], table.upper[1], 30))
+    points = np.column_stack([xs.ravel(), ys.ravel()])
+    reach = 0.3 * 0.8 + 0.02  # the footprint shrunk by the coverage's fill, plus a grid cell
+    shown = (np.abs(points[:, None, :] - cameras[None, :, :]).max(axis=2) <= reach).any(axis=1)
+    assert shown.all(), points[~shown]
+    assert 6 <= len(cameras) <= 12  # a 0.84 x 1.24 m table in 0.48 m squares: no view wasted on a sliver
+
+
+def test_an_object_no_fixed_view_shows_is_found_by_a_coverage_view(tmp_path: Path) -> None:
+    # the far left corner of the table lies outside the observation pose's and the extra views' images
+    io = FakeIO({"cup": {"xy": (0.12, 0.58)}}, [""], fov=0.2)
+    task = _task(io, tmp_path, extra_views_m=(0.15, 0.0, 0.0, 0.2), object_views=2, coverage_views=0)
+    task.run()
+    assert _executed(io) == [] and task.episodes[0].stop_reason == STOP_TABLE_CLEAR
+    io = FakeIO({"cup": {"xy": (0.12, 0.58)}}, [""], fov=0.2)
+    task = _task(io, tmp_path / "b", extra_views_m=(0.15, 0.0, 0.0, 0.2), object_views=2, coverage_views=8)
+    task.run()
+    assert _executed(io) == ["cup"] and task.episodes[0].objects_removed == 1
+
+
+def test_the_observation_pose_is_looked_from_at_home_after_the_last_grasps_view(tmp_path: Path) -> None:
+    # the can shows only from extra view 1, the jar only from extra view 2: the second attempt starts at view 1,
+    # then goes back to the observation pose before looking from it
+    io = FakeIO({"can": {"xy": (0.45, 0.5)}, "jar": {"xy": (0.72, 0.0)}}, ["", ""], fov=0.15)
+    task = _task(io, tmp_path, extra_views_m=(0.0, 0.5, 0.15, 0.0), object_views=0, coverage_views=0)
+    task.run()
+    assert _executed(io) == ["can", "jar"]
+    looks = [c[1:] for c in io.calls if c[0] in ("observe", "execute")]
+    assert looks[:3] == [(0.45, 0.0), (0.45, 0.5), ("can", 0.45, 0.5)]
+    assert looks[3:6] == [(0.45, 0.5), (0.45, 0.0), (0.6, 0.0)]
 
 
 def test_views_go_from_the_extra_views_to_above_the_objects_they_showed_without_a_grasp(tmp_path: Path) -> None:
@@ -543,6 +603,26 @@ def test_stop_rules_end_the_episode(tmp_path: Path, outcomes: list[str], limits:
     task.run()
     (episode,) = task.episodes
     assert (episode.stop_reason, episode.attempts, episode.successes) == (stop, attempts, 0)
+
+
+@pytest.mark.parametrize("allowed", [True, False])
+def test_an_object_stuck_on_the_fingers_is_taken_off_by_the_world_and_the_episode_goes_on(tmp_path: Path,
+                                                                                         allowed: bool) -> None:
+    io = FakeIO({"ring": {"xy": (0.45, 0.0), "quality": 0.9}, "cup": {"xy": (0.5, 0.05)}}, ["stuck_in_hand", ""])
+    io.can_clear_hand = True
+    task = _task(io, tmp_path, extra_views_m=(), reset_scene=True, clear_stuck_hand=allowed)
+    task.run()
+    (episode,) = task.episodes
+    if not allowed:
+        assert episode.stop_reason == STOP_OBJECT_IN_HAND and episode.attempts == 1
+        assert ("clear_hand", "ring") not in io.calls and episode.objects_taken_off_hand == []
+        return
+    assert ("clear_hand", "ring") in io.calls and _executed(io) == ["ring", "cup"]
+    assert episode.stop_reason == STOP_TABLE_CLEAR and episode.objects_taken_off_hand == ["ring"]
+    # the ring left the scene but not into the bin: it is not counted as removed
+    assert (episode.objects_present, episode.objects_removed, episode.successes) == (2, 1, 1)
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes"][0]["objects_taken_off_hand"] == ["ring"]
 
 
 def test_a_node_failure_ends_the_episode_and_the_run(tmp_path: Path) -> None:

@@ -130,7 +130,7 @@ def test_summary_html_escapes_text_and_says_what_summary_md_says(run_folder) -> 
     md = (folder / "summary.md").read_text(encoding="utf-8")
     assert "| GSR % | 55.6 |" in md and "| DR % (pooled) | 50.0 |" in md
     md_rows = [ln for ln in md.splitlines() if ln.startswith("| ")]  # the tables' rows, headers included
-    assert len(md_rows) == (1 + 18) + (1 + 2) + (1 + 9)  # metrics, episodes, attempts: header and rows
+    assert len(md_rows) == (1 + 19) + (1 + 2) + (1 + 9)  # metrics, episodes, attempts: header and rows
     assert raw.count("<tr>") == len(md_rows)  # the page has every row of summary.md's tables
 
 

@@ -126,6 +126,9 @@ class Cell:
     def current_camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
         return HOME.copy(), DOWN.copy()
 
+    def camera_intrinsics(self) -> None:
+        return None  # no coverage views
+
     def images(self, capture: Capture) -> dict:
         return {}
 

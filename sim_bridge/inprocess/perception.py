@@ -16,6 +16,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.perception.frame import Frame
 from graspseg_ros.perception.pipeline import PerceptionPipeline
 from graspseg_ros.tasks.declutter.io import Capture, CameraPose, NodeFailure, Observation, SeenObject, TaskGrasp
@@ -88,6 +89,10 @@ class SimPerception:
     def current_camera_pose(self) -> CameraPose | None:
         """The camera pose of a capture taken now, as the task node takes it."""
         return self.camera.capture().camera_pose
+
+    def camera_intrinsics(self) -> CameraIntrinsics | None:
+        shots = self.camera.shots
+        return next(reversed(shots.values())).frame.intrinsics if shots else None
 
     def images(self, capture: Capture) -> dict[str, np.ndarray]:
         shot, seen = self.camera.shot(capture.stamp), self.perceived.get(capture.stamp)

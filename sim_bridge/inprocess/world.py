@@ -51,3 +51,6 @@ class SimWorld:
     def instance_labels(self, capture: Capture) -> np.ndarray | None:
         shot = self.camera.shot(capture.stamp)
         return None if shot is None else shot.instances
+
+    def clear_hand(self) -> list[str]:
+        return self.sim.clear_hand()

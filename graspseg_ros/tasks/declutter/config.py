@@ -34,11 +34,17 @@ class DeclutterConfig:
     start_at_last_grasp_view: bool = setting(True, "an attempt looks first from the view that showed the last "
                                                    "attempt's grasp, then from the others in turn")
     object_views: int = setting(4, "then up to this many views from straight above objects that showed no grasp")
+    coverage_views: int = setting(8, "then up to this many views above the parts of the table no view showed yet "
+                                     "(from the camera's footprint, CameraInfo); 0 = none")
     object_view_pullbacks_m: tuple[float, ...] = setting(
         (0.05, 0.1, 0.15), "an object view the arm cannot reach is tried this much nearer the robot's base, in turn")
     object_view_spacing_m: float = setting(0.08, "an object this close to where the camera already looked gets no "
                                                  "view of its own")
     place_back: bool = setting(False, "put each object back after the lift (OS / OE mode)")
+    clear_stuck_hand: bool = setting(True, "an object that stays on the open fingers after every release is taken "
+                                           "off the hand by the world (the sim; a person would) and the episode "
+                                           "goes on; without it, or in a world that cannot, the episode ends "
+                                           "object_in_hand")
     max_consecutive_failures: int = setting(3, "failed attempts in a row that end an episode (Fast UOIS: 3, VGN: 2)")
     planning_failures_end_episode: bool = setting(False, "no_ik / unreachable count towards "
                                                          "max_consecutive_failures (they always count as attempts)")
@@ -68,6 +74,9 @@ class DeclutterConfig:
     def __post_init__(self) -> None:
         if int(self.episodes) < 1:
             raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if int(self.object_views) < 0 or int(self.coverage_views) < 0:
+            raise ValueError(f"object_views and coverage_views must be >= 0, got {self.object_views}, "
+                             f"{self.coverage_views}")
         if len(self.extra_views_m) % 2:
             raise ValueError(f"extra_views_m must hold (dx, dy) pairs, got {len(self.extra_views_m)} values")
         self.build_scenario()

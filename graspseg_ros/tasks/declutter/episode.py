@@ -29,6 +29,7 @@ from graspseg_ros.tasks.declutter.report import write_run_folder
 from graspseg_ros.tasks.declutter.rules import (PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE,
                                                 STOP_TABLE_CLEAR, EpisodeTracker, ObjectCensus, census,
                                                 footprint_width, perception_stop_reason)
+from graspseg_ros.tasks.declutter.coverage import Footprint, camera_footprint
 from graspseg_ros.tasks.declutter.views import (View, ViewSequence, extra_view_pose, object_view_poses, seen_from,
                                                 view_name)
 from graspseg_ros.visualization import draw_grasp
@@ -70,7 +71,9 @@ class DeclutterTask:
         self.tracks = self.new_tracks()
         self._attempt_tracks: dict[int, Any] = {}  # instance id -> object track, of the last observation looked at
         self.home_camera: Any = None
+        self.footprint: Footprint | None = None  # the table area a view shows (coverage views), None: unknown
         self.grasp_view: View | None = None  # where the last attempt's grasp was seen (in this episode)
+        self.taken_off_hand: list[str] = []  # what the world took off the hand (in this episode)
         self.world_lost = False  # the last episode ended because the world restarted (io.WorldLost)
 
     def new_tracks(self) -> ObjectTracks:
@@ -158,7 +161,7 @@ class DeclutterTask:
         tracker = EpisodeTracker(self.limits, sc.num_objects)
         self.failed = FailedGrasps(cfg.retry_exclusion_radius_m, cfg.collision_retry_radius_m)
         self.tracks, self._attempt_tracks = self.new_tracks(), {}
-        self.grasp_view = None
+        self.grasp_view, self.taken_off_hand = None, []
         start = None
         try:
             if cfg.reset_scene and self.world is not None:
@@ -168,6 +171,7 @@ class DeclutterTask:
                 self.aligner.reset()  # type: ignore[union-attr]
             methods = self.perception.methods()
             self.home_camera = self.perception.current_camera_pose() if self.extra_views else None
+            self.footprint = self.view_footprint()
             start = self.ground_truth(self.clock())
             if start is not None:
                 present = len(start[0].on_table)
@@ -198,7 +202,21 @@ class DeclutterTask:
                              successes=tracker.successes, stop_reason=stop_reason,
                              wall_time_s=self.clock() - started, message=message,
                              objects_left_graspable=left_graspable, objects_left=left or [],
-                             objects_given_up=[t.report() for t in self.tracks.given_up()])
+                             objects_given_up=[t.report() for t in self.tracks.given_up()],
+                             objects_taken_off_hand=list(self.taken_off_hand))
+
+    def clear_hand(self, episode: int) -> bool:
+        """After an object stayed on the fingers: the world takes it off the hand (`config.clear_stuck_hand`). False
+        when it is not asked to or cannot (the episode then ends object_in_hand)."""
+        if not self.config.clear_stuck_hand or self.world is None:
+            return False
+        taken = self.world.clear_hand()
+        if taken is None:
+            return False
+        self.taken_off_hand.extend(taken)
+        self.log.warning(f"episode {episode}: an object stayed on the open fingers; the world took "
+                         f"{', '.join(taken) or 'nothing (the hand had let go)'} off the hand")
+        return True
 
     def attempt(self, episode: int, tracker: EpisodeTracker) -> str:
         """One attempt; returns a stop reason found by perception ('' = go on). Records the attempt if one was
@@ -243,6 +261,8 @@ class DeclutterTask:
             record.objects_on_table_after = -1 if after is None else len(after[0].on_table)
         record.images = self.save_images(episode, number, capture, grasp)
         tracker.record(record.success, record.failure_reason)
+        if tracker.object_in_hand and self.clear_hand(episode):
+            tracker.object_in_hand = False
         pose = self.perception.camera_pose(capture)
         self.failed.record(grasp, view, pose, record.success, record.failure_reason)
         track = self._attempt_tracks.get(int(grasp.instance_id))
@@ -301,12 +321,13 @@ class DeclutterTask:
         seen_any = False
         allowed = not cfg.view_alignment and self.home_camera is not None
         views = ViewSequence(len(self.extra_views), cfg.object_views, cfg.object_view_spacing_m, self.table, allowed,
-                             self.grasp_view if allowed and cfg.start_at_last_grasp_view else None)
+                             self.grasp_view if allowed and cfg.start_at_last_grasp_view else None,
+                             cfg.coverage_views, self.footprint)
         for view in views:
-            if isinstance(view, tuple):
-                if not self.move_camera_above(view):
-                    continue
-            elif view > 0 and not self.go_to_view(view):
+            if view == 0 and views.index > 0:  # the attempt looked from another view first (the last grasp's)
+                self.arm.go_home()
+            elif not (self.move_camera_above(view) if isinstance(view, tuple) else view == 0 or self.go_to_view(view)):
+                views.unreachable()
                 continue
             if cfg.view_alignment:
                 observation = self.aligner.align_and_observe()  # type: ignore[union-attr]
@@ -359,6 +380,18 @@ class DeclutterTask:
             if grasp is not None:
                 return grasp, switched
             skip |= {o.instance_id for o in choice.objects}
+
+    def view_footprint(self) -> Footprint | None:
+        """The table area the observation pose's image shows (`coverage.camera_footprint` on the table region's
+        floor); None without coverage views, the camera pose or the intrinsics."""
+        if self.config.coverage_views <= 0 or self.home_camera is None:
+            return None
+        intrinsics = self.perception.camera_intrinsics()
+        footprint = None if intrinsics is None else camera_footprint(self.home_camera, intrinsics, self.table.lower[2])
+        if footprint is None:
+            self.log.warning("the camera's footprint on the table is not known (no CameraInfo, or the camera does "
+                             "not look down at it): no coverage views this episode")
+        return footprint
 
     def go_to_view(self, view: int) -> bool:
         """Move the camera to extra view ``view`` (1-based). False (logged) when the observation camera pose is not

@@ -15,6 +15,7 @@ from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from graspseg_ros.camera_model import CameraIntrinsics
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.perception.frame import Frame
 from graspseg_ros.tasks.declutter.rules import Scenario
@@ -162,6 +163,10 @@ class World(Protocol):
     def instance_labels(self, capture: Capture) -> np.ndarray | None:
         """The ground-truth instance image ``[H, W]`` of ``capture`` (labels of `WorldObject`); None: unknown."""
 
+    def clear_hand(self) -> list[str] | None:
+        """Take whatever stays on the robot's fingers off them, as a person would: the names of what was taken
+        (they leave the scene); None: this world cannot (a real robot's cell)."""
+
 
 class Arm(Protocol):
     def go_home(self) -> None:
@@ -184,6 +189,9 @@ class PerceptionSource(Protocol):
 
     def current_camera_pose(self) -> CameraPose | None:
         """The camera's world pose now (None: unknown)."""
+
+    def camera_intrinsics(self) -> CameraIntrinsics | None:
+        """The depth camera's intrinsics, from its latest CameraInfo (None: none came yet)."""
 
     def images(self, capture: Capture) -> dict[str, np.ndarray]:
         """Images of ``capture`` for the report, in the order to show them (e.g. depth, seg_overlay, grasp_overlay):

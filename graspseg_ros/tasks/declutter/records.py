@@ -207,6 +207,8 @@ class EpisodeRecord(_Record):
     objects_given_up: list[dict[str, Any]] = field(default_factory=list)  # each object the task set aside after
     #   failing on it (object_memory.TrackedObject.report): {"object", "x", "y", "z" (world, m; camera frame where
     #   the camera pose is unknown), "attempts" (numbers), "failure_reasons"}
+    objects_taken_off_hand: list[str] = field(default_factory=list)  # objects that stayed on the open fingers and
+    #   that the world took off the hand (`config.clear_stuck_hand`); they count as not removed
 
     def __post_init__(self) -> None:
         self.episode = int(self.episode)
@@ -296,6 +298,7 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
         "dr_graspable": _ratio(sum(e.objects_removed for e in episodes if e.objects_left_graspable >= 0),
                                sum(e.objects_removed + e.objects_left_graspable for e in episodes
                                    if e.objects_left_graspable >= 0)),
+        "objects_taken_off_hand": sum(len(e.objects_taken_off_hand) for e in episodes),
         "os_mean": float(os_values.mean()) if os_values.size else _NAN,
         "os_count": int(os_values.size),
         "oe_mean": float(oe_values.mean()) if oe_values.size else _NAN,

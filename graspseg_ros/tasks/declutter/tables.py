@@ -70,6 +70,7 @@ def metrics_table(metrics: Mapping[str, Any]) -> Table:
         ("DR % (pooled)", _pct(metrics.get("dr"))),
         ("DR % (mean per episode)", _pct(metrics.get("dr_mean_per_episode"))),
         ("DR % of graspable objects", _pct(metrics.get("dr_graspable"))),
+        ("objects taken off the hand by the world", metrics.get("objects_taken_off_hand", 0)),
         ("OS mean (n)", f"{fmt(metrics.get('os_mean'), 3)} ({metrics.get('os_count', 0)})"),
         ("OE mean (n)", f"{fmt(metrics.get('oe_mean'), 3)} ({metrics.get('oe_count', 0)})"),
         ("planning s (mean / median)", f"{fmt(plan.get('mean'))} / {fmt(plan.get('median'))}"),
@@ -86,13 +87,17 @@ def metrics_table(metrics: Mapping[str, Any]) -> Table:
 
 def episodes_table(episodes: Sequence[EpisodeRecord]) -> Table:
     """One row per episode: its seed, stop reason, counts and the objects left on the table (name, footprint
-    width, world x, y and why), when known."""
+    width, world x, y and why), when known, and those the world took off the hand."""
     header = ("ep", "seed", "stop", "attempts", "successes", "removed / present", "left on the table")
+
+    def left(e: EpisodeRecord) -> str:
+        items = [f"{o['name']} {fmt(100.0 * o['footprint_width_m'], 1)} cm at ({fmt(o['x'])}, {fmt(o['y'])})"
+                 + (f" ({o['why']})" if o.get("why") else "") for o in e.objects_left]
+        items += [f"{name} (taken off the hand)" for name in e.objects_taken_off_hand]
+        return ", ".join(items) or "-"
+
     body = [(e.episode, e.scenario.get("seed", ""), e.stop_reason, e.attempts, e.successes,
-             f"{e.objects_removed} / {e.objects_present}",
-             ", ".join(f"{o['name']} {fmt(100.0 * o['footprint_width_m'], 1)} cm at ({fmt(o['x'])}, {fmt(o['y'])})"
-                       + (f" ({o['why']})" if o.get("why") else "") for o in e.objects_left) or "-")
-            for e in episodes]
+             f"{e.objects_removed} / {e.objects_present}", left(e)) for e in episodes]
     return header, body
 
 

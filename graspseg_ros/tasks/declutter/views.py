@@ -3,8 +3,9 @@
 A view is ``0`` (the observation pose), ``i`` >= 1 (extra view i: the observation camera shifted by its (dx, dy) in
 the world, same height and orientation) or a world ``(x, y)`` (an object view: straight above that point at the
 observation pose's height). When the views so far show no grasp, up to ``object_views`` views are added above the
-objects they showed without one (`rules.object_view_targets`), each where the arm cannot reach it pulled back
-towards the base (`rules.pulled_back`). The view that showed the last attempt's grasp may go first: late in an
+objects they showed without one (`rules.object_view_targets`), then up to ``coverage_views`` above the parts of the
+table no view showed (`coverage.coverage_view_targets`), each where the arm cannot reach it pulled back towards the
+base (`rules.pulled_back`). The view that showed the last attempt's grasp may go first: late in an
 episode the objects left lie away from the observation pose's view, and looking there first saves the moves.
 """
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Sequence, Union
 import numpy as np
 
 from graspseg_ros.camera_model import transform_points
+from graspseg_ros.tasks.declutter.coverage import Footprint, coverage_view_targets
 from graspseg_ros.tasks.declutter.io import CameraPose, Observation
 from graspseg_ros.tasks.declutter.rules import WorldBox, object_view_targets, pulled_back
 
@@ -65,15 +67,17 @@ class ViewSequence:
     ``first``: a view to look from before the others (where the last grasp was found)."""
 
     def __init__(self, extra_views: int, object_views: int, spacing_m: float, table: WorldBox,
-                 object_views_allowed: bool, first: View | None = None) -> None:
+                 object_views_allowed: bool, first: View | None = None, coverage_views: int = 0,
+                 footprint: Footprint | None = None) -> None:
         self.views: list[View] = list(range(extra_views + 1))
         if first is not None and first != 0:  # the view that showed the last grasp goes first (an object view too)
             self.views = [first] + [v for v in self.views if v != first]
-        self.fixed = len(self.views)
         self.object_views, self.spacing_m, self.table = int(object_views), float(spacing_m), table
+        self.coverage_views, self.footprint = (int(coverage_views), footprint) if footprint else (0, None)
         self.allowed = object_views_allowed
         self.unresolved: list[tuple[float, float]] = []  # world (x, y) of objects seen without a grasp to try
         self.looked_at: list[tuple[float, float]] = []  # world (x, y) of the camera at each view
+        self.added_object_views = self.added_coverage_views = 0
         self.k = 0  # views handed out
 
     def __iter__(self) -> "ViewSequence":
@@ -92,10 +96,30 @@ class ViewSequence:
 
     def showed_no_grasp(self, camera_xy: tuple[float, float] | None, objects_xy: list[tuple[float, float]]) -> None:
         """The last view showed no grasp: the camera was at ``camera_xy`` (world; None unknown) and saw the objects
-        at ``objects_xy`` without one. Once the views so far are used up, object views above those objects follow."""
+        at ``objects_xy`` without one. Once the views so far are used up, object views above those objects follow,
+        then coverage views of the table no view showed."""
         if camera_xy is not None:
             self.looked_at.append(camera_xy)
         self.unresolved.extend(objects_xy)
-        if self.k == len(self.views) and self.allowed:
-            left = self.object_views - (len(self.views) - self.fixed)
-            self.views.extend(object_view_targets(self.unresolved, self.looked_at, self.spacing_m, left, self.table))
+        self._extend()
+
+    def unreachable(self) -> None:
+        """The last view could not be looked from (the camera could not be moved there)."""
+        self._extend()
+
+    def _extend(self) -> None:
+        if self.k < len(self.views) or not self.allowed:
+            return
+        objects = object_view_targets(self.unresolved, self.looked_at, self.spacing_m,
+                                      self.object_views - self.added_object_views, self.table)
+        if objects:
+            self.added_object_views += len(objects)
+            self.views.extend(objects)
+            return
+        if self.footprint is not None:
+            # a view looked from where it was planned, or pulled back, or not at all: its target is not planned again
+            planned = [v for v in self.views if isinstance(v, tuple)]
+            tiles = coverage_view_targets(self.looked_at + planned, self.footprint, self.table,
+                                          self.coverage_views - self.added_coverage_views)
+            self.added_coverage_views += len(tiles)
+            self.views.extend(tiles)
