@@ -480,6 +480,17 @@ def test_the_observation_pose_is_looked_from_at_home_after_the_last_grasps_view(
     assert looks[3:6] == [(0.45, 0.5), (0.45, 0.0), (0.6, 0.0)]
 
 
+def test_what_a_view_shows_beyond_the_table_region_is_never_grasped(tmp_path: Path) -> None:
+    # a wide view shows the floor past the table's edge (y > 0.62) as an object with the best grasp of the frame
+    io = FakeIO({"floor": {"xy": (0.45, 0.66), "quality": 0.95}, "cup": {"xy": (0.45, 0.1), "quality": 0.5}},
+                ["", ""], fov=0.7)
+    task = _task(io, tmp_path, extra_views_m=(), reset_scene=True)
+    task.run()
+    (episode,) = task.episodes
+    assert _executed(io) == ["cup"] and episode.attempts == 1
+    assert episode.stop_reason == STOP_TABLE_CLEAR  # the floor is not an object on the table
+
+
 def test_views_go_from_the_extra_views_to_above_the_objects_they_showed_without_a_grasp(tmp_path: Path) -> None:
     # the object shows from the observation pose and the extra view, but has a grasp only from straight above
     io = FakeIO({"cup": {"xy": (0.56, 0.12), "reach": 0.03}}, [""])

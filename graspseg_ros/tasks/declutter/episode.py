@@ -30,8 +30,8 @@ from graspseg_ros.tasks.declutter.rules import (PLANNING_FAILURES, STOP_ERROR, S
                                                 STOP_TABLE_CLEAR, EpisodeTracker, ObjectCensus, census,
                                                 footprint_width, perception_stop_reason)
 from graspseg_ros.tasks.declutter.coverage import Footprint, camera_footprint
-from graspseg_ros.tasks.declutter.views import (View, ViewSequence, extra_view_pose, object_view_poses, seen_from,
-                                                view_name)
+from graspseg_ros.tasks.declutter.views import (View, ViewSequence, extra_view_pose, object_view_poses, on_the_table,
+                                                seen_from, view_name)
 from graspseg_ros.visualization import draw_grasp
 
 
@@ -336,6 +336,11 @@ class DeclutterTask:
                 self.arm.go_home()
             else:
                 observation = self.perception.observe()
+            observation, off_table = on_the_table(observation, self.perception.camera_pose(observation.capture),
+                                                  self.table)
+            if off_table:
+                self.log.info(f"episode {episode}: {off_table} grasp(s) from {view_name(view)} lie outside the table "
+                              "region; left out")
             grasp = observation.selected
             if grasp is not None and not cfg.view_alignment:  # the aligner keeps its own memory of failed targets
                 grasp, switched = self.grasp_to_try(episode, observation, grasp, view)

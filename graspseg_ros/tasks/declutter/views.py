@@ -11,6 +11,7 @@ episode the objects left lie away from the observation pose's view, and looking 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Sequence, Union
 
 import numpy as np
@@ -58,6 +59,32 @@ def seen_from(observation: Observation,
     centroids = [o.centroid_m for o in observation.objects if not len(o.grasps)]
     world = transform_points(np.array(centroids, float).reshape(-1, 3), *pose)
     return (float(pose[0][0]), float(pose[0][1])), [(float(x), float(y)) for x, y, _ in world]
+
+
+def on_the_table(observation: Observation, pose: CameraPose | None, table: WorldBox) -> tuple[Observation, int]:
+    """``observation`` without what lies outside the table region (world): objects whose centroid does (a view near
+    the table's edge shows the robot's own links, the floor), and grasps that do; the selected grasp is the best one
+    left. Returns it and how many grasps were left out. Unchanged when the camera ``pose`` is not known."""
+    if pose is None:
+        return observation, 0
+
+    def inside(point: Sequence[float]) -> bool:
+        p = np.asarray(point, float)
+        return not np.isfinite(p).all() or bool(table.contains(transform_points(p[None, :], *pose))[0])
+
+    kept, dropped = [], 0
+    for o in observation.objects:
+        grasps = tuple(g for g in o.grasps if inside(g.position_m)) if inside(o.centroid_m) else None
+        dropped += len(o.grasps) - (0 if grasps is None else len(grasps))
+        if grasps is not None:
+            kept.append(replace(o, grasps=grasps))
+    if len(kept) == len(observation.objects) and not dropped:
+        return observation, 0
+    selected = observation.selected
+    if selected is not None and not (inside(selected.position_m) and any(
+            o.instance_id == selected.instance_id for o in kept)):
+        selected = max((g for o in kept for g in o.grasps), key=lambda g: g.quality, default=None)
+    return replace(observation, objects=tuple(kept), selected=selected), dropped
 
 
 class ViewSequence:
