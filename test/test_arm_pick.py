@@ -103,6 +103,21 @@ def test_closing_on_nothing_is_an_empty_grasp(cell, scene):
     assert sim.gripper_status().width > 0.07  # opened again before backing off
 
 
+def test_a_lift_that_cannot_be_planned_lets_go_of_the_object_first(cell, scene, monkeypatch):
+    from graspseg_ros.arm import pick as pick_module
+    from graspseg_ros.arm.pick_planning import REASON_NO_IK, StagePlan
+
+    sim, arm, obj = reset(cell, scene, 1)
+    monkeypatch.setattr(pick_module, "plan_lift", lambda *args: StagePlan("lift", None, REASON_NO_IK, "lift: no way up"))
+    stages: list[str] = []
+    result = arm.execute_grasp(world(box_grasp(obj)), BOX[0], feedback=stages.append)
+    assert not result.success and result.failure_reason == REASON_NO_IK and "opened again" in result.message
+    assert stages[-1] == "close" and sim.gripper_status().width > 0.07  # not left clamped on the box
+    monkeypatch.undo()
+    arm.go_home()  # and the arm can leave it
+    np.testing.assert_allclose(arm.io.joint_state()[1], arm.home, atol=0.01)
+
+
 def test_fingers_landing_on_the_box_are_a_collision_on_approach(cell, scene):
     sim, arm, obj = reset(cell, scene, 4)
     # close across the 6 cm side with a 2 cm opening (+2 cm margin): the fingers come down on the box top

@@ -386,7 +386,11 @@ class Arm:
             raise StageFailure(failures.REASON_EMPTY_GRASP,
                                f"jaws closed to {closed.width * 1000:.1f} mm: nothing grasped")
         _, q = self.io.joint_state()
-        self.run_path(measure.plan(lambda: plan_lift(self.kin, q, cfg)), feedback)
+        lift = measure.plan(lambda: plan_lift(self.kin, q, cfg))
+        if not lift.ok:  # let go where it lies: jaws left closed pin the hand to the table, and every move after
+            self._retreat(measure, feedback)
+            raise StageFailure(lift.reason, f"{lift.message}; the jaws opened again")
+        self.run_path(lift, feedback)
         held = self.grip(0.0, cfg.grip_effort_n)
         if held.width < cfg.empty_width_m:
             self._go_home_path(measure, feedback)
