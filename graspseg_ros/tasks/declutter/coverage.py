@@ -1,9 +1,9 @@
 """Which parts of the table no view has shown yet, and where to look from to see them.
 
 The camera's footprint is the box its image covers on the table, as offsets (m) from the camera's world (x, y); every
-view of an attempt keeps the observation pose's height and orientation, so one footprint holds for all of them.
-Coverage views are the views of a regular grid whose footprints, shrunk by ``fill`` (image borders show objects cut
-off), together show the whole table; those that show the most of what no view looked from showed go first.
+view of an attempt keeps the observation pose's height and orientation, so one footprint holds for all of them. A
+coverage view is placed so that its footprint, shrunk by ``fill`` (image borders show objects cut off), holds table
+that no view looked at so far showed, pushed inwards so that as little of it as can be falls off the table.
 """
 from __future__ import annotations
 

@@ -20,9 +20,8 @@ from graspseg_ros.runtime.memory import release_free_memory
 from graspseg_ros.tasks.declutter.config import DeclutterConfig
 from graspseg_ros.tasks.declutter.failures import FailedGrasps
 from graspseg_ros.tasks.declutter.figures import save_attempt_images
-from graspseg_ros.tasks.declutter.io import (Arm, CameraPose, Capture, GoalLost, NodeFailure, NodeRestarted,
-                                             Observation, PerceptionSource, TaskGrasp, ViewAligner, World, WorldLost,
-                                             WorldObject)
+from graspseg_ros.tasks.declutter.io import (Arm, Capture, GoalLost, NodeFailure, NodeRestarted, Observation,
+                                             PerceptionSource, TaskGrasp, ViewAligner, World, WorldLost, WorldObject)
 from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, choose_object, closing_axis_angle, restricted,
                                                         why_left)
 from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord
@@ -325,7 +324,9 @@ class DeclutterTask:
                              self.grasp_view if allowed and cfg.start_at_last_grasp_view else None,
                              cfg.coverage_views, self.footprint)
         for view in views:
-            if not self.look_from(view, views.index == 0):
+            if view == 0 and views.index > 0:  # the attempt looked from another view first (the last grasp's)
+                self.arm.go_home()
+            elif not (self.move_camera_above(view) if isinstance(view, tuple) else view == 0 or self.go_to_view(view)):
                 views.unreachable()
                 continue
             if cfg.view_alignment:
@@ -335,14 +336,14 @@ class DeclutterTask:
                 self.arm.go_home()
             else:
                 observation = self.perception.observe()
-            pose = self.perception.camera_pose(observation.capture)
-            observation, off_table = on_the_table(observation, pose, self.table)
+            observation, off_table = on_the_table(observation, self.perception.camera_pose(observation.capture),
+                                                  self.table)
             if off_table:
                 self.log.info(f"episode {episode}: {off_table} grasp(s) from {view_name(view)} lie outside the table "
                               "region; left out")
             grasp = observation.selected
             if grasp is not None and not cfg.view_alignment:  # the aligner keeps its own memory of failed targets
-                grasp, switched = self.grasp_to_try(episode, observation, pose, grasp, view)
+                grasp, switched = self.grasp_to_try(episode, observation, grasp, view)
                 if switched:
                     self.log.info(f"episode {episode}: the selected grasp failed before; trying instance "
                                   f"{grasp.instance_id} instead")  # type: ignore[union-attr]
@@ -360,17 +361,17 @@ class DeclutterTask:
                 self.save_images(episode, attempt, observation.capture, None, prefix=f"nograsp_view{views.index}_")
             self.log.info(f"episode {episode}: {len(objects)} object(s) seen from {view_name(view)}, "
                           f"{with_grasps} with grasps")
-            views.showed_no_grasp(*seen_from(observation, pose))
+            views.showed_no_grasp(*seen_from(observation, self.perception.camera_pose(observation.capture)))
         reason = STOP_NO_GRASP if seen_any else STOP_TABLE_CLEAR
         self.log.info(f"episode {episode}: stopping ({reason})")
         return None, None, None, reason
 
-    def grasp_to_try(self, episode: int, observation: Observation, pose: CameraPose | None, selected: TaskGrasp,
+    def grasp_to_try(self, episode: int, observation: Observation, selected: TaskGrasp,
                      view: View) -> tuple[TaskGrasp | None, bool]:
         """The grasp to try from ``observation`` and whether it differs from the grasp-level choice: first the object
         (`object_memory.choose_object`: the fewest failures), then the grasp on it clear of failed ones
-        (`failures.FailedGrasps.instead_of`); objects whose grasps are all ruled out give way to the next ones.
-        ``pose``: the camera's world pose at the observation's capture."""
+        (`failures.FailedGrasps.instead_of`); objects whose grasps are all ruled out give way to the next ones."""
+        pose = self.perception.camera_pose(observation.capture)
         self._attempt_tracks = self.tracks.observe(observation, pose)
         skip: set[int] = set()
         while True:
@@ -396,17 +397,6 @@ class DeclutterTask:
             self.log.warning("the camera's footprint on the table is not known (no CameraInfo, or the camera does "
                              "not look down at it): no coverage views this episode")
         return footprint
-
-    def look_from(self, view: View, first: bool) -> bool:
-        """Move the camera to ``view``; False where it cannot be looked from. The observation pose needs no move as
-        the attempt's first view (the arm starts there), but does after another view (the last grasp's)."""
-        if isinstance(view, tuple):
-            return self.move_camera_above(view)
-        if view == 0:
-            if not first:
-                self.arm.go_home()
-            return True
-        return self.go_to_view(view)
 
     def go_to_view(self, view: int) -> bool:
         """Move the camera to extra view ``view`` (1-based). False (logged) when the observation camera pose is not
