@@ -26,6 +26,7 @@
         finger_segments: 4  # slices of a finger checked, each as thick as its thicker end (the finger flares from its tip to the palm; 1: one slice as thick as the base)
         tolerance_m: 0.004  # surfaces this much above what a part must reach still pass (depth noise)
         grip_depth_m: 0.01  # a finger that lands on something below the TCP stops the hand there: it passes while the tips, that much higher, still reach this far below the target's top between the pads
+        landing_grip_fraction: 0.5  # a finger below the TCP passes the depth-noise tolerance only up to this fraction of how deep the tips reach below the target's top (a thin object: a finger on it leaves nothing to grip)
         unseen_blocks: true  # a finger coming down past the image border blocks (what the camera cannot see may be in the way)
       width_margin_m: 0.015  # mask_geometry: objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
       top_band_m: 0.03  # mask_geometry: an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)

@@ -46,8 +46,10 @@ def test_a_low_neighbour_between_the_tcp_and_the_finger_tips_blocks() -> None:
     assert gripper_fits(scene(thin), INTR, RECT, tcp, WIDTH)
     stick, part = blocking_depth(scene(thin, (345, 220, 375, 260, 0.009)), INTR, RECT, tcp, WIDTH)
     tips = tcp + GripperClearance().hand.tip_beyond_tcp_m
-    # how far the neighbour's top sticks up above the tips, less the check's tolerance
-    assert part == "finger" and stick == pytest.approx(tips - (TABLE - 0.009) - 0.004, abs=0.0005)
+    # how far the neighbour's top sticks up above the tips, less the check's tolerance: here half the 3.8 mm the
+    # tips reach below the bar's top (landing_grip_fraction), less than the 4 mm of depth noise
+    grip = tips - (TABLE - 0.004)
+    assert part == "finger" and stick == pytest.approx(tips - (TABLE - 0.009) - 0.5 * grip, abs=0.0005)
     # knowing the table changes nothing here: the tips stay above it
     from graspseg_ros.grasping.clearance import blocking_depths
     from graspseg_ros.grasping.crops import TableModel
@@ -55,6 +57,17 @@ def test_a_low_neighbour_between_the_tcp_and_the_finger_tips_blocks() -> None:
     with_table, _ = blocking_depths(scene(thin, (345, 220, 375, 260, 0.009)), INTR, [RECT], [tcp], [WIDTH],
                                     tables=[TableModel.constant(TABLE)])
     assert with_table[0] == pytest.approx(stick, abs=1e-6)
+
+
+def test_on_a_thin_bar_a_finger_may_land_early_by_a_part_of_the_grip_only() -> None:
+    # a 5 mm bar grasped with the tips 0.2 mm above the table (4.8 mm below its top); a 3 mm neighbour under a finger
+    # is within the 4 mm depth-noise tolerance but would leave 2 mm of grip: it blocks, a 2 mm one does not
+    thin = (305, 180, 335, 300, 0.005)
+    tcp = TABLE - 0.009
+    assert not gripper_fits(scene(thin, (345, 220, 375, 260, 0.003)), INTR, RECT, tcp, WIDTH)
+    assert gripper_fits(scene(thin, (345, 220, 375, 260, 0.002)), INTR, RECT, tcp, WIDTH)
+    lenient = GripperClearance(config=ClearanceConfig(landing_grip_fraction=1.0))
+    assert gripper_fits(scene(thin, (345, 220, 375, 260, 0.003)), INTR, RECT, tcp, WIDTH, lenient)
 
 
 def test_a_finger_may_land_early_while_the_pads_still_grip_deep_enough() -> None:

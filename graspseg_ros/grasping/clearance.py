@@ -35,6 +35,9 @@ class ClearanceConfig:
     grip_depth_m: float = setting(0.01, "a finger that lands on something below the TCP stops the hand there: it "
                                         "passes while the tips, that much higher, still reach this far below the "
                                         "target's top between the pads")
+    landing_grip_fraction: float = setting(0.5, "a finger below the TCP passes the depth-noise tolerance only up "
+                                                "to this fraction of how deep the tips reach below the target's "
+                                                "top (a thin object: a finger on it leaves nothing to grip)")
     unseen_blocks: bool = setting(True, "a finger coming down past the image border blocks (what the camera cannot "
                                         "see may be in the way)")
 
@@ -43,6 +46,8 @@ class ClearanceConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")
+        if not (math.isfinite(self.landing_grip_fraction) and self.landing_grip_fraction >= 0):
+            raise ValueError(f"landing_grip_fraction must be a finite value >= 0, got {self.landing_grip_fraction}")
         if int(self.finger_segments) != self.finger_segments or self.finger_segments < 1:
             raise ValueError(f"finger_segments must be an integer >= 1, got {self.finger_segments}")
 
@@ -252,7 +257,10 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
         grip = np.where(np.isfinite(target_top), tcp + clearance.hand.tip_beyond_tcp_m - target_top, 0.0)
     spare = np.clip(grip - clearance.config.grip_depth_m, 0.0, clearance.hand.tip_beyond_tcp_m)
     below_tcp = np.array([low < 0.0 for _, low in clearance.finger_slices() for _ in (0, 1)] + [False])  # + palm
-    allowance = np.where(below_tcp[None, :], spare[:, None] + tolerance, tolerance)
+    # below the TCP the noise tolerance is capped by the grip itself: on a thin object a finger landing within the
+    # tolerance would leave the tips above the part they are to close on
+    landing = np.minimum(tolerance, clearance.config.landing_grip_fraction * np.maximum(grip, 0.0))
+    allowance = np.where(below_tcp[None, :], (spare + landing)[:, None], tolerance)
     stick_up = stick_up - allowance
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value

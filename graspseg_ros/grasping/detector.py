@@ -19,6 +19,7 @@ from graspseg_ros.grasping.crops import SCENE_MODES, Boxes, Crop, CropWindow, In
 from graspseg_ros.grasping.grasp_maps import GraspMaps
 from graspseg_ros.grasping.gripper_fit import GripperFit
 from graspseg_ros.grasping.placement import Grasp2D3D, GraspPlacement, PeakSearch, suppress
+from graspseg_ros.grasping.table_landing import fingers_land_clear
 from graspseg_ros.gripper import PANDA_HAND, GripperSpec
 from graspseg_ros.instances import check_labels, instance_boxes, instance_stats, order_instances
 
@@ -292,7 +293,20 @@ class GraspDetector:
             results = [self.placement.refined_widths(gs, labels, intrinsics, boxes) for gs in results]
         if self.fit is not None:
             results = self.fit.apply(results, crops, depth, labels, intrinsics, boxes)
-        return [[self.placement.at_table(g, crop.table, intrinsics) for g in gs] for crop, gs in zip(crops, results)]
+        return [self._at_table(crop, gs, depth, intrinsics) for crop, gs in zip(crops, results)]
+
+    def _at_table(self, crop: Crop, grasps: Sequence[Grasp2D3D], depth: np.ndarray,
+                  intrinsics: CameraIntrinsics) -> list[Grasp2D3D]:
+        """`GraspPlacement.at_table` of each grasp; with the clearance step, the ones it turns to the table's normal
+        only where their fingers come down there clear (`table_landing.fingers_land_clear`)."""
+        placed = [self.placement.at_table(g, crop.table, intrinsics) for g in grasps]
+        turned = [k for k, (g, p) in enumerate(zip(grasps, placed)) if p is not g]
+        if self.fit is None or crop.table is None or not turned:
+            return placed
+        clear = fingers_land_clear([placed[k] for k in turned], depth, intrinsics, crop.table,
+                                   self.fit.clearance.hand, self.fit.clearance.config)
+        blocked = {k for k, ok in zip(turned, clear) if not ok}
+        return [p for k, p in enumerate(placed) if k not in blocked]
 
     def _record(self, t0: float, t1: float, t2: float, t3: float) -> None:
         self.last_timings = {"preprocess": (t1 - t0) * 1e3, "network": (t2 - t1) * 1e3,
