@@ -125,7 +125,6 @@ class SimBridgeNode(Node):
         response.success, response.message = True, f"capture published with stamp {stamp:.6f}"
         return response
 
-
     def _on_clear_hand(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         taken = self.sim.clear_hand()
         response.success, response.message = True, ", ".join(taken)

@@ -1,9 +1,9 @@
 """Which parts of the table no view has shown yet, and where to look from to see them.
 
 The camera's footprint is the box its image covers on the table, as offsets (m) from the camera's world (x, y); every
-view of an attempt keeps the observation pose's height and orientation, so one footprint holds for all of them. A
-coverage view is placed so that its footprint, shrunk by ``fill`` (image borders show objects cut off), holds table
-that no view looked at so far showed, pushed inwards so that as little of it as can be falls off the table.
+view of an attempt keeps the observation pose's height and orientation, so one footprint holds for all of them. The
+coverage views are the regular grid of footprints, shrunk by ``fill`` (image borders show objects cut off), that
+covers the table with the fewest; those that show the most table no view has shown yet go first.
 """
 from __future__ import annotations
 
