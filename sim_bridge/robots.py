@@ -314,11 +314,12 @@ class SimRobot:
         return float(sum(s[0] for s in states))
 
     def finger_contact_bodies(self) -> set[int]:
-        """Ids of bodies other than this robot in contact with either finger (as of the last step)."""
+        """Ids of bodies other than this robot touching either finger (as of the last step). pybullet also lists
+        points up to its contact margin apart (about 1 mm, no force): those are not a touch a sensor would feel."""
         bodies: set[int] = set()
         for link in self._finger_link_indices():
             for contact in p.getContactPoints(bodyA=self.body_id, linkIndexA=link, physicsClientId=self._client):
-                if contact[2] != self.body_id:
+                if contact[2] != self.body_id and contact[8] <= 0.0:
                     bodies.add(contact[2])
         return bodies
 

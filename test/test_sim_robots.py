@@ -231,6 +231,32 @@ def test_gripper_opens_and_closes_empty(client: int, robot: SimRobot, descriptio
     assert robot.finger_contact_bodies() == set()
 
 
+def test_a_body_within_the_contact_margin_is_not_a_finger_contact(client: int, robot: SimRobot,
+                                                                    description: RobotDescription) -> None:
+    # a thin plate 0.5 mm below the finger tips: pybullet lists the pair (within its margin) but nothing touches
+    robot.set_gripper(description.max_opening, 20.0)
+    step(client, 120)
+    finger = robot._finger_link_indices()[0]
+    lower = p.getAABB(robot.body_id, finger, physicsClientId=client)[0][2]
+    aabb = p.getAABB(robot.body_id, finger, physicsClientId=client)
+    centre = [(aabb[0][0] + aabb[1][0]) / 2.0, (aabb[0][1] + aabb[1][1]) / 2.0]
+    plate_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.03, 0.03, 0.002], physicsClientId=client)
+    plate = p.createMultiBody(0.0, plate_shape, physicsClientId=client)
+    # the plate well below the finger, then moved up to 0.5 mm short of it
+    p.resetBasePositionAndOrientation(plate, centre + [lower - 0.05], [0, 0, 0, 1], physicsClientId=client)
+    gap = min(c[8] for c in p.getClosestPoints(robot.body_id, plate, 1.0, linkIndexA=finger, physicsClientId=client))
+    p.resetBasePositionAndOrientation(plate, centre + [lower - 0.05 + gap - 0.0005], [0, 0, 0, 1],
+                                      physicsClientId=client)
+    step(client, 1)
+    listed = [c for c in p.getContactPoints(bodyA=robot.body_id, bodyB=plate, physicsClientId=client)]
+    assert listed and min(c[8] for c in listed) > 0.0  # pybullet lists it, half a millimetre apart
+    assert plate not in robot.finger_contact_bodies()
+    p.resetBasePositionAndOrientation(plate, centre + [lower - 0.05 + gap + 0.0005], [0, 0, 0, 1],
+                                      physicsClientId=client)  # now 0.5 mm into the finger
+    step(client, 1)
+    assert plate in robot.finger_contact_bodies()
+
+
 def test_grasps_a_box(client: int, robot: SimRobot, description: RobotDescription) -> None:
     tcp_position, tcp_orientation = robot.link_pose(description.tcp_link)
     box_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.02] * 3, physicsClientId=client)
