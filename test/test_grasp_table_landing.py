@@ -105,3 +105,25 @@ def test_landing_grip_fraction_is_validated() -> None:
         ClearanceConfig(landing_grip_fraction=-0.1)
     with pytest.raises(ValueError, match="landing_grip_fraction"):
         ClearanceConfig(landing_grip_fraction=math.nan)
+
+
+def test_the_detector_drops_the_low_grasps_whose_fingers_land(monkeypatch: pytest.MonkeyPatch) -> None:
+    from graspseg_ros import registry
+    from graspseg_ros.perception.frame import Frame
+
+    detector = registry.choice("grasp_detection", {"grasp_detection.method": "mask_geometry"}).build()
+    bar = (300, 200, 316, 300, 0.005)  # 5 mm tall, 16 px wide, along v
+    labels = np.zeros((INTR.height, INTR.width), np.int32)
+    labels[bar[1]:bar[3], bar[0]:bar[2]] = 1
+    alone = list(detector.detect(Frame(scene(bar), INTR), labels))
+    assert any(abs(math.cos(g.rectangle.angle)) > 0.9 for g in alone)  # across the bar, on its own
+    # a second bar where the fingers of grasps across the first come down: those grasps are gone
+    labels[200:300, 330:345] = 2
+    crowded = list(detector.detect(Frame(scene(bar, (330, 200, 345, 300, 0.005)), INTR), labels))
+    assert [g for g in crowded if g.instance_id == 1 and abs(math.cos(g.rectangle.angle)) > 0.9] == []
+    # the optical-axis clearance check alone passes some of them (the table under a finger rises by more than 5 mm)
+    import graspseg_ros.grasping.detector as detector_module
+
+    monkeypatch.setattr(detector_module, "fingers_land_clear", lambda grasps, *args: np.ones(len(grasps), bool))
+    unchecked = list(detector.detect(Frame(scene(bar, (330, 200, 345, 300, 0.005)), INTR), labels))
+    assert [g for g in unchecked if g.instance_id == 1 and abs(math.cos(g.rectangle.angle)) > 0.9]
