@@ -237,8 +237,8 @@ def test_a_body_within_the_contact_margin_is_not_a_finger_contact(client: int, r
     robot.set_gripper(description.max_opening, 20.0)
     step(client, 120)
     finger = robot._finger_link_indices()[0]
-    lower = p.getAABB(robot.body_id, finger, physicsClientId=client)[0][2]
     aabb = p.getAABB(robot.body_id, finger, physicsClientId=client)
+    lower = aabb[0][2]
     centre = [(aabb[0][0] + aabb[1][0]) / 2.0, (aabb[0][1] + aabb[1][1]) / 2.0]
     plate_shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.03, 0.03, 0.002], physicsClientId=client)
     plate = p.createMultiBody(0.0, plate_shape, physicsClientId=client)

@@ -215,6 +215,16 @@ def _table_near_depths(tables: Sequence[TableModel | None], intrinsics: CameraIn
     return np.where((np.array(known) & (denom[:, 0] > 1e-9))[:, None], nearest, np.inf)
 
 
+def landing_allowance(grip_m: np.ndarray, config: ClearanceConfig, tip_beyond_tcp_m: float) -> np.ndarray:
+    """How far (m) above the depth it must reach a finger part below the TCP may land and still pass, for grasps
+    whose tips reach ``grip_m`` below the target's top: what a grip deeper than ``grip_depth_m`` can spare (at most
+    the tips' reach past the TCP) plus the depth-noise tolerance, capped at ``landing_grip_fraction`` of the grip (on
+    a thin object a finger landing within the tolerance would leave the tips above the part they are to close on)."""
+    grip = np.asarray(grip_m, np.float64)
+    spare = np.clip(grip - config.grip_depth_m, 0.0, tip_beyond_tcp_m)
+    return spare + np.minimum(config.tolerance_m, config.landing_grip_fraction * np.maximum(grip, 0.0))
+
+
 def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Sequence[GraspRectangle],
                     tcp_depths_m: Sequence[float], widths_m: Sequence[float],
                     clearance: GripperClearance = GripperClearance(),
@@ -255,12 +265,9 @@ def blocking_depths(depth: DepthLike, intrinsics: CameraIntrinsics, rects: Seque
         # the finger slices below the TCP may land early by h: the tips then grip the target h less deep, and the
         # hand stops at most as high as the TCP's depth
         grip = np.where(np.isfinite(target_top), tcp + clearance.hand.tip_beyond_tcp_m - target_top, 0.0)
-    spare = np.clip(grip - clearance.config.grip_depth_m, 0.0, clearance.hand.tip_beyond_tcp_m)
     below_tcp = np.array([low < 0.0 for _, low in clearance.finger_slices() for _ in (0, 1)] + [False])  # + palm
-    # below the TCP the noise tolerance is capped by the grip itself: on a thin object a finger landing within the
-    # tolerance would leave the tips above the part they are to close on
-    landing = np.minimum(tolerance, clearance.config.landing_grip_fraction * np.maximum(grip, 0.0))
-    allowance = np.where(below_tcp[None, :], (spare + landing)[:, None], tolerance)
+    landing = landing_allowance(grip, clearance.config, clearance.hand.tip_beyond_tcp_m)
+    allowance = np.where(below_tcp[None, :], landing[:, None], tolerance)
     stick_up = stick_up - allowance
     worst = stick_up.max(axis=1)
     part_index = stick_up.argmax(axis=1)  # the first part with the worst value

@@ -14,8 +14,8 @@ from typing import Sequence
 
 import numpy as np
 
-from graspseg_ros.camera_model import CameraIntrinsics
-from graspseg_ros.grasping.clearance import ClearanceConfig
+from graspseg_ros.camera_model import CameraIntrinsics, project
+from graspseg_ros.grasping.clearance import ClearanceConfig, landing_allowance
 from graspseg_ros.grasping.crops import TableModel
 from graspseg_ros.grasping.placement import Grasp2D3D, table_normal
 from graspseg_ros.gripper import GripperSpec
@@ -67,17 +67,15 @@ def tip_landings(depth: np.ndarray, intrinsics: CameraIntrinsics, table: TableMo
     c /= np.maximum(np.linalg.norm(c, axis=1), 1e-12)[:, None]
     across = np.cross(up[None, :], c)
     reach_m = opening / 2.0 + hand.finger_thickness_m + hand.finger_width_m / 2.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        centres_px = np.column_stack([intrinsics.cx + intrinsics.fx * tcps[:, 0] / tcps[:, 2],
-                                      intrinsics.cy + intrinsics.fy * tcps[:, 1] / tcps[:, 2]])
-        reach_px = intrinsics.focal_px * reach_m / tcps[:, 2]
-    if not (np.isfinite(centres_px).all() and np.isfinite(reach_px).all() and (tcps[:, 2] > 0).all()):
+    centres_px = project(tcps, intrinsics)  # NaN for a TCP not in front of the camera
+    if not np.isfinite(centres_px).all():
         return none, none.copy()
+    reach_px = intrinsics.focal_px * reach_m / tcps[:, 2]
     points = _window_points(d, intrinsics, centres_px, reach_px)
     tip_height = (1.0 - tcps @ n) / norm - hand.tip_beyond_tcp_m  # the tips' height above the table at the end
     heights = (1.0 - points @ n) / norm
-    points = points[heights > float(np.min(tip_height))]  # lower surfaces can neither block nor be gripped
-    heights = heights[heights > float(np.min(tip_height))]
+    high = heights > float(np.min(tip_height))  # lower surfaces can neither block nor be gripped
+    points, heights = points[high], heights[high]
     if len(points) == 0:
         return none, none.copy()
     rel = points[None, :, :] - tcps[:, None, :]
@@ -105,7 +103,5 @@ def fingers_land_clear(grasps: Sequence[Grasp2D3D], depth: np.ndarray, intrinsic
     closing = np.array([g.grasp.rotation()[:, 1] for g in grasps])
     widths = np.array([g.width_m for g in grasps])
     landing, top = tip_landings(depth, intrinsics, table, tcps, closing, widths, hand)
-    grip = np.maximum(np.where(np.isfinite(top), top, 0.0), 0.0)
-    spare = np.clip(grip - config.grip_depth_m, 0.0, hand.tip_beyond_tcp_m)
-    allowance = spare + np.minimum(config.tolerance_m, config.landing_grip_fraction * grip)
-    return landing <= allowance
+    grip = np.where(np.isfinite(top), top, 0.0)
+    return landing <= landing_allowance(grip, config, hand.tip_beyond_tcp_m)
