@@ -17,6 +17,7 @@
     joint_tolerance_rad: 0.01  # a stage is reached when every joint is this close to its end
     stage_timeout_s: 15.0  # time a stage may take beyond its path's own duration
     state_timeout_s: 3.0  # wall time without joint states after which a stage fails
+    first_state_timeout_s: 20.0  # wall time a node that has had no joint state yet waits for its first (its subscription may still be matching the driver's)
     gripper_timeout_s: 3.0  # time the jaws get to settle
     dry_run: false  # plan every pick, camera move and go-home exactly as usual from the measured joint states, publish the plan on /arm/planned_trajectory and send nothing to /arm/joint_trajectory or /gripper/command (the arm never moves); results say 'dry run' and success stays false
     pick:

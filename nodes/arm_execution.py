@@ -42,7 +42,7 @@ class ArmExecutionNode(Node):
         self._lock = threading.Lock()  # one motion at a time
         group = ReentrantCallbackGroup()
         self.io = RosArmIO(self, robot.kin.arm_joints, config.stamp_tolerance_s, config.state_timeout_s, group,
-                           config.dry_run)
+                           config.dry_run, first_state_timeout_s=config.first_state_timeout_s)
         self.arm = Arm(self.io, robot, config, pick, gripper, log=self.get_logger(), display=self.io.display_path)
         queue = QoSProfile(depth=GOAL_QUEUE)  # a burst of goals is answered (rejected), not dropped by DDS
         for action, name, execute in ((ExecuteGrasp, contract.EXECUTE_GRASP, self._execute_grasp),

@@ -2,8 +2,9 @@
 ``/sim/ground_truth/objects`` in, ``/arm/joint_trajectory`` and ``/gripper/command`` out; in a dry run neither
 command topic gets a publisher and the plans go out on ``/arm/planned_trajectory`` (`RosArmIO.display_path`).
 
-Waits are wall-clock sleeps while the callbacks (another executor thread) keep the joint history fresh; without
-joint states for ``state_timeout_s`` of wall time a stage fails with ``timeout`` instead of hanging.
+Waits are wall-clock sleeps while the callbacks (another executor thread) keep the joint history fresh. A stage
+without a fresh joint state waits ``state_timeout_s`` of wall time for one (``first_state_timeout_s`` in a node that
+has had none yet) and then fails with ``timeout`` instead of hanging.
 """
 from __future__ import annotations
 
@@ -28,16 +29,18 @@ from graspseg_ros.arm.trajectories import JointPath
 
 
 GRIPPER_QUEUE = 200  # gripper states kept for the callbacks: 4 s at 50 Hz
+STATE_POLL_S = 0.02
 
 
 class RosArmIO:
     """The arm's topics on ``node``; ``arm_joints`` in the kinematics' order."""
 
     def __init__(self, node: Node, arm_joints: Sequence[str], stamp_tolerance_s: float, state_timeout_s: float,
-                 group: CallbackGroup, dry_run: bool = False) -> None:
+                 group: CallbackGroup, dry_run: bool = False, first_state_timeout_s: float = 20.0) -> None:
         self.arm_joints = list(arm_joints)
         self.history = JointHistory(stamp_tolerance_s)
         self.state_timeout_s = float(state_timeout_s)
+        self.first_state_timeout_s = float(first_state_timeout_s)
         self._state_wall = 0.0
         self._gripper: GripperReading | None = None
         self.contacts = ContactLog()
@@ -68,10 +71,18 @@ class RosArmIO:
         self._objects = msg
 
     def joint_state(self) -> tuple[float, np.ndarray]:
-        latest = self.history.latest()
-        if latest is None or time.monotonic() - self._state_wall > self.state_timeout_s:
-            raise StageFailure(REASON_TIMEOUT, "no recent /joint_states")
-        return latest
+        """The newest joint state, waited for where none is fresh: a node respawned mid-task is asked at once."""
+        first = self.history.latest() is None
+        wait_s = self.first_state_timeout_s if first else self.state_timeout_s
+        deadline = time.monotonic() + wait_s
+        while True:
+            latest, now = self.history.latest(), time.monotonic()
+            if latest is not None and now - self._state_wall <= self.state_timeout_s:
+                return latest
+            if now >= deadline:
+                raise StageFailure(REASON_TIMEOUT, f"no /joint_states within {wait_s:.0f} s" if first
+                                   else "no recent /joint_states")
+            time.sleep(STATE_POLL_S)
 
     def joint_positions_at(self, stamp: float) -> np.ndarray:
         return self.history.q_at(stamp)

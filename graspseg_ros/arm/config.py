@@ -42,6 +42,8 @@ class ArmConfig:
     joint_tolerance_rad: float = setting(0.01, "a stage is reached when every joint is this close to its end")
     stage_timeout_s: float = setting(15.0, "time a stage may take beyond its path's own duration")
     state_timeout_s: float = setting(3.0, "wall time without joint states after which a stage fails")
+    first_state_timeout_s: float = setting(20.0, "wall time a node that has had no joint state yet waits for its "
+                                                 "first (its subscription may still be matching the driver's)")
     gripper_timeout_s: float = setting(3.0, "time the jaws get to settle")
     dry_run: bool = setting(False, "plan every pick, camera move and go-home exactly as usual from the measured joint "
                                    "states, publish the plan on /arm/planned_trajectory and send nothing to "
