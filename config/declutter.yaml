@@ -25,8 +25,11 @@
     clear_stuck_hand: true  # an object that stays on the open fingers after every release is taken off the hand by the world (the sim; a person would) and the episode goes on; without it, or in a world that cannot, the episode ends object_in_hand
     max_consecutive_failures: 3  # failed attempts in a row that end an episode (Fast UOIS: 3, VGN: 2)
     planning_failures_end_episode: false  # no_ik / unreachable count towards max_consecutive_failures (they always count as attempts)
+    plan_before_execute: true  # the arm plans each grasp before it is sent (nothing moves); one it cannot plan is passed over, not attempted, and the view's next grasp is tried (fixed views; the view aligner keeps its own targets)
+    max_plan_checks: 6  # grasps of one view passed over as unplannable before the view counts as showing none
     retry_exclusion_radius_m: 0.03  # a grasp this close (world) to one that failed in the episode is not tried again
     collision_retry_radius_m: 0.1  # a grasp that met something on the way down may be tried again after a success this close to it; 0 = never, .inf = any success
+    retry_shift_m: 0.015  # a retry on an object that failed must change what failed: turn the closing axis 30 deg, the approach 15 deg (another view) or move the grasp this far on the object; an object with no such grasp waits for another view; 0 = the same grasp may be tried again
     give_up_after_failures: 3  # an object that failed this many times (planning failures left out) is set aside and reported as given up; 0 = never
     object_match_radius_m: 0.04  # an object seen this close (world) to one seen before is the same object (failures are counted per object)
     object_moved_radius_m: 0.15  # the object of the last failure, if nothing is that close, is the nearest new object within this (it rolled)
@@ -49,7 +52,7 @@
     recapture_after_s: 6.0  # without an answer before the capture is repeated (a lost frame)
     selection_timeout_s: 2.0  # from /grasps/per_object to /grasps/selected
     execution_timeout_s: 180.0  # for one ExecuteGrasp goal
-    service_timeout_s: 30.0  # for go-home and capture
+    service_timeout_s: 30.0  # for go-home, capture and a plan-only grasp goal
     reset_timeout_s: 300.0  # for a scene reset (a 100-object pile settles slowly)
     startup_timeout_s: 90.0  # to wait for expected_nodes before the first episode
     node_restart_timeout_s: 60.0  # for a node that died to come back (the launcher respawns it) before the task gives up on it (node failure)

@@ -71,9 +71,13 @@ class ArmExecutionNode(Node):
             goal_handle.publish_feedback(fb)
 
         try:
-            grasp = goal_handle.request.grasp
-            result = self.arm.execute_grasp(stamped_pose(grasp), float(grasp.width), goal_handle.request.place_back,
-                                            feedback, lambda: goal_handle.is_cancel_requested)
+            request = goal_handle.request
+            grasp = request.grasp
+            if request.plan_only:
+                result = self.arm.check_pick(stamped_pose(grasp), float(grasp.width), request.place_back)
+            else:
+                result = self.arm.execute_grasp(stamped_pose(grasp), float(grasp.width), request.place_back,
+                                                feedback, lambda: goal_handle.is_cancel_requested)
             finish(goal_handle, result.success or result.planned, result.failure_reason == REASON_CANCELED)
         finally:
             self._lock.release()

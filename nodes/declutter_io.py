@@ -79,7 +79,7 @@ class DeclutterNodeConfig(DeclutterConfig):
     recapture_after_s: float = setting(6.0, "without an answer before the capture is repeated (a lost frame)")
     selection_timeout_s: float = setting(2.0, "from /grasps/per_object to /grasps/selected")
     execution_timeout_s: float = setting(180.0, "for one ExecuteGrasp goal")
-    service_timeout_s: float = setting(30.0, "for go-home and capture")
+    service_timeout_s: float = setting(30.0, "for go-home, capture and a plan-only grasp goal")
     reset_timeout_s: float = setting(300.0, "for a scene reset (a 100-object pile settles slowly)")
     startup_timeout_s: float = setting(90.0, "to wait for expected_nodes before the first episode")
     node_restart_timeout_s: float = setting(60.0, "for a node that died to come back (the launcher respawns it) "
@@ -356,6 +356,19 @@ class RosDeclutterIO:
         except _ArmRestarted:
             self.ready([ARM], "ExecuteGrasp lost")  # NodeFailure (no_result) when the arm does not come back
             raise GoalLost(f"ExecuteGrasp: {ARM} died during the grasp, so its outcome is unknown") from None
+
+    def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        """The grasp as an ExecuteGrasp goal with ``plan_only``: nothing moves. An arm that died before or while
+        it planned: `NodeRestarted` (nothing was attempted; capture again)."""
+        goal = ExecuteGrasp.Goal(grasp=grasp.source, place_back=place_back, plan_only=True)
+        try:
+            if self.watch.changes([ARM]):
+                raise _ArmRestarted()
+            handle = self.send_goal(self.execute_client, goal, "ExecuteGrasp (plan only)")
+            return grasp_outcome(self.goal_result(handle, self.cfg.service_timeout_s, "ExecuteGrasp (plan only)"))
+        except _ArmRestarted:
+            self.ready([ARM], "before a grasp")
+            raise NodeRestarted(f"{ARM} restarted while it planned a grasp") from None
 
     def send_goal(self, client: ActionClient, goal: Any, what: str) -> Any:
         """The handle of ``goal`` once the arm accepted it; `_ArmRestarted` when the arm died before answering."""

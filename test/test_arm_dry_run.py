@@ -159,6 +159,24 @@ def test_a_dry_run_that_cannot_plan_fails_as_the_real_pick_would_and_shows_nothi
         assert rec.paths == [] and rec.gripper == [] and rec.shown == []
 
 
+def test_a_plan_only_check_of_a_real_arm_plans_the_pick_and_moves_nothing(scene):
+    with Simulation(SimConfig(scene=scene)) as sim:
+        arm, rec = make_arm(sim, dry_run=False)
+        q0 = arm.io.joint_state()[1]
+        (obj,) = sim.object_states()
+        ok = arm.check_pick(box_grasp(obj), BOX[0])
+        assert ok.success and ok.planned and ok.failure_reason == "" and ok.stages == PATH_STAGES
+        assert ok.planning_time_s > 0
+        # beside the base, out of every reach tilt's reach: refused as the pick would refuse it
+        behind = StampedPose(np.array([-0.05, 0.85, 0.03]), np.array([1.0, 0.0, 0.0, 0.0]), "world")
+        refused = arm.check_pick(behind, 0.04)
+        assert not refused.success and refused.failure_reason in (failures.REASON_NO_IK, failures.REASON_UNREACHABLE)
+        assert arm.check_pick(dataclasses.replace(behind, frame_id="nowhere"), 0.04).failure_reason == \
+            failures.REASON_INVALID_GOAL
+        assert rec.paths == [] and rec.gripper == [] and rec.shown == []
+        np.testing.assert_allclose(arm.io.joint_state()[1], q0, atol=1e-9)
+
+
 def test_a_dry_run_camera_move_and_go_home_are_planned_and_shown_not_sent(scene):
     with Simulation(SimConfig(scene=scene)) as sim:
         arm, rec = make_arm(sim, dry_run=True)

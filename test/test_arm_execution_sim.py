@@ -110,6 +110,23 @@ def test_pick_a_box_and_drop_it_in_the_bin(cell):
     assert p.z < 0.0  # inside the bin, below the table top
 
 
+def test_a_plan_only_goal_plans_the_pick_and_moves_nothing(cell):
+    graph, node, executor, sim, pick, camera, joints = cell
+    assert sim.reset(seed=1).success
+    grasp, obj = box_grasp(sim)
+    before = settled_arm_q(executor, joints)
+    result = run_goal(executor, pick, ExecuteGrasp.Goal(grasp=grasp, plan_only=True))
+    assert result.success and result.message.startswith("plannable: pregrasp, approach, lift"), result.message
+    assert result.execution_time == 0.0 and result.planning_time > 0
+    np.testing.assert_allclose(settled_arm_q(executor, joints), before, atol=2e-3)
+    (after,) = sim.capture().messages["objects"].objects
+    assert abs(after.pose.position.x - obj.pose.position.x) < 1e-3  # the box was not touched
+    far = ExecuteGrasp.Goal(grasp=grasp, plan_only=True)
+    far.grasp.header.frame_id = "nowhere"
+    refused = run_goal(executor, pick, far)
+    assert not refused.success and refused.failure_reason == ExecuteGrasp.Result.REASON_INVALID_GOAL
+
+
 def test_place_back_scores_are_high_for_a_box(cell):
     graph, node, executor, sim, pick, camera, joints = cell
     assert sim.reset(seed=2).success

@@ -278,7 +278,9 @@ class FakeIO:
     def __init__(self, objects: dict[str, dict], outcomes: list, fov: float = 0.2) -> None:
         self.things = {name: {"xy": o["xy"], "reach": o.get("reach", 1.0), "quality": o.get("quality", 0.8),
                                "extra": o.get("extra", ()), "gone": False, "fails": o.get("fails", ""),
-                               "rolls": o.get("rolls", (0.0, 0.0))} for name, o in objects.items()}
+                               "rolls": o.get("rolls", (0.0, 0.0)), "plan": o.get("plan", "")}
+                       for name, o in objects.items()}
+        self.plans: list[str] = []  # the objects of the grasps the task asked the arm to plan, in turn
         self.outcomes, self.fov = list(outcomes), fov
         self.camera = np.array(HOME)
         self.stamp = 0.0
@@ -336,6 +338,11 @@ class FakeIO:
         self.camera = np.asarray(position, float)
         self.calls.append(("move", round(float(position[0]), 3), round(float(position[1]), 3)))
         return True, "reached"
+
+    def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        self.plans.append(grasp.source[0])
+        reason = self.things[grasp.source[0]]["plan"]  # the arm cannot plan this object's grasps
+        return GraspOutcome(not reason, reason, f"cannot plan: {reason}" if reason else "plannable")
 
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
         world = self._world(grasp)
@@ -558,13 +565,28 @@ def test_a_failed_grasp_is_swapped_for_the_best_clear_one_of_the_view(tmp_path: 
     assert task.attempts[1].grasp_quality == pytest.approx(0.6) and task.attempts[1].success
 
 
-def test_an_object_that_keeps_failing_waits_for_the_others_then_is_set_aside(tmp_path: Path) -> None:
-    # the ball is the selection's favourite, the jaws lose it every time and it rolls 8 cm each time (its grasps
-    # are never within the grasp-level exclusion radius of the failed ones)
-    io = FakeIO({"ball": {"xy": (0.45, 0.0), "quality": 0.95, "fails": "empty_grasp", "rolls": (0.0, 0.05)},
-                 "box": {"xy": (0.40, -0.10)}, "can": {"xy": (0.52, -0.12)}, "cup": {"xy": (0.35, 0.12)}},
-                ["", "", ""])
+def _rolling_ball() -> FakeIO:
+    # the ball is the selection's favourite, the jaws lose it every time and it rolls 5 cm each time (its grasps
+    # are never within the grasp-level exclusion radius of the failed ones); it has one grasp, at its middle
+    return FakeIO({"ball": {"xy": (0.45, 0.0), "quality": 0.95, "fails": "empty_grasp", "rolls": (0.0, 0.05)},
+                   "box": {"xy": (0.40, -0.10)}, "can": {"xy": (0.52, -0.12)}, "cup": {"xy": (0.35, 0.12)}},
+                  ["", "", ""])
+
+
+def test_an_object_with_no_grasp_unlike_the_one_that_failed_is_not_tried_the_same_way_again(tmp_path: Path) -> None:
+    io = _rolling_ball()
     task = _task(io, tmp_path, extra_views_m=())
+    task.run()
+    (episode,) = task.episodes
+    assert _executed(io) == ["ball", "box", "can", "cup"] or sorted(_executed(io)[1:]) == ["box", "can", "cup"]
+    assert _executed(io).count("ball") == 1 and episode.stop_reason == STOP_NO_GRASP
+    (ball,) = episode.objects_left
+    assert ball["name"] == "ball" and ball["why"] == "1 failure, no grasp unlike the failed ones"
+
+
+def test_an_object_that_keeps_failing_waits_for_the_others_then_is_set_aside(tmp_path: Path) -> None:
+    io = _rolling_ball()
+    task = _task(io, tmp_path, extra_views_m=(), retry_shift_m=0.0)  # the same grasp may be tried again
     task.run()
     (episode,) = task.episodes
     executed = _executed(io)
@@ -592,7 +614,7 @@ def test_a_retry_on_the_same_object_turns_the_closing_axis(tmp_path: Path) -> No
 def test_objects_are_not_given_up_with_give_up_after_0(tmp_path: Path) -> None:
     io = FakeIO({"ball": {"xy": (0.45, 0.0), "fails": "empty_grasp"}}, [])
     task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0, give_up_after_failures=0,
-                 max_consecutive_failures=5)
+                 max_consecutive_failures=5, retry_shift_m=0.0)
     task.run()
     (episode,) = task.episodes
     assert episode.stop_reason == STOP_CONSECUTIVE_FAILURES and episode.attempts == 5
@@ -610,7 +632,7 @@ def test_objects_are_not_given_up_with_give_up_after_0(tmp_path: Path) -> None:
 def test_stop_rules_end_the_episode(tmp_path: Path, outcomes: list[str], limits: dict, stop: str,
                                     attempts: int) -> None:
     io = FakeIO({"brick": {"xy": (0.45, 0.0)}}, outcomes)
-    task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0, **limits)
+    task = _task(io, tmp_path, extra_views_m=(), retry_exclusion_radius_m=0.0, retry_shift_m=0.0, **limits)
     task.run()
     (episode,) = task.episodes
     assert (episode.stop_reason, episode.attempts, episode.successes) == (stop, attempts, 0)
@@ -657,6 +679,24 @@ def test_ground_truth_counts_the_objects_carried_into_the_bin_and_names_those_le
     assert [o["name"] for o in episode.objects_left] == ["slab"] and episode.objects_left_graspable == 1
     assert episode.objects_left[0]["why"] == "no grasp from any view"
     assert task.attempts[0].objects_on_table_before == 2 and task.attempts[0].objects_on_table_after == 1
+
+
+@pytest.mark.parametrize("plan_first", [True, False])
+def test_a_grasp_the_arm_cannot_plan_is_passed_over_without_an_attempt(tmp_path: Path, plan_first: bool) -> None:
+    io = FakeIO({"corner": {"xy": (0.45, 0.0), "quality": 0.95, "plan": "no_ik"},
+                 "cup": {"xy": (0.5, 0.05), "quality": 0.8}}, ["no_ik", ""] if not plan_first else [""])
+    task = _task(io, tmp_path, extra_views_m=(), plan_before_execute=plan_first)
+    task.run()
+    (episode,) = task.episodes
+    if not plan_first:  # sent as it is: the arm refuses it, and that refusal is an attempt
+        assert _executed(io) == ["corner", "cup"] and io.plans == []
+        assert (episode.attempts, episode.successes, episode.grasps_passed_over) == (2, 1, 0)
+        return
+    # asked first: the corner's grasp is never sent, the cup's is; then only the corner is left, ruled out
+    assert _executed(io) == ["cup"] and io.plans[:2] == ["corner", "cup"]
+    assert (episode.attempts, episode.successes) == (1, 1) and episode.grasps_passed_over >= 1
+    assert episode.stop_reason == STOP_NO_GRASP and [o["name"] for o in episode.objects_left] == ["corner"]
+    assert json.loads((tmp_path / "run" / "summary.json").read_text())["metrics"]["grasps_passed_over"] >= 1
 
 
 def test_with_view_alignment_the_aligner_chooses_the_view_and_hears_of_planning_failures(tmp_path: Path) -> None:

@@ -85,7 +85,7 @@ EXPECTED_FIELDS: dict[str, dict[str, str]] = {
         "network_ms": "float", "clustering_ms": "float", "postprocess_ms": "float",
     },
     "action.ExecuteGrasp.Goal": {
-        "grasp": "graspseg_interfaces/Grasp", "place_back": "boolean",
+        "grasp": "graspseg_interfaces/Grasp", "place_back": "boolean", "plan_only": "boolean",
     },
     "action.ExecuteGrasp.Result": {
         "success": "boolean", "failure_reason": "string", "message": "string",

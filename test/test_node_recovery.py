@@ -99,6 +99,9 @@ class Cell:
     def move_camera(self, position: np.ndarray, quaternion: np.ndarray) -> tuple[bool, str]:
         return True, "reached"
 
+    def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        return GraspOutcome(True, "", "plannable")
+
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
         self.calls.append(f"execute {grasp.source}")
         outcome = self.outcomes.pop(0)

@@ -9,7 +9,7 @@ import pytest
 from graspseg_ros.grasping.rectangles import GraspRectangle
 from graspseg_ros.tasks.declutter.io import Capture, Observation, SeenObject, TaskGrasp
 from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, axis_difference, choose_object,
-                                                        closing_axis_angle, why_left)
+                                                        closing_axis_angle, grasp_shape, is_new_retry, why_left)
 
 DOWN = (np.array([0.45, 0.0, 0.6]), np.array([1.0, 0.0, 0.0, 0.0]))  # a camera looking straight down
 
@@ -127,6 +127,39 @@ def test_a_retry_turns_the_closing_axis_where_a_grasp_allows(yaws, failed, chose
     tracks.record(by_id[1], 1, False, "empty_grasp", closing_axis_angle(grasp(1, yaw_deg=failed), DOWN))
     picked = choose_object(obs, by_id, obs.selected, DOWN).grasp
     assert round(math.degrees(picked.rectangle.angle)) == chosen
+
+
+@pytest.mark.parametrize("change, new", [
+    ({}, False),  # the same grasp: nothing changed
+    ({"yaw_deg": 20}, False),  # a closing axis turned less than 30 degrees, practically the same
+    ({"yaw_deg": 40}, True),
+    ({"shift": (0.02, 0.0)}, True),  # 2 cm further along the object
+    ({"shift": (0.0, 0.01)}, False),
+    ({"tilt_deg": 20}, True),  # approached from another view
+])
+def test_a_retry_must_change_what_failed_on_the_object(change, new):
+    def on_object(yaw_deg=0.0, shift=(0.0, 0.0), tilt_deg=0.0, at=(0.45, 0.0)):
+        g = grasp(1, yaw_deg=yaw_deg)
+        position = (at[0] - DOWN[0][0] + shift[0], -(at[1] - DOWN[0][1]) + shift[1], 0.5)
+        t = math.radians(tilt_deg) / 2  # about the camera's x, after the yaw
+        x, y, z, w = g.quaternion_xyzw
+        q = (w * math.sin(t) + x * math.cos(t), y * math.cos(t) + z * math.sin(t),
+             z * math.cos(t) - y * math.sin(t), w * math.cos(t) - x * math.sin(t))
+        return TaskGrasp(position, q, g.width_m, g.quality, 1, g.rectangle)
+
+    ball = seen(1, (0.45, 0.0), on_object())
+    failed = [grasp_shape(on_object(), ball.centroid_m, DOWN)]
+    # the object rolled 5 cm: the same grasp on it is still the same grasp
+    rolled = seen(1, (0.45, 0.05))
+    assert not is_new_retry(on_object(at=(0.45, 0.05)), rolled.centroid_m, DOWN, failed, 0.015)
+    assert is_new_retry(on_object(**change), ball.centroid_m, DOWN, failed, 0.015) is new
+    tracks = ObjectTracks(0.04, 0.15, 3)
+    obs = observation(seen(1, (0.45, 0.0), on_object(**change)))
+    by_id = tracks.observe(obs, DOWN)
+    tracks.record(by_id[1], 1, False, "empty_grasp", failed[0].axis, failed[0])
+    choice = choose_object(obs, by_id, obs.selected, DOWN, retry_shift_m=0.015)
+    assert (choice.grasp is not None) is new
+    assert choose_object(obs, by_id, obs.selected, DOWN).grasp is not None  # off: the same may be tried again
 
 
 def test_axis_angles_are_undirected_and_in_the_world():

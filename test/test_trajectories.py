@@ -1,6 +1,7 @@
 """graspseg_ros.arm.trajectories: joint moves, straight Cartesian lines resolved by IK, concatenation."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -206,3 +207,30 @@ def test_a_lift_the_straight_line_cannot_follow_becomes_a_slow_joint_move(robot,
     high = pick_planning.PickConfig(lift_height_m=2.0)  # out of reach: the line's own failure stays
     refused = pick_planning.plan_lift(kin, q, high)
     assert not refused.ok and "0.183 of the line" in refused.message
+
+
+def test_a_lift_past_the_reach_stops_at_half_the_height(robot, monkeypatch):
+    from graspseg_ros.arm import pick_planning
+
+    description, kin = robot
+    q = kin.ik(Pose.from_rotation([0.5, 0.1, 0.05], TOP_DOWN), np.array(description.home)).q
+    config = pick_planning.PickConfig()
+    line, ik = pick_planning.cartesian_line, kin.ik
+    ceiling = kin.fk(q).position[2] + 0.1  # the arm cannot get higher than this, on a line or not
+
+    def capped_line(kin_, q0, start, end, **kw):
+        if end.position[2] > ceiling:
+            raise PathError("IK failed at 0.633 of the line")
+        return line(kin_, q0, start, end, **kw)
+
+    def capped_ik(target, seed, *args, **kw):
+        result = ik(target, seed, *args, **kw)
+        return dataclasses.replace(result, success=False) if target.position[2] > ceiling else result
+
+    monkeypatch.setattr(pick_planning, "cartesian_line", capped_line)
+    monkeypatch.setattr(kin, "ik", capped_ik)
+    lift = pick_planning.plan_lift(kin, q, config)
+    assert lift.ok
+    rise = kin.fk(lift.path.positions[-1]).position - kin.fk(q).position
+    np.testing.assert_allclose(rise, [0.0, 0.0, pick_planning.SHORT_LIFT_FRACTION * config.lift_height_m], atol=1e-3)
+    assert not pick_planning.plan_lift(kin, q, pick_planning.PickConfig(lift_height_m=0.3)).ok  # half is too high

@@ -331,6 +331,24 @@ class Arm:
             result.execution_time_s = 0.0 if self.dry_run else float(time.monotonic() - measure.started)
         return result
 
+    def check_pick(self, grasp: StampedPose, width_m: float, place_back: bool = False) -> PickResult:
+        """Whether `execute_grasp` could plan ``grasp``: every stage planned as `plan_pick` plans it, nothing sent to
+        the robot. ``success`` True with ``planned`` and the stages when it could; else the failure reason and
+        message `execute_grasp` would have refused it with. Never raises."""
+        result = PickResult(dry_run=self.dry_run)
+        measure = _Measurements()
+        try:
+            plans = self.plan_pick(self.pose_in_base(grasp), float(width_m), place_back, measure)
+            result.success, result.planned, result.stages = True, True, tuple(p.name for p in plans)
+            result.message = f"plannable: {', '.join(result.stages)}"
+        except StageFailure as exc:
+            result.failure_reason, result.message = exc.reason, str(exc)
+        except Exception as exc:  # a bug must not pass for a plan
+            result.failure_reason, result.message = failures.REASON_TIMEOUT, f"internal error: {exc}"
+            self.log.error(f"pick check crashed: {type(exc).__name__}: {exc}")
+        result.planning_time_s = float(measure.planning_time)
+        return result
+
     def _check_pick_goal(self, grasp: Pose, width: float) -> None:
         """The checks before any planning (`pick_planning.check_grasp`, the width); StageFailure when refused."""
         reason = check_grasp(grasp, self.pick)

@@ -190,20 +190,29 @@ def plan_approach(kin: RobotKinematics, q_now: np.ndarray, grasp: Pose, config: 
 MAX_LIFT_JOINT_CHANGE = 1.0  # rad: a joint-space lift that turns a joint further than this is refused (a swing)
 
 
+SHORT_LIFT_FRACTION = 0.5  # of lift_height_m: the lift where the whole height is past the arm's reach
+
+
 def plan_lift(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:
     """Straight up by ``lift_height_m``; where the straight line cannot be followed (near the base a sample runs into
     a joint limit), the same lift as a joint move to the pose above, as slow as the line would be, unless it turns a
-    joint by more than `MAX_LIFT_JOINT_CHANGE`."""
+    joint by more than `MAX_LIFT_JOINT_CHANGE`; where neither can (at the edge of the reach, the arm stretched out),
+    both again up to `SHORT_LIFT_FRACTION` of the height, clear of the pile, from where the carry goes on. The full
+    height's failure when nothing works."""
     start = kin.fk(q_now)
-    above = lifted(start, config.lift_height_m)
-    line = plan_line("lift", kin, q_now, above, config.lift_speed_mps)
-    if line.ok:
-        return line
-    result = kin.ik(above, q_now)
-    if not result.success or float(np.max(np.abs(result.q - q_now))) > MAX_LIFT_JOINT_CHANGE:
-        return line
-    slowest = line_duration(config.lift_height_m, config.lift_speed_mps)
-    return StagePlan("lift", joint_move(q_now, result.q, kin.velocity_limits, min_duration=slowest))
+    first: StagePlan | None = None
+    for height in (config.lift_height_m, SHORT_LIFT_FRACTION * config.lift_height_m):
+        above = lifted(start, height)
+        line = plan_line("lift", kin, q_now, above, config.lift_speed_mps)
+        if line.ok:
+            return line
+        first = first or line
+        result = kin.ik(above, q_now)
+        if result.success and float(np.max(np.abs(result.q - q_now))) <= MAX_LIFT_JOINT_CHANGE:
+            slowest = line_duration(height, config.lift_speed_mps)
+            return StagePlan("lift", joint_move(q_now, result.q, kin.velocity_limits, min_duration=slowest))
+    assert first is not None
+    return first
 
 
 def plan_to_bin(kin: RobotKinematics, q_now: np.ndarray, config: PickConfig) -> StagePlan:

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from graspseg_ros import contract
-from graspseg_ros.arm.pick import Arm, StampedPose
+from graspseg_ros.arm.pick import Arm, PickResult, StampedPose
 from graspseg_ros.tasks.declutter.io import Capture, GraspOutcome, TaskGrasp
 
 CAMERA_MOVE_TOLERANCE_M = 0.01  # the position tolerance the task's MoveCamera goals carry
@@ -29,10 +29,19 @@ class SimTaskArm:
         return bool(result.success), result.message
 
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
-        pose = StampedPose(np.asarray(grasp.position_m, float), np.asarray(grasp.quaternion_xyzw, float),
-                           contract.CAMERA_OPTICAL_FRAME, capture.stamp)
-        r = self.arm.execute_grasp(pose, float(grasp.width_m), bool(place_back))
-        return GraspOutcome(bool(r.success), r.failure_reason, r.message,
-                            float(r.os_score) if r.os_score >= 0 else math.nan,
-                            float(r.oe_score) if r.oe_score >= 0 else math.nan,
-                            float(r.planning_time_s), float(r.execution_time_s))
+        return outcome(self.arm.execute_grasp(goal_pose(grasp, capture), float(grasp.width_m), bool(place_back)))
+
+    def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        return outcome(self.arm.check_pick(goal_pose(grasp, capture), float(grasp.width_m), bool(place_back)))
+
+
+def goal_pose(grasp: TaskGrasp, capture: Capture) -> StampedPose:
+    return StampedPose(np.asarray(grasp.position_m, float), np.asarray(grasp.quaternion_xyzw, float),
+                       contract.CAMERA_OPTICAL_FRAME, capture.stamp)
+
+
+def outcome(r: PickResult) -> GraspOutcome:
+    return GraspOutcome(bool(r.success), r.failure_reason, r.message,
+                        float(r.os_score) if r.os_score >= 0 else math.nan,
+                        float(r.oe_score) if r.oe_score >= 0 else math.nan,
+                        float(r.planning_time_s), float(r.execution_time_s))

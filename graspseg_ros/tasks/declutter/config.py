@@ -1,6 +1,7 @@
 """`DeclutterConfig`: the declutter task's settings (scenario, views, stop and retry rules, regions, run folder)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from graspseg_ros.settings import setting
@@ -48,10 +49,19 @@ class DeclutterConfig:
     max_consecutive_failures: int = setting(3, "failed attempts in a row that end an episode (Fast UOIS: 3, VGN: 2)")
     planning_failures_end_episode: bool = setting(False, "no_ik / unreachable count towards "
                                                          "max_consecutive_failures (they always count as attempts)")
+    plan_before_execute: bool = setting(True, "the arm plans each grasp before it is sent (nothing moves); one it "
+                                              "cannot plan is passed over, not attempted, and the view's next grasp "
+                                              "is tried (fixed views; the view aligner keeps its own targets)")
+    max_plan_checks: int = setting(6, "grasps of one view passed over as unplannable before the view counts as "
+                                      "showing none")
     retry_exclusion_radius_m: float = setting(0.03, "a grasp this close (world) to one that failed in the episode "
                                                     "is not tried again")
     collision_retry_radius_m: float = setting(0.1, "a grasp that met something on the way down may be tried again "
                                                    "after a success this close to it; 0 = never, .inf = any success")
+    retry_shift_m: float = setting(0.015, "a retry on an object that failed must change what failed: turn the "
+                                          "closing axis 30 deg, the approach 15 deg (another view) or move the "
+                                          "grasp this far on the object; an object with no such grasp waits for "
+                                          "another view; 0 = the same grasp may be tried again")
     give_up_after_failures: int = setting(3, "an object that failed this many times (planning failures left "
                                              "out) is set aside and reported as given up; 0 = never")
     object_match_radius_m: float = setting(0.04, "an object seen this close (world) to one seen before is the same "
@@ -77,6 +87,10 @@ class DeclutterConfig:
         if int(self.object_views) < 0 or int(self.coverage_views) < 0:
             raise ValueError(f"object_views and coverage_views must be >= 0, got {self.object_views}, "
                              f"{self.coverage_views}")
+        if not (math.isfinite(float(self.retry_shift_m)) and float(self.retry_shift_m) >= 0):
+            raise ValueError(f"retry_shift_m must be a finite value >= 0 m, got {self.retry_shift_m}")
+        if int(self.max_plan_checks) < 1:
+            raise ValueError(f"max_plan_checks must be >= 1, got {self.max_plan_checks}")
         if len(self.extra_views_m) % 2:
             raise ValueError(f"extra_views_m must hold (dx, dy) pairs, got {len(self.extra_views_m)} values")
         self.build_scenario()

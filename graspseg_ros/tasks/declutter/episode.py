@@ -22,8 +22,8 @@ from graspseg_ros.tasks.declutter.failures import FailedGrasps
 from graspseg_ros.tasks.declutter.figures import save_attempt_images
 from graspseg_ros.tasks.declutter.io import (Arm, Capture, GoalLost, NodeFailure, NodeRestarted, Observation,
                                              PerceptionSource, TaskGrasp, ViewAligner, World, WorldLost, WorldObject)
-from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, choose_object, closing_axis_angle, restricted,
-                                                        why_left)
+from graspseg_ros.tasks.declutter.object_memory import (ObjectTracks, choose_object, closing_axis_angle, grasp_shape,
+                                                        restricted, why_left)
 from graspseg_ros.tasks.declutter.records import AttemptRecord, EpisodeRecord
 from graspseg_ros.tasks.declutter.report import write_run_folder
 from graspseg_ros.tasks.declutter.rules import (PLANNING_FAILURES, STOP_ERROR, STOP_NO_GRASP, STOP_NODE_FAILURE,
@@ -75,6 +75,7 @@ class DeclutterTask:
         self.grasp_view: View | None = None  # where the last attempt's grasp was seen (in this episode)
         self.taken_off_hand: list[str] = []  # what the world took off the hand (in this episode)
         self.world_lost = False  # the last episode ended because the world restarted (io.WorldLost)
+        self.passed_over = 0  # grasps the arm could not plan, passed over without an attempt (in this episode)
 
     def new_tracks(self) -> ObjectTracks:
         cfg = self.config
@@ -128,7 +129,7 @@ class DeclutterTask:
         """Name, horizontal footprint width (m), world x, y (m) and why (`object_memory.why_left`) of each object
         still on the table."""
         on_table = set(end[0].on_table)
-        given_up = self.tracks.given_up()
+        failed = self.tracks.failed()
         out = []
         for o in end[1]:
             if int(o.label) not in on_table:
@@ -137,7 +138,7 @@ class DeclutterTask:
                                           np.asarray(o.quaternion_xyzw, float)))
             out.append({"name": o.name or f"label {int(o.label)}", "x": float(o.position[0]),
                         "y": float(o.position[1]), "footprint_width_m": width,
-                        "why": why_left(o.position, width, float(self.config.graspable_width_m), given_up)})
+                        "why": why_left(o.position, width, float(self.config.graspable_width_m), failed)})
         return out
 
     def object_name(self, capture: Capture, u: float, v: float) -> str:
@@ -161,7 +162,7 @@ class DeclutterTask:
         tracker = EpisodeTracker(self.limits, sc.num_objects)
         self.failed = FailedGrasps(cfg.retry_exclusion_radius_m, cfg.collision_retry_radius_m)
         self.tracks, self._attempt_tracks = self.new_tracks(), {}
-        self.grasp_view, self.taken_off_hand = None, []
+        self.grasp_view, self.taken_off_hand, self.passed_over = None, [], 0
         start = None
         try:
             if cfg.reset_scene and self.world is not None:
@@ -203,7 +204,8 @@ class DeclutterTask:
                              wall_time_s=self.clock() - started, message=message,
                              objects_left_graspable=left_graspable, objects_left=left or [],
                              objects_given_up=[t.report() for t in self.tracks.given_up()],
-                             objects_taken_off_hand=list(self.taken_off_hand))
+                             objects_taken_off_hand=list(self.taken_off_hand),
+                             grasps_passed_over=self.passed_over)
 
     def clear_hand(self, episode: int) -> bool:
         """After an object stayed on the fingers: the world takes it off the hand (`config.clear_stuck_hand`). False
@@ -266,7 +268,10 @@ class DeclutterTask:
         pose = self.perception.camera_pose(capture)
         self.failed.record(grasp, view, pose, record.success, record.failure_reason)
         track = self._attempt_tracks.get(int(grasp.instance_id))
-        if self.tracks.record(track, number, record.success, record.failure_reason, closing_axis_angle(grasp, pose)):
+        seen = next((o for o in observation.objects if o.instance_id == grasp.instance_id), None)
+        shape = None if seen is None else grasp_shape(grasp, seen.centroid_m, pose)
+        if self.tracks.record(track, number, record.success, record.failure_reason, closing_axis_angle(grasp, pose),
+                              shape):
             self.log.warning(f"episode {episode}: setting aside object {track.key} at {np.round(track.position, 3)}"
                              f" after {track.failures} failures ({', '.join(track.reasons)}; attempts "
                              f"{track.attempts})")  # type: ignore[union-attr]
@@ -343,13 +348,7 @@ class DeclutterTask:
                               "region; left out")
             grasp = observation.selected
             if grasp is not None and not cfg.view_alignment:  # the aligner keeps its own memory of failed targets
-                grasp, switched = self.grasp_to_try(episode, observation, grasp, view)
-                if switched:
-                    self.log.info(f"episode {episode}: the selected grasp failed before; trying instance "
-                                  f"{grasp.instance_id} instead")  # type: ignore[union-attr]
-                elif grasp is None:
-                    self.log.info(f"episode {episode}: the only grasps from {view_name(view)} are ones the arm "
-                                  "found no way to before")
+                grasp = self.plannable_grasp(episode, observation, grasp, view)
             objects = observation.objects
             with_grasps = sum(1 for o in objects if len(o.grasps))
             reason = perception_stop_reason(len(objects), with_grasps if grasp is not None else 0)
@@ -366,6 +365,38 @@ class DeclutterTask:
         self.log.info(f"episode {episode}: stopping ({reason})")
         return None, None, None, reason
 
+    def plannable_grasp(self, episode: int, observation: Observation, selected: TaskGrasp,
+                        view: View) -> TaskGrasp | None:
+        """The grasp to try from ``observation`` (`grasp_to_try`) that the arm can plan (`io.Arm.plan_grasp`, with
+        ``config.plan_before_execute``): one it cannot is remembered as the planning failure it would have been
+        (`failures.FailedGrasps`, `object_memory.ObjectTracks`), without an attempt, and the next is asked for, at
+        most ``config.max_plan_checks`` times. None: no grasp here worth sending."""
+        cfg = self.config
+        pose = self.perception.camera_pose(observation.capture)
+        for check in range(int(cfg.max_plan_checks)):
+            grasp, switched = self.grasp_to_try(episode, observation, selected, view)
+            if switched:
+                self.log.info(f"episode {episode}: the selected grasp failed before; trying instance "
+                              f"{grasp.instance_id} instead")  # type: ignore[union-attr]
+            elif grasp is None:
+                self.log.info(f"episode {episode}: the only grasps from {view_name(view)} are ones the arm found no "
+                              "way to before")
+            if grasp is None or not cfg.plan_before_execute:
+                return grasp
+            plan = self.arm.plan_grasp(grasp, observation.capture, bool(cfg.place_back))
+            if plan.success:
+                return grasp
+            self.passed_over += 1
+            self.log.info(f"episode {episode}: the arm cannot plan the grasp on instance {grasp.instance_id} "
+                          f"({plan.failure_reason or 'unknown'}: {plan.message}); passing it over")
+            reason = plan.failure_reason if plan.failure_reason in PLANNING_FAILURES else PLANNING_FAILURES[0]
+            self.failed.record(grasp, view, pose, False, reason)
+            self.tracks.record(self._attempt_tracks.get(int(grasp.instance_id)), 0, False, reason,
+                               closing_axis_angle(grasp, pose))
+        self.log.info(f"episode {episode}: {cfg.max_plan_checks} grasps from {view_name(view)} could not be "
+                      "planned; looking elsewhere")
+        return None
+
     def grasp_to_try(self, episode: int, observation: Observation, selected: TaskGrasp,
                      view: View) -> tuple[TaskGrasp | None, bool]:
         """The grasp to try from ``observation`` and whether it differs from the grasp-level choice: first the object
@@ -375,7 +406,7 @@ class DeclutterTask:
         self._attempt_tracks = self.tracks.observe(observation, pose)
         skip: set[int] = set()
         while True:
-            choice = choose_object(observation, self._attempt_tracks, selected, pose, skip)
+            choice = choose_object(observation, self._attempt_tracks, selected, pose, skip, self.config.retry_shift_m)
             if choice.why:
                 self.log.info(f"episode {episode}: {choice.why}")
             if choice.grasp is None:

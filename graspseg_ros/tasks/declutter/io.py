@@ -179,6 +179,10 @@ class Arm(Protocol):
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
         """Pick ``grasp`` (camera frame of ``capture``) into the bin, or lift it and put it back (``place_back``)."""
 
+    def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        """Whether `execute_grasp` could plan ``grasp`` from where the arm is; nothing moves. ``success`` True when
+        it could, else the planning failure's reason and message."""
+
 
 class PerceptionSource(Protocol):
     def observe(self) -> Observation:

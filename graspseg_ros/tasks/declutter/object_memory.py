@@ -17,9 +17,20 @@ import numpy as np
 
 from graspseg_ros.camera_model import transform_points
 from graspseg_ros.tasks.declutter.io import CameraPose, Observation, SeenObject, TaskGrasp
-from graspseg_ros.tasks.declutter.rules import PLANNING_FAILURES, SYSTEM_FAILURES
+from graspseg_ros.tasks.declutter.rules import NO_RETRY_FAILURES, PLANNING_FAILURES, SYSTEM_FAILURES
 
 RETRY_AXIS_TURN_RAD = math.radians(30.0)  # a retry's closing axis differs from every failed one by at least this
+RETRY_APPROACH_TURN_RAD = math.radians(15.0)  # or its approach (from another view) turns at least this far
+
+
+@dataclass(frozen=True)
+class FailedShape:
+    """What a grasp did to its object (`grasp_shape`): closing axis (world, horizontal angle mod pi), approach (world
+    unit vector) and centre less the object's centroid (world x, y, m; None: the centroid is not known)."""
+
+    axis: float
+    approach: np.ndarray
+    offset: np.ndarray | None
 
 
 @dataclass(eq=False)  # a track is itself: compared by identity
@@ -34,6 +45,7 @@ class TrackedObject:
     reasons: list[str] = field(default_factory=list)
     failed_axes: list[float] = field(default_factory=list)
     given_up: bool = False
+    failed_grasps: list[FailedShape] = field(default_factory=list)  # of each counted failure
 
     @property
     def failures(self) -> int:
@@ -108,8 +120,10 @@ class ObjectTracks:
         self.tracks = [t for t in self.tracks if t.failures or t.failed_axes or id(t) in current]
         return out
 
-    def record(self, track: TrackedObject | None, attempt: int, success: bool, reason: str, axis: float) -> bool:
-        """The outcome of an attempt on ``track``; True when the object is now set aside."""
+    def record(self, track: TrackedObject | None, attempt: int, success: bool, reason: str, axis: float,
+               shape: FailedShape | None = None) -> bool:
+        """The outcome of an attempt on ``track`` (its grasp's closing axis, `closing_axis_angle`, and what it did to
+        the object, `grasp_shape`; None: not known); True when the object is now set aside."""
         if track is None:
             return False
         if success:  # the object is gone
@@ -125,6 +139,8 @@ class ObjectTracks:
             return False
         track.attempts.append(int(attempt))
         track.reasons.append(reason)
+        if shape is not None and reason not in NO_RETRY_FAILURES:  # a collision is the grasp-level memory's: what
+            track.failed_grasps.append(shape)  # the finger met may be taken away (failures.FailedGrasps)
         if not track.given_up and self.give_up_after > 0 and track.failures >= self.give_up_after:
             track.given_up = True
             return True
@@ -132,6 +148,10 @@ class ObjectTracks:
 
     def given_up(self) -> list[TrackedObject]:
         return [t for t in self.tracks if t.given_up]
+
+    def failed(self) -> list[TrackedObject]:
+        """The objects with counted failures, set aside or not."""
+        return [t for t in self.tracks if t.failures]
 
 
 @dataclass(frozen=True)
@@ -144,12 +164,44 @@ class ObjectChoice:
     why: str = ""
 
 
+def grasp_shape(grasp: TaskGrasp, centroid_m: Sequence[float], pose: CameraPose | None) -> FailedShape:
+    """What ``grasp`` does to the object whose centroid (camera frame, m) is ``centroid_m``, in the world (in the
+    camera frame where ``pose`` is unknown): `FailedShape`."""
+    x, y, z, w = (float(v) for v in grasp.quaternion_xyzw)
+    approach = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    points = np.array([grasp.position_m, centroid_m], float)
+    if pose is not None:
+        approach = transform_points(approach, np.zeros(3), pose[1])
+        points = transform_points(points, *pose)
+    offset = points[0, :2] - points[1, :2] if np.all(np.isfinite(points)) else None
+    return FailedShape(closing_axis_angle(grasp, pose), approach / max(float(np.linalg.norm(approach)), 1e-9), offset)
+
+
+def is_new_retry(grasp: TaskGrasp, centroid_m: Sequence[float], pose: CameraPose | None,
+                 failed: Sequence[FailedShape], shift_m: float) -> bool:
+    """Whether ``grasp`` changes what failed on its object: against each failed grasp, its closing axis turns by
+    `RETRY_AXIS_TURN_RAD` or more, its approach by `RETRY_APPROACH_TURN_RAD` or more, or its centre lies ``shift_m``
+    or more from the failed one's, relative to the object (a failure of unknown offset is not compared by it)."""
+    shape = grasp_shape(grasp, centroid_m, pose)
+    for f in failed:
+        if axis_difference(shape.axis, f.axis) >= RETRY_AXIS_TURN_RAD:
+            continue
+        if math.acos(float(np.clip(shape.approach @ f.approach, -1.0, 1.0))) >= RETRY_APPROACH_TURN_RAD:
+            continue
+        if shape.offset is not None and f.offset is not None and \
+                float(np.linalg.norm(shape.offset - f.offset)) >= shift_m:
+            continue
+        return False
+    return True
+
+
 def choose_object(observation: Observation, tracks: dict[int, TrackedObject], selected: TaskGrasp,
-                  pose: CameraPose | None, skip: Collection[int] = ()) -> ObjectChoice:
+                  pose: CameraPose | None, skip: Collection[int] = (), retry_shift_m: float = 0.0) -> ObjectChoice:
     """The object to try and its grasp: among the objects with grasps that were not set aside (nor in ``skip``, by
     instance id), those that failed the fewest times; the selection's own grasp when it is on one of them, else the
-    best grasp of the best of them. On an object that failed before, a grasp whose closing axis turns at least
-    `RETRY_AXIS_TURN_RAD` from every failed one comes first."""
+    best grasp of the best of them. On an object that failed before, with ``retry_shift_m`` > 0, only grasps that
+    change what failed (`is_new_retry`) count, and an object with none waits for another view (trying the same again
+    changes nothing); a grasp whose closing axis turns at least `RETRY_AXIS_TURN_RAD` from every failed one first."""
 
     def failures(o: SeenObject) -> int:
         track = tracks.get(o.instance_id)
@@ -158,10 +210,21 @@ def choose_object(observation: Observation, tracks: dict[int, TrackedObject], se
     def set_aside(o: SeenObject) -> bool:
         return o.instance_id in tracks and tracks[o.instance_id].given_up
 
+    def new_grasps(o: SeenObject) -> tuple[TaskGrasp, ...]:
+        track = tracks.get(o.instance_id)
+        if track is None or not track.failed_grasps or retry_shift_m <= 0:
+            return tuple(o.grasps)
+        return tuple(g for g in o.grasps if is_new_retry(g, o.centroid_m, pose, track.failed_grasps, retry_shift_m))
+
     with_grasps = [o for o in observation.objects if o.grasps and o.instance_id not in skip]
     open_objects = [o for o in with_grasps if not set_aside(o)]
+    fresh = [SeenObject(o.instance_id, o.centroid_m, new_grasps(o)) for o in open_objects]
+    stale = [o.instance_id for o in fresh if not o.grasps]
+    open_objects = [o for o in fresh if o.grasps]
     if not open_objects:
-        return ObjectChoice((), None, "every object with grasps here was set aside" if with_grasps else "")
+        why = ("every object with grasps here was set aside or has only grasps like those that failed on it "
+               f"(instances {stale})" if stale else "every object with grasps here was set aside")
+        return ObjectChoice((), None, why if with_grasps else "")
     fewest = min(failures(o) for o in open_objects)
     allowed = tuple(o for o in open_objects if failures(o) == fewest)
     on = next((o for o in allowed if o.instance_id == selected.instance_id), None)
@@ -169,7 +232,9 @@ def choose_object(observation: Observation, tracks: dict[int, TrackedObject], se
     if on is None:
         on = max(allowed, key=lambda o: o.grasps[0].quality)
         why = f"instance {selected.instance_id} failed before; trying instance {on.instance_id}, which failed less"
-    grasp = selected if on.instance_id == selected.instance_id else on.grasps[0]
+    grasp = selected if any(g is selected for g in on.grasps) else on.grasps[0]
+    if grasp is not selected and on.instance_id == selected.instance_id:
+        why = f"instance {on.instance_id} failed before; retrying it with another grasp"
     track = tracks.get(on.instance_id)
     if track is not None and track.failed_axes:
         turned = [g for g in on.grasps if all(axis_difference(closing_axis_angle(g, pose), a) >= RETRY_AXIS_TURN_RAD
@@ -186,12 +251,15 @@ def restricted(observation: Observation, objects: Sequence[SeenObject], grasp: T
 
 
 def why_left(xy: Sequence[float], footprint_width_m: float, graspable_width_m: float,
-             given_up: Sequence[TrackedObject], radius_m: float = 0.05) -> str:
+             tracks: Sequence[TrackedObject], radius_m: float = 0.05) -> str:
     """Why an object was still on the table at the end (world x, y in m; the ground truth's footprint): set aside
-    (a set-aside object within ``radius_m``), too wide for a top-down grasp, or else no grasp from any view."""
-    for track in given_up:
+    (a set-aside object of ``tracks`` within ``radius_m``), failed with no other grasp to try (another object of
+    ``tracks`` with failures, `ObjectTracks.failed`), too wide for a top-down grasp, or else no grasp
+    from any view."""
+    for track in sorted(tracks, key=lambda t: not t.given_up):
         if float(np.hypot(*(np.asarray(xy[:2], float) - track.position[:2]))) <= radius_m:
-            return f"set aside after {track.failures} failure{'' if track.failures == 1 else 's'}"
+            times = f"{track.failures} failure{'' if track.failures == 1 else 's'}"
+            return f"set aside after {times}" if track.given_up else f"{times}, no grasp unlike the failed ones"
     if footprint_width_m > graspable_width_m:
         return "wider than the hand opens"
     return "no grasp from any view"

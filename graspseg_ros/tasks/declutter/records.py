@@ -209,6 +209,8 @@ class EpisodeRecord(_Record):
     #   the camera pose is unknown), "attempts" (numbers), "failure_reasons"}
     objects_taken_off_hand: list[str] = field(default_factory=list)  # objects that stayed on the open fingers and
     #   that the world took off the hand (`config.clear_stuck_hand`); they count as not removed
+    grasps_passed_over: int = 0  # grasps the arm could not plan (`config.plan_before_execute`), passed over before
+    #   anything moved: not attempts
 
     def __post_init__(self) -> None:
         self.episode = int(self.episode)
@@ -218,7 +220,7 @@ class EpisodeRecord(_Record):
         self.objects_given_up = [dict(o) for o in self.objects_given_up]
         self.scenario = dict(self.scenario)
         self.methods = {str(k): str(v) for k, v in dict(self.methods).items()}
-        for name in ("objects_present", "objects_removed", "attempts", "successes"):
+        for name in ("objects_present", "objects_removed", "attempts", "successes", "grasps_passed_over"):
             value = int(getattr(self, name))
             if value < 0:
                 raise ValueError(f"EpisodeRecord.{name} must be >= 0, got {value} (episode {self.episode})")
@@ -259,7 +261,8 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
     * ``gsr`` = successes / attempts (NaN without attempts)
     * ``planning_failures``: attempts the arm found no way to (``PLANNING_FAILURES``: the hand never moved to the
       object); ``gsr_executed`` = successes / (attempts - planning_failures), the rate over grasps the arm carried
-      out, as robot papers count them
+      out, as robot papers count them; ``grasps_passed_over``: grasps the arm could not plan, passed over before
+      anything moved (not attempts, `EpisodeRecord.grasps_passed_over`)
     * ``objects_present``, ``objects_removed`` (int, summed over the episodes); ``dr`` = removed / present pooled
       (NaN when nothing was present); ``dr_mean_per_episode`` = mean of the per-episode rates (episodes with
       objects only)
@@ -299,6 +302,7 @@ def episode_metrics(episodes: Sequence[EpisodeRecord], attempts: Sequence[Attemp
                                sum(e.objects_removed + e.objects_left_graspable for e in episodes
                                    if e.objects_left_graspable >= 0)),
         "objects_taken_off_hand": sum(len(e.objects_taken_off_hand) for e in episodes),
+        "grasps_passed_over": sum(e.grasps_passed_over for e in episodes),
         "os_mean": float(os_values.mean()) if os_values.size else _NAN,
         "os_count": int(os_values.size),
         "oe_mean": float(oe_values.mean()) if oe_values.size else _NAN,
