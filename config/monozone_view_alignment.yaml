@@ -55,6 +55,7 @@
       width_margin_m: 0.02  # mask_geometry: objects wider than the hand's opening less this get no grasp, and no turn or chord closes on more
       top_band_m: 0.03  # mask_geometry: an instance whose mask fits nowhere is tried again on its part within this depth of its top (0: off)
       rim_band_m: 0.008  # mask_geometry: then on its part within this depth of its top (a band around a lower inside, as a bowl's or a plate's rim, is closed on across its wall; 0: off)
+      cut_lengthwise_width_m: 0.03  # mask_geometry: an object at most this wide that runs into the image border along its length gets no grasp there (its middle is not seen; 0: off)
       weights: ""  # net: the checkpoint, '' = the shipped grasp_net_lite_context.pt, a shipped file name (grasp_net_context.pt, grasp_net_dense.pt, ...; weights/README.md) or a path
       mode: instances  # net: instances: each segmented instance cut out; scene: the whole image (instances | scene)
       scene_mode: centre  # net: scene mode's windows: one crop at the image centre, or tiles over the whole image (centre | tiles)

@@ -251,11 +251,16 @@ def test_an_object_cut_off_by_the_image_border_is_closed_along_the_border():
     depth, labels = render([("box", 0.0, 0.25, 0.14, 0.05, yaw, 0.03)])
     g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, yaw + math.pi / 2)) < 30.0
-    # a 2.5 cm wide bar running into the border: its best chord, along the border, is whole, so nothing turns
+    # a 2.5 cm wide bar running into the border: its best chord, along the border, is whole, so nothing turns; but
+    # where its middle lies is not seen, and a narrow object is not grasped away from it (cut_lengthwise_width_m)
     depth, labels = render([("box", 0.0, 0.25, 0.12, 0.025, math.pi / 2, 0.03)])
-    g = geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
+    assert geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR) == []
+    g = geometry(width_margin_m=0.015, cut_lengthwise_width_m=0.0).detect_instance(depth, labels, 1, INTR)
     assert g and math.degrees(angle_difference(g[0].rectangle.angle, 0.0)) < 5.0
     assert g[0].grasp.width == pytest.approx(0.025, abs=0.005)
+    # the same bar whole in the image keeps its grasp
+    depth, labels = render([("box", 0.0, 0.1, 0.12, 0.025, math.pi / 2, 0.03)])
+    assert geometry(width_margin_m=0.015).detect_instance(depth, labels, 1, INTR)
 
 
 def test_peak_pixel_is_where_the_smoothed_quality_peaks():

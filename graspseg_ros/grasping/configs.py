@@ -109,10 +109,13 @@ class MaskGeometryConfig(InstanceGraspConfig):
     rim_band_m: float = setting(0.008, "mask_geometry: then on its part within this depth of its top (a band around "
                                        "a lower inside, as a bowl's or a plate's rim, is closed on across its wall; "
                                        "0: off)")
+    cut_lengthwise_width_m: float = setting(0.03, "mask_geometry: an object at most this wide that runs into the "
+                                                  "image border along its length gets no grasp there (its middle "
+                                                  "is not seen; 0: off)")
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name in ("width_margin_m", "top_band_m", "rim_band_m"):
+        for name in ("width_margin_m", "top_band_m", "rim_band_m", "cut_lengthwise_width_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite value >= 0 m, got {value}")

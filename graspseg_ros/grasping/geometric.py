@@ -19,8 +19,8 @@ from graspseg_ros.grasping.grasp_maps import GraspMaps, peak_pixel, peak_quality
 from graspseg_ros.grasping.rectangles import wrap_angle
 from graspseg_ros.instances import mask_box
 
-__all__ = ["MaskGeometryMaps", "chord_maps", "closing_axis_angle", "mask_grasp_maps", "rim_centre", "rim_grasp_maps",
-           "top_height_mask", "top_surface_mask", "touches_unseen"]
+__all__ = ["MaskGeometryMaps", "chord_maps", "closing_axis_angle", "cut_lengthwise", "mask_grasp_maps", "rim_centre",
+           "rim_grasp_maps", "top_height_mask", "top_surface_mask", "touches_unseen"]
 
 TOP_PERCENTILE = 5.0  # the depth percentile of an instance taken as its nearest surface (robust to stray pixels)
 
@@ -90,8 +90,8 @@ def chord_maps(mask: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray, 
 def _chord_values(m: np.ndarray, angle: float,
                   unseen: np.ndarray | None = None) -> tuple[tuple[np.ndarray, np.ndarray], list[np.ndarray]]:
     """`chord_maps` at the mask's pixels only: ((rows, cols) of the True pixels of ``m`` in raster order, [closing
-    chord, closing tent, cross chord, cross tent, closing chord cut] there, float32 each). A closing chord is cut
-    (1) where the sample just beyond one of its ends is in ``unseen`` ([H, W] bool, pixels the camera does not see;
+    chord, closing tent, cross chord, cross tent, closing chord cut, cross chord cut] there, float32 each). A chord is
+    cut (1) where the sample just beyond one of its ends is in ``unseen`` ([H, W] bool, pixels the camera does not see;
     None: none is cut): the object may go on there, and the chord's length is only a lower bound."""
     h, w = m.shape
     cu, cv_ = float((w - 1) // 2), float((h - 1) // 2)  # a pixel centre: an axis-aligned grid hits pixel centres
@@ -125,7 +125,8 @@ def _chord_values(m: np.ndarray, angle: float,
         np.asarray(unseen, dtype=np.uint8), map_u, map_v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
         borderValue=0) > 0
     along_len, along_tent, along_cut = _row_runs(samples, stops)
-    cross_len, cross_tent, _ = (x.T for x in _row_runs(np.ascontiguousarray(samples.T)))
+    cross_len, cross_tent, cross_cut = (x.T for x in _row_runs(
+        np.ascontiguousarray(samples.T), None if stops is None else np.ascontiguousarray(stops.T)))
     # back to image pixels: nearest turned sample; a mask pixel whose nearest sample fell off the mask (edge pixels
     # only) takes the largest value of the 3 x 3 samples around it
     cols, rows = near_a - a0, near_b - b0
@@ -133,7 +134,8 @@ def _chord_values(m: np.ndarray, angle: float,
     near_r = rows[edge, None] + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1])
     near_c = cols[edge, None] + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1])
     out = []
-    for grid in (along_len, along_tent, cross_len, cross_tent, along_cut.astype(np.float32)):
+    for grid in (along_len, along_tent, cross_len, cross_tent, along_cut.astype(np.float32),
+                 cross_cut.astype(np.float32)):
         values = grid[rows, cols]
         if edge.size:
             values[edge] = grid[near_r, near_c].max(axis=1)
@@ -171,7 +173,7 @@ def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_
         return GraspMaps(zeros, zeros.copy(), zeros.copy(), zeros.copy(), max_width_px)
     stops = None if unseen is None else cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
     # both maps are 0 off the mask: computed at the mask's pixels only
-    (vv, uu), (chord, along, _, cross, cut) = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
+    (vv, uu), (chord, along, _, cross, cut, _) = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
     z = depth[vv, uu]
     with np.errstate(invalid="ignore"):
         metric = chord * z * np.float32(metres_per_px_at_1m)
@@ -182,6 +184,24 @@ def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_
     width[vv, uu] = (chord / np.float32(max_width_px)).astype(np.float32)
     return GraspMaps(quality, np.full(depth.shape, math.cos(2.0 * angle), np.float32),
                      np.full(depth.shape, math.sin(2.0 * angle), np.float32), width, float(max_width_px))
+
+
+def cut_lengthwise(quality: np.ndarray, mask: np.ndarray, unseen: np.ndarray | None, angle: float,
+                   width_m: np.ndarray, max_width_m: float) -> np.ndarray:
+    """``quality`` ([S, S]) with 0 where the cross chord (along the object, across the closing axis ``angle``) ends
+    at ``unseen`` and the object is at most ``max_width_m`` wide there (``width_m``, its closing chord in m; NaN:
+    not narrow): where its middle lies is not known, and a long light object (a fork, a spoon) held away from its
+    middle slips out; another view may show it whole. A wide object keeps its grasps."""
+    if unseen is None or not np.any(unseen):
+        return quality
+    stops = cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
+    (vv, uu), values = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
+    out = np.array(quality, np.float32, copy=True)
+    with np.errstate(invalid="ignore"):
+        narrow = np.asarray(width_m, np.float32)[vv, uu] <= max_width_m
+    drop = (values[5] > 0) & narrow
+    out[vv[drop], uu[drop]] = 0.0
+    return out
 
 
 def touches_unseen(mask: np.ndarray, unseen: np.ndarray | None, margin_px: int = 3) -> bool:
@@ -291,10 +311,11 @@ class MaskGeometryMaps:
     summary = "model-free, from the instance masks"
 
     def __init__(self, max_fitting_width_m: float, crop_size: int, quality_threshold: float, smoothing_sigma: float,
-                 top_band_m: float, rim_band_m: float = 0.0) -> None:
+                 top_band_m: float, rim_band_m: float = 0.0, cut_lengthwise_width_m: float = 0.0) -> None:
         if not (math.isfinite(max_fitting_width_m) and max_fitting_width_m > 0):
             raise ValueError(f"max_fitting_width_m must be > 0 m, got {max_fitting_width_m}")
-        for name, band in (("top_band_m", top_band_m), ("rim_band_m", rim_band_m)):
+        for name, band in (("top_band_m", top_band_m), ("rim_band_m", rim_band_m),
+                           ("cut_lengthwise_width_m", cut_lengthwise_width_m)):
             if not (math.isfinite(band) and band >= 0):
                 raise ValueError(f"{name} must be >= 0 m, got {band}")
         self.max_fitting_width_m = float(max_fitting_width_m)
@@ -304,6 +325,7 @@ class MaskGeometryMaps:
         self.smoothing_sigma = float(smoothing_sigma)
         self.top_band_m = float(top_band_m)
         self.rim_band_m = float(rim_band_m)
+        self.cut_lengthwise_width_m = float(cut_lengthwise_width_m)
         self.notes: list[str] = []
 
     def prepare(self, crops: Sequence[Crop]) -> None:
@@ -313,7 +335,21 @@ class MaskGeometryMaps:
     def predict(self, crops: Sequence[Crop], prepared: None, intrinsics: CameraIntrinsics) -> list[GraspMaps]:
         """The geometric maps of each crop from its mask and depth (`_crop_maps`)."""
         focal = intrinsics.focal_px
-        return [self._crop_maps(c, c.window.scale / focal) for c in crops]
+        return [self._whole_lengths(c, self._crop_maps(c, c.window.scale / focal), c.window.scale / focal)
+                for c in crops]
+
+    def _whole_lengths(self, crop: Crop, maps: GraspMaps, metres_per_px_at_1m: float) -> GraspMaps:
+        """``maps`` with quality 0 where a narrow object (closing chord at most ``cut_lengthwise_width_m``) runs into
+        the image border along its length (`cut_lengthwise`); as they are with the rule off, for a whole instance and
+        for a rim's maps (their axis turns per sector)."""
+        if self.cut_lengthwise_width_m <= 0 or crop.mask is None or not touches_unseen(crop.mask, crop.unseen):
+            return maps
+        if np.ptp(maps.cos2) > 1e-6 or np.ptp(maps.sin2) > 1e-6:
+            return maps
+        angle = 0.5 * math.atan2(float(maps.sin2.flat[0]), float(maps.cos2.flat[0]))
+        width_m = maps.width * np.float32(maps.max_width_px * metres_per_px_at_1m) * crop.depth
+        quality = cut_lengthwise(maps.quality, crop.mask, crop.unseen, angle, width_m, self.cut_lengthwise_width_m)
+        return GraspMaps(quality, maps.cos2, maps.sin2, maps.width, maps.max_width_px)
 
     def _crop_maps(self, crop: Crop, metres_per_px_at_1m: float) -> GraspMaps:
         """The maps of one crop: for the whole mask, then its top band, then its rim band, the maps along the

@@ -26,7 +26,7 @@ def mask_geometry(config: MaskGeometryConfig, *, gripper: GripperSpec = PANDA_HA
                          f"{config.width_margin_m}")
     widest = gripper.max_opening_m - config.width_margin_m
     maps = MaskGeometryMaps(widest, config.crop_size_px, config.quality_threshold, config.smoothing_sigma_px,
-                            config.top_band_m, config.rim_band_m)
+                            config.top_band_m, config.rim_band_m, config.cut_lengthwise_width_m)
     return GraspDetector(maps, config, gripper=gripper, max_fitting_width_m=widest)
 
 
