@@ -1,6 +1,7 @@
 """Object tracks of the declutter task: which object each failure was on, and which object to try next."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -159,6 +160,10 @@ def test_a_retry_must_change_what_failed_on_the_object(change, new):
     tracks.record(by_id[1], 1, False, "empty_grasp", failed[0].axis, failed[0])
     choice = choose_object(obs, by_id, obs.selected, DOWN, retry_shift_m=0.015)
     assert (choice.grasp is not None) is new
+    if new:  # the selection's own grasp, its copy in the per-object list (no note: nothing was changed)
+        assert choice.grasp is obs.selected and choice.why == ""
+    copy = dataclasses.replace(obs.selected)
+    assert choose_object(obs, {}, copy, DOWN).grasp is copy  # no failures: the selection as it came
     assert choose_object(obs, by_id, obs.selected, DOWN).grasp is not None  # off: the same may be tried again
 
 

@@ -195,6 +195,14 @@ def is_new_retry(grasp: TaskGrasp, centroid_m: Sequence[float], pose: CameraPose
     return True
 
 
+def same_grasp(a: TaskGrasp, b: TaskGrasp, tolerance: float = 1e-6) -> bool:
+    """Whether ``a`` and ``b`` are one grasp (the selection's copy of a grasp of the per-object list): the same
+    instance, position and orientation."""
+    return a.instance_id == b.instance_id and bool(
+        np.allclose(a.position_m, b.position_m, atol=tolerance, rtol=0.0)
+        and np.allclose(a.quaternion_xyzw, b.quaternion_xyzw, atol=tolerance, rtol=0.0))
+
+
 def choose_object(observation: Observation, tracks: dict[int, TrackedObject], selected: TaskGrasp,
                   pose: CameraPose | None, skip: Collection[int] = (), retry_shift_m: float = 0.0) -> ObjectChoice:
     """The object to try and its grasp: among the objects with grasps that were not set aside (nor in ``skip``, by
@@ -232,9 +240,12 @@ def choose_object(observation: Observation, tracks: dict[int, TrackedObject], se
     if on is None:
         on = max(allowed, key=lambda o: o.grasps[0].quality)
         why = f"instance {selected.instance_id} failed before; trying instance {on.instance_id}, which failed less"
-    grasp = selected if any(g is selected for g in on.grasps) else on.grasps[0]
-    if grasp is not selected and on.instance_id == selected.instance_id:
-        why = f"instance {on.instance_id} failed before; retrying it with another grasp"
+    grasp = on.grasps[0]
+    if on.instance_id == selected.instance_id:
+        if any(same_grasp(g, selected) for g in on.grasps):
+            grasp = selected
+        else:
+            why = f"instance {on.instance_id} failed before; retrying it with another grasp"
     track = tracks.get(on.instance_id)
     if track is not None and track.failed_axes:
         turned = [g for g in on.grasps if all(axis_difference(closing_axis_angle(g, pose), a) >= RETRY_AXIS_TURN_RAD
