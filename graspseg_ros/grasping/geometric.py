@@ -143,6 +143,11 @@ def _chord_values(m: np.ndarray, angle: float,
     return (vv, uu), out
 
 
+def _border_stops(unseen: np.ndarray) -> np.ndarray:
+    """The pixels within 1 px of ``unseen``: a chord whose next sample lands there is cut (`_chord_values`)."""
+    return cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
+
+
 def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_at_1m: float, max_width_m: float,
                     max_width_px: float, *, angle: float | None = None,
                     unseen: np.ndarray | None = None) -> GraspMaps:
@@ -171,7 +176,7 @@ def mask_grasp_maps(mask: np.ndarray | None, depth_m: np.ndarray, metres_per_px_
         angle = closing_axis_angle(mask)
     if mask is None or angle is None:
         return GraspMaps(zeros, zeros.copy(), zeros.copy(), zeros.copy(), max_width_px)
-    stops = None if unseen is None else cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
+    stops = None if unseen is None else _border_stops(unseen)
     # both maps are 0 off the mask: computed at the mask's pixels only
     (vv, uu), (chord, along, _, cross, cut, _) = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
     z = depth[vv, uu]
@@ -194,8 +199,7 @@ def cut_lengthwise(quality: np.ndarray, mask: np.ndarray, unseen: np.ndarray | N
     middle slips out; another view may show it whole. A wide object keeps its grasps."""
     if unseen is None or not np.any(unseen):
         return quality
-    stops = cv2.dilate(np.asarray(unseen, np.uint8), np.ones((3, 3), np.uint8)) > 0
-    (vv, uu), values = _chord_values(np.asarray(mask, dtype=bool), angle, stops)
+    (vv, uu), values = _chord_values(np.asarray(mask, dtype=bool), angle, _border_stops(unseen))
     out = np.array(quality, np.float32, copy=True)
     with np.errstate(invalid="ignore"):
         narrow = np.asarray(width_m, np.float32)[vv, uu] <= max_width_m
