@@ -82,6 +82,7 @@ class Cell:
         self.left = list(names)
         self.stamp = 0.0
         self.calls: list[str] = []
+        self.plan_failures: list[Exception] = []  # raised by the next plan checks, in turn
 
     def reset_scene(self, scenario: object, seed: int) -> None:
         self.left = list(self.names)
@@ -100,6 +101,9 @@ class Cell:
         return True, "reached"
 
     def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
+        self.calls.append(f"plan {grasp.source}")
+        if self.plan_failures:  # the arm dies while it plans
+            raise self.plan_failures.pop(0)
         return GraspOutcome(True, "", "plannable")
 
     def execute_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
@@ -172,6 +176,16 @@ def test_an_arm_that_restarted_before_taking_the_goal_makes_no_attempt_and_the_t
     assert _numbers(task, 0) == [1, 2] and all(a.success for a in task.attempts)
     executes = [i for i, c in enumerate(cell.calls) if c.startswith("execute")]
     assert len(executes) == 3 and "observe" in cell.calls[executes[1]:executes[2]]  # captured again
+
+
+def test_an_arm_that_restarted_while_it_planned_makes_no_attempt_and_the_task_looks_again(tmp_path: Path) -> None:
+    cell = Cell(["a", "b"], ["", ""])
+    cell.plan_failures = [NodeRestarted("arm_execution restarted while it planned a grasp")]
+    task, code = _run(cell, tmp_path)
+    assert code == 0 and task.episodes[0].stop_reason == STOP_TABLE_CLEAR
+    assert _numbers(task, 0) == [1, 2] and all(a.success for a in task.attempts)
+    plans = [i for i, c in enumerate(cell.calls) if c.startswith("plan")]
+    assert "observe" in cell.calls[plans[0]:plans[1]]  # captured again after the lost plan
 
 
 def test_a_world_that_restarted_ends_the_episode_and_the_next_one_gets_a_new_scene(tmp_path: Path) -> None:

@@ -229,7 +229,11 @@ class DeclutterTask:
         self.arm.go_home()
         before = self.ground_truth(t_start)
         requested = self.clock()
-        observation, grasp, view, reason = self.observe(episode, number)
+        try:
+            observation, grasp, view, reason = self.observe(episode, number)
+        except NodeRestarted as exc:  # the arm died while it planned a grasp (`io.Arm.plan_grasp`): nothing moved
+            self.log.warning(f"episode {episode}: attempt {number} not made ({exc}); capturing again")
+            return ""
         if reason or grasp is None or observation is None:
             return reason or STOP_NO_GRASP
         capture = observation.capture
@@ -373,7 +377,7 @@ class DeclutterTask:
         most ``config.max_plan_checks`` times. None: no grasp here worth sending."""
         cfg = self.config
         pose = self.perception.camera_pose(observation.capture)
-        for check in range(int(cfg.max_plan_checks)):
+        for _ in range(int(cfg.max_plan_checks)):
             grasp, switched = self.grasp_to_try(episode, observation, selected, view)
             if switched:
                 self.log.info(f"episode {episode}: the selected grasp failed before; trying instance "
