@@ -82,7 +82,8 @@ class SimClient:
         self._keep = keep
         self._by_stamp: dict[float, dict[str, Any]] = {}
         self._wanted: float | None = None  # the stamp capture() waits for: never dropped to make room
-        qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+        # deep queues: a burst of another graph's captures must not push this capture's messages out before a spin
+        qos = QoSProfile(depth=max(keep, 5), reliability=ReliabilityPolicy.RELIABLE)
         for key, (topic, msg_type) in _TOPICS.items():
             node.create_subscription(msg_type, topic, self._callback(key), qos)
         self.reset_client = node.create_client(ResetScene, contract.RESET_SCENE)
@@ -146,16 +147,30 @@ class SimClient:
             setattr(request, key, value)
         return self.call(self.reset_client, request, timeout)
 
-    def capture(self, timeout: float = 30.0) -> CaptureMessages:
-        """Trigger a capture and wait for all of its messages."""
-        response = self.call(self.capture_client, Trigger.Request(), timeout)
-        if not response.success:
-            raise RuntimeError(f"capture failed: {response.message}")
-        # Wait for that very capture, not merely a newer one: messages of another graph (seen on a shared CI
-        # machine despite separate ROS domains) must neither be taken for it nor crowd it out of the store.
-        stamp = printed_stamp(response.message)
-        self._wanted = stamp
-        try:
-            return self._wait(lambda: self.of_stamp(stamp), timeout, f"capture {stamp:.6f} not complete")
-        finally:
-            self._wanted = None
+    def missing(self, stamp: float) -> list[str]:
+        """The topics (keys of ``_TOPICS``) of the capture printed as ``stamp`` that have not arrived."""
+        have = match_stamp(self._by_stamp, stamp)
+        got = {} if have is None else self._by_stamp[have]
+        return [key for key in _TOPICS if key not in got]
+
+    def capture(self, timeout: float = 30.0, tries: int = 2) -> CaptureMessages:
+        """Trigger a capture and wait for all of its messages; a capture that stays incomplete for ``timeout`` s
+        (a message lost under load) is triggered again, up to ``tries`` captures in all."""
+        for attempt in range(1, tries + 1):
+            response = self.call(self.capture_client, Trigger.Request(), timeout)
+            if not response.success:
+                raise RuntimeError(f"capture failed: {response.message}")
+            # Wait for that very capture, not merely a newer one: messages of another graph (seen on a shared CI
+            # machine despite separate ROS domains) must neither be taken for it nor crowd it out of the store.
+            stamp = printed_stamp(response.message)
+            self._wanted = stamp
+            try:
+                return self._wait(lambda: self.of_stamp(stamp), timeout, f"capture {stamp:.6f} not complete")
+            except TimeoutError as error:
+                lost = TimeoutError(f"{error}; missing {', '.join(self.missing(stamp))}")
+                if attempt == tries:
+                    raise lost from None
+                self.node.get_logger().warning(f"{lost}; capturing again")
+            finally:
+                self._wanted = None
+        raise AssertionError("unreachable")

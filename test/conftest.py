@@ -4,6 +4,7 @@ from __future__ import annotations
 import itertools
 import os
 import sys
+import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,6 +24,10 @@ FIRST_DOMAIN, LAST_DOMAIN = 100, 232
 PROBE_S = 1.0
 _DOMAINS = itertools.count((os.getpid() % 27) * 5)
 _TAKEN: set[int] = set()
+# Each id in use is also claimed by an flock on a file in /dev/shm, held until this process exits: two test runs that
+# probe the same id at the same moment both find it empty, and only the claim tells the second one it is taken.
+_CLAIM_DIR = Path("/dev/shm") if Path("/dev/shm").is_dir() else Path(tempfile.gettempdir())
+_CLAIMS: dict[int, Any] = {}
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -57,6 +62,22 @@ def foreign_nodes(domain: int, wait_s: float = PROBE_S) -> list[str]:
         rclpy.try_shutdown(context=context)
 
 
+def claim_domain(domain: int) -> bool:
+    """Claim ``domain`` for this process until it exits; False when another live process holds the claim."""
+    import fcntl
+
+    if domain in _CLAIMS:
+        return True
+    handle = open(_CLAIM_DIR / f"graspseg_ros_domain_{domain}.lock", "a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.close()
+        return False
+    _CLAIMS[domain] = handle
+    return True
+
+
 def next_domain_id(offsets: Iterator[int] | None = None) -> int:
     """A domain id this run has not used and no other process on the machine has nodes in. ``offsets`` (from
     FIRST_DOMAIN, wrapping) replaces the run's own sequence; tests of the picker use it."""
@@ -67,6 +88,9 @@ def next_domain_id(offsets: Iterator[int] | None = None) -> int:
         if domain in _TAKEN:
             continue
         _TAKEN.add(domain)
+        if not claim_domain(domain):
+            print(f"[conftest] ROS domain {domain} skipped: claimed by another test run")
+            continue
         busy = foreign_nodes(domain)
         if not busy:
             return domain
@@ -79,8 +103,8 @@ def domain_picker() -> Any:
     """The picker itself (next_domain_id, foreign_nodes, FIRST_DOMAIN, taken ids), for its own tests."""
     import types
 
-    return types.SimpleNamespace(next_domain_id=next_domain_id, foreign_nodes=foreign_nodes,
-                                 first=FIRST_DOMAIN, taken=_TAKEN)
+    return types.SimpleNamespace(next_domain_id=next_domain_id, foreign_nodes=foreign_nodes, claim=claim_domain,
+                                 claim_dir=_CLAIM_DIR, first=FIRST_DOMAIN, taken=_TAKEN)
 
 
 @pytest.fixture

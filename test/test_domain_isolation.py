@@ -1,7 +1,9 @@
-"""The test suite's domain picker skips a ROS domain that another process already has nodes in."""
+"""The test suite's domain picker skips a ROS domain that another process has nodes in or has claimed."""
 from __future__ import annotations
 
 import itertools
+import subprocess
+import sys
 
 import rclpy
 
@@ -21,3 +23,20 @@ def test_probe_sees_a_node_of_another_participant_and_the_picker_skips_its_domai
     finally:
         squatter.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_picker_skips_a_domain_another_test_run_has_claimed(domain_picker):
+    free = next(d for d in range(domain_picker.first, 233) if d not in domain_picker.taken)
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import fcntl, sys, time\n"
+        f"f = open({str(domain_picker.claim_dir / f'graspseg_ros_domain_{free}.lock')!r}, 'a+')\n"
+        "fcntl.flock(f, fcntl.LOCK_EX)\nprint('held', flush=True)\ntime.sleep(60)\n")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert not domain_picker.claim(free)
+        picked = domain_picker.next_domain_id(itertools.count(free - domain_picker.first))
+        assert picked != free and domain_picker.claim(picked)  # the claim is this process's own now
+    finally:
+        holder.kill()
+        holder.wait()
