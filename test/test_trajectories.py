@@ -186,6 +186,27 @@ def test_no_segment_of_a_line_is_faster_than_the_velocity_limit():
     assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)  # stretched just enough
 
 
+def test_a_line_slows_where_its_joints_race_and_keeps_its_pace_elsewhere():
+    # one 5 mm segment in the middle turns the joint 0.09 rad: at 0.4 rad/s that segment alone needs 0.225 s, 30
+    # times its nominal time; stretching the whole line by that would make a 0.75 s line last 22 s
+    start, end = Pose(np.zeros(3), np.array([0, 0, 0, 1.0])), Pose(np.array([0.1, 0, 0]), np.array([0, 0, 0, 1.0]))
+    kink = _LineKinematics(lambda x: 0.09 * min(max((x - 0.05) / 0.005, 0.0), 1.0))
+    kink.velocity_limits = np.array([0.5])
+    flat = _LineKinematics(lambda x: 0.0)
+    path = cartesian_line(kink, [0.0], start, end, speed=0.25, step=0.005, velocity_scale=0.8)
+    nominal = cartesian_line(flat, [0.0], start, end, speed=0.25, step=0.005, velocity_scale=0.8)
+    assert path.times.size == nominal.times.size
+    durations, nominal_durations = np.diff(path.times), np.diff(nominal.times)
+    segment_speeds = np.abs(np.diff(path.positions[:, 0])) / durations
+    assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)
+    assert np.all(np.abs(path.velocities[:, 0]) <= 0.8 * 0.5 + 1e-9)
+    assert path.duration < 0.2 * (nominal.duration * 0.09 / 0.4 / np.max(nominal_durations[9:11]))
+    slowdown = nominal_durations / durations
+    assert np.all(slowdown <= 1.0 + 1e-12)
+    assert np.all(np.abs(np.diff(np.log(slowdown))) <= math.log(1.5) + 1e-9)  # fades in and out
+    assert np.allclose(durations[:3], nominal_durations[:3]) and np.allclose(durations[-3:], nominal_durations[-3:])
+
+
 def test_a_lift_the_straight_line_cannot_follow_becomes_a_slow_joint_move(robot, monkeypatch):
     from graspseg_ros.arm import pick_planning
 

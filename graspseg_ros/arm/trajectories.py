@@ -155,6 +155,9 @@ def joint_move(q0: Sequence[float], q1: Sequence[float], velocity_limits: Sequen
 # ----------------------------------------------------------------------------------------------------------------
 
 
+MAX_SLOWDOWN_CHANGE = 1.5  # where joint limits slow a line, its slowdown changes by at most this factor a segment
+
+
 def line_duration(length: float, speed: float, angle: float = 0.0, angular_speed: float = math.inf) -> float:
     """Seconds of a rest-to-rest quintic move along ``length`` m (and ``angle`` rad) with peak speeds ``speed``
     (m/s) and ``angular_speed`` (rad/s), before any stretch for the joints' velocity limits."""
@@ -197,8 +200,8 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     IK branch), including from ``q0`` to the first sample.
 
     Timing: rest-to-rest quintic profile along the line with peak linear speed ``speed`` (m/s) and peak angular
-    speed ``angular_speed`` (rad/s); stretched if a joint's velocity at a sample or its mean speed between two would
-    exceed ``velocity_scale`` times its velocity limit.
+    speed ``angular_speed`` (rad/s), slowed where a joint's mean speed between two samples would exceed
+    ``velocity_scale`` times its velocity limit (`_slowed_where_limited`).
     Velocities are finite differences (zero at both ends). Extra keyword arguments go to :meth:`RobotKinematics.ik`.
     """
     for name, value in (("speed", speed), ("step", step), ("max_joint_step", max_joint_step),
@@ -212,16 +215,29 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     fractions = _line_fractions(length, angle, step, angle_step)
     fractions, positions = _solve_line(kin, q_start, start, end, fractions, max_joint_step, frame, ik_options)
     times = _quintic_times(fractions, line_duration(length, speed, angle, angular_speed))
-    velocities = _finite_differences(times, positions)
-    # the samples' velocities and each segment's mean speed (what a controller checks: a fast segment between two
-    # slow ones, near a singularity, hides from the central differences)
-    segment_speeds = np.abs(np.diff(positions, axis=0)) / np.maximum(np.diff(times), 1e-12)[:, None]
-    ratio = float(max(np.max(np.abs(velocities) / (velocity_scale * kin.velocity_limits)),
-                      np.max(segment_speeds / (velocity_scale * kin.velocity_limits), initial=0.0)))
-    if ratio > 1.0:  # stretch time uniformly: velocities scale by 1 / ratio
-        times = times * ratio
-        velocities = velocities / ratio
-    return JointPath(times, positions, velocities)
+    times = _slowed_where_limited(times, positions, velocity_scale * kin.velocity_limits)
+    return JointPath(times, positions, _finite_differences(times, positions))
+
+
+def _slowed_where_limited(times: np.ndarray, positions: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """``times`` with each segment no faster than its joints' ``limits`` allow: a segment too fast for them is
+    slowed by the factor it needs, and its neighbours by factors that return to 1 (the nominal profile) by at most
+    `MAX_SLOWDOWN_CHANGE` a segment. Only the fast stretch slows down: a line that passes near a singularity slows
+    where its joints race, not all along (stretched uniformly, a 15 cm lift past one took 275 s instead of 5).
+    Each segment's mean joint speed stays within ``limits``, and so do the central differences, which average the
+    two segments beside a sample."""
+    durations = np.diff(times)
+    if durations.size == 0:
+        return times
+    needed = np.max(np.abs(np.diff(positions, axis=0)) / limits, axis=1)  # the least time each segment needs
+    factor = np.minimum(1.0, durations / np.maximum(needed, 1e-12))  # speed kept: 1 = nominal
+    if np.all(factor >= 1.0):
+        return times
+    for k in range(1, factor.size):  # the slowdown fades out over the neighbours, forwards then backwards
+        factor[k] = min(factor[k], factor[k - 1] * MAX_SLOWDOWN_CHANGE)
+    for k in range(factor.size - 2, -1, -1):
+        factor[k] = min(factor[k], factor[k + 1] * MAX_SLOWDOWN_CHANGE)
+    return np.concatenate([[times[0]], times[0] + np.cumsum(durations / factor)])
 
 
 def _solve_line(kin: RobotKinematics, q0: np.ndarray, start: Pose, end: Pose, fractions: np.ndarray,
