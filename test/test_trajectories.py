@@ -186,25 +186,29 @@ def test_no_segment_of_a_line_is_faster_than_the_velocity_limit():
     assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)  # stretched just enough
 
 
-def test_a_line_slows_where_its_joints_race_and_keeps_its_pace_elsewhere():
-    # one 5 mm segment in the middle turns the joint 0.09 rad: at 0.4 rad/s that segment alone needs 0.225 s, 30
-    # times its nominal time; stretching the whole line by that would make a 0.75 s line last 22 s
+def test_a_line_stretches_uniformly_up_to_tenfold_and_beyond_slows_only_where_its_joints_race():
+    # one 5 mm segment in the middle turns the joint 0.09 rad; everywhere else the joint stands still
     start, end = Pose(np.zeros(3), np.array([0, 0, 0, 1.0])), Pose(np.array([0.1, 0, 0]), np.array([0, 0, 0, 1.0]))
     kink = _LineKinematics(lambda x: 0.09 * min(max((x - 0.05) / 0.005, 0.0), 1.0))
-    kink.velocity_limits = np.array([0.5])
-    flat = _LineKinematics(lambda x: 0.0)
-    path = cartesian_line(kink, [0.0], start, end, speed=0.25, step=0.005, velocity_scale=0.8)
-    nominal = cartesian_line(flat, [0.0], start, end, speed=0.25, step=0.005, velocity_scale=0.8)
-    assert path.times.size == nominal.times.size
-    durations, nominal_durations = np.diff(path.times), np.diff(nominal.times)
-    segment_speeds = np.abs(np.diff(path.positions[:, 0])) / durations
-    assert np.max(segment_speeds) == pytest.approx(0.8 * 0.5)
-    assert np.all(np.abs(path.velocities[:, 0]) <= 0.8 * 0.5 + 1e-9)
-    assert path.duration < 0.2 * (nominal.duration * 0.09 / 0.4 / np.max(nominal_durations[9:11]))
-    slowdown = nominal_durations / durations
-    assert np.all(slowdown <= 1.0 + 1e-12)
-    assert np.all(np.abs(np.diff(np.log(slowdown))) <= math.log(1.5) + 1e-9)  # fades in and out
-    assert np.allclose(durations[:3], nominal_durations[:3]) and np.allclose(durations[-3:], nominal_durations[-3:])
+    nominal = cartesian_line(_LineKinematics(lambda x: 0.0), [0.0], start, end, speed=0.25, step=0.005)
+    nominal_durations = np.diff(nominal.times)
+    for limit, uniform in ((2.0, True), (0.05, False)):  # that segment needs 2.8 and 112 times its nominal time
+        kink.velocity_limits = np.array([limit])
+        path = cartesian_line(kink, [0.0], start, end, speed=0.25, step=0.005, velocity_scale=0.8)
+        assert path.times.size == nominal.times.size
+        durations = np.diff(path.times)
+        segment_speeds = np.abs(np.diff(path.positions[:, 0])) / durations
+        assert np.max(segment_speeds) == pytest.approx(0.8 * limit)  # just within the limit
+        assert np.all(np.abs(path.velocities[:, 0]) <= 0.8 * limit + 1e-9)
+        slowdown = durations / nominal_durations
+        if uniform:
+            assert np.allclose(slowdown, slowdown[0]) and slowdown[0] > 2.0
+            continue
+        stretched_all_along = nominal.duration * np.max(slowdown)  # what a uniform stretch would take: 84 s
+        assert path.duration < 0.2 * stretched_all_along
+        assert np.all(slowdown >= 10.0 - 1e-9)
+        assert np.allclose(slowdown[:3], 10.0) and np.allclose(slowdown[-3:], 10.0)  # the ends keep the tenfold pace
+        assert np.all(np.abs(np.diff(np.log(slowdown))) <= math.log(1.5) + 1e-9)  # the slowdown fades in and out
 
 
 def test_a_lift_the_straight_line_cannot_follow_becomes_a_slow_joint_move(robot, monkeypatch):

@@ -155,7 +155,8 @@ def joint_move(q0: Sequence[float], q1: Sequence[float], velocity_limits: Sequen
 # ----------------------------------------------------------------------------------------------------------------
 
 
-MAX_SLOWDOWN_CHANGE = 1.5  # where joint limits slow a line, its slowdown changes by at most this factor a segment
+MAX_UNIFORM_STRETCH = 10.0  # a line is stretched uniformly up to this factor to keep its joints within their limits
+MAX_SLOWDOWN_CHANGE = 1.5  # beyond it, the local slowdown changes by at most this factor a segment
 
 
 def line_duration(length: float, speed: float, angle: float = 0.0, angular_speed: float = math.inf) -> float:
@@ -201,7 +202,7 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
 
     Timing: rest-to-rest quintic profile along the line with peak linear speed ``speed`` (m/s) and peak angular
     speed ``angular_speed`` (rad/s), slowed where a joint's mean speed between two samples would exceed
-    ``velocity_scale`` times its velocity limit (`_slowed_where_limited`).
+    ``velocity_scale`` times its velocity limit (`_within_limits`).
     Velocities are finite differences (zero at both ends). Extra keyword arguments go to :meth:`RobotKinematics.ik`.
     """
     for name, value in (("speed", speed), ("step", step), ("max_joint_step", max_joint_step),
@@ -215,29 +216,34 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     fractions = _line_fractions(length, angle, step, angle_step)
     fractions, positions = _solve_line(kin, q_start, start, end, fractions, max_joint_step, frame, ik_options)
     times = _quintic_times(fractions, line_duration(length, speed, angle, angular_speed))
-    times = _slowed_where_limited(times, positions, velocity_scale * kin.velocity_limits)
-    return JointPath(times, positions, _finite_differences(times, positions))
+    return _within_limits(times, positions, velocity_scale * kin.velocity_limits)
 
 
-def _slowed_where_limited(times: np.ndarray, positions: np.ndarray, limits: np.ndarray) -> np.ndarray:
-    """``times`` with each segment no faster than its joints' ``limits`` allow: a segment too fast for them is
-    slowed by the factor it needs, and its neighbours by factors that return to 1 (the nominal profile) by at most
-    `MAX_SLOWDOWN_CHANGE` a segment. Only the fast stretch slows down: a line that passes near a singularity slows
-    where its joints race, not all along (stretched uniformly, a 15 cm lift past one took 275 s instead of 5).
-    Each segment's mean joint speed stays within ``limits``, and so do the central differences, which average the
-    two segments beside a sample."""
-    durations = np.diff(times)
-    if durations.size == 0:
-        return times
+def _within_limits(times: np.ndarray, positions: np.ndarray, limits: np.ndarray) -> JointPath:
+    """The path with ``times`` stretched so that no joint passes its ``limits``: uniformly (the profile keeps its
+    shape) up to `MAX_UNIFORM_STRETCH`; a line that needs more passes near a singularity, and beyond that stretch only
+    its fast segments slow down, each by the factor it needs, their neighbours by factors that fade back by at most
+    `MAX_SLOWDOWN_CHANGE` a segment (stretched uniformly, a 15 cm lift past a singularity took 275 s). Each segment's
+    mean joint speed stays within ``limits``, and so do the central differences, which average the two segments
+    beside a sample."""
+    velocities = _finite_differences(times, positions)
+    # the samples' velocities and each segment's mean speed (what a controller checks: a fast segment between two
+    # slow ones, near a singularity, hides from the central differences)
+    segment_speeds = np.abs(np.diff(positions, axis=0)) / np.maximum(np.diff(times), 1e-12)[:, None]
+    ratio = float(max(np.max(np.abs(velocities) / limits), np.max(segment_speeds / limits, initial=0.0)))
+    if ratio <= 1.0:
+        return JointPath(times, positions, velocities)
+    if ratio <= MAX_UNIFORM_STRETCH:  # velocities scale by 1 / ratio
+        return JointPath(times * ratio, positions, velocities / ratio)
+    durations = np.diff(times) * MAX_UNIFORM_STRETCH
     needed = np.max(np.abs(np.diff(positions, axis=0)) / limits, axis=1)  # the least time each segment needs
-    factor = np.minimum(1.0, durations / np.maximum(needed, 1e-12))  # speed kept: 1 = nominal
-    if np.all(factor >= 1.0):
-        return times
+    factor = np.minimum(1.0, durations / np.maximum(needed, 1e-12))  # the pace kept: 1 = the stretched profile's
     for k in range(1, factor.size):  # the slowdown fades out over the neighbours, forwards then backwards
         factor[k] = min(factor[k], factor[k - 1] * MAX_SLOWDOWN_CHANGE)
     for k in range(factor.size - 2, -1, -1):
         factor[k] = min(factor[k], factor[k + 1] * MAX_SLOWDOWN_CHANGE)
-    return np.concatenate([[times[0]], times[0] + np.cumsum(durations / factor)])
+    times = np.concatenate([[times[0]], times[0] + np.cumsum(durations / factor)])
+    return JointPath(times, positions, _finite_differences(times, positions))
 
 
 def _solve_line(kin: RobotKinematics, q0: np.ndarray, start: Pose, end: Pose, fractions: np.ndarray,
