@@ -344,13 +344,7 @@ class RosDeclutterIO:
         capture has no joint history of its time and one that died before taking the goal never started it: both
         `NodeRestarted` (capture again). An arm that died during the goal: `GoalLost`, once it is back."""
         goal = ExecuteGrasp.Goal(grasp=grasp.source, place_back=place_back)
-        try:
-            if self.watch.changes([ARM]):
-                raise _ArmRestarted()
-            handle = self.send_goal(self.execute_client, goal, "ExecuteGrasp")
-        except _ArmRestarted:
-            self.ready([ARM], "before a grasp")
-            raise NodeRestarted(f"{ARM} restarted before it took the grasp goal") from None
+        handle = self.grasp_goal_taken(goal, "ExecuteGrasp", "before it took the grasp goal")
         try:
             return grasp_outcome(self.goal_result(handle, self.cfg.execution_timeout_s, "ExecuteGrasp"))
         except _ArmRestarted:
@@ -360,15 +354,25 @@ class RosDeclutterIO:
     def plan_grasp(self, grasp: TaskGrasp, capture: Capture, place_back: bool) -> GraspOutcome:
         """The grasp as an ExecuteGrasp goal with ``plan_only``: nothing moves. An arm that died before or while
         it planned: `NodeRestarted` (nothing was attempted; capture again)."""
+        what = "ExecuteGrasp (plan only)"
         goal = ExecuteGrasp.Goal(grasp=grasp.source, place_back=place_back, plan_only=True)
+        handle = self.grasp_goal_taken(goal, what, "before it planned a grasp")
         try:
-            if self.watch.changes([ARM]):
-                raise _ArmRestarted()
-            handle = self.send_goal(self.execute_client, goal, "ExecuteGrasp (plan only)")
-            return grasp_outcome(self.goal_result(handle, self.cfg.service_timeout_s, "ExecuteGrasp (plan only)"))
+            return grasp_outcome(self.goal_result(handle, self.cfg.service_timeout_s, what))
         except _ArmRestarted:
             self.ready([ARM], "before a grasp")
             raise NodeRestarted(f"{ARM} restarted while it planned a grasp") from None
+
+    def grasp_goal_taken(self, goal: Any, what: str, when: str) -> Any:
+        """The handle of an ExecuteGrasp ``goal`` the arm accepted; an arm that restarted since the last check or
+        died before taking the goal: `NodeRestarted` once it is back (``when`` says at what point)."""
+        try:
+            if self.watch.changes([ARM]):
+                raise _ArmRestarted()
+            return self.send_goal(self.execute_client, goal, what)
+        except _ArmRestarted:
+            self.ready([ARM], "before a grasp")
+            raise NodeRestarted(f"{ARM} restarted {when}") from None
 
     def send_goal(self, client: ActionClient, goal: Any, what: str) -> Any:
         """The handle of ``goal`` once the arm accepted it; `_ArmRestarted` when the arm died before answering."""
