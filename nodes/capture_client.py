@@ -155,7 +155,9 @@ class SimClient:
 
     def capture(self, timeout: float = 30.0, tries: int = 2) -> CaptureMessages:
         """Trigger a capture and wait for all of its messages; a capture that stays incomplete for ``timeout`` s
-        (a message lost under load) is triggered again, up to ``tries`` captures in all."""
+        (a message lost under load) is triggered again, up to ``tries`` (>= 1) captures in all."""
+        if tries < 1:
+            raise ValueError(f"tries must be >= 1, got {tries}")
         for attempt in range(1, tries + 1):
             response = self.call(self.capture_client, Trigger.Request(), timeout)
             if not response.success:

@@ -201,8 +201,9 @@ def cartesian_line(kin: RobotKinematics, q0: Sequence[float], start: Pose, end: 
     IK branch), including from ``q0`` to the first sample.
 
     Timing: rest-to-rest quintic profile along the line with peak linear speed ``speed`` (m/s) and peak angular
-    speed ``angular_speed`` (rad/s), slowed where a joint's mean speed between two samples would exceed
-    ``velocity_scale`` times its velocity limit (`_within_limits`).
+    speed ``angular_speed`` (rad/s), stretched where a joint's velocity at a sample or its mean speed between two
+    would exceed ``velocity_scale`` times its velocity limit: uniformly up to `MAX_UNIFORM_STRETCH`, beyond that only
+    where the joints race (`_within_limits`).
     Velocities are finite differences (zero at both ends). Extra keyword arguments go to :meth:`RobotKinematics.ik`.
     """
     for name, value in (("speed", speed), ("step", step), ("max_joint_step", max_joint_step),
